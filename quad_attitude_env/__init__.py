@@ -1,0 +1,30 @@
+"""quad-attitude: a Gymnasium testbed for quadrotor attitude control.
+
+Importing the package registers ``QuadAttitude-v0`` (``gym.make("QuadAttitude-v0", scenario=...)``);
+``gym.make("quad_attitude_env:QuadAttitude-v0")`` imports it for you.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from .env import QuadAttitudeEnv
+from .params import QuadParams
+from .scenarios import SCENARIOS, Scenario, make_scenario
+from .task import OBS_DIM, OBS_SLICES
+
+__version__ = "0.1.0"
+ENV_ID = "QuadAttitude-v0"
+
+if ENV_ID not in registry:
+    register(id=ENV_ID, entry_point="quad_attitude_env.env:QuadAttitudeEnv")
+
+__all__ = [
+    "ENV_ID",
+    "OBS_DIM",
+    "OBS_SLICES",
+    "SCENARIOS",
+    "QuadAttitudeEnv",
+    "QuadParams",
+    "Scenario",
+    "make_scenario",
+    "__version__",
+]

@@ -1,0 +1,161 @@
+"""Named scenario presets and the keyword overrides of ``gym.make("QuadAttitude-v0", ...)``."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .disturbances import (
+    DisturbanceConfig,
+    GustTorque,
+    InitialStateConfig,
+    ParameterRandomization,
+    RotorFailure,
+    SensorNoise,
+    SinusoidNoiseTorque,
+)
+from .params import QuadParams, replace_validated
+from .references import ReferenceConfig
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Per-step reward ``r = alive − tracking − rate − effort − smoothness`` (each term in ``info``):
+
+    - ``tracking = ‖z1‖₁ / angle_scale``, z1 the wrapped Euler-angle error [rad];
+    - ``rate = rate_weight · ‖ė_ref − ω‖₁``, the error between reference Euler rates mapped to body rates
+      and the true body rates [rad/s];
+    - ``effort = effort_weight · ‖a‖²`` on the normalized action;
+    - ``smoothness = smoothness_weight · ‖a − a_prev‖²``;
+    - ``crash_penalty`` once on termination.
+    """
+
+    alive: float = 1.0
+    angle_scale: float = 0.15
+    """Angle error [rad] (summed over axes) that cancels the alive bonus."""
+    rate_weight: float = 0.02
+    effort_weight: float = 0.01
+    smoothness_weight: float = 0.05
+    crash_penalty: float = 100.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"reward.{f.name} must be finite and >= 0, got {value!r}")
+        if self.angle_scale <= 0:
+            raise ValueError(f"reward.angle_scale must be > 0, got {self.angle_scale!r}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete task definition: plant, references, initial state, disturbances, timing, reward."""
+
+    name: str
+    params: QuadParams = field(default_factory=QuadParams)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    initial: InitialStateConfig = field(default_factory=InitialStateConfig)
+    disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    control_hz: float = 100.0
+    """Rate of ``env.step`` (policy decisions) [Hz]."""
+    substeps: int = 4
+    """RK4 physics steps per control step (physics rate = control_hz·substeps)."""
+    episode_seconds: float = 10.0
+    """Episode length [s]; the time limit truncates."""
+    max_tilt_deg: float = 60.0
+    """Termination when |φ| or |θ| exceeds this [deg]."""
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.control_hz) or self.control_hz <= 0:
+            raise ValueError(f"control_hz must be > 0, got {self.control_hz!r}")
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise ValueError(f"substeps must be an integer >= 1, got {self.substeps!r}")
+        if not np.isfinite(self.episode_seconds) or self.episode_seconds <= 0:
+            raise ValueError(f"episode_seconds must be > 0, got {self.episode_seconds!r}")
+        if not 0 < self.max_tilt_deg < 90:
+            raise ValueError(f"max_tilt_deg must be in (0, 90), got {self.max_tilt_deg!r}")
+        if self.n_steps < 1:
+            raise ValueError("episode_seconds * control_hz must give at least one step")
+
+    @property
+    def dt(self) -> float:
+        """Control step [s]."""
+        return 1.0 / self.control_hz
+
+    @property
+    def physics_dt(self) -> float:
+        """RK4 step [s]."""
+        return self.dt / self.substeps
+
+    @property
+    def n_steps(self) -> int:
+        """Control steps per episode."""
+        return int(round(self.episode_seconds * self.control_hz))
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _seed() -> Scenario:
+    """The paper's simulation: fixed trajectory and initial state, sinusoid + noise torque only."""
+    return Scenario(
+        name="seed",
+        reference=ReferenceConfig(kind="paper"),
+        initial=InitialStateConfig(kind="fixed"),
+        disturbances=DisturbanceConfig(
+            sinusoid_noise=SinusoidNoiseTorque(randomize=False),
+            gust=GustTorque(enabled=False),
+            parameter_randomization=ParameterRandomization(enabled=False),
+            sensor_noise=SensorNoise(enabled=False),
+            rotor_failure=RotorFailure(enabled=False),
+        ),
+    )
+
+
+def _default() -> Scenario:
+    """Randomized smooth references and initial state, every disturbance at moderate strength."""
+    return Scenario(name="default")
+
+
+def _hard() -> Scenario:
+    """Strong gusts, ±30 % inertia, a rotor at 60–80 % effectiveness, doubled sensor noise."""
+    return Scenario(
+        name="hard",
+        initial=InitialStateConfig(angle_offset_deg=5.0, rate_range=0.3),
+        disturbances=DisturbanceConfig(
+            sinusoid_noise=SinusoidNoiseTorque(amplitude=(0.03, 0.03, 0.01), noise_std=(0.005, 0.005, 0.002)),
+            gust=GustTorque(std=(0.04, 0.04, 0.015), tau=0.3),
+            parameter_randomization=ParameterRandomization(inertia=0.3, thrust_coef=0.1, drag_coef=0.2, motor_tau=0.3),
+            sensor_noise=SensorNoise(angle_std=0.006, rate_std=0.02, angle_bias=0.01, rate_bias=0.01),
+            rotor_failure=RotorFailure(enabled=True, probability=1.0, effectiveness=(0.6, 0.8)),
+        ),
+    )
+
+
+SCENARIOS = {"seed": _seed, "default": _default, "hard": _hard}
+
+
+def make_scenario(name: str = "default", **overrides: Any) -> Scenario:
+    """A preset with keyword overrides. ``params``, ``reference``, ``initial`` and ``reward`` take a dict of
+    fields (or the dataclass); ``disturbances`` takes the form of :meth:`DisturbanceConfig.updated`."""
+    if isinstance(name, Scenario):
+        base = name
+    elif name in SCENARIOS:
+        base = SCENARIOS[name]()
+    else:
+        raise ValueError(f"unknown scenario {name!r}; available: {sorted(SCENARIOS)}")
+    changes: dict[str, Any] = {}
+    nested = {"params": QuadParams, "reference": ReferenceConfig, "initial": InitialStateConfig, "reward": RewardConfig}
+    for key, value in overrides.items():
+        if value is None:
+            continue
+        if key in nested and isinstance(value, dict):
+            value = replace_validated(getattr(base, key), value, key)
+        elif key == "disturbances" and not isinstance(value, DisturbanceConfig):
+            value = base.disturbances.updated(value)
+        changes[key] = value
+    return replace_validated(base, changes, "scenario")
