@@ -12,8 +12,9 @@ Each model has an ``enabled`` switch and strength parameters; ``DisturbanceConfi
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, NamedTuple, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -127,7 +128,9 @@ class RotorFailure:
             raise ValueError(f"rotor_failure.probability must be in [0, 1], got {self.probability!r}")
         lo, hi = self.effectiveness
         if not 0 < lo <= hi <= 1:
-            raise ValueError(f"rotor_failure.effectiveness must satisfy 0 < low <= high <= 1, got {self.effectiveness!r}")
+            raise ValueError(
+                f"rotor_failure.effectiveness must satisfy 0 < low <= high <= 1, got {self.effectiveness!r}"
+            )
 
 
 _MODELS = {
@@ -154,7 +157,7 @@ class DisturbanceConfig:
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"disturbances.{name} must be a {cls.__name__}")
 
-    def updated(self, overrides: dict[str, Any] | None) -> "DisturbanceConfig":
+    def updated(self, overrides: dict[str, Any] | None) -> DisturbanceConfig:
         """A copy with overrides, e.g. ``{"gust": {"std": (0.02, 0.02, 0.01)}, "sensor_noise": False}``.
         ``False``/``True`` switch a model off/on; dicts update its fields; unknown names raise."""
         if not overrides:

@@ -7,7 +7,8 @@
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -102,10 +103,9 @@ class AttitudeTask:
         angles = dyn.wrap_angle(dyn.quat_to_euler(x[:, dyn.QUAT]) + noise[:, :3])
         rates = x[:, dyn.RATES] + noise[:, 3:]
         ref, ref_rate = evaluate_reference(episode.reference, k * self.dt)
-        obs = np.concatenate(
-            (angles, rates, dyn.wrap_angle(ref), ref_rate, dyn.wrap_angle(ref - angles), prev_action, (k * self.dt)[:, None]),
-            axis=1,
-        )
+        error = dyn.wrap_angle(ref - angles)
+        time = (k * self.dt)[:, None]
+        obs = np.concatenate((angles, rates, dyn.wrap_angle(ref), ref_rate, error, prev_action, time), axis=1)
         return np.clip(obs, self.obs_low, self.obs_high).astype(np.float32)
 
     # ---- step -------------------------------------------------------------------------------------------
