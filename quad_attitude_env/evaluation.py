@@ -1,0 +1,536 @@
+"""Evaluate policies on identical seeds: one rollout loop for every policy, per-episode metrics, results.
+
+Any object with SB3's ``predict(observation, state, episode_start, deterministic) -> (action, state)`` is a
+policy (classical controllers, PPO models, residual agents). Episode ``k`` of every policy is reset with the same
+seed, so it sees the same reference, initial state, plant draw, disturbance and sensor noise (all drawn at reset,
+independent of the actions); the reset ``info["fingerprint"]`` hashes those inputs and is kept per episode so
+this can be checked.
+
+>>> from quad_attitude_env.evaluation import evaluate
+>>> results = evaluate({"pid": "pid", "ppn_pi": "ppn_pi"}, scenario="seed", seeds=range(5))  # doctest: +SKIP
+>>> results.column("rmse_roll_deg", policy="pid")  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time as _time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import metrics as M
+from .dynamics import euler_rates_to_body_rates
+from .env import QuadAttitudeEnv
+
+BUILTIN_POLICIES = ("ppn_pi", "ppn_pi_tuned", "pid", "ppo", "residual")
+"""Names :func:`make_policy` resolves (``ppo``/``residual`` load the shipped agents via ``agents.load_agent``)."""
+
+EPISODE_COLUMNS = (
+    "policy",
+    "episode",
+    "seed",
+    "fingerprint",
+    "rmse_roll_deg",
+    "rmse_pitch_deg",
+    "rmse_yaw_deg",
+    "maxerr_roll_deg",
+    "maxerr_pitch_deg",
+    "maxerr_yaw_deg",
+    "settling_time_s",
+    "settled",
+    "effort",
+    "energy",
+    "envelope_violation_angle",
+    "envelope_violation_rate",
+    "rate_reference",
+    "return",
+    "terminated",
+    "steps",
+)
+"""Columns of ``episodes.csv`` in order (wall time is not among them: it would break byte-identical reruns)."""
+
+METRIC_COLUMNS = (
+    "rmse_roll_deg",
+    "rmse_pitch_deg",
+    "rmse_yaw_deg",
+    "maxerr_roll_deg",
+    "maxerr_pitch_deg",
+    "maxerr_yaw_deg",
+    "settling_time_s",
+    "effort",
+    "energy",
+    "envelope_violation_angle",
+    "envelope_violation_rate",
+    "return",
+    "terminated",
+)
+"""Numeric per-episode metrics that the summary aggregates."""
+
+COLUMN_DOCS: dict[str, str] = {
+    "policy": "policy name",
+    "episode": "episode index k (0-based); episode k of every policy uses the same reset seed",
+    "seed": "reset seed of the episode (seed offset + k)",
+    "fingerprint": "hash of the episode's exogenous inputs (reference, initial state, plant, disturbance, noise)",
+    "rmse_roll_deg": "RMS of the true roll error φ_d − φ over the episode [deg]",
+    "rmse_pitch_deg": "RMS of the true pitch error θ_d − θ [deg]",
+    "rmse_yaw_deg": "RMS of the true (wrapped) yaw error ψ_d − ψ [deg]",
+    "maxerr_roll_deg": "maximum absolute roll error [deg] (the paper's 'MAE')",
+    "maxerr_pitch_deg": "maximum absolute pitch error [deg]",
+    "maxerr_yaw_deg": "maximum absolute yaw error [deg]",
+    "settling_time_s": "earliest time after which all three angle errors stay below 0.03 rad (ρ∞, 1.72°) to the "
+    "end of the episode, for at least the last 1 s [s]; the episode length if never settled (see 'settled')",
+    "settled": "1 if the errors settled as above, else 0 (settling_time_s is then censored at the episode length)",
+    "effort": "RMS over the episode of the commanded torque norm ‖τ_cmd‖ [N·m] (the paper's norm is unspecified)",
+    "energy": "∫‖τ_cmd‖² dt over the episode [N²·m²·s]",
+    "envelope_violation_angle": "fraction of steps with any |z1_j| ≥ ρ1(t) (ρ0 = 0.1 rad, ρ∞ = 0.03 rad, l = 1)",
+    "envelope_violation_rate": "fraction of steps with any |α1_j − ω_j| ≥ ρ2(t) "
+    "(ρ0 = 1 rad/s, ρ∞ = 0.03 rad/s, l = 4); α1 is the policy's own desired rate when it exposes one, "
+    "else the reference body rate (see rate_reference)",
+    "rate_reference": "'alpha1' (the policy's desired rates) or 'reference' "
+    "(reference Euler rates mapped to body rates)",
+    "return": "sum of the env's rewards over the episode",
+    "terminated": "1 if the episode ended by a crash (tilt beyond the limit or non-finite state), else 0",
+    "steps": "number of control steps taken",
+}
+
+
+# ---- trajectories ----------------------------------------------------------------------------------------
+@dataclass
+class Trajectory:
+    """Per-step record of one episode. Row ``k`` of each array is the true state after step ``k + 1``
+    (``time[k] = (k + 1)·dt``), except ``action`` and ``desired_rates`` which were computed from the
+    observation at ``k·dt`` and held over the step."""
+
+    policy: str
+    episode: int
+    seed: int
+    fingerprint: str
+    dt: float
+    horizon: float
+    """Full episode length [s] (the time limit), used to censor settling times."""
+    time: np.ndarray
+    """(T,) [s]."""
+    euler: np.ndarray
+    """(T, 3) true (φ, θ, ψ) [rad]."""
+    reference: np.ndarray
+    """(T, 3) reference angles [rad]."""
+    reference_rates: np.ndarray
+    """(T, 3) reference Euler-angle rates [rad/s]."""
+    angle_error: np.ndarray
+    """(T, 3) wrapped reference − true angles [rad]."""
+    rates: np.ndarray
+    """(T, 3) true body rates (p, q, r) [rad/s]."""
+    torque: np.ndarray
+    """(T, 3) torque produced by the rotors [N·m]."""
+    torque_cmd: np.ndarray
+    """(T, 3) commanded torque = clipped action · torque_scale [N·m]."""
+    action: np.ndarray
+    """(T, 3) normalized action returned by the policy (before the env's clipping)."""
+    rotor_rpm: np.ndarray
+    """(T, 4) rotor speeds [rpm]."""
+    disturbance: np.ndarray
+    """(T, 3) disturbance torque [N·m]."""
+    reward: np.ndarray
+    """(T,) reward of each step."""
+    desired_rates: np.ndarray | None = None
+    """(T, 3) the policy's desired body rates α1 [rad/s] at the start of each step, when it exposes them."""
+    terminated: bool = False
+    truncated: bool = False
+    termination: str = ""
+    wall_time_s: float = 0.0
+
+    @property
+    def reference_body_rates(self) -> np.ndarray:
+        """(T, 3) reference Euler rates mapped to body rates at the true attitude [rad/s]."""
+        return euler_rates_to_body_rates(self.euler, self.reference_rates)
+
+    def rate_error(self) -> tuple[np.ndarray, np.ndarray, str]:
+        """``(time, α1 − ω, which)``: body-rate tracking error [rad/s] against the policy's desired rates
+        (``which = "alpha1"``) or, if it exposes none, against the reference body rates (``"reference"``).
+
+        α1 computed at step k (time k·dt) is compared with the true rates at the same time, i.e. the state
+        after step k − 1, so the first sample is at time dt."""
+        if self.desired_rates is not None and len(self.time) > 1:
+            return self.time[:-1], self.desired_rates[1:] - self.rates[:-1], "alpha1"
+        if self.desired_rates is not None:
+            return self.time[:0], self.rates[:0], "alpha1"
+        return self.time, self.reference_body_rates - self.rates, "reference"
+
+
+def episode_metrics(traj: Trajectory) -> dict[str, Any]:
+    """One ``episodes.csv`` row (without wall time) for a trajectory; see :data:`COLUMN_DOCS`."""
+    rmse = M.rmse_deg(traj.angle_error)
+    maxerr = M.max_abs_deg(traj.angle_error)
+    t_s, settled = M.settling_time(traj.angle_error, traj.time, horizon=traj.horizon)
+    rate_t, rate_err, which = traj.rate_error()
+    row: dict[str, Any] = {
+        "policy": traj.policy,
+        "episode": traj.episode,
+        "seed": traj.seed,
+        "fingerprint": traj.fingerprint,
+    }
+    for j, axis in enumerate(M.AXES):
+        row[f"rmse_{axis}_deg"] = float(rmse[j])
+    for j, axis in enumerate(M.AXES):
+        row[f"maxerr_{axis}_deg"] = float(maxerr[j])
+    row.update(
+        settling_time_s=t_s,
+        settled=int(settled),
+        effort=M.control_effort(traj.torque_cmd, traj.dt),
+        energy=M.control_energy(traj.torque_cmd, traj.dt),
+        envelope_violation_angle=M.envelope_violation(traj.angle_error, traj.time, M.ANGLE_ENVELOPE),
+        envelope_violation_rate=M.envelope_violation(rate_err, rate_t, M.RATE_ENVELOPE),
+        rate_reference=which,
+        steps=len(traj.time),
+    )
+    row["return"] = float(np.sum(traj.reward))
+    row["terminated"] = int(traj.terminated)
+    return row
+
+
+# ---- policies ---------------------------------------------------------------------------------------------
+def desired_rates(policy: Any, state: Any) -> np.ndarray | None:
+    """The desired body rates α1 [rad/s] (3,) a cascade policy computed in its last ``predict``, or None.
+
+    Looked up, in order: ``policy.desired_rates(state)`` (method), a ``desired_rates``/``alpha1`` entry of a
+    dict-like ``state``, a ``desired_rates``/``alpha1`` attribute of the state object, and a
+    ``last_desired_rates`` attribute of the policy. Batched values (1, 3) are squeezed to (3,).
+    """
+    value = None
+    fn = getattr(policy, "desired_rates", None)
+    if callable(fn):
+        value = fn(state)
+    elif isinstance(state, Mapping):
+        value = state.get("desired_rates", state.get("alpha1"))
+    elif state is not None:
+        value = getattr(state, "desired_rates", getattr(state, "alpha1", None))
+    if value is None:
+        value = getattr(policy, "last_desired_rates", None)
+    if value is None:
+        return None
+    arr = np.asarray(value, dtype=float)
+    return arr.reshape(-1, 3)[0] if arr.size >= 3 else None
+
+
+def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
+    """Resolve a policy spec to a policy object.
+
+    - ``ppn_pi``: :class:`controllers.PPNPICascade` with the paper's gains (``from_env``);
+    - ``ppn_pi_tuned``: the PPN-PI cascade with the tuned gains the controllers package ships;
+    - ``pid``: :class:`controllers.CascadePID` (``from_env``);
+    - ``ppo``, ``residual`` or a path to a saved agent: ``agents.load_agent(spec, env=env)``.
+
+    Imports happen here, lazily, so a missing piece raises a ``ValueError`` naming it instead of breaking
+    the import of this module.
+    """
+    env = env if env is not None else QuadAttitudeEnv("default")
+    if name in ("ppn_pi", "ppn_pi_tuned", "pid"):
+        try:
+            import controllers
+        except ImportError as exc:  # pragma: no cover - depends on the installed tree
+            raise ValueError(f"policy {name!r} needs the controllers package: {exc}") from exc
+        if name == "pid":
+            cls = getattr(controllers, "CascadePID", None)
+            if cls is None:
+                raise ValueError("policy 'pid' needs controllers.CascadePID, which is not available yet")
+            return cls.from_env(env)
+        cls = getattr(controllers, "PPNPICascade", None)
+        if cls is None:
+            raise ValueError(f"policy {name!r} needs controllers.PPNPICascade, which is not available yet")
+        if name == "ppn_pi":
+            return cls.from_env(env)
+        return _tuned_ppn_pi(controllers, cls, env)
+    try:
+        import agents
+    except ImportError as exc:  # pragma: no cover
+        raise ValueError(f"policy {name!r} needs the agents package: {exc}") from exc
+    load = getattr(agents, "load_agent", None)
+    if load is None:
+        known = ", ".join(BUILTIN_POLICIES[:3])
+        raise ValueError(f"policy {name!r} needs agents.load_agent, which is not available yet (built-ins: {known})")
+    try:
+        return load(name, env=env)
+    except TypeError:
+        return load(name)
+
+
+def _tuned_ppn_pi(controllers: Any, cls: Any, env: QuadAttitudeEnv) -> Any:
+    for attr in ("tuned", "from_env_tuned"):
+        fn = getattr(cls, attr, None)
+        if callable(fn):
+            return fn(env)
+    for attr in ("TUNED_PPN_PI", "PPN_PI_TUNED", "TUNED_GAINS"):
+        gains = getattr(controllers, attr, None)
+        if gains is not None:
+            return cls.from_env(env, gains=gains) if isinstance(gains, Mapping) else cls.from_env(env, gains)
+    try:
+        return cls.from_env(env, tuned=True)
+    except TypeError as exc:
+        raise ValueError("policy 'ppn_pi_tuned' needs tuned PPN-PI gains in controllers, not available yet") from exc
+
+
+def available_policies() -> list[str]:
+    """The built-in names that resolve on this install (``ppo``/``residual`` only if their shipped models load)."""
+    out = []
+    env = QuadAttitudeEnv("default", episode_seconds=0.1)
+    for name in BUILTIN_POLICIES:
+        try:
+            make_policy(name, env)
+        except Exception:  # noqa: BLE001 - anything that fails to resolve is simply not available
+            continue
+        out.append(name)
+    return out
+
+
+def policy_config(policy: Any, spec: Any = None) -> dict[str, Any]:
+    """What to record about a policy: its class, spec (name or path) and ``to_dict()`` if it has one."""
+    cfg: dict[str, Any] = {"class": f"{type(policy).__module__}.{type(policy).__qualname__}"}
+    if isinstance(spec, str | os.PathLike):
+        cfg["spec"] = os.fspath(spec)
+    for attr in ("to_dict", "config"):
+        fn = getattr(policy, attr, None)
+        if callable(fn):
+            try:
+                cfg["params"] = _jsonable(fn())
+                break
+            except Exception:  # noqa: BLE001
+                pass
+    for attr in ("path", "model_path", "agent_path"):
+        value = getattr(policy, attr, None)
+        if isinstance(value, str | os.PathLike):
+            cfg["path"] = os.fspath(value)
+    return cfg
+
+
+def _jsonable(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        value = dataclasses.asdict(value)
+    if isinstance(value, Mapping):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, str | int | float | bool) or value is None:
+        return value
+    return repr(value)
+
+
+# ---- the rollout ------------------------------------------------------------------------------------------
+def rollout(
+    policy: Any,
+    env: QuadAttitudeEnv,
+    seed: int,
+    *,
+    name: str = "",
+    episode: int = 0,
+    deterministic: bool = True,
+    reset_options: dict | None = None,
+) -> Trajectory:
+    """Run one episode of ``policy`` on ``env`` reset with ``seed``; return its :class:`Trajectory`.
+
+    The policy sees the SB3 vec-env convention: a batch of one observation ``(1, obs_dim)`` and
+    ``episode_start = [True]`` on the first call, ``[False]`` after; its ``state`` is carried between calls.
+    """
+    start = _time.perf_counter()
+    obs, info = env.reset(seed=seed, options=reset_options)
+    fp = str(info.get("fingerprint", ""))
+    base = env.unwrapped
+    keys = ("euler", "reference", "reference_rates", "angle_error", "rates", "torque", "torque_cmd", "rotor_rpm")
+    rec: dict[str, list] = {k: [] for k in (*keys, "disturbance_torque", "time", "reward", "action")}
+    alphas: list[np.ndarray | None] = []
+    state = None
+    first = True
+    terminated = truncated = False
+    termination = ""
+    while True:
+        action, state = policy.predict(
+            np.asarray(obs)[None, :], state=state, episode_start=np.array([first]), deterministic=deterministic
+        )
+        first = False
+        action = np.asarray(action, dtype=np.float64).reshape(-1, 3)[0]
+        alphas.append(desired_rates(policy, state))
+        obs, reward, terminated, truncated, info = env.step(action)
+        for k in keys:
+            rec[k].append(np.asarray(info[k], dtype=float))
+        rec["disturbance_torque"].append(np.asarray(info["disturbance_torque"], dtype=float))
+        rec["time"].append(float(info["time"]))
+        rec["reward"].append(float(reward))
+        rec["action"].append(action)
+        if terminated or truncated:
+            termination = str(info.get("termination", "time_limit" if truncated else ""))
+            break
+    have_alpha = all(a is not None for a in alphas)
+    arr = {k: np.asarray(v, dtype=float) for k, v in rec.items()}
+    return Trajectory(
+        policy=name,
+        episode=episode,
+        seed=int(seed),
+        fingerprint=fp,
+        dt=float(base.dt),
+        horizon=float(base.scenario.episode_seconds),
+        time=arr["time"],
+        euler=arr["euler"],
+        reference=arr["reference"],
+        reference_rates=arr["reference_rates"],
+        angle_error=arr["angle_error"],
+        rates=arr["rates"],
+        torque=arr["torque"],
+        torque_cmd=arr["torque_cmd"],
+        action=arr["action"],
+        rotor_rpm=arr["rotor_rpm"],
+        disturbance=arr["disturbance_torque"],
+        reward=arr["reward"],
+        desired_rates=np.asarray(alphas, dtype=float) if have_alpha else None,
+        terminated=bool(terminated),
+        truncated=bool(truncated),
+        termination=termination,
+        wall_time_s=_time.perf_counter() - start,
+    )
+
+
+# ---- results ----------------------------------------------------------------------------------------------
+@dataclass
+class Results:
+    """Output of :func:`evaluate`.
+
+    ``rows`` holds one dict per (policy, episode), policy-major in the order the policies were given, with the
+    :data:`EPISODE_COLUMNS`; ``wall_times[policy]`` the seconds per episode; ``trajectories[policy]`` the
+    :class:`Trajectory` of each episode (if kept); ``config`` what ran (scenario, overrides, seeds, policies).
+    """
+
+    scenario: str
+    seeds: list[int]
+    policies: list[str]
+    rows: list[dict[str, Any]]
+    wall_times: dict[str, list[float]]
+    trajectories: dict[str, list[Trajectory]] = field(default_factory=dict)
+    config: dict[str, Any] = field(default_factory=dict)
+
+    def column(self, name: str, policy: str | None = None) -> np.ndarray:
+        """Values of column ``name`` in episode order, for one policy (or all rows)."""
+        rows = self.rows if policy is None else [r for r in self.rows if r["policy"] == policy]
+        values = [r[name] for r in rows]
+        if name in ("policy", "fingerprint", "rate_reference"):
+            return np.asarray(values, dtype=object)
+        return np.asarray(values, dtype=float)
+
+    def episodes(self, policy: str) -> list[dict[str, Any]]:
+        return [r for r in self.rows if r["policy"] == policy]
+
+
+def _worker_init() -> None:
+    import sys
+
+    torch = sys.modules.get("torch")  # only if a policy already needed it; importing torch costs seconds
+    if torch is not None:
+        torch.set_num_threads(1)
+
+
+_POLICY_CACHE: dict[tuple[str, str, str], Any] = {}
+
+
+def _run_task(task: tuple) -> tuple[int, Trajectory]:
+    index, name, policy, scenario, overrides, seed, episode, deterministic = task
+    env = QuadAttitudeEnv(scenario, **overrides)
+    if isinstance(policy, str | os.PathLike):
+        key = (name, os.fspath(policy), repr(sorted(overrides.items())) + str(scenario))
+        if key not in _POLICY_CACHE:
+            _POLICY_CACHE[key] = make_policy(os.fspath(policy), env)
+        policy = _POLICY_CACHE[key]
+    traj = rollout(policy, env, seed, name=name, episode=episode, deterministic=deterministic)
+    env.close()
+    return index, traj
+
+
+def evaluate(
+    policies: Mapping[str, Any] | Sequence[str],
+    scenario: str = "default",
+    seeds: Iterable[int] = range(20),
+    *,
+    deterministic: bool = True,
+    jobs: int = 1,
+    progress: bool = False,
+    keep_trajectories: bool = True,
+    **env_overrides: Any,
+) -> Results:
+    """Evaluate every policy on the same seeds.
+
+    ``policies`` maps names to policy objects or specs for :func:`make_policy` (a list of specs uses the specs as
+    names). One episode per (policy, seed) on ``QuadAttitudeEnv(scenario, **env_overrides)`` reset with the seed.
+    ``jobs > 1`` runs episodes in that many worker processes (policies are built or pickled per worker); the
+    results do not depend on ``jobs``. ``progress`` shows a tqdm bar over episodes.
+    """
+    if not isinstance(policies, Mapping):
+        policies = {os.fspath(p) if not isinstance(p, str) else p: p for p in policies}
+    names = list(policies)
+    if not names:
+        raise ValueError("no policies to evaluate")
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("no seeds to evaluate")
+    scenario_name = scenario if isinstance(scenario, str) else getattr(scenario, "name", str(scenario))
+    probe = QuadAttitudeEnv(scenario, **env_overrides)
+    # resolve names once in this process: fails early with a clear error and records the configuration
+    resolved = {
+        n: (make_policy(os.fspath(p), probe) if isinstance(p, str | os.PathLike) else p) for n, p in policies.items()
+    }
+    config = {
+        "scenario": scenario_name,
+        "scenario_config": _jsonable(probe.scenario.to_dict()),
+        "env_overrides": _jsonable(dict(env_overrides)),
+        "seeds": seeds,
+        "deterministic": deterministic,
+        "policies": {n: policy_config(resolved[n], policies[n]) for n in names},
+    }
+    tasks = []
+    for name in names:
+        spec = policies[name] if (jobs > 1 and isinstance(policies[name], str | os.PathLike)) else resolved[name]
+        for k, seed in enumerate(seeds):
+            tasks.append((len(tasks), name, spec, scenario, dict(env_overrides), seed, k, deterministic))
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(tasks), desc=f"evaluate {scenario_name}", unit="ep")
+    out: list[Trajectory | None] = [None] * len(tasks)
+    if jobs > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init) as pool:
+            for index, traj in pool.map(_run_task, tasks, chunksize=max(1, len(tasks) // (4 * jobs))):
+                out[index] = traj
+                if bar is not None:
+                    bar.update(1)
+    else:
+        for task in tasks:
+            index, traj = _run_task(task)
+            out[index] = traj
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    rows, wall, trajs = [], {n: [] for n in names}, {n: [] for n in names}
+    for traj in out:
+        assert traj is not None
+        rows.append(episode_metrics(traj))
+        wall[traj.policy].append(traj.wall_time_s)
+        if keep_trajectories:
+            trajs[traj.policy].append(traj)
+    return Results(
+        scenario=scenario_name,
+        seeds=seeds,
+        policies=names,
+        rows=rows,
+        wall_times=wall,
+        trajectories=trajs if keep_trajectories else {},
+        config=config,
+    )

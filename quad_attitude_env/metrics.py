@@ -1,0 +1,187 @@
+"""Per-episode metrics and the statistics used to compare policies (pure NumPy functions).
+
+Every function here is the definition the README and ``episodes.csv`` refer to. Signals are sampled at the
+control rate: row ``k`` of a ``(T, 3)`` array is the state after control step ``k + 1`` (time ``(k + 1)·dt``),
+columns are the axes (roll φ, pitch θ, yaw ψ) or (p, q, r).
+
+Prescribed-performance envelopes use the paper's parameters: angles ``ρ0 = 0.1 rad, ρ∞ = 0.03 rad, l = 1 /s``;
+rates ``ρ0 = 1 rad/s, ρ∞ = 0.03 rad/s, l = 4 /s``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+AXES = ("roll", "pitch", "yaw")
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Prescribed-performance bound ``ρ(t) = (ρ0 − ρ∞)·exp(−l·t) + ρ∞`` (the paper's performance function)."""
+
+    rho0: float
+    """Initial bound ρ0 [rad or rad/s]."""
+    rho_inf: float
+    """Steady-state bound ρ∞ [rad or rad/s]."""
+    decay: float
+    """Decay rate l [1/s]."""
+
+    def __call__(self, t: np.ndarray | float) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        return (self.rho0 - self.rho_inf) * np.exp(-self.decay * t) + self.rho_inf
+
+
+ANGLE_ENVELOPE = Envelope(0.1, 0.03, 1.0)
+"""The paper's Euler-angle envelope ρ1(t) [rad]."""
+RATE_ENVELOPE = Envelope(1.0, 0.03, 4.0)
+"""The paper's body-rate envelope ρ2(t) [rad/s]."""
+SETTLING_BAND = ANGLE_ENVELOPE.rho_inf
+"""Default settling band: the steady angle envelope ρ∞ = 0.03 rad (1.72°)."""
+SETTLING_DWELL = 1.0
+"""Default shortest final stretch inside the band that counts as settled [s]."""
+
+
+def rmse_deg(error: np.ndarray) -> np.ndarray:
+    """Root-mean-square of the angle error per axis, in degrees: ``sqrt(mean_k e_k²)``.
+
+    ``error`` is (T, 3) [rad] (or (T,)); returns (3,) [deg]. A sinusoid of amplitude A gives A/√2 over whole
+    periods. NaN for an empty signal.
+    """
+    e = np.asarray(error, dtype=float)
+    if e.shape[0] == 0:
+        return np.full(e.shape[1:], np.nan)
+    return np.rad2deg(np.sqrt(np.mean(e * e, axis=0)))
+
+
+def max_abs_deg(error: np.ndarray) -> np.ndarray:
+    """Maximum absolute angle error per axis, in degrees: ``max_k |e_k|`` (the paper's "MAE").
+
+    ``error`` (T, 3) [rad] → (3,) [deg]; NaN for an empty signal.
+    """
+    e = np.asarray(error, dtype=float)
+    if e.shape[0] == 0:
+        return np.full(e.shape[1:], np.nan)
+    return np.rad2deg(np.max(np.abs(e), axis=0))
+
+
+def settling_time(
+    error: np.ndarray,
+    time: np.ndarray,
+    band: float = SETTLING_BAND,
+    horizon: float | None = None,
+    min_dwell: float = SETTLING_DWELL,
+) -> tuple[float, bool]:
+    """Settling time [s] and whether the error settled.
+
+    Definition: the earliest sample time ``t_s`` such that at every sample from ``t_s`` to the end of the
+    episode **all** axes satisfy ``|e_j(t)| < band`` (default ρ∞ = 0.03 rad = 1.72°), provided that this final
+    stretch lasts at least ``min_dwell`` (default 1 s; a brief entry just before the end does not count). If the
+    signal starts inside the band and never leaves it, ``t_s`` is the first sample time. Otherwise (never
+    settled, or the episode ended by a crash) the time is censored: ``horizon`` (the full episode length;
+    default the last sample time) is returned with ``settled = False``.
+
+    ``error`` (T, 3) or (T,) [rad], ``time`` (T,) [s].
+    """
+    e = np.abs(np.asarray(error, dtype=float))
+    t = np.asarray(time, dtype=float)
+    if horizon is None:
+        horizon = float(t[-1]) if t.size else float("nan")
+    if e.shape[0] == 0:
+        return float(horizon), False
+    inside = e < band
+    if inside.ndim > 1:
+        inside = inside.all(axis=1)
+    if not inside[-1]:
+        return float(horizon), False
+    outside = np.flatnonzero(~inside)
+    first = 0 if outside.size == 0 else outside[-1] + 1
+    if t[-1] - t[first] < min_dwell - 1e-9 or t[-1] < horizon - 1e-9:
+        return float(horizon), False
+    return float(t[first]), True
+
+
+def control_effort(torque: np.ndarray, dt: float) -> float:
+    """Control effort [N·m]: RMS over the episode of the commanded body-torque norm,
+    ``sqrt((1/T)·Σ_k ‖τ_k‖²·dt)`` with ``T = n·dt`` — i.e. ``sqrt(mean_k ‖τ_k‖²)``.
+
+    The paper's Table 2 reports "Control Effort (Norm)" without saying which norm or units; this is our
+    choice. ``torque`` (T, 3) [N·m], the commanded torque ``action · torque_scale``.
+    """
+    tau = np.asarray(torque, dtype=float)
+    if tau.shape[0] == 0:
+        return float("nan")
+    del dt  # the RMS does not depend on the step; kept in the signature to match control_energy
+    return float(np.sqrt(np.mean(np.sum(tau * tau, axis=1))))
+
+
+def control_energy(torque: np.ndarray, dt: float) -> float:
+    """Integrated squared torque ``∫ ‖τ‖² dt ≈ Σ_k ‖τ_k‖²·dt`` [N²·m²·s] (a second reading of "effort")."""
+    tau = np.asarray(torque, dtype=float)
+    return float(np.sum(tau * tau) * dt)
+
+
+def envelope_violation(error: np.ndarray, time: np.ndarray, envelope: Envelope) -> float:
+    """Fraction of samples (0..1) at which **any** axis is on or outside the envelope: ``|e_j(t)| ≥ ρ(t)``.
+
+    ``error`` (T, 3) or (T,), ``time`` (T,) [s] (episode time, so ρ starts at ρ0 at t = 0). NaN if empty.
+    """
+    e = np.abs(np.asarray(error, dtype=float))
+    if e.shape[0] == 0:
+        return float("nan")
+    rho = envelope(np.asarray(time, dtype=float))
+    out = e >= (rho[:, None] if e.ndim > 1 else rho)
+    if out.ndim > 1:
+        out = out.any(axis=1)
+    return float(np.mean(out))
+
+
+# ---- statistics over episodes --------------------------------------------------------------------------
+def iqm(x: np.ndarray) -> float:
+    """Interquartile mean: the mean of the middle 50 % (drop ``floor(n/4)`` values at each end, as
+    ``scipy.stats.trim_mean(x, 0.25)``/rliable). NaNs are ignored."""
+    v = np.sort(np.asarray(x, dtype=float).ravel())
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return float("nan")
+    cut = int(0.25 * v.size)
+    return float(np.mean(v[cut : v.size - cut]))
+
+
+def mean(x: np.ndarray) -> float:
+    """Mean ignoring NaNs (NaN if nothing finite)."""
+    v = np.asarray(x, dtype=float).ravel()
+    v = v[np.isfinite(v)]
+    return float(np.mean(v)) if v.size else float("nan")
+
+
+def bootstrap_ci(
+    x: np.ndarray, stat: Callable[[np.ndarray], float] = mean, n_boot: int = 2000, level: float = 0.95, seed: int = 0
+) -> tuple[float, float, float]:
+    """``(stat(x), low, high)``: percentile bootstrap interval of ``stat`` over the values ``x``.
+
+    Resamples with replacement ``n_boot`` times from a generator seeded with ``seed`` (deterministic output).
+    For paired comparisons pass the per-seed differences. NaNs are dropped first; fewer than two values give
+    ``(stat, nan, nan)``.
+    """
+    v = np.asarray(x, dtype=float).ravel()
+    v = v[np.isfinite(v)]
+    point = stat(v) if v.size else float("nan")
+    if v.size < 2:
+        return float(point), float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, v.size, size=(n_boot, v.size))
+    samples = v[idx]
+    if stat is mean:
+        boots = samples.mean(axis=1)
+    elif stat is iqm:
+        s = np.sort(samples, axis=1)
+        cut = int(0.25 * v.size)
+        boots = s[:, cut : v.size - cut].mean(axis=1)
+    else:
+        boots = np.array([stat(row) for row in samples])
+    alpha = (1.0 - level) / 2.0
+    low, high = np.quantile(boots, [alpha, 1.0 - alpha])
+    return float(point), float(low), float(high)

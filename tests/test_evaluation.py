@@ -1,0 +1,79 @@
+"""The evaluation loop: identical seeds, determinism, outputs."""
+
+import numpy as np
+import pytest
+
+from quad_attitude_env.env import QuadAttitudeEnv
+from quad_attitude_env.evaluation import EPISODE_COLUMNS, Trajectory, evaluate, rollout
+
+FAST = {"episode_seconds": 0.5}
+
+
+class ZeroPolicy:
+    """Always commands zero torque."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=False):
+        return np.zeros((len(obs), 3), dtype=np.float32), state
+
+
+class PDPolicy:
+    """Attitude PD on the observed error; counts its calls in ``state`` and exposes desired rates."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=False):
+        obs = np.atleast_2d(obs)
+        if state is None or episode_start[0]:
+            state = {"calls": 0}
+        state = {"calls": state["calls"] + 1, "desired_rates": 5.0 * obs[:, 12:15]}
+        e, w = obs[:, 12:15], obs[:, 3:6]
+        action = np.array([0.2, 0.2, 0.05]) * e - np.array([0.04, 0.04, 0.01]) * w
+        return np.clip(action, -1, 1).astype(np.float32), state
+
+
+def test_rollout_records_every_step():
+    env = QuadAttitudeEnv("seed", **FAST)
+    traj = rollout(PDPolicy(), env, seed=3, name="pd")
+    assert isinstance(traj, Trajectory)
+    n = env.unwrapped.task.n_steps
+    assert traj.truncated and not traj.terminated
+    for key in ("euler", "reference", "reference_rates", "angle_error", "rates", "torque", "torque_cmd", "action"):
+        assert getattr(traj, key).shape == (n, 3), key
+    assert traj.rotor_rpm.shape == (n, 4) and traj.reward.shape == (n,)
+    assert traj.desired_rates.shape == (n, 3)
+    np.testing.assert_allclose(traj.time, env.unwrapped.dt * np.arange(1, n + 1))
+    t, err, which = traj.rate_error()
+    assert which == "alpha1" and err.shape == (n - 1, 3) and t.shape == (n - 1,)
+
+
+def test_fingerprint_equal_across_policies_different_across_seeds():
+    res = evaluate({"zero": ZeroPolicy(), "pd": PDPolicy()}, "default", seeds=range(3), **FAST)
+    fz, fp = res.column("fingerprint", "zero"), res.column("fingerprint", "pd")
+    assert list(fz) == list(fp)
+    assert len(set(fz)) == 3
+    assert list(res.column("seed", "pd")) == [0, 1, 2]
+    for row in res.rows:
+        assert set(EPISODE_COLUMNS) <= set(row)
+    assert res.column("rate_reference", "zero")[0] == "reference"
+    assert res.column("rate_reference", "pd")[0] == "alpha1"
+    assert len(res.trajectories["pd"]) == 3 and len(res.wall_times["zero"]) == 3
+
+
+def test_two_runs_identical_and_jobs_do_not_matter():
+    a = evaluate({"pd": PDPolicy()}, "default", seeds=[5, 6], **FAST)
+    b = evaluate({"pd": PDPolicy()}, "default", seeds=[5, 6], **FAST)
+    c = evaluate({"pd": PDPolicy()}, "default", seeds=[5, 6], jobs=2, **FAST)
+    assert a.rows == b.rows == c.rows
+
+
+def test_policy_cannot_change_the_exogenous_stream():
+    # a crashing policy and a stabilizing one see the same disturbance sequence
+    a = evaluate({"zero": ZeroPolicy(), "pd": PDPolicy()}, "default", seeds=[1], episode_seconds=0.3)
+    dz, dp = a.trajectories["zero"][0].disturbance, a.trajectories["pd"][0].disturbance
+    m = min(len(dz), len(dp))
+    np.testing.assert_array_equal(dz[:m], dp[:m])
+
+
+def test_errors_are_clear():
+    with pytest.raises(ValueError):
+        evaluate({}, "default", seeds=[0])
+    with pytest.raises(ValueError, match="scenario"):
+        evaluate({"z": ZeroPolicy()}, "nope", seeds=[0])
