@@ -25,6 +25,7 @@ import numpy as np
 from . import metrics as M
 from .dynamics import euler_rates_to_body_rates
 from .env import QuadAttitudeEnv
+from .task import OBS_SLICES
 
 BUILTIN_POLICIES = ("ppn_pi", "ppn_pi_tuned", "pid", "ppo", "residual")
 """Names :func:`make_policy` resolves (``ppo``/``residual`` load the shipped agents via ``agents.load_agent``)."""
@@ -193,23 +194,31 @@ def episode_metrics(traj: Trajectory) -> dict[str, Any]:
 
 
 # ---- policies ---------------------------------------------------------------------------------------------
-def desired_rates(policy: Any, state: Any) -> np.ndarray | None:
-    """The desired body rates α1 [rad/s] (3,) a cascade policy computed in its last ``predict``, or None.
+def desired_rates(policy: Any, observation: np.ndarray, state: Any) -> np.ndarray | None:
+    """The desired body rates α1 [rad/s] (3,) a cascade policy computed in the ``predict`` call that took
+    ``observation`` (1, obs_dim) and returned ``state``; None if the policy does not expose them.
 
-    Looked up, in order: ``policy.desired_rates(state)`` (method), a ``desired_rates``/``alpha1`` entry of a
-    dict-like ``state``, a ``desired_rates``/``alpha1`` attribute of the state object, and a
-    ``last_desired_rates`` attribute of the policy. Batched values (1, 3) are squeezed to (3,).
+    Looked up, in order:
+
+    1. ``policy.desired_rates(observation, state)`` → (1, 3) or (3,);
+    2. PPN-PI style: ``policy.normalized_errors(state) -> (Υ1, Υ2)`` with ``policy.params.rho2_0/rho2_inf/l2``:
+       α1 = Υ2·ρ2(t) + ω_measured, since the controller defines Υ2 = (α1 − ω_measured)/ρ2(t) with t the
+       observation's time (exact up to rounding);
+    3. a ``desired_rates`` entry of a dict ``state``.
     """
     value = None
+    obs = np.atleast_2d(np.asarray(observation, dtype=float))
     fn = getattr(policy, "desired_rates", None)
     if callable(fn):
-        value = fn(state)
+        value = fn(obs, state)
+    elif callable(getattr(policy, "normalized_errors", None)) and hasattr(getattr(policy, "params", None), "rho2_0"):
+        p = policy.params
+        _, y2 = policy.normalized_errors(state)
+        t = obs[:, OBS_SLICES["time"]]
+        r0, rinf, decay = (np.asarray(v, dtype=float) for v in (p.rho2_0, p.rho2_inf, p.l2))
+        value = np.asarray(y2, dtype=float) * ((r0 - rinf) * np.exp(-decay * t) + rinf) + obs[:, OBS_SLICES["rates"]]
     elif isinstance(state, Mapping):
-        value = state.get("desired_rates", state.get("alpha1"))
-    elif state is not None:
-        value = getattr(state, "desired_rates", getattr(state, "alpha1", None))
-    if value is None:
-        value = getattr(policy, "last_desired_rates", None)
+        value = state.get("desired_rates")
     if value is None:
         return None
     arr = np.asarray(value, dtype=float)
@@ -219,10 +228,11 @@ def desired_rates(policy: Any, state: Any) -> np.ndarray | None:
 def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
     """Resolve a policy spec to a policy object.
 
-    - ``ppn_pi``: :class:`controllers.PPNPICascade` with the paper's gains (``from_env``);
-    - ``ppn_pi_tuned``: the PPN-PI cascade with the tuned gains the controllers package ships;
-    - ``pid``: :class:`controllers.CascadePID` (``from_env``);
-    - ``ppo``, ``residual`` or a path to a saved agent: ``agents.load_agent(spec, env=env)``.
+    - ``ppn_pi``: :class:`controllers.PPNPICascade` with the paper's parameters (``from_env(env, "paper")``);
+    - ``ppn_pi_tuned``: the PPN-PI cascade with the retuned gains (``from_env(env, "tuned")``, from
+      ``controllers/tuned_gains.json``);
+    - ``pid``: :class:`controllers.CascadePID` with its tuned gains (``from_env(env)``);
+    - ``ppo``, ``residual`` or a path to a saved agent (run directory or ``.zip``): ``agents.load_agent``.
 
     Imports happen here, lazily, so a missing piece raises a ``ValueError`` naming it instead of breaking
     the import of this module.
@@ -233,44 +243,36 @@ def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
             import controllers
         except ImportError as exc:  # pragma: no cover - depends on the installed tree
             raise ValueError(f"policy {name!r} needs the controllers package: {exc}") from exc
-        if name == "pid":
-            cls = getattr(controllers, "CascadePID", None)
-            if cls is None:
-                raise ValueError("policy 'pid' needs controllers.CascadePID, which is not available yet")
-            return cls.from_env(env)
-        cls = getattr(controllers, "PPNPICascade", None)
+        cls_name = "CascadePID" if name == "pid" else "PPNPICascade"
+        cls = getattr(controllers, cls_name, None)
         if cls is None:
-            raise ValueError(f"policy {name!r} needs controllers.PPNPICascade, which is not available yet")
-        if name == "ppn_pi":
-            return cls.from_env(env)
-        return _tuned_ppn_pi(controllers, cls, env)
+            raise ValueError(f"policy {name!r} needs controllers.{cls_name}, which is not available")
+        try:
+            if name == "pid":
+                return cls.from_env(env)
+            return cls.from_env(env, "paper" if name == "ppn_pi" else "tuned")
+        except (FileNotFoundError, KeyError) as exc:
+            raise ValueError(f"policy {name!r} is not available: {exc}") from exc
     try:
         import agents
     except ImportError as exc:  # pragma: no cover
         raise ValueError(f"policy {name!r} needs the agents package: {exc}") from exc
     load = getattr(agents, "load_agent", None)
     if load is None:
-        known = ", ".join(BUILTIN_POLICIES[:3])
-        raise ValueError(f"policy {name!r} needs agents.load_agent, which is not available yet (built-ins: {known})")
-    try:
-        return load(name, env=env)
-    except TypeError:
-        return load(name)
+        raise ValueError(
+            f"policy {name!r} is not a built-in controller ({', '.join(BUILTIN_POLICIES[:3])}) and "
+            "agents.load_agent is not available to load it"
+        )
+    import inspect
 
-
-def _tuned_ppn_pi(controllers: Any, cls: Any, env: QuadAttitudeEnv) -> Any:
-    for attr in ("tuned", "from_env_tuned"):
-        fn = getattr(cls, attr, None)
-        if callable(fn):
-            return fn(env)
-    for attr in ("TUNED_PPN_PI", "PPN_PI_TUNED", "TUNED_GAINS"):
-        gains = getattr(controllers, attr, None)
-        if gains is not None:
-            return cls.from_env(env, gains=gains) if isinstance(gains, Mapping) else cls.from_env(env, gains)
     try:
-        return cls.from_env(env, tuned=True)
-    except TypeError as exc:
-        raise ValueError("policy 'ppn_pi_tuned' needs tuned PPN-PI gains in controllers, not available yet") from exc
+        kwargs = {"env": env} if "env" in inspect.signature(load).parameters else {}
+    except (TypeError, ValueError):  # pragma: no cover
+        kwargs = {}
+    try:
+        return load(name, **kwargs)
+    except (FileNotFoundError, KeyError) as exc:
+        raise ValueError(f"policy {name!r}: no saved agent found ({exc})") from exc
 
 
 def available_policies() -> list[str]:
@@ -350,12 +352,13 @@ def rollout(
     terminated = truncated = False
     termination = ""
     while True:
+        obs_b = np.asarray(obs)[None, :]
         action, state = policy.predict(
-            np.asarray(obs)[None, :], state=state, episode_start=np.array([first]), deterministic=deterministic
+            obs_b, state=state, episode_start=np.array([first]), deterministic=deterministic
         )
         first = False
         action = np.asarray(action, dtype=np.float64).reshape(-1, 3)[0]
-        alphas.append(desired_rates(policy, state))
+        alphas.append(desired_rates(policy, obs_b, state))
         obs, reward, terminated, truncated, info = env.step(action)
         for k in keys:
             rec[k].append(np.asarray(info[k], dtype=float))

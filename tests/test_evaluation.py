@@ -19,11 +19,14 @@ class ZeroPolicy:
 class PDPolicy:
     """Attitude PD on the observed error; counts its calls in ``state`` and exposes desired rates."""
 
+    def desired_rates(self, obs, state):
+        return 5.0 * np.atleast_2d(obs)[:, 12:15]
+
     def predict(self, obs, state=None, episode_start=None, deterministic=False):
         obs = np.atleast_2d(obs)
         if state is None or episode_start[0]:
             state = {"calls": 0}
-        state = {"calls": state["calls"] + 1, "desired_rates": 5.0 * obs[:, 12:15]}
+        state = {"calls": state["calls"] + 1}
         e, w = obs[:, 12:15], obs[:, 3:6]
         action = np.array([0.2, 0.2, 0.05]) * e - np.array([0.04, 0.04, 0.01]) * w
         return np.clip(action, -1, 1).astype(np.float32), state
@@ -77,3 +80,16 @@ def test_errors_are_clear():
         evaluate({}, "default", seeds=[0])
     with pytest.raises(ValueError, match="scenario"):
         evaluate({"z": ZeroPolicy()}, "nope", seeds=[0])
+
+
+def test_ppn_pi_desired_rates_reconstructed_from_upsilon():
+    controllers = pytest.importorskip("controllers")
+    from quad_attitude_env.evaluation import desired_rates
+
+    env = QuadAttitudeEnv("seed", **FAST)
+    ctrl = controllers.PPNPICascade.from_env(env, "paper")
+    obs, _ = env.reset(seed=0)
+    _, state = ctrl.predict(obs[None], None, np.array([True]))
+    p = ctrl.params
+    expected = np.asarray(p.lambda_p) * controllers.gamma(obs[12:15] / np.asarray(p.rho1_0))  # t = 0, ∫ = 0
+    np.testing.assert_allclose(desired_rates(ctrl, obs[None], state), expected, rtol=1e-9, atol=1e-12)
