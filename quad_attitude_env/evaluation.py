@@ -139,6 +139,8 @@ class Trajectory:
     """(T,) reward of each step."""
     desired_rates: np.ndarray | None = None
     """(T, 3) the policy's desired body rates α1 [rad/s] at the start of each step, when it exposes them."""
+    torque_scale: np.ndarray | None = None
+    """(3,) torque per unit action [N·m] (the saturation limit of the commands)."""
     terminated: bool = False
     truncated: bool = False
     termination: str = ""
@@ -225,6 +227,36 @@ def desired_rates(policy: Any, observation: np.ndarray, state: Any) -> np.ndarra
     return arr.reshape(-1, 3)[0] if arr.size >= 3 else None
 
 
+class ZeroPolicy:
+    """Open-loop baseline: always commands zero torque (the ``zero`` policy). Shows what the disturbances alone
+    do and calibrates the metrics."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=False):
+        obs = np.asarray(observation)
+        shape = (3,) if obs.ndim == 1 else (obs.shape[0], 3)
+        return np.zeros(shape, dtype=np.float32), state
+
+    def to_dict(self) -> dict[str, Any]:
+        return {}
+
+
+def _import_spec(spec: str, env: QuadAttitudeEnv) -> Any:
+    import importlib
+
+    module_name, _, attr = spec.partition(":")
+    try:
+        obj = getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"policy {spec!r}: cannot import {attr!r} from {module_name!r} ({exc})") from exc
+    if hasattr(obj, "from_env"):
+        return obj.from_env(env)
+    if isinstance(obj, type):
+        return obj()
+    if callable(obj) and not hasattr(obj, "predict"):
+        return obj(env)
+    return obj
+
+
 def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
     """Resolve a policy spec to a policy object.
 
@@ -232,12 +264,19 @@ def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
     - ``ppn_pi_tuned``: the PPN-PI cascade with the retuned gains (``from_env(env, "tuned")``, from
       ``controllers/tuned_gains.json``);
     - ``pid``: :class:`controllers.CascadePID` with its tuned gains (``from_env(env)``);
-    - ``ppo``, ``residual`` or a path to a saved agent (run directory or ``.zip``): ``agents.load_agent``.
+    - ``ppo``, ``residual`` or a path to a saved agent (run directory or ``.zip``): ``agents.load_agent``;
+    - ``zero``: :class:`ZeroPolicy` (open-loop baseline);
+    - ``package.module:attr``: an importable policy — a class with ``from_env(env)``, a class built with no
+      arguments, a factory called with the env, or a policy object.
 
     Imports happen here, lazily, so a missing piece raises a ``ValueError`` naming it instead of breaking
     the import of this module.
     """
     env = env if env is not None else QuadAttitudeEnv("default")
+    if name == "zero":
+        return ZeroPolicy()
+    if ":" in name and not os.path.exists(name) and not name.startswith(("/", ".")):
+        return _import_spec(name, env)
     if name in ("ppn_pi", "ppn_pi_tuned", "pid"):
         try:
             import controllers
@@ -353,9 +392,7 @@ def rollout(
     termination = ""
     while True:
         obs_b = np.asarray(obs)[None, :]
-        action, state = policy.predict(
-            obs_b, state=state, episode_start=np.array([first]), deterministic=deterministic
-        )
+        action, state = policy.predict(obs_b, state=state, episode_start=np.array([first]), deterministic=deterministic)
         first = False
         action = np.asarray(action, dtype=np.float64).reshape(-1, 3)[0]
         alphas.append(desired_rates(policy, obs_b, state))
@@ -391,6 +428,7 @@ def rollout(
         disturbance=arr["disturbance_torque"],
         reward=arr["reward"],
         desired_rates=np.asarray(alphas, dtype=float) if have_alpha else None,
+        torque_scale=np.asarray(base.torque_scale, dtype=float).copy(),
         terminated=bool(terminated),
         truncated=bool(truncated),
         termination=termination,
@@ -537,3 +575,329 @@ def evaluate(
         trajectories=trajs if keep_trajectories else {},
         config=config,
     )
+
+
+# ---- summaries ----------------------------------------------------------------------------------------------
+PAPER_TABLE2: tuple[tuple[str, str, str, str], ...] = (
+    ("RMSE for φ (deg)", "rmse_roll_deg", "0.85", "0.12"),
+    ("MAE for φ (deg)", "maxerr_roll_deg", "2.10", "0.30"),
+    ("RMSE for θ (deg)", "rmse_pitch_deg", "0.78", "0.10"),
+    ("MAE for θ (deg)", "maxerr_pitch_deg", "1.95", "0.28"),
+    ("RMSE for ψ (deg)", "rmse_yaw_deg", "1.20", "0.15"),
+    ("MAE for ψ (deg)", "maxerr_yaw_deg", "3.00", "0.35"),
+    ("Settling time (s)", "settling_time_s", "3.5", "1.2"),
+    ("Control effort (N·m, ours: RMS ‖τ_cmd‖)", "effort", "12.5", "8.7"),
+)
+"""The paper's Table 2: (row label, our column, Traditional PID, Proposed PPN-PI). "MAE" is the maximum absolute
+error; the paper's effort "norm" has no stated definition or unit (ours: RMS ‖τ_cmd‖ [N·m])."""
+
+
+def _git_commit() -> dict[str, Any]:
+    import subprocess
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        cmd = ["git", "status", "--porcelain", "--untracked-files=no"]
+        dirty = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=10).stdout.strip()
+        return {"commit": head, "dirty": bool(dirty)}
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+
+
+def summarize(results: Results, n_boot: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """Per-policy mean and IQM with 95 % percentile-bootstrap intervals for every metric, and paired
+    differences ``A − B`` between every two policies (per-episode differences on identical seeds, bootstrap
+    interval of their mean; ``p_a_less`` is the fraction of episodes with A < B). The bootstrap generator is
+    seeded with ``seed``, so the summary is deterministic."""
+    per_policy: dict[str, Any] = {}
+    for name in results.policies:
+        stats = {}
+        for col in METRIC_COLUMNS:
+            x = results.column(col, name)
+            m, mlo, mhi = M.bootstrap_ci(x, M.mean, n_boot=n_boot, seed=seed)
+            q, qlo, qhi = M.bootstrap_ci(x, M.iqm, n_boot=n_boot, seed=seed)
+            stats[col] = {
+                "mean": m,
+                "mean_ci": [mlo, mhi],
+                "iqm": q,
+                "iqm_ci": [qlo, qhi],
+                "median": float(np.nanmedian(x)) if np.isfinite(x).any() else float("nan"),
+                "n": int(np.isfinite(x).sum()),
+            }
+        stats["settled_fraction"] = float(np.mean(results.column("settled", name)))
+        stats["termination_rate"] = float(np.mean(results.column("terminated", name)))
+        per_policy[name] = stats
+    paired: dict[str, Any] = {}
+    for i, a in enumerate(results.policies):
+        for b in results.policies[i + 1 :]:
+            same = list(results.column("fingerprint", a)) == list(results.column("fingerprint", b))
+            entry: dict[str, Any] = {"a": a, "b": b, "identical_inputs": same, "metrics": {}}
+            for col in METRIC_COLUMNS:
+                d = results.column(col, a) - results.column(col, b)
+                m, lo, hi = M.bootstrap_ci(d, M.mean, n_boot=n_boot, seed=seed)
+                finite = d[np.isfinite(d)]
+                entry["metrics"][col] = {
+                    "mean_diff": m,
+                    "ci": [lo, hi],
+                    "p_a_less": float(np.mean(finite < 0)) if finite.size else float("nan"),
+                    "n": int(finite.size),
+                }
+            paired[f"{a} - {b}"] = entry
+    return {"per_policy": per_policy, "paired": paired, "bootstrap": {"n_boot": n_boot, "seed": seed, "level": 0.95}}
+
+
+def run_configuration(results: Results, argv: Sequence[str] | None = None, jobs: int = 1) -> dict[str, Any]:
+    """What ran: package version, git commit, Python/NumPy versions, command line, scenario, policies."""
+    import platform
+
+    from . import __version__
+
+    wall = {
+        n: {"mean_s": float(np.mean(v)), "total_s": float(np.sum(v)), "per_episode_s": [round(x, 4) for x in v]}
+        for n, v in results.wall_times.items()
+    }
+    return {
+        "package": "quad-attitude",
+        "version": __version__,
+        "git": _git_commit(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "argv": list(argv) if argv is not None else None,
+        "jobs": jobs,
+        **results.config,
+        "wall_time": wall,
+        "columns": COLUMN_DOCS,
+    }
+
+
+def _fmt(x: float, digits: int = 3) -> str:
+    if x is None or not np.isfinite(x):
+        return "—"
+    ax = abs(x)
+    if ax != 0 and (ax >= 1e4 or ax < 1e-3):
+        return f"{x:.2e}"
+    return f"{x:.{digits}g}" if ax >= 1 else f"{x:.{digits}f}".rstrip("0").rstrip(".") if ax else "0"
+
+
+def _ci(stat: dict, key: str) -> str:
+    lo, hi = stat[f"{key}_ci"] if f"{key}_ci" in stat else stat["ci"]
+    point = stat[key] if key in stat else stat["mean_diff"]
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return _fmt(point)
+    return f"{_fmt(point)} [{_fmt(lo)}, {_fmt(hi)}]"
+
+
+def summary_markdown(results: Results, summary: dict[str, Any], config: dict[str, Any]) -> str:
+    """The human-readable summary: per-policy mean and IQM (95 % CIs), paired differences, configuration."""
+    pols = results.policies
+    lines = [
+        f"# Evaluation on `{results.scenario}`: {len(results.seeds)} episodes per policy",
+        "",
+        f"Seeds {results.seeds[0]}…{results.seeds[-1]} (episode k of every policy uses seed {results.seeds[0]} + k; "
+        "identical exogenous inputs, see the `fingerprint` column of episodes.csv). Intervals: 95 % percentile "
+        f"bootstrap ({summary['bootstrap']['n_boot']} resamples, seed {summary['bootstrap']['seed']}).",
+        "",
+        "## Mean [95 % CI]",
+        "",
+        "| metric | " + " | ".join(pols) + " |",
+        "|---|" + "---|" * len(pols),
+    ]
+    pp = summary["per_policy"]
+    for col in METRIC_COLUMNS:
+        lines.append(f"| {col} | " + " | ".join(_ci(pp[p][col], "mean") for p in pols) + " |")
+    lines.append("| settled fraction | " + " | ".join(_fmt(pp[p]["settled_fraction"]) for p in pols) + " |")
+    lines += ["", "## IQM [95 % CI]", "", "| metric | " + " | ".join(pols) + " |", "|---|" + "---|" * len(pols)]
+    for col in METRIC_COLUMNS:
+        lines.append(f"| {col} | " + " | ".join(_ci(pp[p][col], "iqm") for p in pols) + " |")
+    if summary["paired"]:
+        pairs = list(summary["paired"])
+        lines += [
+            "",
+            "## Paired differences A − B, mean over episodes [95 % CI] (negative = A lower)",
+            "",
+            "| metric | " + " | ".join(pairs) + " |",
+            "|---|" + "---|" * len(pairs),
+        ]
+        for col in METRIC_COLUMNS:
+            cells = [_ci(summary["paired"][k]["metrics"][col], "mean_diff") for k in pairs]
+            lines.append(f"| {col} | " + " | ".join(cells) + " |")
+        same = all(v["identical_inputs"] for v in summary["paired"].values())
+        lines += ["", f"Identical exogenous inputs across policies (fingerprints): {'yes' if same else 'NO'}."]
+    wall = config.get("wall_time", {})
+    lines += [
+        "",
+        "## Configuration",
+        "",
+        f"- package {config.get('package')} {config.get('version')}, git {config.get('git', {}).get('commit')}"
+        f"{' (dirty tree)' if config.get('git', {}).get('dirty') else ''}, Python {config.get('python')}, "
+        f"NumPy {config.get('numpy')}",
+        f"- command: `{' '.join(config['argv'])}`" if config.get("argv") else "- command: (from Python)",
+        f"- scenario `{results.scenario}`, overrides {json_dumps(config.get('env_overrides', {}))}; full scenario in "
+        "summary.json",
+    ]
+    for name in pols:
+        pc = config.get("policies", {}).get(name, {})
+        w = wall.get(name, {})
+        lines.append(
+            f"- `{name}`: {pc.get('class')}"
+            + (f", path {pc['path']}" if "path" in pc else "")
+            + (f", params {json_dumps(pc['params'])}" if "params" in pc else "")
+            + (f"; wall time {w['mean_s']:.3f} s/episode" if w else "")
+        )
+    lines += ["", "## Columns", ""]
+    lines += [f"- `{k}`: {v}" for k, v in COLUMN_DOCS.items()]
+    return "\n".join(lines) + "\n"
+
+
+def paper_table(results: Results, summary: dict[str, Any] | None = None) -> str:
+    """The paper's Table 2 beside our measured means (and 95 % CIs) per policy, as Markdown."""
+    summary = summary if summary is not None else summarize(results)
+    pp = summary["per_policy"]
+    pols = results.policies
+    head = ["metric", "paper: Traditional PID", "paper: Proposed PPN-PI", *[f"ours: {p}" for p in pols]]
+    lines = [
+        f"Table 2 of the paper vs. our measurement on `{results.scenario}` "
+        f"(mean [95 % CI] over {len(results.seeds)} episodes)",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|---|" + "---|" * (len(head) - 1),
+    ]
+    for label, col, pid, ppn in PAPER_TABLE2:
+        lines.append(f"| {label} | {pid} | {ppn} | " + " | ".join(_ci(pp[p][col], "mean") for p in pols) + " |")
+    lines.append(
+        "| Crashed episodes | — | — | "
+        + " | ".join(f"{int(round(pp[p]['termination_rate'] * len(results.seeds)))}/{len(results.seeds)}" for p in pols)
+        + " |"
+    )
+    lines.append(
+        "| Settled episodes | — | — | "
+        + " | ".join(f"{int(round(pp[p]['settled_fraction'] * len(results.seeds)))}/{len(results.seeds)}" for p in pols)
+        + " |"
+    )
+    lines += [
+        "",
+        "MAE = maximum absolute error. Settling time: earliest time after which all three angle errors stay below "
+        "0.03 rad (1.72°) to the end, for at least 1 s; episodes that never settle count as the episode length. "
+        "Control effort: RMS of the commanded torque norm [N·m] (the paper's 'norm' is unspecified, so its "
+        "values are not comparable in scale). Crashed episodes' metrics cover the time until the crash.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def short_summary(results: Results, summary: dict[str, Any]) -> str:
+    """A compact plain-text table of the headline means for the terminal."""
+    cols = ("rmse_roll_deg", "rmse_pitch_deg", "rmse_yaw_deg", "settling_time_s", "effort", "return")
+    heads = ("RMSE φ°", "RMSE θ°", "RMSE ψ°", "settle s", "effort N·m", "return", "crashed")
+    width = max(12, *(len(p) for p in results.policies))
+    lines = [f"{'policy':<{width}} " + " ".join(f"{h:>10}" for h in heads)]
+    for p in results.policies:
+        st = summary["per_policy"][p]
+        cells = [f"{_fmt(st[c]['mean']):>10}" for c in cols] + [f"{st['termination_rate']:>10.0%}"]
+        lines.append(f"{p:<{width}} " + " ".join(cells))
+    return "\n".join(lines)
+
+
+def json_dumps(value: Any, **kwargs: Any) -> str:
+    """JSON with NaN/inf written as null (strict JSON)."""
+    import json
+
+    def clean(v: Any) -> Any:
+        if isinstance(v, float):
+            return v if np.isfinite(v) else None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [clean(x) for x in v]
+        return v
+
+    return json.dumps(clean(_jsonable(value)), **kwargs)
+
+
+# ---- files (atomic) -----------------------------------------------------------------------------------------
+def atomic_write(path: str | os.PathLike, data: str | bytes) -> None:
+    """Write ``data`` to a temporary file in the target directory, flush and fsync it, then ``os.replace``
+    it over ``path``: readers see the old file or the complete new one, never a partial file."""
+    import tempfile
+
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=directory)
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # mkstemp creates 0600; give the file the usual permissions
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode("utf-8") if isinstance(data, str) else data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _csv_value(v: Any) -> str:
+    if isinstance(v, bool | np.bool_):
+        return str(int(v))
+    if isinstance(v, float | np.floating):
+        return repr(float(v)) if np.isfinite(v) else "nan"
+    return str(v)
+
+
+def episodes_csv(results: Results) -> str:
+    """``episodes.csv`` text: a header of :data:`EPISODE_COLUMNS`, one row per (policy, episode), floats in
+    shortest round-trip form (``repr``), so identical runs give byte-identical files."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(EPISODE_COLUMNS)
+    for row in results.rows:
+        writer.writerow([_csv_value(row[c]) for c in EPISODE_COLUMNS])
+    return buf.getvalue()
+
+
+def write_outputs(
+    results: Results,
+    out_dir: str | os.PathLike,
+    *,
+    with_paper_table: bool = False,
+    plots: bool = True,
+    plot_episode: int = 0,
+    argv: Sequence[str] | None = None,
+    jobs: int = 1,
+    n_boot: int = 2000,
+    summary: dict[str, Any] | None = None,
+) -> dict[str, str]:
+    """Write ``episodes.csv``, ``summary.json``, ``summary.md``, the figures and (optionally)
+    ``paper_table.md`` into ``out_dir``, each atomically. Returns {name: path}."""
+    out = os.fspath(out_dir)
+    os.makedirs(out, exist_ok=True)
+    paths: dict[str, str] = {}
+    summary = summary if summary is not None else summarize(results, n_boot=n_boot)
+    config = run_configuration(results, argv=argv, jobs=jobs)
+
+    def put(name: str, data: str | bytes) -> None:
+        path = os.path.join(out, name)
+        atomic_write(path, data)
+        paths[name] = path
+
+    put("episodes.csv", episodes_csv(results))
+    put("summary.json", json_dumps({"summary": summary, "configuration": config}, indent=2, ensure_ascii=False) + "\n")
+    put("summary.md", summary_markdown(results, summary, config))
+    if with_paper_table:
+        put("paper_table.md", paper_table(results, summary))
+    if plots:
+        from . import plots as P
+
+        for name, data in P.all_figures(results, episode=plot_episode).items():
+            put(name, data)
+    return paths

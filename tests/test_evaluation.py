@@ -1,5 +1,7 @@
 """The evaluation loop: identical seeds, determinism, outputs."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -84,6 +86,8 @@ def test_errors_are_clear():
 
 def test_ppn_pi_desired_rates_reconstructed_from_upsilon():
     controllers = pytest.importorskip("controllers")
+    if not hasattr(controllers, "PPNPICascade"):
+        pytest.skip("controllers.PPNPICascade not available")
     from quad_attitude_env.evaluation import desired_rates
 
     env = QuadAttitudeEnv("seed", **FAST)
@@ -93,3 +97,92 @@ def test_ppn_pi_desired_rates_reconstructed_from_upsilon():
     p = ctrl.params
     expected = np.asarray(p.lambda_p) * controllers.gamma(obs[12:15] / np.asarray(p.rho1_0))  # t = 0, ∫ = 0
     np.testing.assert_allclose(desired_rates(ctrl, obs[None], state), expected, rtol=1e-9, atol=1e-12)
+
+
+def test_episodes_csv_identical_across_runs(tmp_path):
+    from quad_attitude_env.evaluation import episodes_csv, write_outputs
+
+    a = evaluate({"zero": ZeroPolicy(), "pd": PDPolicy()}, "default", seeds=[0, 1], **FAST)
+    b = evaluate({"zero": ZeroPolicy(), "pd": PDPolicy()}, "default", seeds=[0, 1], **FAST)
+    assert episodes_csv(a) == episodes_csv(b)
+    p1 = write_outputs(a, tmp_path / "a", plots=False, n_boot=200)
+    p2 = write_outputs(b, tmp_path / "b", plots=False, n_boot=200)
+    assert open(p1["episodes.csv"], "rb").read() == open(p2["episodes.csv"], "rb").read()
+    header = open(p1["episodes.csv"]).readline().strip().split(",")
+    assert header == list(EPISODE_COLUMNS) and "wall_time_s" not in header
+
+
+def test_summary_paired_and_paper_table():
+    import json
+
+    from quad_attitude_env.evaluation import json_dumps, paper_table, summarize
+
+    res = evaluate({"zero": ZeroPolicy(), "pd": PDPolicy()}, "default", seeds=range(4), **FAST)
+    s = summarize(res, n_boot=300)
+    assert s == summarize(res, n_boot=300)  # deterministic bootstrap
+    pair = s["paired"]["zero - pd"]
+    assert pair["identical_inputs"]
+    d = res.column("rmse_roll_deg", "zero") - res.column("rmse_roll_deg", "pd")
+    assert pair["metrics"]["rmse_roll_deg"]["mean_diff"] == pytest.approx(d.mean())
+    st = s["per_policy"]["pd"]["rmse_roll_deg"]
+    assert st["mean_ci"][0] <= st["mean"] <= st["mean_ci"][1]
+    json.loads(json_dumps(s))  # strict JSON (NaN -> null)
+    table = paper_table(res, s)
+    assert "Traditional PID" in table and "ours: pd" in table and "0.85" in table
+
+
+def test_interrupted_write_leaves_no_partial_file(tmp_path, monkeypatch):
+    from quad_attitude_env import evaluation as E
+
+    res = evaluate({"zero": ZeroPolicy()}, "default", seeds=[0], **FAST)
+    target = tmp_path / "episodes.csv"
+    # no previous file: a failure mid-write leaves nothing behind (not even the temp file)
+    real_fsync = os.fsync
+
+    def boom(fd):
+        raise KeyboardInterrupt("interrupted mid-write")
+
+    monkeypatch.setattr(E.os, "fsync", boom)
+    with pytest.raises(KeyboardInterrupt):
+        E.atomic_write(target, E.episodes_csv(res))
+    assert not target.exists() and list(tmp_path.iterdir()) == []
+    # an existing file survives an interrupted rewrite intact
+    monkeypatch.setattr(E.os, "fsync", real_fsync)
+    E.atomic_write(target, "old contents\n")
+    monkeypatch.setattr(E.os, "fsync", boom)
+    with pytest.raises(KeyboardInterrupt):
+        E.write_outputs(res, tmp_path, plots=False, n_boot=50)
+    assert target.read_text() == "old contents\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["episodes.csv"]
+
+
+def test_cli_end_to_end(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "evaluate.py"
+    out = tmp_path / "out"
+    help_text = subprocess.run([sys.executable, str(script), "--help"], check=True, capture_output=True, text=True)
+    for flag in ("--policies", "--scenario", "--episodes", "--seed-offset", "--out", "--paper-table", "--jobs"):
+        assert flag in help_text.stdout
+    policies = ["zero", "quad_attitude_env.evaluation:ZeroPolicy"]
+    cmd = [sys.executable, str(script), "--policies", *policies, "--scenario", "seed", "--episodes", "2"]
+    cmd += ["--episode-seconds", "0.3", "--out", str(out), "--paper-table", "--quiet", "--n-boot", "100"]
+    proc = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    assert "Traditional PID" in proc.stdout
+    names = {p.name for p in out.iterdir()}
+    expected = {"episodes.csv", "summary.md", "summary.json", "paper_table.md", "metrics.png"}
+    expected |= {
+        f"fig{i}_{n}.png"
+        for i, n in zip(
+            range(2, 7), ["euler_tracking", "tracking_errors", "body_rates", "rate_errors", "control_inputs"]
+        )
+    }
+    assert expected <= names
+    assert not [n for n in names if n.endswith(".tmp")]
+    rows = (out / "episodes.csv").read_text().strip().splitlines()
+    assert len(rows) == 5 and rows[1].startswith("zero,0,0,")
+    assert rows[1].split(",")[3:] == rows[3].split(",")[3:]  # the same policy twice: identical episodes
+    for name in expected:
+        assert (out / name).stat().st_size > 0

@@ -1,0 +1,286 @@
+"""Figures of an evaluation: the paper's Figures 2–6 for one episode (all policies overlaid) and the per-episode
+distribution of every metric. Matplotlib with the Agg backend; each function returns PNG bytes so the caller
+can write them atomically.
+"""
+
+from __future__ import annotations
+
+import io
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from . import metrics as M
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .evaluation import Results, Trajectory
+
+AXIS_LABELS = ("roll φ", "pitch θ", "yaw ψ")
+RATE_LABELS = ("p", "q", "r")
+TORQUE_LABELS = ("τx (roll)", "τy (pitch)", "τz (yaw)")
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    _plt().close(fig)
+    return buf.getvalue()
+
+
+def _colors(names):
+    cmap = _plt().get_cmap("tab10")
+    return {n: cmap(i % 10) for i, n in enumerate(names)}
+
+
+def _label(traj: Trajectory) -> str:
+    if traj.terminated:
+        return f"{traj.policy} (crashed at {traj.time[-1]:.2f} s)"
+    return traj.policy
+
+
+def _limit(values: list[np.ndarray], floor: float) -> float:
+    """Symmetric y-limit from the finite values of episodes that did not crash (a crash would squash the rest)."""
+    finite = [np.abs(v[np.isfinite(v)]) for v in values if v.size]
+    top = max((float(np.max(v)) for v in finite if v.size), default=floor)
+    return 1.15 * max(top, floor)
+
+
+def _grid(title: str, ylabel_unit: str, n: int = 3, labels=AXIS_LABELS):
+    plt = _plt()
+    fig, axes = plt.subplots(n, 1, figsize=(9, 2.3 * n + 0.6), sharex=True)
+    fig.suptitle(title)
+    for ax, lab in zip(axes, labels):
+        ax.set_ylabel(f"{lab} [{ylabel_unit}]")
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    return fig, axes
+
+
+def _xlim(axes, trajs) -> None:
+    for ax in axes:
+        ax.set_xlim(0.0, max(t.horizon for t in trajs))
+
+
+def _episode(results: Results, episode: int) -> list[Trajectory]:
+    trajs = []
+    for name in results.policies:
+        eps = results.trajectories.get(name, [])
+        if episode < len(eps):
+            trajs.append(eps[episode])
+    if not trajs:
+        raise ValueError(f"no trajectories kept for episode {episode}")
+    return trajs
+
+
+def _stable(trajs: list[Trajectory]) -> list[Trajectory]:
+    ok = [t for t in trajs if not t.terminated]
+    return ok or trajs
+
+
+def euler_tracking(results: Results, episode: int = 0) -> bytes:
+    """Figure 2: Euler angles of every policy against the reference [deg]."""
+    trajs = _episode(results, episode)
+    colors = _colors(results.policies)
+    ref = trajs[0]
+    fig, axes = _grid(f"Euler angle tracking — {results.scenario}, episode {episode} (seed {ref.seed})", "deg")
+    for j, ax in enumerate(axes):
+        longest = max(trajs, key=lambda t: len(t.time))
+        ax.plot(longest.time, np.rad2deg(longest.reference[:, j]), "k--", lw=1.6, label="reference")
+        for t in trajs:
+            ax.plot(t.time, np.rad2deg(t.euler[:, j]), color=colors[t.policy], lw=1.1, label=_label(t))
+            if t.terminated:
+                ax.plot(t.time[-1], np.rad2deg(t.euler[-1, j]), "x", color=colors[t.policy], ms=8)
+        lim = _limit([np.rad2deg(longest.reference[:, j])] + [np.rad2deg(t.euler[:, j]) for t in _stable(trajs)], 1.0)
+        ax.set_ylim(-lim, lim)
+    axes[0].legend(loc="upper right", fontsize=8, ncol=2)
+    _xlim(axes, trajs)
+    return _png(fig)
+
+
+def tracking_errors(results: Results, episode: int = 0) -> bytes:
+    """Figure 3: angle tracking errors z1 = ref − angle [deg] inside the prescribed envelope ±ρ1(t)."""
+    trajs = _episode(results, episode)
+    colors = _colors(results.policies)
+    fig, axes = _grid(
+        f"Angle tracking errors and prescribed envelope ±ρ1(t) — {results.scenario}, episode {episode}", "deg"
+    )
+    horizon = max(t.horizon for t in trajs)
+    tt = np.linspace(0.0, horizon, 500)
+    rho = np.rad2deg(M.ANGLE_ENVELOPE(tt))
+    for j, ax in enumerate(axes):
+        ax.fill_between(tt, -rho, rho, color="0.85", label="±ρ1(t)")
+        ax.plot(tt, rho, color="0.4", lw=0.8)
+        ax.plot(tt, -rho, color="0.4", lw=0.8)
+        for t in trajs:
+            ax.plot(t.time, np.rad2deg(t.angle_error[:, j]), color=colors[t.policy], lw=1.1, label=_label(t))
+        lim = _limit([np.rad2deg(t.angle_error[:, j]) for t in _stable(trajs)], float(rho[0]))
+        ax.set_ylim(-lim, lim)
+    axes[0].legend(loc="upper right", fontsize=8, ncol=2)
+    _xlim(axes, trajs)
+    return _png(fig)
+
+
+def body_rates(results: Results, episode: int = 0) -> bytes:
+    """Figure 4: body rates (solid) against each policy's desired rates α1 (dashed, where the policy exposes
+    them) and the reference body rates (black dotted) [rad/s]."""
+    trajs = _episode(results, episode)
+    colors = _colors(results.policies)
+    fig, axes = _grid(
+        f"Body rates (solid) vs desired rates α1 (dashed) — {results.scenario}, episode {episode}",
+        "rad/s",
+        labels=RATE_LABELS,
+    )
+    longest = max(trajs, key=lambda t: len(t.time))
+    ref_w = longest.reference_body_rates
+    for j, ax in enumerate(axes):
+        ax.plot(longest.time, ref_w[:, j], "k:", lw=1.4, label="reference body rate")
+        vals = [ref_w[:, j]]
+        for t in trajs:
+            ax.plot(t.time, t.rates[:, j], color=colors[t.policy], lw=1.1, label=_label(t))
+            if t.desired_rates is not None:
+                ta = t.time - t.dt  # α1 computed at the start of each step
+                ax.plot(ta, t.desired_rates[:, j], "--", color=colors[t.policy], lw=1.0, label=f"{t.policy} α1")
+            if not t.terminated:
+                vals.append(t.rates[:, j])
+        ax.set_ylim(-_limit(vals, 0.1), _limit(vals, 0.1))
+    axes[0].legend(loc="upper right", fontsize=7, ncol=3)
+    _xlim(axes, trajs)
+    return _png(fig)
+
+
+def rate_errors(results: Results, episode: int = 0) -> bytes:
+    """Figure 5: rate tracking errors α1 − ω [rad/s] inside ±ρ2(t); policies without α1 use the reference body
+    rates instead (labelled)."""
+    trajs = _episode(results, episode)
+    colors = _colors(results.policies)
+    fig, axes = _grid(
+        f"Rate tracking errors and prescribed envelope ±ρ2(t) — {results.scenario}, episode {episode}",
+        "rad/s",
+        labels=[f"α1,{c} − {c}" for c in RATE_LABELS],
+    )
+    horizon = max(t.horizon for t in trajs)
+    tt = np.linspace(0.0, horizon, 500)
+    rho = M.RATE_ENVELOPE(tt)
+    errs = {t.policy: t.rate_error() for t in trajs}
+    for j, ax in enumerate(axes):
+        ax.fill_between(tt, -rho, rho, color="0.85", label="±ρ2(t)")
+        vals = []
+        for t in trajs:
+            time, err, which = errs[t.policy]
+            label = _label(t) + ("" if which == "alpha1" else " (vs reference rate)")
+            ax.plot(time, err[:, j], color=colors[t.policy], lw=1.0, label=label)
+            if not t.terminated:
+                vals.append(err[:, j])
+        lim = _limit(vals, float(rho[0]))
+        ax.set_ylim(-lim, lim)
+    axes[0].legend(loc="upper right", fontsize=8, ncol=2)
+    _xlim(axes, trajs)
+    return _png(fig)
+
+
+def control_inputs(results: Results, episode: int = 0) -> bytes:
+    """Figure 6: commanded body torques U [N·m]; each axis' saturation limit (dotted) when the commands come near."""
+    trajs = _episode(results, episode)
+    colors = _colors(results.policies)
+    fig, axes = _grid(
+        f"Control inputs (commanded torques) — {results.scenario}, episode {episode}", "N·m", labels=TORQUE_LABELS
+    )
+    for j, ax in enumerate(axes):
+        vals = []
+        for t in trajs:
+            ax.plot(t.time, t.torque_cmd[:, j], color=colors[t.policy], lw=1.0, label=_label(t))
+            if not t.terminated:
+                vals.append(t.torque_cmd[:, j])
+        lim = _limit(vals, 0.01)
+        scale = trajs[0].torque_scale
+        if scale is not None and lim >= 0.5 * scale[j]:  # only when the limit is within sight
+            ax.axhline(scale[j], color="k", ls=":", lw=1, label="saturation (|action| = 1)")
+            ax.axhline(-scale[j], color="k", ls=":", lw=1)
+            lim = max(lim, 1.1 * scale[j])
+        ax.set_ylim(-lim, lim)
+    axes[0].legend(loc="upper right", fontsize=8, ncol=2)
+    _xlim(axes, trajs)
+    return _png(fig)
+
+
+METRIC_TITLES = {
+    "rmse_roll_deg": "RMSE φ [deg]",
+    "rmse_pitch_deg": "RMSE θ [deg]",
+    "rmse_yaw_deg": "RMSE ψ [deg]",
+    "maxerr_roll_deg": "max |error| φ [deg]",
+    "maxerr_pitch_deg": "max |error| θ [deg]",
+    "maxerr_yaw_deg": "max |error| ψ [deg]",
+    "settling_time_s": "settling time [s]",
+    "effort": "effort: RMS ‖τ_cmd‖ [N·m]",
+    "energy": "∫‖τ_cmd‖² dt [N²m²s]",
+    "envelope_violation_angle": "time outside ±ρ1 (angles) [fraction]",
+    "envelope_violation_rate": "time outside ±ρ2 (rates) [fraction]",
+    "return": "return",
+    "terminated": "crashed [0/1]",
+}
+
+
+def metric_distributions(results: Results) -> bytes:
+    """Box plots with every episode as a dot (deterministic jitter), one panel per metric, policies side by side."""
+    plt = _plt()
+    cols = list(METRIC_TITLES)
+    ncol = 4
+    nrow = int(np.ceil(len(cols) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.0 * nrow))
+    fig.suptitle(
+        f"Per-episode metrics — {results.scenario}, {len(results.seeds)} episodes per policy (identical seeds)"
+    )
+    colors = _colors(results.policies)
+    rng = np.random.default_rng(0)
+    for ax, col in zip(axes.ravel(), cols):
+        data = [results.column(col, p) for p in results.policies]
+        clean = [d[np.isfinite(d)] for d in data]
+        ax.boxplot(
+            [c if c.size else np.array([np.nan]) for c in clean],
+            positions=np.arange(len(data)),
+            widths=0.5,
+            showfliers=False,
+        )
+        for i, (p, c) in enumerate(zip(results.policies, clean)):
+            jitter = rng.uniform(-0.15, 0.15, size=c.size)
+            ax.scatter(i + jitter, c, s=10, color=colors[p], alpha=0.7, zorder=3)
+        ax.set_xticks(np.arange(len(data)))
+        ax.set_xticklabels(results.policies, rotation=20, fontsize=8)
+        ax.set_title(METRIC_TITLES[col], fontsize=9)
+        ax.grid(alpha=0.3, axis="y")
+        if col.startswith(("rmse", "maxerr", "energy")) and all(c.size and np.all(c > 0) for c in clean):
+            span = max(float(np.max(c)) for c in clean) / max(min(float(np.min(c)) for c in clean), 1e-12)
+            if span > 50:
+                ax.set_yscale("log")
+    for ax in axes.ravel()[len(cols) :]:
+        ax.axis("off")
+    fig.tight_layout()
+    return _png(fig)
+
+
+FIGURES = {
+    "fig2_euler_tracking.png": euler_tracking,
+    "fig3_tracking_errors.png": tracking_errors,
+    "fig4_body_rates.png": body_rates,
+    "fig5_rate_errors.png": rate_errors,
+    "fig6_control_inputs.png": control_inputs,
+}
+
+
+def all_figures(results: Results, episode: int = 0) -> dict[str, bytes]:
+    """{file name: PNG bytes} of Figures 2–6 for ``episode`` (if trajectories were kept) and ``metrics.png``."""
+    out = {}
+    if results.trajectories and any(results.trajectories.values()):
+        for name, fn in FIGURES.items():
+            out[name] = fn(results, episode)
+    out["metrics.png"] = metric_distributions(results)
+    return out
