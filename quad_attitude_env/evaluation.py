@@ -206,7 +206,8 @@ def desired_rates(policy: Any, observation: np.ndarray, state: Any) -> np.ndarra
     2. PPN-PI style: ``policy.normalized_errors(state) -> (Υ1, Υ2)`` with ``policy.params.rho2_0/rho2_inf/l2``:
        α1 = Υ2·ρ2(t) + ω_measured, since the controller defines Υ2 = (α1 − ω_measured)/ρ2(t) with t the
        observation's time (exact up to rounding);
-    3. a ``desired_rates`` entry of a dict ``state``.
+    3. a residual policy with a ``base`` controller (and the base's ``state``): the base's α1;
+    4. a ``desired_rates`` entry of a dict ``state``.
     """
     value = None
     obs = np.atleast_2d(np.asarray(observation, dtype=float))
@@ -219,6 +220,8 @@ def desired_rates(policy: Any, observation: np.ndarray, state: Any) -> np.ndarra
         t = obs[:, OBS_SLICES["time"]]
         r0, rinf, decay = (np.asarray(v, dtype=float) for v in (p.rho2_0, p.rho2_inf, p.l2))
         value = np.asarray(y2, dtype=float) * ((r0 - rinf) * np.exp(-decay * t) + rinf) + obs[:, OBS_SLICES["rates"]]
+    elif getattr(policy, "base", None) is not None:  # residual policies: the base cascade's α1 (state = base's)
+        return desired_rates(policy.base, obs, state)
     elif isinstance(state, Mapping):
         value = state.get("desired_rates")
     if value is None:
@@ -344,7 +347,48 @@ def policy_config(policy: Any, spec: Any = None) -> dict[str, Any]:
         value = getattr(policy, attr, None)
         if isinstance(value, str | os.PathLike):
             cfg["path"] = os.fspath(value)
+    meta = getattr(policy, "meta", None)
+    if isinstance(meta, Mapping) and meta:
+        cfg["meta"] = _jsonable(meta)
+    base = getattr(policy, "base", None)
+    if base is not None:
+        cfg["base"] = policy_config(base)
+        if hasattr(policy, "beta"):
+            cfg["beta"] = _jsonable(policy.beta)
+    if "path" not in cfg and isinstance(spec, str | os.PathLike) and spec not in ("ppn_pi", "ppn_pi_tuned", "pid"):
+        path = _agent_path(os.fspath(spec))
+        if path is not None:
+            cfg["path"] = path
+            cfg["sha256"] = _sha256(path)
     return cfg
+
+
+def _agent_path(spec: str) -> str | None:
+    """The model file a saved-agent spec refers to (built-in names via ``agents.policy``), if it exists."""
+    try:
+        from agents import policy as agents_policy
+
+        builtin = getattr(agents_policy, "BUILTIN", {})
+        if spec in builtin:
+            path = os.path.join(os.fspath(agents_policy.PRETRAINED_DIR), f"{builtin[spec]}.zip")
+            return path if os.path.exists(path) else None
+    except ImportError:
+        pass
+    if os.path.isdir(spec) and os.path.exists(os.path.join(spec, "model.zip")):
+        return os.path.abspath(os.path.join(spec, "model.zip"))
+    if os.path.isfile(spec):
+        return os.path.abspath(spec)
+    return None
+
+
+def _sha256(path: str) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 def _jsonable(value: Any) -> Any:

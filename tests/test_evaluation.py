@@ -186,3 +186,20 @@ def test_cli_end_to_end(tmp_path):
     assert rows[1].split(",")[3:] == rows[3].split(",")[3:]  # the same policy twice: identical episodes
     for name in expected:
         assert (out / name).stat().st_size > 0
+
+
+def test_residual_policy_reports_its_base_desired_rates_and_specs_in_workers():
+    class Residual:
+        def __init__(self):
+            self.base, self.beta = PDPolicy(), 0.3
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=False):
+            action, state = self.base.predict(obs, state, episode_start)
+            return action, state
+
+    res = evaluate({"res": Residual()}, "default", seeds=[0], **FAST)
+    assert res.rows[0]["rate_reference"] == "alpha1"
+    assert res.config["policies"]["res"]["beta"] == 0.3
+    one = evaluate(["zero"], "default", seeds=[0, 1], **FAST)
+    two = evaluate(["zero"], "default", seeds=[0, 1], jobs=2, **FAST)
+    assert one.rows == two.rows
