@@ -9,8 +9,13 @@ import numpy as np
 from gymnasium import spaces
 
 from .disturbances import fingerprint
+from .dynamics import OUT_LAYOUT, OUT_SIZE, REWARD_TERMS
 from .scenarios import Scenario, make_scenario
-from .task import OBS_DIM, OBS_SLICES, AttitudeTask, validate_action
+from .task import INFO_KEYS, OBS_DIM, OBS_SLICES, AttitudeTask, validate_action
+
+_INFO_SLICES = tuple((key, slice(*OUT_LAYOUT[key])) for key in INFO_KEYS)
+_TIME = OUT_LAYOUT["time"][0]
+_TERMS = OUT_LAYOUT[f"reward/{REWARD_TERMS[0]}"][0]
 
 
 class QuadAttitudeEnv(gym.Env):
@@ -75,32 +80,52 @@ class QuadAttitudeEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        self._x, self._episode = self.task.sample([self.np_random], options)
+        task = self.task
+        self._x, self._episode = task.sample([self.np_random], options)
+        self._model = task.model(self._episode)
         self._k = np.zeros(1, dtype=np.int64)
         self._prev_action = np.zeros((1, 3))
         self._last_info: dict[str, Any] | None = None
-        obs = self.task.observe(self._x, self._episode, self._k, self._prev_action)[0]
+        obs = np.empty((1, OBS_DIM), dtype=np.float32)
+        task.observe_packed(task.rows(1), self._x, self._prev_action, self._k, self._model, self._episode.sensor, obs)
         info = {"fingerprint": fingerprint(self._episode), "torque_scale": self.torque_scale.copy(), "time": 0.0}
-        return obs, info
+        return obs[0], info
 
     def step(self, action):
+        # The hot path: one fused kernel call (AttitudeTask.step_packed) and cheap views for the info.
         if self._x is None:
             raise RuntimeError("call reset() before step()")
-        a = validate_action(action, (3,))[None, :]
-        if self._k[0] >= self.task.n_steps:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (3,):
+            validate_action(action, (3,))  # raises, naming the shape
+        task = self.task
+        if self._k[0] >= task.n_steps:
+            validate_action(action, (3,))
             raise RuntimeError("episode is over (time limit reached); call reset()")
-        res = self.task.step(self._x, a, self._prev_action, self._episode, self._k)
-        self._x, self._prev_action, self._k = res.state, a, self._k + 1
-        info: dict[str, Any] = {key: val[0] for key, val in res.info.items()}
-        info.update({f"reward/{key}": float(val[0]) for key, val in res.terms.items()})
-        terminated = bool(res.terminated[0])
+        out = np.empty((1, OUT_SIZE))
+        obs = np.empty((1, OBS_DIM), dtype=np.float32)
+        ep = self._episode
+        if not task.step_packed(
+            task.rows(1), self._x, self._prev_action, a.reshape(1, 3), self._k, self._model, ep.torque, ep.sensor,
+            out, obs,
+        ):  # fmt: skip
+            validate_action(action, (3,))  # raises, naming the non-finite action
+        o = out[0]
+        info: dict[str, Any] = {key: o[sl] for key, sl in _INFO_SLICES}
+        info["time"] = o[_TIME]
+        info["nonfinite"] = nonfinite = o[_TIME + 1] != 0.0
+        info["tilted"] = o[_TIME + 2] != 0.0
+        vals = o[_TERMS:].tolist()
+        info["reward/alive"], info["reward/tracking"], info["reward/rate"] = vals[0], vals[1], vals[2]
+        info["reward/effort"], info["reward/smoothness"], info["reward/crash"] = vals[3], vals[4], vals[5]
+        terminated = vals[7] != 0.0
         if terminated:
-            info["termination"] = "nonfinite" if info["nonfinite"] else "tilt"
-        truncated = bool(self._k[0] >= self.task.n_steps) and not terminated
+            info["termination"] = "nonfinite" if nonfinite else "tilt"
+        truncated = not terminated and int(self._k[0]) >= task.n_steps
         self._last_info = info
         if self.render_mode == "human":
             self.render()
-        return res.obs[0], float(res.reward[0]), terminated, truncated, info
+        return obs[0], vals[6], terminated, truncated, info
 
     def render(self):
         if self.render_mode is None:

@@ -14,7 +14,6 @@ import numpy as np
 
 from . import dynamics as dyn
 from .disturbances import Episode, sample_episodes
-from .references import evaluate as evaluate_reference
 from .scenarios import Scenario
 
 RATE_BOUND = 30.0
@@ -59,10 +58,44 @@ class StepResult(NamedTuple):
     info: dict[str, np.ndarray]
 
 
-class AttitudeTask:
-    """Scenario constants plus the batched task functions."""
+INFO_KEYS = (
+    "euler",
+    "rates",
+    "quaternion",
+    "reference",
+    "reference_rates",
+    "angle_error",
+    "torque",
+    "torque_cmd",
+    "rotor_rpm",
+    "rotor_rpm_cmd",
+    "disturbance_torque",
+)
+"""Array-valued step-info keys, in :data:`~quad_attitude_env.dynamics.OUT_LAYOUT` order."""
+FLAG_KEYS = ("nonfinite", "tilted")
 
-    def __init__(self, scenario: Scenario):
+
+def split_outputs(out: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """``(reward, terminated, terms, info)`` views of a batch of kernel output rows ``out`` (N, OUT_SIZE)."""
+    lay = dyn.OUT_LAYOUT
+    info: dict[str, np.ndarray] = {key: out[:, lay[key][0] : lay[key][1]] for key in INFO_KEYS}
+    info["time"] = out[:, lay["time"][0]]
+    info["nonfinite"] = out[:, lay["nonfinite"][0]] != 0.0
+    info["tilted"] = out[:, lay["tilted"][0]] != 0.0
+    terms = {key: out[:, lay[f"reward/{key}"][0]] for key in dyn.REWARD_TERMS}
+    return out[:, lay["reward"][0]], out[:, lay["terminated"][0]] != 0.0, terms, info
+
+
+class AttitudeTask:
+    """Scenario constants plus the batched task functions.
+
+    The per-step work runs in one fused kernel (:func:`quad_attitude_env.dynamics.env_step`) on packed arrays;
+    :meth:`step` and :meth:`observe` take the :class:`Episode` form, the envs keep the packed form between
+    resets (:meth:`model`, :meth:`step_packed`, :meth:`observe_packed`). ``backend`` is ``"numpy"`` or
+    ``"numba"`` (default :func:`quad_attitude_env.dynamics.default_backend`); it may be reassigned.
+    """
+
+    def __init__(self, scenario: Scenario, backend: str | None = None):
         self.scenario = scenario
         p = scenario.params
         self.torque_scale = p.torque_limits
@@ -71,6 +104,52 @@ class AttitudeTask:
         self.dt = scenario.dt
         self.obs_low, self.obs_high = observation_bounds(scenario.episode_seconds)
         self._tilt = np.deg2rad(scenario.max_tilt_deg)
+        self.n_components = scenario.reference.n_components
+        self.constants = self._constants()
+        """Scenario constants of the kernel (layout ``dynamics.C_*``)."""
+        self.backend = dyn.default_backend() if backend is None else backend
+        self._rows_cache = np.arange(1, dtype=np.int64)
+
+    @property
+    def backend(self) -> str:
+        return self._backend
+
+    @backend.setter
+    def backend(self, name: str) -> None:
+        if name not in dyn.BACKENDS:
+            raise ValueError(f"backend must be one of {dyn.BACKENDS}, got {name!r}")
+        self._backend = name
+        self._kernels: tuple | None = None
+
+    @property
+    def kernels(self) -> tuple:
+        """``(step_rows, observe_rows)`` of the backend (numba compiles or loads its cache on first use)."""
+        if self._kernels is None:
+            self._kernels = dyn.kernels(self._backend)
+        return self._kernels
+
+    def _constants(self) -> np.ndarray:
+        s, p, r = self.scenario, self.scenario.params, self.scenario.reward
+        c = np.zeros(dyn.C_SIZE)
+        c[dyn.C_TSCALE : dyn.C_TSCALE + 3] = self.torque_scale
+        c[dyn.C_AINV : dyn.C_AINV + 16] = np.asarray(p.allocation_inverse, dtype=float).ravel()
+        c[dyn.C_THRUST] = p.hover_thrust
+        c[dyn.C_N2MIN], c[dyn.C_N2MAX] = p.rpm_min**2, p.rpm_max**2
+        c[dyn.C_PDT], c[dyn.C_SUBSTEPS], c[dyn.C_DT] = s.physics_dt, s.substeps, s.dt
+        c[dyn.C_GEO : dyn.C_GEO + 12] = np.concatenate(p.rotor_geometry)
+        c[dyn.C_ALIVE], c[dyn.C_ANGLE_SCALE], c[dyn.C_RATE_W] = r.alive, r.angle_scale, r.rate_weight
+        c[dyn.C_EFFORT_W], c[dyn.C_SMOOTH_W], c[dyn.C_CRASH] = r.effort_weight, r.smoothness_weight, r.crash_penalty
+        c[dyn.C_TILT] = self._tilt
+        c[dyn.C_OBS_LOW : dyn.C_OBS_LOW + OBS_DIM] = self.obs_low
+        c[dyn.C_OBS_HIGH : dyn.C_OBS_HIGH + OBS_DIM] = self.obs_high
+        c[dyn.C_K] = self.n_components
+        return c
+
+    def rows(self, n: int) -> np.ndarray:
+        """``arange(n)`` (int64), cached."""
+        if self._rows_cache.shape[0] != n:
+            self._rows_cache = np.arange(n, dtype=np.int64)
+        return self._rows_cache
 
     # ---- reset ------------------------------------------------------------------------------------------
     def sample(self, rngs: Sequence[np.random.Generator], overrides: dict | None = None) -> tuple[np.ndarray, Episode]:
@@ -95,75 +174,75 @@ class AttitudeTask:
         x[:, dyn.ROTORS] = s.params.hover_rpm
         return x, episode
 
+    def model(self, episode: Episode) -> np.ndarray:
+        """Packed per-env plant and reference (N, 12 + 9K) float64 (layout ``dynamics.M_PLANT``)."""
+        pl, ref = episode.plant, episode.reference
+        n = pl.inertia.shape[0]
+        if ref.amplitude.shape[2] != self.n_components:
+            raise ValueError(f"episode has {ref.amplitude.shape[2]} reference components, task {self.n_components}")
+        return np.ascontiguousarray(
+            np.concatenate(
+                (
+                    pl.inertia,
+                    np.reshape(pl.motor_tau, (n, 1)),
+                    pl.thrust_coef,
+                    pl.drag_coef,
+                    ref.amplitude.reshape(n, -1),
+                    ref.omega.reshape(n, -1),
+                    ref.phase.reshape(n, -1),
+                ),
+                axis=1,
+                dtype=np.float64,
+            )
+        )
+
     # ---- observation ------------------------------------------------------------------------------------
     def observe(self, x: np.ndarray, episode: Episode, k: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
         """Observation (N, OBS_DIM) float32 after ``k`` (N,) control steps."""
-        rows = np.arange(x.shape[0])
-        noise = episode.sensor[rows, k]
-        angles = dyn.wrap_angle(dyn.quat_to_euler(x[:, dyn.QUAT]) + noise[:, :3])
-        rates = x[:, dyn.RATES] + noise[:, 3:]
-        ref, ref_rate = evaluate_reference(episode.reference, k * self.dt)
-        error = dyn.wrap_angle(ref - angles)
-        time = (k * self.dt)[:, None]
-        obs = np.concatenate((angles, rates, dyn.wrap_angle(ref), ref_rate, error, prev_action, time), axis=1)
-        return np.clip(obs, self.obs_low, self.obs_high).astype(np.float32)
+        n = x.shape[0]
+        obs = np.empty((n, OBS_DIM), dtype=np.float32)
+        self.observe_packed(
+            self.rows(n),
+            np.ascontiguousarray(x, dtype=np.float64),
+            np.ascontiguousarray(np.broadcast_to(prev_action, (n, 3)), dtype=np.float64),
+            np.ascontiguousarray(np.broadcast_to(k, (n,)), dtype=np.int64),
+            self.model(episode),
+            np.ascontiguousarray(episode.sensor, dtype=np.float32),
+            obs,
+        )
+        return obs
+
+    def observe_packed(self, rows, x, prev_action, k, model, sensor, obs) -> None:
+        """Write the observations of env rows ``rows`` into ``obs[rows]`` (packed arrays, see :meth:`model`)."""
+        self.kernels[1](rows, x, prev_action, k, model, sensor, self.constants, obs)
 
     # ---- step -------------------------------------------------------------------------------------------
     def step(
         self, x: np.ndarray, action: np.ndarray, prev_action: np.ndarray, episode: Episode, k: np.ndarray
     ) -> StepResult:
         """Apply normalized ``action`` (N, 3), already validated and clipped, for one control step from
-        step index ``k`` (N,). Returns the new state, the observation at ``k + 1`` and reward terms."""
-        s, p = self.scenario, self.scenario.params
-        rows = np.arange(x.shape[0])
-        torque_cmd = action * self.torque_scale
-        n_cmd = dyn.mix(torque_cmd, p.hover_thrust, p.allocation_inverse, p.rpm_min, p.rpm_max)
-        tau_d = episode.torque[rows, k].astype(float)
-        x = dyn.rk4_step(x, n_cmd, tau_d, episode.plant, s.physics_dt, s.substeps)
-        k1 = k + 1
-
-        euler = dyn.quat_to_euler(x[:, dyn.QUAT])
-        ref, ref_rate = evaluate_reference(episode.reference, k1 * self.dt)
-        err = dyn.wrap_angle(ref - euler)
-        rate_err = dyn.euler_rates_to_body_rates(euler, ref_rate) - x[:, dyn.RATES]
-        finite = np.all(np.isfinite(x), axis=1)
-        tilted = np.any(np.abs(euler[:, :2]) > self._tilt, axis=1)
-        terminated = ~finite | tilted
-
-        r = s.reward
-        terms = {
-            "alive": np.full(x.shape[0], r.alive),
-            "tracking": -np.abs(err).sum(axis=1) / r.angle_scale,
-            "rate": -r.rate_weight * np.abs(rate_err).sum(axis=1),
-            "effort": -r.effort_weight * (action * action).sum(axis=1),
-            "smoothness": -r.smoothness_weight * ((action - prev_action) ** 2).sum(axis=1),
-            "crash": np.where(terminated, -r.crash_penalty, 0.0),
-        }
-        reward = sum(terms.values())
-        reward = np.where(finite, reward, -r.crash_penalty)
-        if not finite.all():  # keep the arrays finite for the observation; the episode is over anyway
-            x = np.where(finite[:, None], x, 0.0)
-            x[~finite, 0] = 1.0
-            euler = np.where(finite[:, None], euler, 0.0)
-        obs = self.observe(x, episode, k1, action)
-        _, torque = dyn.rotor_wrench(x[:, dyn.ROTORS], episode.plant)
-        info = {
-            "euler": euler,
-            "rates": x[:, dyn.RATES].copy(),
-            "quaternion": x[:, dyn.QUAT].copy(),
-            "reference": ref,
-            "reference_rates": ref_rate,
-            "angle_error": err,
-            "torque": torque,
-            "torque_cmd": torque_cmd,
-            "rotor_rpm": x[:, dyn.ROTORS].copy(),
-            "rotor_rpm_cmd": n_cmd,
-            "disturbance_torque": tau_d,
-            "time": k1 * self.dt,
-            "nonfinite": ~finite,
-            "tilted": tilted,
-        }
+        step index ``k`` (N,). Returns the new state, the observation at ``k + 1`` and reward terms.
+        The inputs are not modified."""
+        n = x.shape[0]
+        x = np.array(x, dtype=np.float64, order="C")
+        prev = np.array(np.broadcast_to(prev_action, (n, 3)), dtype=np.float64, order="C")
+        k = np.array(np.broadcast_to(k, (n,)), dtype=np.int64)
+        out = np.empty((n, dyn.OUT_SIZE))
+        obs = np.empty((n, OBS_DIM), dtype=np.float32)
+        act = np.ascontiguousarray(action, dtype=np.float64)
+        torque = np.ascontiguousarray(episode.torque, dtype=np.float32)
+        sensor = np.ascontiguousarray(episode.sensor, dtype=np.float32)
+        if not self.step_packed(self.rows(n), x, prev, act, k, self.model(episode), torque, sensor, out, obs):
+            raise ValueError(f"action must be finite, got {action!r}")
+        reward, terminated, terms, info = split_outputs(out)
         return StepResult(x, obs, reward, terminated, terms, info)
+
+    def step_packed(self, rows, x, prev_action, action, k, model, torque, sensor, out, obs) -> bool:
+        """Step env rows ``rows`` (int64) in place on packed arrays: ``x`` (N, 11), ``prev_action`` (N, 3)
+        and ``k`` (N,) are updated, ``out[rows]`` (N, OUT_SIZE) gets the outputs (:func:`split_outputs`) and
+        ``obs[rows]`` the new observations. ``action`` (N, 3) float64 is clipped to [−1, 1] here. Returns
+        False, changing nothing, if an action of those rows is not finite."""
+        return self.kernels[0](rows, x, prev_action, action, k, model, torque, sensor, self.constants, out, obs)
 
 
 def validate_action(action, shape: tuple[int, ...]) -> np.ndarray:
