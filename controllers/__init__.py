@@ -1,0 +1,25 @@
+"""Classical attitude controllers behind SB3's ``PolicyPredictor`` interface.
+
+- :class:`PPNPICascade` / :class:`PPNPIParams` — the seed paper's prescribed-performance nonlinear PI cascade
+  (``PPNPIParams.paper()``, the default of ``PPNPICascade.from_env``) and its retuned fix
+  (``PPNPIParams.tuned()``); see :mod:`controllers.ppn_pi` for what the paper's gains do on our plant.
+- :class:`CascadePID` / :class:`PIDParams` — PX4-style cascade PID, gains tuned on ``default``.
+
+Both take one observation or a batch and keep per-env memory in the returned ``state``
+(:mod:`controllers.base`), so ``stable_baselines3.common.evaluation.evaluate_policy`` runs them like a PPO model.
+"""
+
+from .base import TUNED_GAINS_PATH, BatchController
+from .pid import CascadePID, PIDParams
+from .ppn_pi import PPNPICascade, PPNPIParams, gamma, rho
+
+__all__ = [
+    "TUNED_GAINS_PATH",
+    "BatchController",
+    "CascadePID",
+    "PIDParams",
+    "PPNPICascade",
+    "PPNPIParams",
+    "gamma",
+    "rho",
+]

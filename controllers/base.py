@@ -1,0 +1,231 @@
+"""Shared machinery of the classical controllers: SB3 ``PolicyPredictor`` batching, per-env state, params.
+
+A controller is a pure control law ``law(obs, state) -> (action, new_state)`` on batches; this module
+wraps it into SB3's protocol
+
+    predict(observation, state=None, episode_start=None, deterministic=False) -> (action, state)
+
+- ``observation`` is one observation ``(19,)`` or a batch ``(n_envs, 19)`` (layout
+  :data:`quad_attitude_env.OBS_SLICES`); the action has the matching shape ``(3,)`` / ``(n_envs, 3)``,
+  float32, clipped to [−1, 1].
+- ``state`` is a float64 array ``(n_envs, state_dim)`` holding each env's memory (integrators, filters, the
+  last normalized errors); pass back what the previous call returned. ``None`` (or a state of the wrong
+  shape) starts every row fresh.
+- Rows with ``episode_start`` True start fresh, and so does any row whose observed ``time`` is 0 (the first
+  observation of an episode), so a loop that forgets ``episode_start`` still resets correctly. Resetting a
+  row is just overwriting it with the initial row: cheap and idempotent, as SB3's ``evaluate_policy``
+  needs (it keeps ``episode_start`` True for envs that have finished their share of episodes).
+- The input ``state`` is never modified; a new array is returned.
+
+Controllers read only the observation and their constructor arguments: control step ``dt`` [s], action
+scale ``torque_scale`` [N·m per unit action] (``env.unwrapped.torque_scale``) and, for the "accel" units
+option, the nominal inertia ``inertia`` [kg·m²] (``env.unwrapped.scenario.params.inertia``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from quad_attitude_env.task import OBS_DIM, OBS_SLICES
+
+UNITS = ("accel", "torque")
+"""Meaning of a control law's output: "accel" — angular-acceleration command [rad/s²], torque = J·u with the
+nominal inertia J; "torque" — body moment [N·m]."""
+
+TUNED_GAINS_PATH = Path(__file__).with_name("tuned_gains.json")
+"""Where :mod:`scripts.tune_controllers` writes the tuned gains (committed with provenance)."""
+
+_T = slice(OBS_SLICES["time"].start, OBS_SLICES["time"].stop)
+
+
+# ---- parameter validation ---------------------------------------------------------------------------------
+def as_vec3(name: str, value: Any) -> tuple[float, float, float]:
+    """A per-axis parameter as a tuple of 3 finite floats; a scalar is broadcast. ``ValueError`` names ``name``."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(3, float(arr))
+    if arr.shape != (3,):
+        raise ValueError(f"{name} must be a scalar or have 3 entries (roll, pitch, yaw), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return tuple(float(v) for v in arr)
+
+
+def check_nonneg(name: str, vec: tuple[float, ...]) -> None:
+    if any(v < 0 for v in vec):
+        raise ValueError(f"{name} must be >= 0, got {vec!r}")
+
+
+def check_positive(name: str, vec: tuple[float, ...]) -> None:
+    if any(v <= 0 for v in vec):
+        raise ValueError(f"{name} must be > 0, got {vec!r}")
+
+
+class ParamsMixin:
+    """``to_dict``/``from_dict``/``replace`` for the frozen params dataclasses; per-axis fields are listed in
+    ``VECTOR_FIELDS`` and normalized to 3-tuples by :func:`as_vec3` in ``__post_init__``."""
+
+    VECTOR_FIELDS: ClassVar[tuple[str, ...]] = ()
+
+    def _normalize_vectors(self) -> None:
+        for name in self.VECTOR_FIELDS:
+            object.__setattr__(self, name, as_vec3(name, getattr(self, name)))
+
+    def _check_units(self) -> None:
+        if self.units not in UNITS:
+            raise ValueError(f"units must be one of {UNITS}, got {self.units!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (lists for per-axis fields) — JSON-serializable, exactly what ran."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]):
+        """Inverse of :meth:`to_dict`; unknown keys raise ``ValueError`` naming them."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown {cls.__name__} field(s) {unknown}; valid fields: {sorted(names)}")
+        return cls(**data)
+
+    def replace(self, **changes: Any):
+        """Copy with ``changes``; unknown keys raise ``ValueError`` naming them."""
+        names = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(changes) - names)
+        if unknown:
+            raise ValueError(f"unknown {type(self).__name__} field(s) {unknown}; valid fields: {sorted(names)}")
+        return dataclasses.replace(self, **changes)
+
+
+def load_tuned(key: str, path: Path | str | None = None) -> dict[str, Any]:
+    """The ``params`` dict of entry ``key`` of the tuned-gains JSON (see ``scripts/tune_controllers.py``)."""
+    path = Path(path) if path is not None else TUNED_GAINS_PATH
+    if not path.exists():
+        raise FileNotFoundError(f"{path} not found; run `python scripts/tune_controllers.py` to create it")
+    data = json.loads(path.read_text())
+    if key not in data.get("controllers", {}):
+        raise KeyError(f"{path} has no entry {key!r} (has {sorted(data.get('controllers', {}))})")
+    return data["controllers"][key]["params"]
+
+
+# ---- the PolicyPredictor wrapper ---------------------------------------------------------------------------
+class BatchController:
+    """Base of the classical controllers: SB3 ``predict`` over a pure batched control law.
+
+    Subclasses set ``state_dim``, fill ``self._gains`` (dict of per-axis gain arrays, shape (3,) — or
+    (n_envs, 3) for the tuner's stacked controllers, see :meth:`stack`) and implement :meth:`_law`.
+    """
+
+    state_dim: ClassVar[int] = 0
+    params: Any
+
+    def __init__(self, dt: float, torque_scale, inertia=None, units: str = "accel"):
+        if not np.isfinite(dt) or dt <= 0:
+            raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+        self.dt = float(dt)
+        self.torque_scale = np.asarray(as_vec3("torque_scale", torque_scale))
+        check_positive("torque_scale", tuple(self.torque_scale))
+        if units not in UNITS:
+            raise ValueError(f"units must be one of {UNITS}, got {units!r}")
+        if units == "accel" and inertia is None:
+            raise ValueError("inertia (nominal Jx, Jy, Jz [kg·m²]) is required for units='accel'")
+        self.inertia = None if inertia is None else np.asarray(as_vec3("inertia", inertia))
+        if self.inertia is not None:
+            check_positive("inertia", tuple(self.inertia))
+        self.units = units
+        # output u of the law -> normalized action: a = u * out_scale
+        scale = self.inertia if units == "accel" else np.ones(3)
+        self._out_scale = scale / self.torque_scale
+        self._gains: dict[str, np.ndarray] = {}
+
+    @staticmethod
+    def _env_args(env) -> dict[str, Any]:
+        base = env.unwrapped
+        return {
+            "dt": float(base.dt),
+            "torque_scale": np.asarray(base.torque_scale, dtype=float),
+            "inertia": tuple(base.scenario.params.inertia),
+        }
+
+    # -- state --------------------------------------------------------------------------------------------
+    def initial_state(self, n_envs: int = 1) -> np.ndarray:
+        """Fresh memory for ``n_envs`` envs, (n_envs, state_dim) float64 (all zeros)."""
+        return np.zeros((n_envs, self.state_dim))
+
+    def reset(self, state: np.ndarray | None = None, mask=None) -> np.ndarray:
+        """A copy of ``state`` with the rows in ``mask`` (all if None) fresh. Idempotent."""
+        if state is None:
+            return self.initial_state(1)
+        state = np.array(state, dtype=float, copy=True)
+        if mask is None:
+            state[:] = 0.0
+        else:
+            state[np.asarray(mask, dtype=bool).reshape(-1)] = 0.0
+        return state
+
+    # -- SB3 protocol -------------------------------------------------------------------------------------
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
+        """SB3 ``PolicyPredictor.predict``; see the module docstring. ``deterministic`` is ignored (the
+        controllers are deterministic)."""
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        obs = obs.reshape(-1, obs.shape[-1]) if obs.ndim else obs
+        if obs.ndim != 2 or obs.shape[1] != OBS_DIM:
+            raise ValueError(
+                f"observation must have shape ({OBS_DIM},) or (n_envs, {OBS_DIM}), got {np.shape(observation)}"
+            )
+        n = obs.shape[0]
+        if state is None or np.shape(state) != (n, self.state_dim):
+            state = self.initial_state(n)
+        else:
+            state = np.array(state, dtype=np.float64, copy=True)
+        fresh = obs[:, _T][:, 0] <= 0.0
+        if episode_start is not None:
+            fresh |= np.asarray(episode_start, dtype=bool).reshape(-1)
+        state[fresh] = 0.0
+        action, state = self._law(obs, state)
+        action = np.clip(action, -1.0, 1.0).astype(np.float32)
+        return (action[0] if single else action), state
+
+    __call__ = predict
+
+    def _law(self, obs: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unclipped normalized action (n, 3) and the new state (n, state_dim) (may update ``state`` in place)."""
+        raise NotImplementedError
+
+    # -- helpers for subclasses and the tuner -------------------------------------------------------------
+    def _to_action(self, u: np.ndarray) -> np.ndarray:
+        """Normalized action of the law output ``u`` (accel [rad/s²] or torque [N·m], per ``units``)."""
+        return u * self._out_scale
+
+    def _from_action(self, a: np.ndarray) -> np.ndarray:
+        return a / self._out_scale
+
+    @classmethod
+    def stack(cls, controllers, repeats: int = 1):
+        """One controller whose row ``i·repeats + m`` uses ``controllers[i]``'s gains (m < repeats): the tuner
+        rolls out many candidates in one batch through the same law. All must share options, dt and scales;
+        ``params`` of the result is the first controller's (its gains are per row in ``_gains``)."""
+        first = controllers[0]
+        out = object.__new__(type(first))
+        out.__dict__.update(first.__dict__)
+        for c in controllers[1:]:
+            if type(c) is not type(first) or c._options() != first._options():
+                raise ValueError("stack() needs controllers of one class with identical options")
+        out._gains = {k: np.repeat(np.stack([c._gains[k] for c in controllers]), repeats, axis=0) for k in first._gains}
+        return out
+
+    def _options(self) -> tuple:
+        return (self.dt, tuple(self.torque_scale), self.units, None if self.inertia is None else tuple(self.inertia))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(params={self.params!r}, dt={self.dt}, units={self.units!r})"

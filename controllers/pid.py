@@ -1,0 +1,139 @@
+"""Cascade PID attitude controller with the structure of real flight stacks (PX4 ``rate_control.cpp`` and
+``mc_att_control``, Betaflight).
+
+Per axis, each control step (all on the observation)::
+
+    ω_sp  = clip(K_att·z1 [+ M(angles)·ẏ_d], ±rate_max)        attitude P -> body-rate setpoint (+ feedforward)
+    ω_f   = ω_f + a·(ω − ω_f),  a = dt / (dt + 1/(2π·f_c))       first-order low-pass of the measured rate
+    u     = K_p·(ω_sp − ω) + I − K_d·(ω_f − ω_f,prev)/dt          rate PID, D on the filtered measurement
+    I     = clip(I + K_i·(ω_sp − ω)·dt, ±i_limit)                 unless the axis is saturated in that direction
+
+z1 is the observation's wrapped Euler-angle error, M the Euler-rate → body-rate map
+(:func:`quad_attitude_env.dynamics.euler_rates_to_body_rates`), used for the optional reference-rate
+feedforward (on by default, as PX4 feeds the trajectory's rates forward). The derivative acts on the
+measurement, not the error, so setpoint steps do not kick; on an episode's first step the filter starts at
+the measurement. Anti-windup as in PX4: the integrator is frozen on an axis whose action is saturated in the
+direction the rate error would push it, and is clamped to ±``i_limit`` always.
+
+Units: like PPN-PI's "accel" option, ``u`` is an angular-acceleration command [rad/s²] and the torque is
+J·u with the nominal inertia (default ``units="accel"``), so the gains are airframe-independent (rate-loop
+crossover ≈ K_p [1/s]); ``units="torque"`` reads u as N·m. PX4's integrator scaling by error size
+(``i_factor``) is left out.
+
+Defaults: :class:`PIDParams` holds hand-set starting values (PX4's default gains converted to accel units for
+this airframe); the tuned gains (:meth:`PIDParams.tuned`, used by :meth:`CascadePID.from_env`) come from
+``scripts/tune_controllers.py`` on the ``default`` scenario, with the same method and budget as PPN-PI.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from quad_attitude_env.dynamics import euler_rates_to_body_rates
+from quad_attitude_env.task import OBS_SLICES
+
+from .base import BatchController, ParamsMixin, check_nonneg, check_positive, load_tuned
+
+_ANG, _RATE = OBS_SLICES["angles"], OBS_SLICES["rates"]
+_REF_RATE, _ERR = OBS_SLICES["ref_rates"], OBS_SLICES["angle_error"]
+
+
+@dataclass(frozen=True)
+class PIDParams(ParamsMixin):
+    """Parameters of :class:`CascadePID`. Per-axis fields are (roll, pitch, yaw); a scalar broadcasts.
+    Gain units are for ``units="accel"`` (u in rad/s²); multiply by J for "torque"."""
+
+    VECTOR_FIELDS: ClassVar[tuple[str, ...]] = ("att_p", "rate_max", "rate_p", "rate_i", "rate_d", "i_limit")
+
+    att_p: Any = (6.5, 6.5, 2.8)
+    """Attitude P gain K_att [1/s] (rate setpoint per rad of angle error; PX4 MC_ROLL_P/MC_YAW_P defaults)."""
+    rate_max: Any = (3.8, 3.8, 3.5)
+    """Rate setpoint limit [rad/s] (PX4 MC_ROLLRATE_MAX 220°/s, MC_YAWRATE_MAX 200°/s)."""
+    rate_p: Any = (37.0, 37.0, 150.0)
+    """Rate P gain K_p [rad/s² per rad/s]."""
+    rate_i: Any = (50.0, 50.0, 100.0)
+    """Rate I gain K_i [rad/s² per rad]."""
+    rate_d: Any = (0.7, 0.7, 0.0)
+    """Rate D gain K_d [rad/s² per rad/s²] (dimensionless)."""
+    i_limit: Any = (75.0, 75.0, 340.0)
+    """Integrator limit [rad/s²] (≈ 0.3 of full action, PX4 MC_RR_INT_LIM)."""
+    d_cutoff_hz: float = 20.0
+    """Cut-off of the D-term low-pass on the measured rate [Hz]."""
+    feedforward: bool = True
+    """Add the reference Euler rates, mapped to body rates, to the rate setpoint."""
+    units: str = "accel"
+    """"accel" (torque = J·u) or "torque" (u in N·m)."""
+
+    def __post_init__(self) -> None:
+        self._normalize_vectors()
+        for name in ("att_p", "rate_p", "rate_i", "rate_d", "i_limit"):
+            check_nonneg(name, getattr(self, name))
+        check_positive("rate_max", self.rate_max)
+        if not np.isfinite(self.d_cutoff_hz) or self.d_cutoff_hz <= 0:
+            raise ValueError(f"d_cutoff_hz must be a finite number > 0, got {self.d_cutoff_hz!r}")
+        object.__setattr__(self, "d_cutoff_hz", float(self.d_cutoff_hz))
+        if not isinstance(self.feedforward, bool | np.bool_):
+            raise ValueError(f"feedforward must be a bool, got {self.feedforward!r}")
+        self._check_units()
+
+    @classmethod
+    def tuned(cls, path=None, **overrides: Any) -> PIDParams:
+        """Gains tuned on ``default`` by ``scripts/tune_controllers.py`` (from ``controllers/tuned_gains.json``)."""
+        return cls.from_dict(load_tuned("pid_tuned", path)).replace(**overrides)
+
+
+class CascadePID(BatchController):
+    """Cascade PID as an SB3 ``PolicyPredictor`` (see :mod:`controllers.base` for the protocol).
+
+    State columns (per env): integrator I (3), filtered rate ω_f (3), started flag (1).
+    """
+
+    state_dim = 7
+
+    def __init__(self, params: PIDParams | None = None, *, dt: float, torque_scale, inertia=None):
+        self.params = params if params is not None else PIDParams()
+        if not isinstance(self.params, PIDParams):
+            raise TypeError(f"params must be a PIDParams, got {type(self.params).__name__}")
+        super().__init__(dt, torque_scale, inertia, self.params.units)
+        p = self.params
+        self._gains = {k: np.asarray(getattr(p, k), dtype=float) for k in PIDParams.VECTOR_FIELDS}
+        self._lpf = self.dt / (self.dt + 1.0 / (2.0 * np.pi * p.d_cutoff_hz))
+
+    @classmethod
+    def from_env(cls, env, params: PIDParams | dict | str = "tuned", **overrides: Any) -> CascadePID:
+        """From an env (reads ``dt``, ``torque_scale`` and the nominal inertia). ``params`` is a
+        :class:`PIDParams`, a dict of fields, or "tuned" (default; the committed tuned gains) or "hand"
+        (the hand-set :class:`PIDParams` defaults); ``overrides`` replace single fields."""
+        if isinstance(params, str):
+            presets = {"tuned": PIDParams.tuned, "hand": PIDParams}
+            if params not in presets:
+                raise ValueError(f"unknown PID preset {params!r}; available: {sorted(presets)}")
+            params = presets[params]()
+        elif isinstance(params, dict):
+            params = PIDParams.from_dict(params)
+        return cls(params.replace(**overrides), **cls._env_args(env))
+
+    def _options(self) -> tuple:
+        return (*super()._options(), self.params.feedforward, self.params.d_cutoff_hz)
+
+    def _law(self, obs: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        g, dt = self._gains, self.dt
+        rate_sp = g["att_p"] * obs[:, _ERR]
+        if self.params.feedforward:
+            rate_sp = rate_sp + euler_rates_to_body_rates(obs[:, _ANG], obs[:, _REF_RATE])
+        rate_sp = np.clip(rate_sp, -g["rate_max"], g["rate_max"])
+        w = obs[:, _RATE]
+        started = state[:, 6:7] > 0
+        wf_prev = np.where(started, state[:, 3:6], w)
+        wf = wf_prev + self._lpf * (w - wf_prev)
+        err = rate_sp - w
+        integ = state[:, 0:3]
+        action = self._to_action(g["rate_p"] * err + integ - g["rate_d"] * (wf - wf_prev) / dt)
+        sat = np.sign(action) * (np.abs(action) >= 1.0)
+        step = np.where(sat * err > 0, 0.0, g["rate_i"] * err * dt)
+        integ = np.clip(integ + step, -g["i_limit"], g["i_limit"])
+        new = np.concatenate((integ, wf, np.ones((obs.shape[0], 1))), axis=1)
+        return action, new

@@ -1,0 +1,202 @@
+"""The seed paper's prescribed-performance nonlinear PI cascade (PPN-PI), exactly as written, plus options.
+
+Law (per axis j; i = 1 angles, i = 2 rates; t = the observation's ``time``)::
+
+    ρ_ij(t) = (ρ0_ij − ρ∞_ij)·exp(−l_ij·t) + ρ∞_ij
+    Υ_ij    = z_ij / ρ_ij(t)
+    Γ(Υ)    = Υ + Υ³/3 + Υ⁵/5                       (5th-order Taylor polynomial of artanh)
+    outer:  α1 = Λ_P·Γ1 + Λ_I·∫Γ1 dt,   z1 = Y_d − X1 (the observation's wrapped ``angle_error``)
+    inner:  U  = K_P·Γ2 + K_I·∫Γ2 dt,   z2 = α1 − (p, q, r)
+
+Discretization: the integrals are left-rectangle sums (``∫_0^{t_k} ≈ Σ_{i<k} Γ_i·dt``, so they are 0 at t = 0);
+``Γ`` is evaluated on Υ clipped to ±1e6 only to keep a diverging run finite. The paper's defaults
+(:meth:`PPNPIParams.paper`): angles ρ0 = 0.1 rad, ρ∞ = 0.03 rad, l = 1; rates ρ0 = 1 rad/s, ρ∞ = 0.03 rad/s,
+l = 4; Λ_P = diag(5, 5, 1.5), Λ_I = diag(0.01, 0.01, 0.01), K_P = diag(1.5, 1.5, 5), K_I = diag(1.5, 1.5, 5).
+
+Note Γ is a truncated series: it removes the singularity of artanh at |Υ| = 1 and with it the barrier, so
+nothing in the law keeps |Υ| < 1; the paper's envelope guarantee must be measured (the normalized errors
+Υ1, Υ2 of every step are kept in the returned state, see :meth:`PPNPICascade.normalized_errors`).
+
+Units of U (option ``units``; the paper calls U "moments" but gives no unit for its gains):
+
+- ``"torque"``: U is the body moment [N·m]. With Table 1's inertia the inner loop's small-error gain is
+  K_P/(ρ2∞·J) ≈ 1.5/(0.03·6.23e-3) ≈ 8·10³ s⁻¹ (roll, pitch) and 5/(0.03·1.12e-3) ≈ 1.5·10⁵ s⁻¹ (yaw): no
+  discrete-time loop below ~100 kHz, let alone one behind a 30 ms rotor lag, can follow that. Diverges.
+- ``"accel"`` (default): U is an angular-acceleration command [rad/s²], torque = J·U with the nominal
+  inertia J. This is the only reading under which the paper's gains can run at all, hence the default.
+  The inner loop's small-error gain is then K_P/ρ2∞ = 50 s⁻¹ (roll, pitch), 167 s⁻¹ (yaw).
+
+What we measured with the paper's gains (``PPNPIParams.paper()``, see the issue #3 note for the exact
+numbers and commands): on our realistic plant (rotor lag motor_tau = 0.03 s, 100 Hz control) they diverge on
+``seed`` under both unit readings (tilt > 60° within about a second). The outer loop's small-error gain
+Λ_P/ρ1∞ = 5/0.03 ≈ 167 s⁻¹ exceeds the inner loop's bandwidth (50 s⁻¹ in accel units), so the cascade is
+inverted, and the 30 ms rotor lag does the rest. With an idealized rotor and a fast loop
+(``gym.make("QuadAttitude-v0", scenario="seed", control_hz=500, params={"motor_tau": 0.003})``) accel units
+track: roll/pitch RMSE ≈ 0.09° (the paper's Table 2 says 0.12°/0.10°), yaw ≈ 0.7° (paper 0.15°).
+
+The fix is offered as parameters, not hidden in the law: :meth:`PPNPIParams.tuned` loads gains retuned on the
+``default`` scenario by ``scripts/tune_controllers.py`` (same method and budget as the cascade PID), with
+anti-windup and feedforward on. :meth:`PPNPICascade.from_env` uses the paper's parameters unless told
+otherwise, so "ppn_pi" always means the paper and "ppn_pi_tuned" the fix.
+
+Options (all off in the paper preset):
+
+- ``anti_windup``: conditional integration — an axis whose action is saturated stops integrating the
+  inner (and outer) Γ in the direction that would deepen the saturation.
+- ``feedforward``: the reference Euler-angle rates mapped to body rates
+  (:func:`quad_attitude_env.dynamics.euler_rates_to_body_rates`) are added to α1. The paper's law has none,
+  although ψ_d moves at up to 0.7 rad/s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from quad_attitude_env.dynamics import euler_rates_to_body_rates
+from quad_attitude_env.task import OBS_SLICES
+
+from .base import BatchController, ParamsMixin, check_nonneg, check_positive, load_tuned
+
+_ANG, _RATE = OBS_SLICES["angles"], OBS_SLICES["rates"]
+_REF_RATE, _ERR, _TIME = OBS_SLICES["ref_rates"], OBS_SLICES["angle_error"], OBS_SLICES["time"]
+UPSILON_CLIP = 1e6
+
+
+def rho(t, rho0, rho_inf, decay):
+    """Performance function ρ(t) = (ρ0 − ρ∞)·exp(−l·t) + ρ∞ (broadcasting)."""
+    rho0, rho_inf = np.asarray(rho0, dtype=float), np.asarray(rho_inf, dtype=float)
+    return (rho0 - rho_inf) * np.exp(-np.asarray(decay, dtype=float) * np.asarray(t, dtype=float)) + rho_inf
+
+
+def gamma(upsilon):
+    """Γ(Υ) = Υ + Υ³/3 + Υ⁵/5, the paper's 5th-order truncation of artanh(Υ)."""
+    y = np.asarray(upsilon, dtype=float)
+    y2 = y * y
+    return y * (1.0 + y2 * (1.0 / 3.0 + y2 / 5.0))
+
+
+@dataclass(frozen=True)
+class PPNPIParams(ParamsMixin):
+    """Parameters of :class:`PPNPICascade`. Per-axis fields are (roll, pitch, yaw); a scalar broadcasts."""
+
+    VECTOR_FIELDS: ClassVar[tuple[str, ...]] = (
+        "rho1_0", "rho1_inf", "l1", "rho2_0", "rho2_inf", "l2", "lambda_p", "lambda_i", "k_p", "k_i",
+    )  # fmt: skip
+
+    rho1_0: Any = (0.1, 0.1, 0.1)
+    """Initial angle-error bound ρ0 [rad]."""
+    rho1_inf: Any = (0.03, 0.03, 0.03)
+    """Steady-state angle-error bound ρ∞ [rad]."""
+    l1: Any = (1.0, 1.0, 1.0)
+    """Decay rate of the angle envelope [1/s]."""
+    rho2_0: Any = (1.0, 1.0, 1.0)
+    """Initial rate-error bound ρ0 [rad/s]."""
+    rho2_inf: Any = (0.03, 0.03, 0.03)
+    """Steady-state rate-error bound ρ∞ [rad/s]."""
+    l2: Any = (4.0, 4.0, 4.0)
+    """Decay rate of the rate envelope [1/s]."""
+    lambda_p: Any = (5.0, 5.0, 1.5)
+    """Outer proportional gain Λ_P [rad/s] (α1 per unit Γ1)."""
+    lambda_i: Any = (0.01, 0.01, 0.01)
+    """Outer integral gain Λ_I [rad/s²] (α1 per unit ∫Γ1 dt [s])."""
+    k_p: Any = (1.5, 1.5, 5.0)
+    """Inner proportional gain K_P [rad/s² ("accel") or N·m ("torque") per unit Γ2]."""
+    k_i: Any = (1.5, 1.5, 5.0)
+    """Inner integral gain K_I [rad/s³ or N·m/s per unit Γ2]."""
+    units: str = "accel"
+    """"accel" (torque = J·U, J the nominal inertia) or "torque" (U in N·m). See the module docstring."""
+    anti_windup: bool = False
+    """Stop integrating in the saturated direction (off in the paper)."""
+    feedforward: bool = False
+    """Add the reference Euler rates, mapped to body rates, to α1 (off in the paper)."""
+
+    def __post_init__(self) -> None:
+        self._normalize_vectors()
+        for i in (1, 2):
+            r0, rinf = getattr(self, f"rho{i}_0"), getattr(self, f"rho{i}_inf")
+            check_positive(f"rho{i}_inf", rinf)
+            if any(a <= b for a, b in zip(r0, rinf)):
+                raise ValueError(f"rho{i}_0 must be > rho{i}_inf per axis, got rho{i}_0={r0!r}, rho{i}_inf={rinf!r}")
+            check_positive(f"l{i}", getattr(self, f"l{i}"))
+        for name in ("lambda_p", "lambda_i", "k_p", "k_i"):
+            check_nonneg(name, getattr(self, name))
+        self._check_units()
+        for name in ("anti_windup", "feedforward"):
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> PPNPIParams:
+        """The paper's parameters (all options off), accel units."""
+        return cls().replace(**overrides)
+
+    @classmethod
+    def tuned(cls, path=None, **overrides: Any) -> PPNPIParams:
+        """Gains retuned on ``default`` by ``scripts/tune_controllers.py`` (from ``controllers/tuned_gains.json``)."""
+        return cls.from_dict(load_tuned("ppn_pi_tuned", path)).replace(**overrides)
+
+
+PRESETS = {"paper": PPNPIParams.paper, "tuned": PPNPIParams.tuned}
+
+
+class PPNPICascade(BatchController):
+    """The PPN-PI cascade as an SB3 ``PolicyPredictor`` (see :mod:`controllers.base` for the protocol).
+
+    State columns (per env): ∫Γ1 dt (3), ∫Γ2 dt (3), last Υ1 (3), last Υ2 (3).
+    """
+
+    state_dim = 12
+
+    def __init__(self, params: PPNPIParams | None = None, *, dt: float, torque_scale, inertia=None):
+        self.params = params if params is not None else PPNPIParams.paper()
+        if not isinstance(self.params, PPNPIParams):
+            raise TypeError(f"params must be a PPNPIParams, got {type(self.params).__name__}")
+        super().__init__(dt, torque_scale, inertia, self.params.units)
+        p = self.params
+        self._gains = {k: np.asarray(getattr(p, k), dtype=float) for k in PPNPIParams.VECTOR_FIELDS}
+
+    @classmethod
+    def from_env(cls, env, params: PPNPIParams | dict | str = "paper", **overrides: Any) -> PPNPICascade:
+        """From an env (reads ``dt``, ``torque_scale`` and the nominal inertia). ``params`` is a
+        :class:`PPNPIParams`, a dict of fields, or a preset name ("paper" — the default — or "tuned");
+        ``overrides`` replace single fields, e.g. ``from_env(env, units="torque")``."""
+        if isinstance(params, str):
+            if params not in PRESETS:
+                raise ValueError(f"unknown PPN-PI preset {params!r}; available: {sorted(PRESETS)}")
+            params = PRESETS[params]()
+        elif isinstance(params, dict):
+            params = PPNPIParams.from_dict(params)
+        return cls(params.replace(**overrides), **cls._env_args(env))
+
+    def _options(self) -> tuple:
+        return (*super()._options(), self.params.anti_windup, self.params.feedforward)
+
+    def _law(self, obs: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        g, dt = self._gains, self.dt
+        t = obs[:, _TIME]
+        i1, i2 = state[:, 0:3], state[:, 3:6]
+        y1 = obs[:, _ERR] / rho(t, g["rho1_0"], g["rho1_inf"], g["l1"])
+        g1 = gamma(np.clip(y1, -UPSILON_CLIP, UPSILON_CLIP))
+        alpha = g["lambda_p"] * g1 + g["lambda_i"] * i1
+        if self.params.feedforward:
+            alpha = alpha + euler_rates_to_body_rates(obs[:, _ANG], obs[:, _REF_RATE])
+        y2 = (alpha - obs[:, _RATE]) / rho(t, g["rho2_0"], g["rho2_inf"], g["l2"])
+        g2 = gamma(np.clip(y2, -UPSILON_CLIP, UPSILON_CLIP))
+        action = self._to_action(g["k_p"] * g2 + g["k_i"] * i2)
+        if self.params.anti_windup:
+            sat = np.sign(action) * (np.abs(action) >= 1.0)
+            d1 = np.where(sat * g1 > 0, 0.0, g1)
+            d2 = np.where(sat * g2 > 0, 0.0, g2)
+        else:
+            d1, d2 = g1, g2
+        new = np.concatenate((i1 + d1 * dt, i2 + d2 * dt, y1, y2), axis=1)
+        return action, new
+
+    def normalized_errors(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(Υ1, Υ2), each (n_envs, 3): the normalized angle and rate errors computed from the observation
+        passed to the :meth:`predict` call that returned ``state``. |Υ| ≥ 1 is an envelope violation."""
+        state = np.atleast_2d(np.asarray(state, dtype=float))
+        return state[:, 6:9].copy(), state[:, 9:12].copy()

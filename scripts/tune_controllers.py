@@ -1,0 +1,340 @@
+"""Tune the cascade PID and the PPN-PI cascade by ONE method with ONE budget; write controllers/tuned_gains.json.
+
+Method — the cross-entropy method (CEM) over log-gains, identical for both controllers:
+
+- Search space: log-gains, roll and pitch sharing a value (the airframe is symmetric) and yaw separate.
+  PID (8): attitude P, rate P, rate I, rate D. PPN-PI (12): Λ_P, Λ_I, K_P, K_I and one scale factor on each
+  loop's envelope (ρ0 and ρ∞ together; the shape ρ0/ρ∞ and l stay the paper's), with anti-windup and
+  feedforward on, accel units. With the paper's envelopes (ρ∞ = 0.03 rad, 0.03 rad/s) no gain vector we tried
+  survives ``default`` (a grid over Λ_P ∈ [0.05, 2], K_P ∈ [0.1, 3] and an 8-gain CEM: every episode crashes):
+  beyond |Υ| ≈ 1 the quintic Γ turns the law into bang-bang, which the 30 ms rotor lag turns into a growing
+  limit cycle. Hence the envelope scales. Every other parameter stays at its default.
+- Start: the controller's published gains — PX4-derived hand defaults for the PID (yaw D 0 → 0.05 so its log
+  exists), the paper's gains for PPN-PI. Initial spread σ = ln 3 per log-gain (a factor 3).
+- Each generation evaluates ``candidates`` gain vectors — the current mean plus ``candidates − 1`` Gaussian
+  samples (seeded by ``search_seed``) — on the SAME ``episodes`` episodes of the tuning scenario (seeds
+  ``seed_base .. seed_base + episodes − 1``, common random numbers; disjoint from the evaluation seeds 0..19
+  and from the validation seeds). The best ``elite_frac`` set the new mean and (smoothed) spread.
+- Objective per episode: mean over the 3 axes of the RMSE of the true wrapped angle error [deg]; a terminated
+  episode (tilt > 60°, non-finite) costs ``penalty · (2 − survived fraction)`` instead, so any crash costs
+  more than any survivor and surviving longer is better. Objective = mean over the episodes.
+- Result: the best candidate seen (lowest objective). It is also scored on ``validation_episodes`` held-out
+  seeds ``validation_seed_base ..`` to show the over-fit.
+
+Budget (both): ``generations × candidates × episodes`` episodes of ``episode_seconds`` each
+(defaults 30 × 24 × 16 = 11 520 ten-second episodes per controller; ≈ 2–4 min each on one core).
+
+Rollouts run all candidates × episodes of one generation as one batch through
+:class:`quad_attitude_env.task.AttitudeTask` (the code the single env runs; episode draws come from
+``gymnasium.utils.seeding.np_random(seed)``, exactly what ``env.reset(seed=seed)`` uses, so a tuning episode
+is the env's episode of that seed) and through the controllers' own batched ``predict``.
+
+Usage::
+
+    nice .venv/bin/python scripts/tune_controllers.py                   # both, writes controllers/tuned_gains.json
+    nice .venv/bin/python scripts/tune_controllers.py --only pid --generations 2 --candidates 4 --episodes 2 \\
+        --out /tmp/gains.json                                           # smoke test
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+
+from controllers import TUNED_GAINS_PATH, CascadePID, PIDParams, PPNPICascade, PPNPIParams
+from quad_attitude_env.scenarios import make_scenario
+from quad_attitude_env.task import AttitudeTask
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@dataclass
+class Args:
+    only: str = "both"
+    """Which controller(s) to tune: "pid", "ppn_pi" or "both"."""
+    scenario: str = "default"
+    """Tuning scenario."""
+    generations: int = 30
+    """CEM generations."""
+    candidates: int = 24
+    """Gain vectors evaluated per generation (the mean + samples)."""
+    episodes: int = 16
+    """Tuning episodes per candidate (seeds seed_base ... seed_base + episodes − 1)."""
+    seed_base: int = 10_000
+    """First tuning seed (evaluation uses seeds 0..19)."""
+    validation_episodes: int = 16
+    """Held-out episodes to score the result on."""
+    validation_seed_base: int = 20_000
+    """First validation seed."""
+    elite_frac: float = 0.25
+    """Fraction of candidates that form the elite."""
+    init_sigma: float = float(np.log(3.0))
+    """Initial standard deviation of each log-gain."""
+    min_sigma: float = 0.03
+    """Floor of the log-gain standard deviation."""
+    smoothing: float = 0.7
+    """Weight of the new elite statistics in the mean/σ update."""
+    penalty: float = 100.0
+    """Cost scale of a terminated episode [deg]."""
+    episode_seconds: float = 10.0
+    """Episode length [s]."""
+    search_seed: int = 0
+    """Seed of the CEM sampler."""
+    out: Path = field(default_factory=lambda: TUNED_GAINS_PATH)
+    """Output JSON (written atomically; entries of controllers not tuned now are kept)."""
+
+
+# ---- search spaces: (param field, axes) for each log-gain ----------------------------------------------------
+RP, YAW = (0, 1), (2,)
+SPACES: dict[str, dict[str, Any]] = {
+    "pid_tuned": {
+        "cls": CascadePID,
+        "params": PIDParams,
+        "fixed": {},
+        "start": PIDParams(rate_d=(0.7, 0.7, 0.05)),
+        "dims": [(f, ax) for f in ("att_p", "rate_p", "rate_i", "rate_d") for ax in (RP, YAW)],
+    },
+    "ppn_pi_tuned": {
+        "cls": PPNPICascade,
+        "params": PPNPIParams,
+        "fixed": {"anti_windup": True, "feedforward": True, "units": "accel"},
+        "start": PPNPIParams.paper(),
+        "dims": [
+            (f, ax) for f in ("lambda_p", "lambda_i", "k_p", "k_i", "rho1_scale", "rho2_scale") for ax in (RP, YAW)
+        ],
+    },
+}
+
+
+SCALES = {"rho1_scale": ("rho1_0", "rho1_inf"), "rho2_scale": ("rho2_0", "rho2_inf")}
+"""Pseudo-fields: a factor on both ρ0 and ρ∞ of a loop (the envelope's shape, ρ0/ρ∞ and l, stays the paper's)."""
+
+
+def theta_of(params, dims) -> np.ndarray:
+    """Log-gains of ``params`` (a scale pseudo-field starts at factor 1)."""
+    return np.log([1.0 if f in SCALES else getattr(params, f)[ax[0]] for f, ax in dims])
+
+
+def params_of(theta: np.ndarray, base, dims, fixed: dict[str, Any]):
+    """``base`` with the log-gains ``theta`` applied (and ``fixed`` fields set)."""
+    changes: dict[str, list[float]] = {}
+    for value, (f, ax) in zip(np.exp(theta), dims):
+        for name in SCALES.get(f, (f,)):
+            vec = changes.setdefault(name, list(getattr(base, name)))
+            for a in ax:
+                vec[a] = float(value) * (vec[a] if f in SCALES else 1.0)
+    return base.replace(**changes, **fixed)
+
+
+# ---- batched rollouts --------------------------------------------------------------------------------------------
+def rollout(controllers, scenario, seeds, penalty: float) -> dict[str, np.ndarray]:
+    """Run every controller on every seed in one batch. Returns per (controller, seed): ``cost``,
+    ``rmse_deg`` (3), ``terminated`` and ``survived`` (fraction of the episode)."""
+    task = AttitudeTask(scenario)
+    n_c, n_s = len(controllers), len(seeds)
+    ctrl = type(controllers[0]).stack(controllers, repeats=n_s)
+    rngs = [seeding.np_random(int(s))[0] for _ in range(n_c) for s in seeds]
+    x, episode = task.sample(rngs)
+    n = len(rngs)
+    k = np.zeros(n, dtype=np.int64)
+    prev = np.zeros((n, 3))
+    obs = task.observe(x, episode, k, prev)
+    state = None
+    alive = np.ones(n, dtype=bool)
+    sq = np.zeros((n, 3))
+    steps = np.zeros(n)
+    for _ in range(task.n_steps):
+        action, state = ctrl.predict(obs, state)
+        a = np.clip(action.astype(np.float64), -1.0, 1.0)  # what the env's validate_action does
+        res = task.step(x, a, prev, episode, k)
+        x, prev, k, obs = res.state, a, k + 1, res.obs
+        sq += alive[:, None] * res.info["angle_error"] ** 2
+        steps += alive
+        alive &= ~res.terminated
+        if not alive.any():
+            break
+    rmse = np.rad2deg(np.sqrt(sq / np.maximum(steps, 1)[:, None]))
+    survived = steps / task.n_steps
+    cost = np.where(alive, rmse.mean(axis=1), penalty * (2.0 - survived))
+    shape = (n_c, n_s)
+    return {
+        "cost": cost.reshape(shape),
+        "rmse_deg": rmse.reshape(*shape, 3),
+        "terminated": (~alive).reshape(shape),
+        "survived": survived.reshape(shape),
+    }
+
+
+def cem(key: str, args: Args, scenario, log) -> dict[str, Any]:
+    space = SPACES[key]
+    cls, dims, fixed, start = space["cls"], space["dims"], space["fixed"], space["start"]
+    env_args = {
+        "dt": scenario.dt,
+        "torque_scale": AttitudeTask(scenario).torque_scale,
+        "inertia": scenario.params.inertia,
+    }
+    seeds = list(range(args.seed_base, args.seed_base + args.episodes))
+    rng = np.random.default_rng(args.search_seed)
+    mean = theta_of(start, dims)
+    sigma = np.full(len(dims), args.init_sigma)
+    n_elite = max(2, int(round(args.elite_frac * args.candidates)))
+    make = lambda th: cls(params_of(th, start, dims, fixed), **env_args)  # noqa: E731
+    t0 = time.time()
+    best_theta, best_cost, history = mean.copy(), np.inf, []
+    start_cost = None
+    for gen in range(args.generations):
+        thetas = np.vstack((mean, mean + sigma * rng.standard_normal((args.candidates - 1, len(dims)))))
+        res = rollout([make(th) for th in thetas], scenario, seeds, args.penalty)
+        costs = res["cost"].mean(axis=1)
+        if gen == 0:
+            start_cost = float(costs[0])
+        order = np.argsort(costs)
+        if costs[order[0]] < best_cost:
+            best_cost, best_theta = float(costs[order[0]]), thetas[order[0]].copy()
+        elite = thetas[order[:n_elite]]
+        mean = args.smoothing * elite.mean(axis=0) + (1 - args.smoothing) * mean
+        sigma = np.maximum(args.smoothing * elite.std(axis=0) + (1 - args.smoothing) * sigma, args.min_sigma)
+        history.append(
+            {
+                "generation": gen,
+                "mean_candidate_cost": float(costs[0]),
+                "best_cost": float(costs[order[0]]),
+                "median_cost": float(np.median(costs)),
+                "crash_fraction": float(res["terminated"].mean()),
+                "best_so_far": best_cost,
+            }
+        )
+        log(
+            f"[{key}] gen {gen:2d}: best {costs[order[0]]:8.3f}  median {np.median(costs):8.3f}  "
+            f"crashed {res['terminated'].mean():.2f}  best-so-far {best_cost:.3f}  ({time.time() - t0:.0f} s)"
+        )
+    wall = time.time() - t0
+    best = params_of(best_theta, start, dims, fixed)
+    best_res = rollout([cls(best, **env_args)], scenario, seeds, args.penalty)
+    val_seeds = list(range(args.validation_seed_base, args.validation_seed_base + args.validation_episodes))
+    val = rollout([cls(best, **env_args)], scenario, val_seeds, args.penalty)
+    start_val = rollout([cls(start.replace(**fixed), **env_args)], scenario, val_seeds, args.penalty)
+    return {
+        "class": cls.__name__,
+        "params": best.to_dict(),
+        "start_params": start.replace(**fixed).to_dict(),
+        "search_space": [{"field": f, "axes": ["roll", "pitch", "yaw"][ax[0] : ax[-1] + 1]} for f, ax in dims],
+        "budget": {
+            "generations": args.generations,
+            "candidates": args.candidates,
+            "episodes_per_candidate": args.episodes,
+            "episodes_total": args.generations * args.candidates * args.episodes,
+            "episode_seconds": args.episode_seconds,
+        },
+        "tuning_seeds": seeds,
+        "validation_seeds": val_seeds,
+        "objective": {
+            "start_tuning": start_cost,
+            "best_tuning": best_cost,
+            "best_tuning_rmse_deg": best_res["rmse_deg"][0].mean(axis=0).round(4).tolist(),
+            "best_tuning_crashes": int(best_res["terminated"].sum()),
+            "best_validation": float(val["cost"].mean()),
+            "best_validation_rmse_deg": val["rmse_deg"][0].mean(axis=0).round(4).tolist(),
+            "best_validation_crashes": int(val["terminated"].sum()),
+            "start_validation": float(start_val["cost"].mean()),
+            "start_validation_crashes": int(start_val["terminated"].sum()),
+        },
+        "history": history,
+        "wall_time_s": round(wall, 1),
+    }
+
+
+def git_commit() -> str:
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True)
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "controllers", "scripts/tune_controllers.py"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        return sha.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def write_atomic(path: Path, data: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh, indent=1)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def parse_args(argv=None) -> Args:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    for f in dataclasses.fields(Args):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        kind = type(default) if not isinstance(default, Path) else Path
+        parser.add_argument(f"--{f.name.replace('_', '-')}", type=kind, default=default)
+    args = Args(**vars(parser.parse_args(argv)))
+    if args.only not in ("pid", "ppn_pi", "both"):
+        parser.error("--only must be pid, ppn_pi or both")
+    if args.candidates < 3 or args.generations < 1 or args.episodes < 1:
+        parser.error("need candidates >= 3, generations >= 1, episodes >= 1")
+    return args
+
+
+def main(argv=None) -> dict[str, Any]:
+    args = parse_args(argv)
+    scenario = make_scenario(args.scenario, episode_seconds=args.episode_seconds)
+    keys = {"pid": ["pid_tuned"], "ppn_pi": ["ppn_pi_tuned"], "both": ["pid_tuned", "ppn_pi_tuned"]}[args.only]
+    data: dict[str, Any] = {}
+    if args.out.exists():
+        data = json.loads(args.out.read_text())
+    data.setdefault("controllers", {})
+    data["description"] = (
+        "Gains tuned by scripts/tune_controllers.py (CEM over log-gains, same method and budget for each "
+        "controller). Load with PIDParams.tuned() / PPNPIParams.tuned()."
+    )
+    for key in keys:
+        entry = cem(key, args, scenario, log=lambda msg: print(msg, flush=True))
+        entry.update(
+            {
+                "method": "cross-entropy method over log-gains (see scripts/tune_controllers.py docstring)",
+                "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(args).items()},
+                "scenario": args.scenario,
+                "git_commit": git_commit(),
+                "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                "command": " ".join(
+                    ["python", "scripts/tune_controllers.py", *(sys.argv[1:] if argv is None else argv)]
+                ),
+            }
+        )
+        data["controllers"][key] = entry
+        write_atomic(args.out, data)
+        obj = entry["objective"]
+        print(
+            f"[{key}] start {obj['start_tuning']:.3f} -> best {obj['best_tuning']:.3f} (tuning), "
+            f"validation {obj['start_validation']:.3f} -> {obj['best_validation']:.3f}; "
+            f"{entry['wall_time_s']} s; wrote {args.out}",
+            flush=True,
+        )
+    return data
+
+
+if __name__ == "__main__":
+    main()
