@@ -225,7 +225,7 @@ METRIC_TITLES = {
     "envelope_violation_angle": "time outside ±ρ1 (angles) [fraction]",
     "envelope_violation_rate": "time outside ±ρ2 (rates) [fraction]",
     "return": "return",
-    "terminated": "crashed [0/1]",
+    "terminated": "crash rate [fraction of episodes]",
 }
 
 
@@ -244,15 +244,21 @@ def metric_distributions(results: Results) -> bytes:
     for ax, col in zip(axes.ravel(), cols):
         data = [results.column(col, p) for p in results.policies]
         clean = [d[np.isfinite(d)] for d in data]
-        ax.boxplot(
-            [c if c.size else np.array([np.nan]) for c in clean],
-            positions=np.arange(len(data)),
-            widths=0.5,
-            showfliers=False,
-        )
-        for i, (p, c) in enumerate(zip(results.policies, clean)):
-            jitter = rng.uniform(-0.15, 0.15, size=c.size)
-            ax.scatter(i + jitter, c, s=10, color=colors[p], alpha=0.7, zorder=3)
+        if col == "terminated":  # a 0/1 flag: the crash rate as bars reads better than boxes
+            rates = [float(np.mean(c)) if c.size else 0.0 for c in clean]
+            ax.bar(np.arange(len(data)), rates, color=[colors[p] for p in results.policies], alpha=0.8)
+            ax.set_ylim(0, 1.05)
+        else:
+            ax.boxplot(
+                [c if c.size else np.array([np.nan]) for c in clean],
+                positions=np.arange(len(data)),
+                widths=0.5,
+                showfliers=False,
+                medianprops={"color": "k"},
+            )
+            for i, (p, c) in enumerate(zip(results.policies, clean)):
+                jitter = rng.uniform(-0.15, 0.15, size=c.size)
+                ax.scatter(i + jitter, c, s=10, color=colors[p], alpha=0.7, zorder=3)
         ax.set_xticks(np.arange(len(data)))
         ax.set_xticklabels(results.policies, rotation=20, fontsize=8)
         ax.set_title(METRIC_TITLES[col], fontsize=9)
