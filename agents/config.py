@@ -1,0 +1,135 @@
+"""Hyperparameter files in rl-zoo3's format (``agents/hyperparams/<algo>.yml``).
+
+A file holds one mapping per env id; ``QuadAttitude-v0:`` is ours. Keys that rl-zoo3's ``ExperimentManager``
+consumes itself (``n_envs``, ``n_timesteps``, ``normalize``, ``env_wrapper``, ``env_kwargs``, ...) are split off;
+the rest are keyword arguments of the SB3 algorithm, with rl-zoo3's conventions: ``policy_kwargs`` may be a
+Python string (evaluated with ``nn`` = ``torch.nn`` in scope), ``learning_rate``/``clip_range`` may be
+``"lin_<x>"`` (linear decay to zero). The same file therefore trains through ``scripts/train_ppo.py`` and through
+``python -m rl_zoo3.train --algo ppo --env QuadAttitude-v0 --gym-packages quad_attitude_env -conf <file>``.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
+ENV_ID = "QuadAttitude-v0"
+
+ZOO_KEYS = ("n_envs", "n_timesteps", "normalize", "env_wrapper", "env_kwargs", "frame_stack", "callback",
+            "vec_env_wrapper", "monitor_kwargs")
+
+
+class LinearSchedule:
+    """rl-zoo3's ``lin_<x>``: ``x · progress_remaining`` (picklable, unlike a lambda under plain pickle)."""
+
+    def __init__(self, initial: float):
+        self.initial = float(initial)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.initial * progress_remaining
+
+    def __repr__(self) -> str:
+        return f"lin_{self.initial:g}"
+
+
+@dataclass
+class Hyperparams:
+    """One env's entry of a hyperparameter file, split into rl-zoo3's own keys and the algorithm's."""
+
+    n_envs: int = 1
+    n_timesteps: int = 1_000_000
+    normalize: dict[str, Any] | None = None
+    """``VecNormalize`` keyword arguments, or ``None`` for no normalization."""
+    env_wrapper: list[tuple[str, dict[str, Any]]] = field(default_factory=list)
+    """``(dotted class name, kwargs)`` applied to each env, innermost first."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    algo_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments of the SB3 algorithm (``policy`` included), schedules and ``policy_kwargs`` built."""
+    raw: dict[str, Any] = field(default_factory=dict)
+    """The entry as read (for provenance)."""
+
+
+def _eval_python(text: str) -> Any:
+    from torch import nn  # noqa: F401  (rl-zoo3 evaluates these strings with ``nn`` in scope)
+
+    return eval(text, {"nn": nn, "dict": dict, "list": list, "tuple": tuple})  # noqa: S307 — rl-zoo3's format
+
+
+def _schedule(value: Any) -> Any:
+    if isinstance(value, str):
+        kind, _, initial = value.partition("_")
+        if kind != "lin":
+            raise ValueError(f"unknown schedule {value!r}; only 'lin_<x>' is supported")
+        return LinearSchedule(float(initial))
+    return float(value)
+
+
+def _wrappers(spec: Any) -> list[tuple[str, dict[str, Any]]]:
+    if spec is None:
+        return []
+    items = spec if isinstance(spec, list) else [spec]
+    out = []
+    for item in items:
+        if isinstance(item, str):
+            out.append((item, {}))
+        elif isinstance(item, dict) and len(item) == 1:
+            (name, kwargs), = item.items()
+            out.append((name, dict(kwargs or {})))
+        else:
+            raise ValueError(f"bad env_wrapper entry {item!r}")
+    return out
+
+
+def import_by_name(dotted: str) -> Any:
+    module, _, name = dotted.rpartition(".")
+    return getattr(importlib.import_module(module), name)
+
+
+def read_hyperparams(path: str | Path, env_id: str = ENV_ID) -> Hyperparams:
+    """Read the ``env_id`` entry of an rl-zoo3 hyperparameter file (a path, or a bare name like ``"ppo"``
+    for ``agents/hyperparams/ppo.yml``)."""
+    path = Path(path)
+    if not path.suffix and not path.exists():
+        path = HYPERPARAMS_DIR / f"{path}.yml"
+    with open(path) as f:
+        data = yaml.safe_load(f)
+    if env_id not in data:
+        raise ValueError(f"{path} has no entry {env_id!r} (has {sorted(data)})")
+    raw = copy.deepcopy(data[env_id])
+    hp = dict(raw)
+    unknown_zoo = {"frame_stack", "callback", "vec_env_wrapper", "monitor_kwargs"} & set(hp)
+    if unknown_zoo:
+        raise ValueError(f"{path}: keys {sorted(unknown_zoo)} are not supported by agents.training")
+    normalize = hp.pop("normalize", False)
+    if isinstance(normalize, str):
+        normalize = _eval_python(normalize)
+    if normalize is True:
+        normalize = {}
+    if normalize is False:
+        normalize = None
+    algo = {k: v for k, v in hp.items() if k not in ZOO_KEYS}
+    if isinstance(algo.get("policy_kwargs"), str):
+        algo["policy_kwargs"] = _eval_python(algo["policy_kwargs"])
+    for key in ("learning_rate", "clip_range", "clip_range_vf"):
+        if key in algo:
+            algo[key] = _schedule(algo[key])
+    for key in ("n_steps", "batch_size", "n_epochs"):
+        if key in algo:
+            algo[key] = int(algo[key])
+    if normalize is not None and "gamma" in algo:
+        normalize = {**normalize, "gamma": algo["gamma"]}  # as rl-zoo3 does
+    return Hyperparams(
+        n_envs=int(hp.get("n_envs", 1)),
+        n_timesteps=int(float(hp.get("n_timesteps", 1_000_000))),
+        normalize=normalize,
+        env_wrapper=_wrappers(hp.get("env_wrapper")),
+        env_kwargs=dict(hp.get("env_kwargs") or {}),
+        algo_kwargs=algo,
+        raw=raw,
+    )

@@ -1,0 +1,30 @@
+# Residual PPO on top of a classical controller, in rl-zoo3's format. Used by scripts/train_residual.py
+# (agents.training) and by
+#   python -m rl_zoo3.train --algo ppo --env QuadAttitude-v0 --gym-packages quad_attitude_env \
+#       -conf agents/hyperparams/residual.yml
+# Applied action = clip(base(obs) + beta * residual, -1, 1); the policy's output layer starts at zero
+# (agents.residual.ZeroInitMlpPolicy), so the untrained agent is exactly the base controller.
+QuadAttitude-v0:
+  env_kwargs:
+    scenario: default
+  env_wrapper:
+    - agents.residual.ResidualWrapper:
+        base: ppn_pi
+        base_params: tuned
+        beta: 0.1
+        include_base_action: true
+  n_envs: 8
+  n_timesteps: !!float 3e5
+  policy: 'agents.residual.ZeroInitMlpPolicy'
+  normalize: "dict(norm_obs=True, norm_reward=True)"
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.98
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(log_std_init=-2.0, net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"

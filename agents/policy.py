@@ -1,0 +1,105 @@
+"""Learned agents behind the controllers' ``predict`` interface, and :func:`load_agent`."""
+
+from __future__ import annotations
+
+import json
+import pickle
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+BUILTIN = {"ppo": "ppo_default", "residual": "residual_default"}
+"""Names of the shipped models in ``agents/pretrained/``."""
+
+
+class LearnedAgent:
+    """An SB3 model plus its ``VecNormalize`` observation statistics, applied inside :meth:`predict`.
+
+    ``predict(observation, state=None, episode_start=None, deterministic=False) -> (action, state)`` as SB3's
+    ``PolicyPredictor``: one observation ``(obs_dim,)`` or a batch ``(n, obs_dim)`` of *raw* env observations;
+    actions are float32 inside ``[-1, 1]``. The agent is memoryless, so ``state`` is passed through.
+    Evaluation uses ``deterministic=True`` (the Gaussian mean, clipped).
+    """
+
+    def __init__(self, model: Any, obs_rms: Any = None, clip_obs: float = 10.0, epsilon: float = 1e-8,
+                 meta: dict[str, Any] | None = None, action_scale: Any = None):
+        self.model = model
+        self.action_scale = None if action_scale is None else np.asarray(action_scale, dtype=np.float64)
+        """Per-axis factor of a training-time :class:`~agents.wrappers.ScaledAction` (re-applied here)."""
+        self.meta = dict(meta or {})
+        if obs_rms is not None:
+            self.obs_mean = np.asarray(obs_rms.mean, dtype=np.float64).copy()
+            self.obs_std = np.sqrt(np.asarray(obs_rms.var, dtype=np.float64) + epsilon)
+        else:
+            self.obs_mean = self.obs_std = None
+        self.clip_obs = float(clip_obs)
+        self.observation_space = model.observation_space
+        self.action_space = model.action_space
+
+    def normalize(self, observation: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observation, dtype=np.float64)
+        if self.obs_mean is None:
+            return obs.astype(np.float32)
+        return np.clip((obs - self.obs_mean) / self.obs_std, -self.clip_obs, self.clip_obs).astype(np.float32)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
+        action, _ = self.model.predict(self.normalize(observation), deterministic=deterministic)
+        action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        if self.action_scale is not None:
+            action = np.clip(self.action_scale * action, -1.0, 1.0)
+        return action.astype(np.float32), state
+
+    def __repr__(self) -> str:
+        return f"LearnedAgent({self.meta.get('kind', 'ppo')}, steps={self.meta.get('num_timesteps')})"
+
+
+def _resolve(path_or_name: str | Path) -> tuple[Path, Path | None, Path | None]:
+    """(model.zip, vecnormalize.pkl or None, meta.json or None) for a built-in name, a run dir or a zip."""
+    p = Path(path_or_name)
+    if str(path_or_name) in BUILTIN:
+        p = PRETRAINED_DIR / f"{BUILTIN[str(path_or_name)]}.zip"
+    elif p.is_dir():
+        p = p / "model.zip"
+    elif p.suffix != ".zip" and p.with_suffix(".zip").exists():
+        p = p.with_suffix(".zip")
+    if not p.exists():
+        raise FileNotFoundError(f"no model at {p} (built-in names: {sorted(BUILTIN)})")
+    candidates_vn = [p.with_name(f"{p.stem}_vecnormalize.pkl"), p.with_name("vecnormalize.pkl")]
+    candidates_meta = [p.with_name(f"{p.stem}.json"), p.with_name("meta.json")]
+    vn = next((c for c in candidates_vn if c.exists()), None)
+    meta = next((c for c in candidates_meta if c.exists()), None)
+    return p, vn, meta
+
+
+def load_agent(path_or_name: str | Path, device: str = "cpu"):
+    """Load a trained agent: ``"ppo"``, ``"residual"`` (the shipped models), a run directory, or a ``.zip``
+    (its ``<stem>_vecnormalize.pkl``/``vecnormalize.pkl`` and ``<stem>.json``/``meta.json`` beside it).
+    Residual runs (``meta["kind"] == "residual"``) come back as a :class:`~agents.residual.ResidualPolicy`
+    with the base controller rebuilt from the recorded configuration."""
+    from stable_baselines3 import PPO
+
+    zip_path, vn_path, meta_path = _resolve(path_or_name)
+    meta = json.loads(meta_path.read_text()) if meta_path else {}
+    custom = {"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": lambda _: 0.2}
+    model = PPO.load(zip_path, device=device, custom_objects=custom)
+    obs_rms, clip_obs, eps = None, 10.0, 1e-8
+    if vn_path is not None:
+        with open(vn_path, "rb") as f:
+            vn = pickle.load(f)
+        if vn.norm_obs:
+            obs_rms = vn.obs_rms
+        clip_obs, eps = vn.clip_obs, vn.epsilon
+    scale = None
+    for name, kwargs in meta.get("env_wrapper", []):
+        if name.endswith("ScaledAction"):
+            scale = kwargs.get("scale", 0.2)
+        elif not name.endswith("ResidualWrapper"):
+            raise ValueError(f"load_agent cannot re-apply the training wrapper {name!r}")
+    agent = LearnedAgent(model, obs_rms, clip_obs, eps, meta, action_scale=scale)
+    if meta.get("kind") == "residual":
+        from .residual import ResidualPolicy, residual_kwargs_from_meta
+
+        return ResidualPolicy.from_config(agent, **residual_kwargs_from_meta(meta))
+    return agent

@@ -1,0 +1,146 @@
+"""Residual RL (Silver et al. 2018): PPO learns a bounded correction on top of a classical controller.
+
+Applied action ``a = clip(base(obs) + β · residual, −1, 1)``. The base controller (PPN-PI by default, or the
+cascade PID) runs inside :class:`ResidualWrapper` with its own per-env memory, reset with the env; the agent
+observes the env observation plus, optionally, the base action (the Box is extended by 3 dims in [−1, 1]).
+
+:class:`ZeroInitMlpPolicy` starts the policy's mean output at exactly zero (``action_net`` weights and bias = 0),
+so an untrained residual agent with ``deterministic=True`` *is* the base controller; a small ``log_std_init``
+keeps the exploration noise small. :class:`ResidualPolicy` combines base and agent behind the controllers'
+``predict``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.policies import ActorCriticPolicy
+
+BASES = ("ppn_pi", "pid")
+
+
+def make_base(env: gym.Env, base: str = "ppn_pi", base_params: str | dict | None = "tuned"):
+    """A classical controller built from ``env`` (dt, torque scale, nominal inertia): ``"ppn_pi"`` →
+    :class:`controllers.PPNPICascade`, ``"pid"`` → :class:`controllers.CascadePID`; ``base_params`` is a preset
+    name or a dict of fields."""
+    import controllers
+
+    classes = {"ppn_pi": controllers.PPNPICascade, "pid": controllers.CascadePID}
+    if base not in classes:
+        raise ValueError(f"unknown residual base {base!r}; available: {sorted(classes)}")
+    return classes[base].from_env(env, params=base_params if base_params is not None else "tuned")
+
+
+def _augment(obs: np.ndarray, base_action: np.ndarray) -> np.ndarray:
+    return np.concatenate((np.asarray(obs, dtype=np.float32), np.asarray(base_action, dtype=np.float32)), axis=-1)
+
+
+class ResidualWrapper(gym.Wrapper):
+    """Turn a classical controller into a residual-learning env (picklable: builds the base from ``env``).
+
+    Parameters: ``base`` (``"ppn_pi"`` or ``"pid"``), ``base_params`` (preset name or dict of fields),
+    ``beta`` (residual scale, in units of the normalized action), ``include_base_action`` (append the base
+    action to the observation). ``info`` gains ``base_action``, ``residual`` and ``applied_action``.
+    """
+
+    def __init__(self, env: gym.Env, base: str = "ppn_pi", base_params: str | dict | None = "tuned",
+                 beta: float = 0.3, include_base_action: bool = True):
+        super().__init__(env)
+        if not (np.isfinite(beta) and beta > 0):
+            raise ValueError(f"beta must be > 0, got {beta!r}")
+        self.base_name, self.beta, self.include_base_action = base, float(beta), bool(include_base_action)
+        self.base = make_base(env, base, base_params)
+        self.base_params = self.base.params.to_dict()
+        """The resolved base parameters (exactly what runs; recorded in the saved metadata)."""
+        self.action_space = spaces.Box(-1.0, 1.0, shape=env.action_space.shape, dtype=np.float32)
+        if self.include_base_action:
+            box = env.observation_space
+            self.observation_space = spaces.Box(np.concatenate((box.low, -np.ones(3, np.float32))),
+                                                np.concatenate((box.high, np.ones(3, np.float32))),
+                                                dtype=np.float32)
+        self._state = None
+        self._base_action = np.zeros(3, dtype=np.float32)
+
+    def _base_step(self, obs: np.ndarray, start: bool) -> np.ndarray:
+        action, self._state = self.base.predict(obs, state=self._state, episode_start=np.array([start]),
+                                                deterministic=True)
+        self._base_action = np.asarray(action, dtype=np.float32).reshape(3)
+        return _augment(obs, self._base_action) if self.include_base_action else obs
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._state = None
+        out = self._base_step(obs, True)
+        info["base_action"] = self._base_action.copy()
+        return out, info
+
+    def step(self, residual):
+        residual = np.asarray(residual, dtype=np.float64).reshape(3)
+        applied = np.clip(self._base_action + self.beta * np.clip(residual, -1.0, 1.0), -1.0, 1.0)
+        base_action = self._base_action.copy()
+        obs, reward, terminated, truncated, info = self.env.step(applied.astype(np.float32))
+        info["base_action"], info["residual"], info["applied_action"] = base_action, residual, applied
+        return self._base_step(obs, False), reward, terminated, truncated, info
+
+
+class ZeroInitMlpPolicy(ActorCriticPolicy):
+    """``MlpPolicy`` whose action mean starts at exactly zero (``action_net`` weights and bias zeroed)."""
+
+    def _build(self, lr_schedule) -> None:
+        super()._build(lr_schedule)
+        import torch as th
+
+        with th.no_grad():
+            self.action_net.weight.zero_()
+            self.action_net.bias.zero_()
+
+
+class ResidualPolicy:
+    """``base`` controller + residual ``agent`` (a :class:`~agents.policy.LearnedAgent` trained on the
+    :class:`ResidualWrapper` observation) behind ``predict``; the returned ``state`` is the base's state."""
+
+    def __init__(self, base: Any, agent: Any, beta: float, include_base_action: bool = True):
+        self.base, self.agent = base, agent
+        self.beta, self.include_base_action = float(beta), bool(include_base_action)
+        self.meta = getattr(agent, "meta", {})
+
+    @classmethod
+    def from_config(cls, agent: Any, base: str = "ppn_pi", base_params: str | dict | None = "tuned",
+                    beta: float = 0.3, include_base_action: bool = True,
+                    env_kwargs: dict[str, Any] | None = None) -> ResidualPolicy:
+        import quad_attitude_env  # noqa: F401
+
+        env = gym.make("QuadAttitude-v0", **(env_kwargs or {}))
+        try:
+            return cls(make_base(env, base, base_params), agent, beta, include_base_action)
+        finally:
+            env.close()
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
+        obs = np.asarray(observation, dtype=np.float32)
+        base_action, state = self.base.predict(obs, state=state, episode_start=episode_start, deterministic=True)
+        agent_obs = _augment(obs, base_action) if self.include_base_action else obs
+        residual, _ = self.agent.predict(agent_obs, deterministic=deterministic)
+        action = np.clip(np.asarray(base_action, dtype=np.float64) + self.beta * np.asarray(residual, np.float64),
+                         -1.0, 1.0)
+        return action.astype(np.float32), state
+
+    def __repr__(self) -> str:
+        return f"ResidualPolicy(base={type(self.base).__name__}, beta={self.beta})"
+
+
+def residual_kwargs_from_meta(meta: dict[str, Any]) -> dict[str, Any]:
+    """:meth:`ResidualPolicy.from_config` arguments from a run's ``meta.json`` (the resolved base parameters
+    recorded at training time take precedence over a preset name)."""
+    for name, kwargs in meta.get("env_wrapper", []):
+        if name.endswith("ResidualWrapper"):
+            out = dict(kwargs)
+            if "residual" in meta and "base_params" in meta["residual"]:
+                out["base_params"] = meta["residual"]["base_params"]
+            env_kwargs = {k: v for k, v in meta.get("env_kwargs", {}).items() if k in ("scenario", "params")}
+            out["env_kwargs"] = env_kwargs
+            return out
+    raise ValueError("meta has no ResidualWrapper entry in env_wrapper")

@@ -1,0 +1,376 @@
+"""PPO training shared by the plain agent and the residual agent (the residual is the same training with a
+:class:`~agents.residual.ResidualWrapper` in the hyperparameter file's ``env_wrapper``).
+
+Run layout under ``out``::
+
+    model.zip, vecnormalize.pkl, meta.json       final model, its observation statistics, provenance
+    checkpoints/step_<n>/{model.zip, vecnormalize.pkl, state.json}   every ``checkpoint_freq`` steps
+    checkpoints/latest.json                       pointer to the newest complete checkpoint (atomic rename)
+    tb/                                           TensorBoard logs
+    monitor/                                      per-env episode CSVs (Monitor)
+    learning_curve.csv                            periodic deterministic evaluation (RMSE on fixed seeds)
+
+A killed run restarted with ``resume=True`` continues from the newest checkpoint with the step count kept
+(``reset_num_timesteps=False``), so at most one checkpoint interval is lost.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from .config import ENV_ID, Hyperparams, import_by_name, read_hyperparams
+
+PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+VEC_BACKENDS = ("dummy", "subproc", "native")
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run depends on (the CLI's arguments)."""
+
+    hyperparams: str = "ppo"
+    """rl-zoo3 hyperparameter file: a path or a name in ``agents/hyperparams/`` (``ppo``, ``residual``)."""
+    scenario: str = "default"
+    """Scenario preset of the training env (overrides ``env_kwargs.scenario`` of the file)."""
+    timesteps: int | None = None
+    """Total environment steps (default: the file's ``n_timesteps``)."""
+    seed: int = 0
+    out: str = "runs/ppo"
+    resume: bool = False
+    """Continue from ``out/checkpoints/latest.json`` if it exists."""
+    n_envs: int | None = None
+    """Parallel envs (default: the file's ``n_envs``)."""
+    vec: str = "dummy"
+    """``dummy`` (DummyVecEnv), ``subproc`` (SubprocVecEnv) or ``native`` (the batched vector env)."""
+    checkpoint_freq: int = 50_000
+    """Steps between checkpoints (also written at the end)."""
+    eval_freq: int = 100_000
+    """Steps between deterministic evaluations for the learning curve (0: none)."""
+    eval_episodes: int = 4
+    """Episodes per learning-curve point (seeds 10_000, 10_001, ...: disjoint from the evaluation seeds)."""
+    env_overrides: dict[str, Any] = field(default_factory=dict)
+    """Extra env keyword arguments (e.g. ``episode_seconds`` for quick tests)."""
+    progress: bool = True
+    torch_threads: int = 1
+    ship: str | None = None
+    """If set, copy the final model to ``agents/pretrained/<ship>.{zip,_vecnormalize.pkl,json}`` with an
+    evaluation summary on 20 episodes (seeds 0..19) of the training scenario."""
+    command: str | None = None
+    """The command line (provenance)."""
+    verbose: int = 0
+
+
+# ---- envs ----------------------------------------------------------------------------------------------------
+class EnvFactory:
+    """Picklable env constructor (for SubprocVecEnv): ``gym.make(ENV_ID, **env_kwargs)`` + wrappers + Monitor."""
+
+    def __init__(self, env_kwargs: dict[str, Any], wrappers: list[tuple[str, dict[str, Any]]],
+                 monitor_path: str | None = None):
+        self.env_kwargs = dict(env_kwargs)
+        self.wrappers = list(wrappers)
+        self.monitor_path = monitor_path
+
+    def __call__(self) -> gym.Env:
+        from stable_baselines3.common.monitor import Monitor
+
+        import quad_attitude_env  # noqa: F401  (registers the id in subprocesses)
+
+        env = gym.make(ENV_ID, **self.env_kwargs)
+        env = Monitor(env, self.monitor_path)
+        for name, kwargs in self.wrappers:
+            env = import_by_name(name)(env, **kwargs)
+        return env
+
+
+def env_kwargs_for(hp: Hyperparams, cfg: TrainConfig) -> dict[str, Any]:
+    kwargs = dict(hp.env_kwargs)
+    kwargs["scenario"] = cfg.scenario
+    kwargs.update(cfg.env_overrides)
+    return kwargs
+
+
+def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Path | None):
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+
+    env_kwargs = env_kwargs_for(hp, cfg)
+    if cfg.vec == "native":
+        from quad_attitude_env import sb3_vec
+
+        venv = sb3_vec.make_sb3_vec_env(n_envs=n_envs, **env_kwargs)
+        venv = VecMonitor(venv, str(monitor_dir / "vec") if monitor_dir else None)
+        for name, kwargs in hp.env_wrapper:
+            cls = import_by_name(name)
+            vec_cls = getattr(cls, "vec_wrapper", None)
+            if vec_cls is None:
+                raise ValueError(f"env_wrapper {name} has no VecEnv form; use --vec dummy or subproc")
+            venv = vec_cls(venv, **kwargs)
+        return venv
+    if monitor_dir is not None:
+        monitor_dir.mkdir(parents=True, exist_ok=True)
+    fns = [EnvFactory(env_kwargs, hp.env_wrapper, str(monitor_dir / str(i)) if monitor_dir else None)
+           for i in range(n_envs)]
+    if cfg.vec == "dummy":
+        return DummyVecEnv(fns)
+    if cfg.vec == "subproc":
+        return SubprocVecEnv(fns, start_method="fork" if sys.platform.startswith("linux") else None)
+    raise ValueError(f"vec must be one of {VEC_BACKENDS}, got {cfg.vec!r}")
+
+
+# ---- checkpoints ---------------------------------------------------------------------------------------------
+def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=2, default=str)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def save_checkpoint(model, out: Path, keep: int = 2) -> Path:
+    """Write model + VecNormalize + step count into a fresh directory, then point ``latest.json`` at it."""
+    ckdir = out / "checkpoints"
+    ckdir.mkdir(parents=True, exist_ok=True)
+    steps = int(model.num_timesteps)
+    final = ckdir / f"step_{steps:010d}"
+    tmp = ckdir / f".tmp_step_{steps:010d}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    model.save(tmp / "model.zip")
+    vn = model.get_vec_normalize_env()
+    if vn is not None:
+        vn.save(str(tmp / "vecnormalize.pkl"))
+    _write_json_atomic(tmp / "state.json", {"num_timesteps": steps, "time": time.time()})
+    shutil.rmtree(final, ignore_errors=True)
+    os.replace(tmp, final)
+    _write_json_atomic(ckdir / "latest.json", {"dir": final.name, "num_timesteps": steps})
+    old = sorted(p for p in ckdir.glob("step_*") if p.is_dir())
+    for p in old[:-keep]:
+        shutil.rmtree(p, ignore_errors=True)
+    return final
+
+
+def latest_checkpoint(out: Path) -> Path | None:
+    pointer = Path(out) / "checkpoints" / "latest.json"
+    if not pointer.exists():
+        return None
+    d = pointer.parent / json.loads(pointer.read_text())["dir"]
+    return d if (d / "model.zip").exists() else None
+
+
+def _callbacks(cfg: TrainConfig, out: Path, hp: Hyperparams, start_wall: float, wall_offset: float):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Checkpoint(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.last = None
+
+        def _on_training_start(self) -> None:
+            self.last = self.num_timesteps
+
+        def _on_step(self) -> bool:
+            if cfg.checkpoint_freq and self.num_timesteps - self.last >= cfg.checkpoint_freq:
+                save_checkpoint(self.model, out)
+                self.last = self.num_timesteps
+            return True
+
+    class Curve(BaseCallback):
+        """Deterministic evaluation every ``eval_freq`` steps → ``learning_curve.csv`` and TensorBoard."""
+
+        def __init__(self):
+            super().__init__()
+            self.last = None
+            self.path = out / "learning_curve.csv"
+
+        def _on_training_start(self) -> None:
+            self.last = self.num_timesteps
+            if not self.path.exists():
+                self.path.write_text("timesteps,wall_s,rmse_deg,return,terminations\n")
+
+        def _on_step(self) -> bool:
+            if cfg.eval_freq and self.num_timesteps - self.last >= cfg.eval_freq:
+                self.last = self.num_timesteps
+                self.evaluate()
+            return True
+
+        def evaluate(self) -> None:
+            from .policy import LearnedAgent
+            from .rollout import evaluate_seeds, summarize
+
+            vn = self.model.get_vec_normalize_env()
+            agent = LearnedAgent(self.model, vn.obs_rms if vn is not None and vn.norm_obs else None,
+                                 vn.clip_obs if vn is not None else 10.0, vn.epsilon if vn is not None else 1e-8)
+            factory = EnvFactory(env_kwargs_for(hp, cfg), hp.env_wrapper)
+            seeds = range(10_000, 10_000 + cfg.eval_episodes)
+            s = summarize(evaluate_seeds(agent, factory, seeds))
+            wall = wall_offset + time.time() - start_wall
+            with open(self.path, "a") as f:
+                f.write(f"{self.num_timesteps},{wall:.1f},{s['rmse_deg']:.5f},{s['return']:.3f},{s['terminations']}\n")
+            self.logger.record("eval/rmse_deg", s["rmse_deg"])
+            self.logger.record("eval/return", s["return"])
+
+    return [Checkpoint(), Curve()]
+
+
+# ---- provenance ----------------------------------------------------------------------------------------------
+def git_commit(path: Path | None = None) -> dict[str, Any]:
+    path = path or Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=path, capture_output=True, text=True,
+                                check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=path,
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return {"commit": commit, "dirty": bool(dirty)}
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "dirty": None}
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (str, int, float, bool)) or x is None:
+        return x
+    return repr(x)
+
+
+# ---- train ---------------------------------------------------------------------------------------------------
+def train(cfg: TrainConfig) -> Path:
+    """Train (or resume) a run; returns the path of the final ``model.zip``."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(cfg.torch_threads)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    hp = read_hyperparams(cfg.hyperparams)
+    total = int(cfg.timesteps if cfg.timesteps is not None else hp.n_timesteps)
+    n_envs = int(cfg.n_envs or hp.n_envs)
+    algo_kwargs = dict(hp.algo_kwargs)
+    policy = algo_kwargs.pop("policy", "MlpPolicy")
+    if isinstance(policy, str) and "." in policy:
+        policy = import_by_name(policy)
+
+    ckpt = latest_checkpoint(out) if cfg.resume else None
+    set_random_seed(cfg.seed)
+    venv = make_vec_env(hp, cfg, n_envs, out / "monitor")
+    wall_offset = 0.0
+    if ckpt is not None:
+        state = json.loads((ckpt / "state.json").read_text())
+        if (ckpt / "vecnormalize.pkl").exists():
+            venv = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
+        prev_meta = out / "progress.json"
+        if prev_meta.exists():
+            wall_offset = float(json.loads(prev_meta.read_text()).get("wall_s", 0.0))
+        venv.seed(cfg.seed + int(state["num_timesteps"]))
+        model = PPO.load(ckpt / "model.zip", env=venv, device="cpu", tensorboard_log=str(out / "tb"))
+        print(f"resuming from {ckpt} at {model.num_timesteps} steps", flush=True)
+    else:
+        if hp.normalize is not None:
+            venv = VecNormalize(venv, **hp.normalize)
+        model = PPO(policy, venv, seed=cfg.seed, device="cpu", tensorboard_log=str(out / "tb"),
+                    verbose=cfg.verbose, **algo_kwargs)
+
+    remaining = max(0, total - int(model.num_timesteps))
+    start = time.time()
+    callbacks = _callbacks(cfg, out, hp, start, wall_offset)
+    try:
+        if remaining > 0:
+            model.learn(remaining, callback=callbacks, reset_num_timesteps=ckpt is None,
+                        progress_bar=cfg.progress, tb_log_name="PPO")
+    finally:
+        wall = wall_offset + time.time() - start
+        _write_json_atomic(out / "progress.json", {"wall_s": wall, "num_timesteps": int(model.num_timesteps)})
+    save_checkpoint(model, out)
+    if cfg.eval_freq and remaining > 0 and callbacks[1].last != model.num_timesteps:
+        callbacks[1].evaluate()
+
+    meta = {
+        "kind": "residual" if any(name.endswith("ResidualWrapper") for name, _ in hp.env_wrapper) else "ppo",
+        "algo": "PPO",
+        "command": cfg.command,
+        "config": _jsonable(dataclasses.asdict(cfg)),
+        "hyperparams": _jsonable(hp.raw),
+        "env_id": ENV_ID,
+        "env_kwargs": _jsonable(env_kwargs_for(hp, cfg)),
+        "env_wrapper": _jsonable(hp.env_wrapper),
+        "seed": cfg.seed,
+        "num_timesteps": int(model.num_timesteps),
+        "n_envs": n_envs,
+        "vec": cfg.vec,
+        "wall_time_s": round(wall, 1),
+        "git": git_commit(),
+        "versions": _versions(),
+    }
+    if meta["kind"] == "residual":
+        meta["residual"] = describe_residual(hp, cfg)
+    model.save(out / "model.zip")
+    vn = model.get_vec_normalize_env()
+    if vn is not None:
+        vn.save(str(out / "vecnormalize.pkl"))
+    _write_json_atomic(out / "meta.json", meta)
+    venv.close()
+    if cfg.ship:
+        ship(out, cfg.ship)
+    return out / "model.zip"
+
+
+def describe_residual(hp: Hyperparams, cfg: TrainConfig) -> dict[str, Any]:
+    """The resolved residual configuration (base controller class and exact parameters, β)."""
+    env = EnvFactory(env_kwargs_for(hp, cfg), hp.env_wrapper)()
+    try:
+        w = env
+        while not hasattr(w, "base_params"):
+            w = w.env
+        return {"base": w.base_name, "base_class": type(w.base).__name__, "base_params": w.base_params,
+                "beta": w.beta, "include_base_action": w.include_base_action}
+    finally:
+        env.close()
+
+
+def _versions() -> dict[str, str]:
+    import stable_baselines3
+    import torch
+
+    import quad_attitude_env
+
+    return {"python": sys.version.split()[0], "numpy": np.__version__, "torch": torch.__version__,
+            "stable_baselines3": stable_baselines3.__version__, "gymnasium": gym.__version__,
+            "quad_attitude_env": quad_attitude_env.__version__}
+
+
+def ship(run_dir: str | Path, name: str, episodes: int = 20, dest: Path = PRETRAINED_DIR) -> Path:
+    """Copy a finished run into ``dest`` as ``<name>.zip``, ``<name>_vecnormalize.pkl`` and ``<name>.json``
+    (its meta plus an evaluation summary on seeds ``0..episodes-1`` of its training scenario)."""
+    from .policy import load_agent
+    from .rollout import evaluate_seeds, summarize
+
+    run_dir = Path(run_dir)
+    dest.mkdir(parents=True, exist_ok=True)
+    meta = json.loads((run_dir / "meta.json").read_text())
+    shutil.copyfile(run_dir / "model.zip", dest / f"{name}.zip")
+    if (run_dir / "vecnormalize.pkl").exists():
+        shutil.copyfile(run_dir / "vecnormalize.pkl", dest / f"{name}_vecnormalize.pkl")
+    agent = load_agent(run_dir / "model.zip")
+    env_kwargs = {k: v for k, v in meta["env_kwargs"].items() if k != "reward"}
+    seeds = list(range(episodes))
+    results = evaluate_seeds(agent, lambda: gym.make(ENV_ID, **env_kwargs), seeds)
+    meta["eval"] = {"env_kwargs": env_kwargs, "seeds": seeds, "summary": summarize(results),
+                    "rmse_deg_per_seed": [r["rmse_deg"] for r in results]}
+    _write_json_atomic(dest / f"{name}.json", meta)
+    return dest / f"{name}.zip"

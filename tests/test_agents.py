@@ -1,0 +1,122 @@
+"""PPO agents: training script end to end (tiny budget), checkpoints and resume, save/load round trip, the
+shipped model. Default run takes ~30 s (two tiny training runs through the script)."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import quad_attitude_env  # noqa: F401
+from agents import BUILTIN, PRETRAINED_DIR, load_agent
+from agents.config import LinearSchedule, read_hyperparams
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--n-envs", "2", "--env-kwargs", '{"episode_seconds": 1}', "--eval-freq", "1024", "--eval-episodes", "1",
+        "--checkpoint-freq", "1024", "--no-progress"]
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "train_ppo.py"), *args], cwd=ROOT, check=True,
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("ppo") / "run"
+    _run("--timesteps", "2048", "--seed", "3", "--out", str(out), *TINY)
+    return out
+
+
+def test_script_end_to_end(tiny_run: Path):
+    for name in ("model.zip", "vecnormalize.pkl", "meta.json", "learning_curve.csv", "checkpoints/latest.json"):
+        assert (tiny_run / name).exists(), name
+    meta = json.loads((tiny_run / "meta.json").read_text())
+    assert meta["num_timesteps"] == 2048 and meta["seed"] == 3 and meta["kind"] == "ppo"
+    assert "train_ppo.py" in meta["command"] and meta["git"]["commit"]
+    assert any((tiny_run / "tb").rglob("events.out.tfevents*"))
+    curve = (tiny_run / "learning_curve.csv").read_text().splitlines()
+    assert curve[0].startswith("timesteps") and len(curve) >= 3
+    latest = json.loads((tiny_run / "checkpoints" / "latest.json").read_text())
+    assert latest["num_timesteps"] == 2048
+
+
+def test_resume_continues_step_count(tiny_run: Path, tmp_path: Path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    proc = _run("--timesteps", "3072", "--seed", "3", "--out", str(run), "--resume", *TINY)
+    assert "resuming from" in proc.stdout and "2048" in proc.stdout
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["num_timesteps"] == 3072
+    assert json.loads((run / "checkpoints" / "latest.json").read_text())["num_timesteps"] == 3072
+
+
+def test_save_load_round_trip(tiny_run: Path):
+    """load_agent == the saved SB3 model fed with observations normalized by the saved VecNormalize."""
+    from stable_baselines3 import PPO
+
+    agent = load_agent(tiny_run)
+    model = PPO.load(tiny_run / "model.zip", device="cpu")
+    with open(tiny_run / "vecnormalize.pkl", "rb") as f:
+        vn = pickle.load(f)
+    scale = np.asarray(dict(agent.meta["env_wrapper"])["agents.wrappers.ScaledAction"]["scale"])
+    env = gym.make("QuadAttitude-v0", episode_seconds=1)
+    obs, _ = env.reset(seed=0)
+    batch = []
+    for _ in range(20):
+        a, _ = agent.predict(obs, deterministic=True)
+        ref, _ = model.predict(vn.normalize_obs(obs), deterministic=True)
+        np.testing.assert_array_equal(a, np.clip(scale * ref, -1, 1).astype(np.float32))
+        assert a.dtype == np.float32 and a.shape == (3,) and env.action_space.contains(a)
+        batch.append(obs)
+        obs, *_ = env.step(a)
+    again = load_agent(tiny_run / "model.zip")
+    b1, _ = agent.predict(np.stack(batch), deterministic=True)
+    b2, _ = again.predict(np.stack(batch), deterministic=True)
+    assert b1.shape == (20, 3)
+    np.testing.assert_array_equal(b1, b2)
+
+
+def test_hyperparams_file_parses():
+    hp = read_hyperparams("ppo")
+    assert hp.n_envs >= 1 and hp.normalize is not None and "policy" in hp.algo_kwargs
+    assert isinstance(hp.algo_kwargs["policy_kwargs"], dict)
+    assert LinearSchedule(2.0)(0.25) == 0.5
+
+
+def test_unknown_builtin_raises():
+    with pytest.raises(FileNotFoundError):
+        load_agent("no_such_agent_here")
+
+
+@pytest.mark.skipif(not (PRETRAINED_DIR / f"{BUILTIN['ppo']}.zip").exists(), reason="no shipped PPO model yet")
+def test_shipped_model_keeps_upright():
+    agent = load_agent("ppo")
+    meta = json.loads((PRETRAINED_DIR / f"{BUILTIN['ppo']}.json").read_text())
+    assert meta["num_timesteps"] > 0 and meta["command"] and "eval" in meta
+    env = gym.make("QuadAttitude-v0", scenario="default", episode_seconds=3)
+    obs, _ = env.reset(seed=0)
+    done = False
+    while not done:
+        a, _ = agent.predict(obs, deterministic=True)
+        obs, _, terminated, truncated, info = env.step(a)
+        assert not terminated
+        done = truncated
+    assert np.max(np.abs(np.rad2deg(info["euler"][:2]))) < 45
+
+
+@pytest.mark.slow
+def test_rl_zoo3_trains_with_our_file(tmp_path: Path):
+    subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "QuadAttitude-v0",
+                    "--gym-packages", "quad_attitude_env", "-conf", str(ROOT / "agents/hyperparams/ppo.yml"),
+                    "-n", "4096", "--log-folder", str(tmp_path), "--eval-freq", "-1", "--seed", "0"],
+                   cwd=ROOT, check=True, timeout=600)
+    assert list(tmp_path.rglob("QuadAttitude-v0.zip"))
