@@ -15,7 +15,11 @@ __version__ = "0.1.0"
 ENV_ID = "QuadAttitude-v0"
 
 if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="quad_attitude_env.env:QuadAttitudeEnv")
+    register(
+        id=ENV_ID,
+        entry_point="quad_attitude_env.env:QuadAttitudeEnv",
+        vector_entry_point="quad_attitude_env.vector_env:QuadAttitudeVectorEnv",
+    )
 
 __all__ = [
     "ENV_ID",
