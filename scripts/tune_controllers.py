@@ -8,7 +8,8 @@ Method — the cross-entropy method (CEM) over log-gains, identical for both con
   feedforward on, accel units. With the paper's envelopes (ρ∞ = 0.03 rad, 0.03 rad/s) no gain vector we tried
   survives ``default`` (a grid over Λ_P ∈ [0.05, 2], K_P ∈ [0.1, 3] and an 8-gain CEM: every episode crashes):
   beyond |Υ| ≈ 1 the quintic Γ turns the law into bang-bang, which the 30 ms rotor lag turns into a growing
-  limit cycle. Hence the envelope scales. Every other parameter stays at its default.
+  limit cycle. Hence the envelope scales. (Also searching the envelope shapes ρ0/ρ∞ — 16 dims — did worse on
+  this budget: objective 4.04 vs 1.67.) Every other parameter stays at its default.
 - Start: the controller's published gains — PX4-derived hand defaults for the PID (yaw D 0 → 0.05 so its log
   exists), the paper's gains for PPN-PI. Initial spread σ = ln 3 per log-gain (a factor 3).
 - Each generation evaluates ``candidates`` gain vectors — the current mean plus ``candidates − 1`` Gaussian
@@ -260,7 +261,7 @@ def git_commit() -> str:
     try:
         sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True)
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "controllers", "scripts/tune_controllers.py"],
+            ["git", "status", "--porcelain", "--", "controllers/*.py", "scripts/tune_controllers.py"],
             cwd=REPO,
             capture_output=True,
             text=True,
@@ -310,6 +311,7 @@ def main(argv=None) -> dict[str, Any]:
         "Gains tuned by scripts/tune_controllers.py (CEM over log-gains, same method and budget for each "
         "controller). Load with PIDParams.tuned() / PPNPIParams.tuned()."
     )
+    commit = git_commit()  # the code that ran (the output file itself does not make it dirty)
     for key in keys:
         entry = cem(key, args, scenario, log=lambda msg: print(msg, flush=True))
         entry.update(
@@ -317,7 +319,7 @@ def main(argv=None) -> dict[str, Any]:
                 "method": "cross-entropy method over log-gains (see scripts/tune_controllers.py docstring)",
                 "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(args).items()},
                 "scenario": args.scenario,
-                "git_commit": git_commit(),
+                "git_commit": commit,
                 "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                 "command": " ".join(
                     ["python", "scripts/tune_controllers.py", *(sys.argv[1:] if argv is None else argv)]
