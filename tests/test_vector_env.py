@@ -151,3 +151,53 @@ def test_bad_actions_raise():
         venv.step(np.array([[0.0, 0.0, 0.0], [np.nan, 0.0, 0.0]]))
     obs, *_ = venv.step(np.full((2, 3), 5.0))  # clipped, like the single env
     assert (obs[:, 15:18] == 1.0).all()
+
+
+# ---- the SB3 adapter -------------------------------------------------------------------------------------
+def test_sb3_adapter_matches_dummy_vec_env():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from quad_attitude_env.sb3_vec import QuadAttitudeSB3VecEnv
+
+    n, kw = 3, {"episode_seconds": 0.3}
+    dummy = DummyVecEnv([lambda: gym.make("QuadAttitude-v0", **kw) for _ in range(n)])
+    native = QuadAttitudeSB3VecEnv(n, info_keys=("euler", "reward/tracking"), **kw)
+    assert native.get_attr("dt") == [0.01] * n and native.env_is_wrapped(gym.Wrapper) == [False] * n
+    dummy.seed(21)
+    native.seed(21)
+    np.testing.assert_array_equal(dummy.reset(), native.reset())
+    assert [i["fingerprint"] for i in dummy.reset_infos] == [i["fingerprint"] for i in native.reset_infos]
+    rng = np.random.default_rng(1)
+    n_done = 0
+    for t in range(70):
+        a = _actions(rng, t, n).astype(np.float32)
+        o1, r1, d1, i1 = dummy.step(a)
+        o2, r2, d2, i2 = native.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
+        np.testing.assert_array_equal(d1, d2)
+        for e in range(n):
+            np.testing.assert_array_equal(i1[e]["euler"], i2[e]["euler"])
+            assert i1[e]["reward/tracking"] == i2[e]["reward/tracking"]
+            if d1[e]:
+                n_done += 1
+                np.testing.assert_array_equal(i1[e]["terminal_observation"], i2[e]["terminal_observation"])
+                assert i1[e]["TimeLimit.truncated"] == i2[e]["TimeLimit.truncated"]
+                assert dummy.reset_infos[e]["fingerprint"] == native.reset_infos[e]["fingerprint"]
+    assert n_done >= 3
+
+
+def test_sb3_ppo_learns_on_the_adapter():
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from quad_attitude_env.sb3_vec import QuadAttitudeSB3VecEnv
+
+    venv = VecMonitor(QuadAttitudeSB3VecEnv(4, episode_seconds=0.5))
+    venv.seed(0)
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.learn(512)
+    assert len(model.ep_info_buffer) > 0
+    obs = venv.reset()
+    action, _ = model.predict(obs, deterministic=True)
+    assert action.shape == (4, 3)

@@ -1,0 +1,139 @@
+"""Stable-Baselines3 ``VecEnv`` over the native vector env (SB3 cannot take a gymnasium ``VectorEnv``).
+
+::
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+    from quad_attitude_env.sb3_vec import QuadAttitudeSB3VecEnv
+
+    venv = VecMonitor(QuadAttitudeSB3VecEnv(8, scenario="default"))
+    venv.seed(0)
+    PPO("MlpPolicy", venv).learn(100_000)
+
+It behaves like ``DummyVecEnv([lambda: gym.make("QuadAttitude-v0", ...)] * n)`` with the same seeds: the same
+observations, rewards and dones; on a done the next episode's first observation is returned and the last one
+is in ``infos[i]["terminal_observation"]`` with ``infos[i]["TimeLimit.truncated"]``. To stay fast the
+per-env info dicts carry only those two keys (on done envs), plus the step-info keys listed in ``info_keys``
+(or all of them with ``info_keys="all"``). Episode statistics come from SB3's ``VecMonitor``.
+
+All N envs share one scenario, so attributes and methods are the vector env's: ``get_attr`` returns its
+attribute once per index, ``set_attr`` sets it (all envs at once only), ``env_method`` calls it once and
+returns its result per index, ``env_is_wrapped`` is False (the envs have no gymnasium wrappers).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+
+from .vector_env import QuadAttitudeVectorEnv
+
+
+class QuadAttitudeSB3VecEnv(VecEnv):
+    """SB3 ``VecEnv`` of ``num_envs`` QuadAttitude envs.
+
+    Args:
+        num_envs: number of envs, or an existing :class:`QuadAttitudeVectorEnv` in SAME_STEP autoreset mode.
+        info_keys: step-info keys copied into each env's info dict every step (``"all"``: every key of the
+            single env's info). Default none: fastest.
+        **kwargs: passed to :class:`QuadAttitudeVectorEnv` (``scenario``, ``max_episode_steps``, ``backend``,
+            scenario overrides).
+    """
+
+    def __init__(
+        self,
+        num_envs: int | QuadAttitudeVectorEnv,
+        info_keys: Sequence[str] | str = (),
+        **kwargs: Any,
+    ):
+        if isinstance(num_envs, QuadAttitudeVectorEnv):
+            if kwargs:
+                raise ValueError("pass either an existing vector env or constructor arguments, not both")
+            venv = num_envs
+            if venv.autoreset_mode is not AutoresetMode.SAME_STEP:
+                raise ValueError("the SB3 adapter needs a vector env with autoreset_mode=SAME_STEP")
+        else:
+            venv = QuadAttitudeVectorEnv(num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
+        self.venv = venv
+        self.info_keys = info_keys
+        self._actions: np.ndarray | None = None
+        super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+
+    # ---- core API ----------------------------------------------------------------------------------------
+    def reset(self):
+        n = self.num_envs
+        seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
+        options = self._options[0] if self._options else {}
+        if any(o != options for o in self._options):
+            raise ValueError("per-env reset options differ; this adapter applies one options dict to all envs")
+        obs, infos = self.venv.reset(seed=seeds, options=options or None)
+        fp = infos["fingerprint"]
+        self.reset_infos = [{"fingerprint": fp[i]} for i in range(n)]
+        self._reset_seeds()
+        self._reset_options()
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rew, term, trunc, infos = self.venv.step(self._actions)
+        dones = term | trunc
+        n = self.num_envs
+        keys = self.info_keys
+        if keys == "all":
+            keys = [k for k in infos if not k.startswith("_") and k not in ("final_obs", "final_info", "fingerprint")]
+        if keys:
+            src = infos
+            final = infos.get("final_info", {})
+            out = []
+            for i in range(n):
+                d = final if dones[i] else src
+                out.append({k: d[k][i] for k in keys if k in d and d[f"_{k}"][i]})
+        else:
+            out = [{} for _ in range(n)]
+        if dones.any():
+            final_obs = infos["final_obs"]
+            time_limit = trunc & ~term
+            fp = infos["fingerprint"]
+            for i in np.flatnonzero(dones):
+                out[i]["terminal_observation"] = final_obs[i]
+                out[i]["TimeLimit.truncated"] = bool(time_limit[i])
+                self.reset_infos[i] = {"fingerprint": fp[i]}
+        return obs, rew.astype(np.float32), dones, out
+
+    def close(self) -> None:
+        self.venv.close()
+
+    # ---- attributes and methods (shared by all envs) -----------------------------------------------------
+    def _target(self, name: str):
+        for obj in (self.venv, self.venv.unwrapped):
+            if hasattr(obj, name):
+                return obj
+        raise AttributeError(f"QuadAttitudeVectorEnv has no attribute {name!r}")
+
+    def has_attr(self, attr_name: str) -> bool:
+        return hasattr(self.venv, attr_name)
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        value = getattr(self._target(attr_name), attr_name)
+        return [value for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        if sorted(self._get_indices(indices)) != list(range(self.num_envs)):
+            raise ValueError("the envs share their attributes; set_attr only works on all envs at once")
+        setattr(self.venv, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        result = getattr(self._target(method_name), method_name)(*method_args, **method_kwargs)
+        return [result for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        raise NotImplementedError("QuadAttitudeSB3VecEnv does not render; use the single env for rendering")
