@@ -317,14 +317,17 @@ def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
         raise ValueError(f"policy {name!r}: no saved agent found ({exc})") from exc
 
 
-def available_policies() -> list[str]:
-    """The built-in names that resolve on this install (``ppo``/``residual`` only if their shipped models load)."""
+def available_policies(skipped: dict[str, str] | None = None) -> list[str]:
+    """The built-in names that resolve on this install (``ppo``/``residual`` only if their shipped models load).
+    If ``skipped`` is a dict, the reason each other built-in is unavailable is stored in it."""
     out = []
     env = QuadAttitudeEnv("default", episode_seconds=0.1)
     for name in BUILTIN_POLICIES:
         try:
             make_policy(name, env)
-        except Exception:  # noqa: BLE001 - anything that fails to resolve is simply not available
+        except Exception as exc:  # noqa: BLE001 - anything that fails to resolve is simply not available
+            if skipped is not None:
+                skipped[name] = f"{type(exc).__name__}: {exc}"
             continue
         out.append(name)
     return out

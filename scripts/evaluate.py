@@ -91,7 +91,10 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("--episodes must be >= 1")
     if args.jobs < 1:
         raise SystemExit("--jobs must be >= 1")
-    policies = args.policies or E.available_policies()
+    skipped: dict[str, str] = {}
+    policies = args.policies or E.available_policies(skipped)
+    for name, why in skipped.items():
+        print(f"note: built-in policy {name!r} not available, skipped ({why})", file=sys.stderr)
     if not policies:
         raise SystemExit("no policies available (controllers/agents not installed?)")
     out = args.out or os.path.join("results", args.scenario)
