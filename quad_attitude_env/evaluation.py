@@ -323,6 +323,10 @@ def available_policies(skipped: dict[str, str] | None = None) -> list[str]:
     out = []
     env = QuadAttitudeEnv("default", episode_seconds=0.1)
     for name in BUILTIN_POLICIES:
+        if name in ("ppo", "residual") and _agent_path(name) is None:  # skip the seconds-long SB3 import
+            if skipped is not None:
+                skipped[name] = "no shipped model in agents/pretrained/"
+            continue
         try:
             make_policy(name, env)
         except Exception as exc:  # noqa: BLE001 - anything that fails to resolve is simply not available
