@@ -342,14 +342,19 @@ def policy_config(policy: Any, spec: Any = None) -> dict[str, Any]:
     cfg: dict[str, Any] = {"class": f"{type(policy).__module__}.{type(policy).__qualname__}"}
     if isinstance(spec, str | os.PathLike):
         cfg["spec"] = os.fspath(spec)
-    for attr in ("to_dict", "config"):
-        fn = getattr(policy, attr, None)
+    params = getattr(policy, "params", None)
+    for fn in (getattr(policy, "to_dict", None), getattr(policy, "config", None), getattr(params, "to_dict", None)):
         if callable(fn):
             try:
                 cfg["params"] = _jsonable(fn())
                 break
             except Exception:  # noqa: BLE001
                 pass
+    if "params" not in cfg and params is not None:
+        cfg["params"] = _jsonable(params)
+    for attr in ("dt", "torque_scale", "units"):
+        if hasattr(policy, attr) and not callable(getattr(policy, attr)):
+            cfg[attr] = _jsonable(getattr(policy, attr))
     for attr in ("path", "model_path", "agent_path"):
         value = getattr(policy, attr, None)
         if isinstance(value, str | os.PathLike):

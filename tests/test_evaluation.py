@@ -203,3 +203,19 @@ def test_residual_policy_reports_its_base_desired_rates_and_specs_in_workers():
     one = evaluate(["zero"], "default", seeds=[0, 1], **FAST)
     two = evaluate(["zero"], "default", seeds=[0, 1], jobs=2, **FAST)
     assert one.rows == two.rows
+
+
+def test_builtin_policies_resolve_and_unknown_names_fail_clearly():
+    from quad_attitude_env.evaluation import available_policies, make_policy
+
+    env = QuadAttitudeEnv("seed", **FAST)
+    names = available_policies()
+    assert {"ppn_pi", "ppn_pi_tuned", "pid"} <= set(names)
+    res = evaluate(["ppn_pi", "ppn_pi_tuned", "pid"], "seed", seeds=[0, 1], episode_seconds=0.3)
+    assert len({tuple(res.column("fingerprint", p)) for p in res.policies}) == 1
+    assert res.config["policies"]["ppn_pi"]["params"]["lambda_p"] == [5.0, 5.0, 1.5]  # the paper's gains
+    assert res.column("rate_reference", "ppn_pi_tuned")[0] == "alpha1"
+    with pytest.raises(ValueError, match="no_such_agent"):
+        make_policy("no_such_agent", env)
+    with pytest.raises(ValueError, match="cannot import"):
+        make_policy("no_such_module:Thing", env)
