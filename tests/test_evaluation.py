@@ -219,3 +219,22 @@ def test_builtin_policies_resolve_and_unknown_names_fail_clearly():
         make_policy("no_such_agent", env)
     with pytest.raises(ValueError, match="cannot import"):
         make_policy("no_such_module:Thing", env)
+
+
+def test_saved_agent_path_is_a_policy(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    agents = pytest.importorskip("agents")
+    if not hasattr(agents, "load_agent"):
+        pytest.skip("agents.load_agent not available")
+    env = QuadAttitudeEnv("default", **FAST)
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, policy_kwargs={"net_arch": [8]}, device="cpu", seed=0)
+    model.save(tmp_path / "model.zip")
+    res = evaluate([str(tmp_path)], "default", seeds=[0, 1], **FAST)
+    name = str(tmp_path)
+    assert len(res.episodes(name)) == 2
+    cfg = res.config["policies"][name]
+    assert cfg["path"].endswith("model.zip") and len(cfg["sha256"]) == 64
+    again = evaluate([str(tmp_path)], "default", seeds=[0, 1], **FAST)
+    assert again.rows == res.rows  # deterministic actions
