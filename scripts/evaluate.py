@@ -67,8 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--jobs",
         type=int,
         default=1,
-        help="worker processes for episodes (default: %(default)s; on 2 shared cores 2 processes saved little, "
-        "see the README). Results do not depend on it.",
+        help="worker processes for episodes (default: %(default)s: on the shared 2-core dev machine 2 processes "
+        "did not pay, 60 default episodes took 9-12 s either way). Results do not depend on it.",
     )
     p.add_argument(
         "--episode-seconds", type=float, default=None, help="override the scenario's episode length [s] (smoke tests)"
