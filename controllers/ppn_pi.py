@@ -34,10 +34,15 @@ inverted, and the 30 ms rotor lag does the rest. With an idealized rotor and a f
 (``gym.make("QuadAttitude-v0", scenario="seed", control_hz=500, params={"motor_tau": 0.003})``) accel units
 track: roll/pitch RMSE ≈ 0.09° (the paper's Table 2 says 0.12°/0.10°), yaw ≈ 0.7° (paper 0.15°).
 
-The fix is offered as parameters, not hidden in the law: :meth:`PPNPIParams.tuned` loads gains retuned on the
-``default`` scenario by ``scripts/tune_controllers.py`` (same method and budget as the cascade PID), with
-anti-windup and feedforward on. :meth:`PPNPICascade.from_env` uses the paper's parameters unless told
-otherwise, so "ppn_pi" always means the paper and "ppn_pi_tuned" the fix.
+The fix is offered as parameters, not hidden in the law: :meth:`PPNPIParams.tuned` loads parameters retuned
+on the ``default`` scenario by ``scripts/tune_controllers.py`` (same method and budget as the cascade PID):
+the four gain matrices, a scale on each loop's envelope (ρ0 and ρ∞ together) and the Υ clip
+``upsilon_max``, with anti-windup and feedforward on. Gains alone (paper envelopes) found nothing that
+survives ``default``; gains + envelope scales survived the tuning seeds but crashed 2 of 20 evaluation
+episodes (yaw runaway); adding the clip removed the crashes (details in the script's docstring).
+
+:meth:`PPNPICascade.from_env` uses the paper's parameters unless told otherwise, so "ppn_pi" always means the
+paper (and, at 100 Hz on our plant, a crash) and "ppn_pi_tuned" the fix.
 
 Options (all off in the paper preset):
 
@@ -46,6 +51,10 @@ Options (all off in the paper preset):
 - ``feedforward``: the reference Euler-angle rates mapped to body rates
   (:func:`quad_attitude_env.dynamics.euler_rates_to_body_rates`) are added to α1. The paper's law has none,
   although ψ_d moves at up to 0.7 rad/s.
+- ``upsilon_max``: Γ is evaluated on Υ clipped to ±upsilon_max (paper: inf). The quintic's gain
+  Γ'(Υ) = 1 + Υ² + Υ⁴ grows without bound, so outside the envelope the paper's law is effectively bang-bang;
+  with Table 1's yaw authority (≈ 1128 rad/s² per unit action) and a 30 ms rotor lag that becomes a yaw
+  limit cycle of tens of rad/s which saturates the mixer and tips the vehicle over. A clip bounds the gain.
 """
 
 from __future__ import annotations
@@ -112,6 +121,9 @@ class PPNPIParams(ParamsMixin):
     """Stop integrating in the saturated direction (off in the paper)."""
     feedforward: bool = False
     """Add the reference Euler rates, mapped to body rates, to α1 (off in the paper)."""
+    upsilon_max: float = float("inf")
+    """Γ is evaluated on Υ clipped to ±upsilon_max (inf in the paper: no clip). A finite value bounds the
+    quintic's gain, Γ'(Υ) = 1 + Υ² + Υ⁴, so a large error no longer turns the law into bang-bang."""
 
     def __post_init__(self) -> None:
         self._normalize_vectors()
@@ -124,6 +136,9 @@ class PPNPIParams(ParamsMixin):
         for name in ("lambda_p", "lambda_i", "k_p", "k_i"):
             check_nonneg(name, getattr(self, name))
         self._check_units()
+        if not self.upsilon_max > 0:  # also rejects NaN
+            raise ValueError(f"upsilon_max must be > 0 (inf for no clip), got {self.upsilon_max!r}")
+        object.__setattr__(self, "upsilon_max", float(self.upsilon_max))
         for name in ("anti_windup", "feedforward"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
@@ -157,6 +172,7 @@ class PPNPICascade(BatchController):
         super().__init__(dt, torque_scale, inertia, self.params.units)
         p = self.params
         self._gains = {k: np.asarray(getattr(p, k), dtype=float) for k in PPNPIParams.VECTOR_FIELDS}
+        self._gains["upsilon_max"] = np.full(3, min(UPSILON_CLIP, p.upsilon_max))
 
     @classmethod
     def from_env(cls, env, params: PPNPIParams | dict | str = "paper", **overrides: Any) -> PPNPICascade:
@@ -179,12 +195,13 @@ class PPNPICascade(BatchController):
         t = obs[:, _TIME]
         i1, i2 = state[:, 0:3], state[:, 3:6]
         y1 = obs[:, _ERR] / rho(t, g["rho1_0"], g["rho1_inf"], g["l1"])
-        g1 = gamma(np.clip(y1, -UPSILON_CLIP, UPSILON_CLIP))
+        clip = g["upsilon_max"]
+        g1 = gamma(np.clip(y1, -clip, clip))
         alpha = g["lambda_p"] * g1 + g["lambda_i"] * i1
         if self.params.feedforward:
             alpha = alpha + euler_rates_to_body_rates(obs[:, _ANG], obs[:, _REF_RATE])
         y2 = (alpha - obs[:, _RATE]) / rho(t, g["rho2_0"], g["rho2_inf"], g["l2"])
-        g2 = gamma(np.clip(y2, -UPSILON_CLIP, UPSILON_CLIP))
+        g2 = gamma(np.clip(y2, -clip, clip))
         action = self._to_action(g["k_p"] * g2 + g["k_i"] * i2)
         if self.params.anti_windup:
             sat = np.sign(action) * (np.abs(action) >= 1.0)

@@ -3,15 +3,22 @@
 Method — the cross-entropy method (CEM) over log-gains, identical for both controllers:
 
 - Search space: log-gains, roll and pitch sharing a value (the airframe is symmetric) and yaw separate.
-  PID (8): attitude P, rate P, rate I, rate D. PPN-PI (12): Λ_P, Λ_I, K_P, K_I and one scale factor on each
-  loop's envelope (ρ0 and ρ∞ together; the shape ρ0/ρ∞ and l stay the paper's), with anti-windup and
-  feedforward on, accel units. With the paper's envelopes (ρ∞ = 0.03 rad, 0.03 rad/s) no gain vector we tried
-  survives ``default`` (a grid over Λ_P ∈ [0.05, 2], K_P ∈ [0.1, 3] and an 8-gain CEM: every episode crashes):
-  beyond |Υ| ≈ 1 the quintic Γ turns the law into bang-bang, which the 30 ms rotor lag turns into a growing
-  limit cycle. Hence the envelope scales. (Also searching the envelope shapes ρ0/ρ∞ — 16 dims — did worse on
-  this budget: objective 4.04 vs 1.67.) Every other parameter stays at its default.
+  PID (8): attitude P, rate P, rate I, rate D. PPN-PI (13): Λ_P, Λ_I, K_P, K_I, one scale factor on each
+  loop's envelope (ρ0 and ρ∞ together; the shape ρ0/ρ∞ and l stay the paper's) and the Υ clip
+  ``upsilon_max`` (one value), with anti-windup and feedforward on, accel units. Every other parameter stays
+  at its default. Why the PPN-PI needs more than its 4 gains, as measured (each with this budget):
+
+  - paper envelopes (ρ∞ = 0.03 rad, 0.03 rad/s), 8 gains: every episode of ``default`` crashes, for every
+    candidate (also a grid over Λ_P ∈ [0.05, 2], K_P ∈ [0.1, 3]). Beyond |Υ| ≈ 1 the quintic Γ (gain
+    Γ'(Υ) = 1 + Υ² + Υ⁴) turns the law into bang-bang; with Table 1's yaw authority (1128 rad/s² per unit
+    action) and the 30 ms rotor lag that is a yaw limit cycle of tens of rad/s that starves roll/pitch.
+  - + envelope scales (12 dims): objective 1.67° on the tuning seeds, but 1/16 validation and 2/20 evaluation
+    episodes crash (the same yaw runaway).
+  - + envelope shapes ρ0/ρ∞ (16 dims): 4.04°, worse on this budget.
+  - + Υ clip (13 dims, the result): 0.42°, no crash on tuning, validation or evaluation seeds.
 - Start: the controller's published gains — PX4-derived hand defaults for the PID (yaw D 0 → 0.05 so its log
-  exists), the paper's gains for PPN-PI. Initial spread σ = ln 3 per log-gain (a factor 3).
+  exists), the paper's gains and envelopes for PPN-PI (with the Υ clip starting at 2). Initial spread
+  σ = ln 3 per log-gain (a factor 3).
 - Each generation evaluates ``candidates`` gain vectors — the current mean plus ``candidates − 1`` Gaussian
   samples (seeded by ``search_seed``) — on the SAME ``episodes`` episodes of the tuning scenario (seeds
   ``seed_base .. seed_base + episodes − 1``, common random numbers; disjoint from the evaluation seeds 0..19
@@ -23,7 +30,8 @@ Method — the cross-entropy method (CEM) over log-gains, identical for both con
   seeds ``validation_seed_base ..`` to show the over-fit.
 
 Budget (both): ``generations × candidates × episodes`` episodes of ``episode_seconds`` each
-(defaults 30 × 24 × 16 = 11 520 ten-second episodes per controller; ≈ 2–4 min each on one core).
+(defaults 30 × 24 × 16 = 11 520 ten-second episodes per controller; ≈ 30 s each on one core with the numba
+kernel).
 
 Rollouts run all candidates × episodes of one generation as one batch through
 :class:`quad_attitude_env.task.AttitudeTask` (the code the single env runs; episode draws come from
@@ -111,9 +119,10 @@ SPACES: dict[str, dict[str, Any]] = {
         "cls": PPNPICascade,
         "params": PPNPIParams,
         "fixed": {"anti_windup": True, "feedforward": True, "units": "accel"},
-        "start": PPNPIParams.paper(),
+        "start": PPNPIParams.paper(upsilon_max=2.0),
         "dims": [
-            (f, ax) for f in ("lambda_p", "lambda_i", "k_p", "k_i", "rho1_scale", "rho2_scale") for ax in (RP, YAW)
+            *((f, ax) for f in ("lambda_p", "lambda_i", "k_p", "k_i", "rho1_scale", "rho2_scale") for ax in (RP, YAW)),
+            ("upsilon_max", None),
         ],
     },
 }
@@ -124,14 +133,19 @@ SCALES = {"rho1_scale": ("rho1_0", "rho1_inf"), "rho2_scale": ("rho2_0", "rho2_i
 
 
 def theta_of(params, dims) -> np.ndarray:
-    """Log-gains of ``params`` (a scale pseudo-field starts at factor 1)."""
-    return np.log([1.0 if f in SCALES else getattr(params, f)[ax[0]] for f, ax in dims])
+    """Log-gains of ``params`` (a scale pseudo-field starts at factor 1; ``axes`` None marks a scalar field)."""
+    return np.log(
+        [1.0 if f in SCALES else getattr(params, f) if ax is None else getattr(params, f)[ax[0]] for f, ax in dims]
+    )
 
 
 def params_of(theta: np.ndarray, base, dims, fixed: dict[str, Any]):
     """``base`` with the log-gains ``theta`` applied (and ``fixed`` fields set)."""
     changes: dict[str, list[float]] = {}
     for value, (f, ax) in zip(np.exp(theta), dims):
+        if ax is None:
+            changes[f] = float(value)
+            continue
         for name in SCALES.get(f, (f,)):
             vec = changes.setdefault(name, list(getattr(base, name)))
             for a in ax:
@@ -231,7 +245,10 @@ def cem(key: str, args: Args, scenario, log) -> dict[str, Any]:
         "class": cls.__name__,
         "params": best.to_dict(),
         "start_params": start.replace(**fixed).to_dict(),
-        "search_space": [{"field": f, "axes": ["roll", "pitch", "yaw"][ax[0] : ax[-1] + 1]} for f, ax in dims],
+        "search_space": [
+            {"field": f, "axes": "all" if ax is None else ["roll", "pitch", "yaw"][ax[0] : ax[-1] + 1]}
+            for f, ax in dims
+        ],
         "budget": {
             "generations": args.generations,
             "candidates": args.candidates,
