@@ -499,7 +499,8 @@ def _step_rows_numpy(rows, x, prev, act, k, model, torque, sensor, c, out, obs):
     if not np.all(np.isfinite(act[rows])):
         return False
     if rows.shape[0]:
-        env_step(rows, x, prev, act, k, model, torque, sensor, c, out, obs)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging state is detected and reported
+            env_step(rows, x, prev, act, k, model, torque, sensor, c, out, obs)
     return True
 
 
