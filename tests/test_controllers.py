@@ -134,6 +134,18 @@ def test_rho_and_gamma_hand_values():
     np.testing.assert_allclose(gamma(np.array([0.1, -0.1])), [0.1003353, -0.1003353], atol=1e-6)  # ≈ artanh
 
 
+def test_upsilon_clip_bounds_gamma():
+    dt, scale, inertia = 0.01, np.ones(3), np.ones(3)
+    obs = np.zeros(OBS_DIM)
+    obs[OBS_SLICES["angle_error"]] = [0.5, -0.5, 0.0]  # Υ1 = ±5 at t = 0
+    params = PPNPIParams(lambda_p=1.0, lambda_i=0.0, k_p=1.0, k_i=0.0, upsilon_max=1.25)
+    _, state = PPNPICascade(params, dt=dt, torque_scale=scale, inertia=inertia).predict(obs)
+    np.testing.assert_allclose(state[0, :3], np.array([1, -1, 0]) * gamma(1.25) * dt)  # ∫Γ1 of the clipped Υ
+    np.testing.assert_allclose(
+        PPNPICascade(params, dt=dt, torque_scale=scale, inertia=inertia).normalized_errors(state)[0][0], [5, -5, 0]
+    )
+
+
 def test_ppn_pi_first_step_matches_hand_computation():
     """One step of the paper's law at t = 0 (integrators 0): α1 = Λ_P Γ(z1/ρ1(0)), U = K_P Γ((α1 − ω)/ρ2(0))."""
     dt, scale, inertia = 0.01, np.array([1.5, 1.5, 1.2]), np.array([6.23e-3, 6.23e-3, 1.12e-3])
@@ -163,6 +175,7 @@ def test_ppn_pi_first_step_matches_hand_computation():
         (PPNPIParams, {"k_p": (1.0, -1.0, 1.0)}, "k_p"),
         (PPNPIParams, {"lambda_i": (1.0, 2.0)}, "lambda_i"),
         (PPNPIParams, {"units": "newton"}, "units"),
+        (PPNPIParams, {"upsilon_max": 0.0}, "upsilon_max"),
         (PIDParams, {"rate_d": -0.1}, "rate_d"),
         (PIDParams, {"rate_max": 0.0}, "rate_max"),
         (PIDParams, {"att_p": [1.0, 2.0, 3.0, 4.0]}, "att_p"),
@@ -247,11 +260,17 @@ def test_ppn_pi_paper_gains_diverge_on_realistic_plant():
 
 
 def test_ppn_pi_tuned_envelope_on_seed():
-    """Tuned PPN-PI (own, widened envelopes) on ``seed`` at 100 Hz: measured |Υ1| ≥ 1 on 1.2 % of steps (yaw
-    only, the start-up transient), |Υ2| ≥ 1 on 4.2 %; against the paper's angle envelope 8.6 %."""
+    """Tuned PPN-PI on ``seed`` at 100 Hz, measured: RMSE (0.154, 0.210, 0.348)°, max |Υ1| (0.13, 0.10, 0.19) →
+    0 % angle-envelope violations (its own envelope, ρ1∞ ≈ 0.06–0.08 rad, and the paper's, ρ1∞ = 0.03 rad);
+    but |Υ2| ≥ 1 on 92.3 % of steps: the tuner shrank ρ2∞ to ≈ 0.016 rad/s and clips Υ at 1.25, so the inner loop
+    runs as a near-relay outside its envelope — the rate envelope is not kept at all."""
     env = make_env("seed")
     errs, ups, terminated = run_episode(env, PPNPICascade.from_env(env, "tuned"))
     assert not terminated
-    angle_violation = np.mean(np.any(np.abs(ups[:, :3]) >= 1.0, axis=1))
+    assert np.abs(ups[:, :3]).max() < 1.0
+    paper = PPNPIParams.paper()
+    t = np.arange(len(errs))[:, None] * env.unwrapped.dt  # true error after step k vs the paper's ρ1 at t_k+1
+    assert np.all(np.abs(errs) < rho(t + env.unwrapped.dt, paper.rho1_0, paper.rho1_inf, paper.l1))
     rate_violation = np.mean(np.any(np.abs(ups[:, 3:]) >= 1.0, axis=1))
-    assert angle_violation <= 0.015 and rate_violation <= 0.05
+    assert 0.85 < rate_violation < 0.97
+    np.testing.assert_array_less(np.rad2deg(np.sqrt(np.mean(errs**2, axis=0))), [0.2, 0.25, 0.4])
