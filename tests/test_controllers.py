@@ -274,3 +274,20 @@ def test_ppn_pi_tuned_envelope_on_seed():
     rate_violation = np.mean(np.any(np.abs(ups[:, 3:]) >= 1.0, axis=1))
     assert 0.85 < rate_violation < 0.97
     np.testing.assert_array_less(np.rad2deg(np.sqrt(np.mean(errs**2, axis=0))), [0.2, 0.25, 0.4])
+
+
+def test_stack_and_pickle():
+    """The tuner's stacked controller gives row i·repeats + m the gains of controller i; controllers pickle
+    (for worker processes)."""
+    import pickle
+
+    env = make_env()
+    a, b = PPNPICascade.from_env(env, "tuned"), PPNPICascade.from_env(env, "tuned", k_p=(1.0, 2.0, 3.0))
+    obs = np.stack([env.reset(seed=s)[0] for s in (1, 2)])
+    obs[:, OBS_SLICES["time"]] = 0.5
+    stacked, _ = PPNPICascade.stack([a, b], repeats=2).predict(np.concatenate([obs, obs]))
+    np.testing.assert_array_equal(stacked[:2], a.predict(obs)[0])
+    np.testing.assert_array_equal(stacked[2:], b.predict(obs)[0])
+    for ctrl in (a, CascadePID.from_env(env)):
+        clone = pickle.loads(pickle.dumps(ctrl))
+        np.testing.assert_array_equal(clone.predict(obs)[0], ctrl.predict(obs)[0])
