@@ -291,3 +291,17 @@ def test_stack_and_pickle():
     for ctrl in (a, CascadePID.from_env(env)):
         clone = pickle.loads(pickle.dumps(ctrl))
         np.testing.assert_array_equal(clone.predict(obs)[0], ctrl.predict(obs)[0])
+
+
+@pytest.mark.slow
+def test_evaluate_policy_runs_on_subproc_vec_env():
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    venv = SubprocVecEnv([lambda: make_env(episode_seconds=1.0)] * 2)
+    try:
+        env = make_env(episode_seconds=1.0)
+        for ctrl in (PPNPICascade.from_env(env, "tuned"), CascadePID.from_env(env)):
+            rewards, lengths = evaluate_policy(ctrl, venv, n_eval_episodes=2, return_episode_rewards=True)
+            assert lengths == [100, 100] and all(np.isfinite(rewards))
+    finally:
+        venv.close()
