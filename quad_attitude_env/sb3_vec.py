@@ -71,8 +71,8 @@ class QuadAttitudeSB3VecEnv(VecEnv):
         if any(o != options for o in self._options):
             raise ValueError("per-env reset options differ; this adapter applies one options dict to all envs")
         obs, infos = self.venv.reset(seed=seeds, options=options or None)
-        fp = infos["fingerprint"]
-        self.reset_infos = [{"fingerprint": fp[i]} for i in range(n)]
+        fp = infos.get("fingerprint", np.full(n, None))
+        self.reset_infos = [{"fingerprint": fp[i]} if fp[i] is not None else {} for i in range(n)]
         self._reset_seeds()
         self._reset_options()
         return obs
@@ -99,11 +99,11 @@ class QuadAttitudeSB3VecEnv(VecEnv):
         if dones.any():
             final_obs = infos["final_obs"]
             time_limit = trunc & ~term
-            fp = infos["fingerprint"]
+            fp = infos.get("fingerprint")
             for i in np.flatnonzero(dones):
                 out[i]["terminal_observation"] = final_obs[i]
                 out[i]["TimeLimit.truncated"] = bool(time_limit[i])
-                self.reset_infos[i] = {"fingerprint": fp[i]}
+                self.reset_infos[i] = {} if fp is None else {"fingerprint": fp[i]}
         return obs, rew.astype(np.float32), dones, out
 
     def close(self) -> None:

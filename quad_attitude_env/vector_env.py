@@ -66,6 +66,8 @@ class QuadAttitudeVectorEnv(VectorEnv):
             ``episode_seconds``.
         autoreset_mode: :class:`gymnasium.vector.AutoresetMode` (or its name/value).
         backend: ``"numpy"`` or ``"numba"`` (default: ``$QUAD_ATTITUDE_BACKEND``, else numba if installed).
+        fingerprints: put each new episode's :func:`fingerprint` in the reset infos (hashing costs ~0.1 ms
+            per reset; switch off for throughput).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -78,6 +80,7 @@ class QuadAttitudeVectorEnv(VectorEnv):
         max_episode_steps: int | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         backend: str | None = None,
+        fingerprints: bool = True,
         render_mode: str | None = None,
         **overrides: Any,
     ):
@@ -93,6 +96,7 @@ class QuadAttitudeVectorEnv(VectorEnv):
         self.autoreset_mode = _autoreset_mode(autoreset_mode)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.render_mode = None
+        self.fingerprints = bool(fingerprints)
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         limit = self.task.n_steps if max_episode_steps is None else min(self.task.n_steps, self.max_episode_steps)
         self._limit = limit
@@ -155,8 +159,9 @@ class QuadAttitudeVectorEnv(VectorEnv):
         self._sensor[idx] = ep.sensor
         self._k[idx] = 0
         self._prev[idx] = 0.0
-        for j, i in enumerate(idx):
-            self._fingerprints[i] = fingerprint(ep, j)
+        if self.fingerprints:
+            for j, i in enumerate(idx):
+                self._fingerprints[i] = fingerprint(ep, j)
         task.observe_packed(idx, self._x, self._prev, self._k, self._model, self._sensor, obs)
 
     def reset(
@@ -192,11 +197,13 @@ class QuadAttitudeVectorEnv(VectorEnv):
         return obs, infos
 
     def _reset_infos(self, mask: np.ndarray) -> dict[str, Any]:
-        fp = np.where(mask, self._fingerprints, None)
         ts = np.zeros((self.num_envs, 3))
         ts[mask] = self.torque_scale
         m = _readonly(mask.copy())
-        return {"fingerprint": fp, "_fingerprint": m, "torque_scale": ts, "_torque_scale": m}
+        infos = {"torque_scale": ts, "_torque_scale": m}
+        if self.fingerprints:
+            infos["fingerprint"], infos["_fingerprint"] = np.where(mask, self._fingerprints, None), m
+        return infos
 
     # ---- step ----------------------------------------------------------------------------------------------
     def step(self, actions):

@@ -110,3 +110,13 @@ def test_backend_selection(monkeypatch):
     assert dyn.default_backend() == "numba"
     with pytest.raises(ValueError, match="backend"):
         QuadAttitudeVectorEnv(2, backend="fortran")
+
+
+@pytest.mark.parametrize("backend", dyn.BACKENDS)
+def test_gauss_markov_is_bit_identical_to_the_disturbance_model(backend):
+    from quad_attitude_env import disturbances
+
+    white = np.random.default_rng(0).standard_normal((3, 1001, 3)) * 0.01
+    a = np.exp(-0.01 / 0.5)
+    got = dyn.gauss_markov(white, a, np.sqrt(1.0 - a * a), backend=backend)
+    np.testing.assert_array_equal(got, disturbances._gauss_markov(white, 0.5, 0.01))

@@ -201,3 +201,12 @@ def test_sb3_ppo_learns_on_the_adapter():
     obs = venv.reset()
     action, _ = model.predict(obs, deterministic=True)
     assert action.shape == (4, 3)
+
+
+def test_fingerprints_can_be_switched_off():
+    venv = QuadAttitudeVectorEnv(2, fingerprints=False, episode_seconds=0.01)
+    _, infos = venv.reset(seed=0)
+    assert "fingerprint" not in infos and infos["_torque_scale"].all()
+    venv.step(np.zeros((2, 3)))
+    *_, infos = venv.step(np.zeros((2, 3)))
+    assert "fingerprint" not in infos and infos["_torque_scale"].all()
