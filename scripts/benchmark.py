@@ -1,0 +1,333 @@
+"""Speed benchmark of quad-attitude, printed from one run on one machine (medians of repeated runs).
+
+    python scripts/benchmark.py            # full run (a few minutes)
+    python scripts/benchmark.py --quick    # short run (~1 min)
+
+Sections:
+
+1. single env: ``gym.make("QuadAttitude-v0").step`` time ÷ ``gym.make("Pendulum-v1").step`` time, timed per
+   ``step`` call (resets and the policy excluded), interleaved rounds; the quad flies a PD law on its observation
+   (full-length episodes), Pendulum takes random actions. Also reset cost and the numpy backend.
+2. vector env: env-steps/s of ``QuadAttitudeVectorEnv`` at N = 1, 64, 1024, 4096 (PD actions; timed ``step``
+   calls) and of ``gymnasium.vector.SyncVectorEnv`` over the single env, and their ratio; the cost of one
+   autoreset, and a reset-heavy run with random actions (episodes of ~35 steps) at N = 1024.
+3. controllers: ``PPNPICascade``/``CascadePID`` ``predict`` µs per call (1 env) and per env (N = 1024).
+4. PPO (SB3, default ``MlpPolicy``, small ``n_steps``) training steps/s with ``DummyVecEnv`` of 8 single envs vs
+   the native adapter ``QuadAttitudeSB3VecEnv(8)`` (and 64), torch on one thread.
+5. start-up: import + first step in a fresh interpreter, with the numba cache warm and cold.
+
+Everything runs on one core (torch threads = 1, numba not parallel). The machine may be shared: medians of
+``--repeats`` rounds are reported, and ratios are taken within a round.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+
+import gymnasium as gym
+import numpy as np
+
+import quad_attitude_env  # noqa: F401  (registers QuadAttitude-v0)
+from quad_attitude_env.vector_env import QuadAttitudeVectorEnv
+
+PD_GAINS = np.array([4.0, 4.0, 2.0], dtype=np.float32)
+PD_DAMP = np.float32(0.3)
+RESULTS: dict[str, float] = {}
+
+
+def pd_policy(obs: np.ndarray) -> np.ndarray:
+    """A crude PD law on the observation (angle error, measured rates): flies full 10 s episodes."""
+    return np.clip(PD_GAINS * obs[..., 12:15] - PD_DAMP * obs[..., 3:6], -1.0, 1.0).astype(np.float32)
+
+
+def record(key: str, value: float, text: str) -> None:
+    RESULTS[key] = float(value)
+    print(text, flush=True)
+
+
+def timed_steps(env, policy: Callable, n: int, seed: int = 0) -> float:
+    """Mean seconds per ``env.step`` call over ``n`` steps (resets and the policy not timed)."""
+    pc = time.perf_counter
+    obs, _ = env.reset(seed=seed)
+    total = 0.0
+    for _ in range(n):
+        a = policy(obs)
+        t0 = pc()
+        obs, _, term, trunc, _ = env.step(a)
+        total += pc() - t0
+        if term or trunc:
+            obs, _ = env.reset()
+    return total / n
+
+
+# ---- 1. single env ---------------------------------------------------------------------------------------------
+def single_env(repeats: int, n: int) -> None:
+    print("\n== 1. single env: gym.make(...).step, µs per call (resets and policy excluded) ==")
+    pend = gym.make("Pendulum-v1")
+    quad = gym.make("QuadAttitude-v0")
+    space = pend.action_space
+    space.seed(0)
+    t_p, t_q = [], []
+    for _ in range(repeats):
+        t_p.append(timed_steps(pend, lambda o: space.sample(), n))
+        t_q.append(timed_steps(quad, pd_policy, n))
+    t_p, t_q = np.array(t_p), np.array(t_q)
+    ratio = float(np.median(t_q / t_p))
+    record("pendulum_step_us", np.median(t_p) * 1e6, f"Pendulum-v1 step            {np.median(t_p) * 1e6:8.2f} µs")
+    record(
+        "quad_step_us",
+        np.median(t_q) * 1e6,
+        f"QuadAttitude-v0 step        {np.median(t_q) * 1e6:8.2f} µs  (backend {quad.unwrapped.task.backend})",
+    )
+    record("single_step_ratio", ratio, f"ratio quad / pendulum       {ratio:8.2f}   (target ≤ 1.0)")
+    space_q = quad.action_space
+    space_q.seed(0)
+    t_r = np.median([timed_steps(quad, lambda o: space_q.sample(), n) for _ in range(max(1, repeats // 2))])
+    record("quad_step_random_us", t_r * 1e6, f"QuadAttitude-v0 step, random actions {t_r * 1e6:8.2f} µs")
+
+    resets_q, resets_p = [], []
+    for i in range(max(5, repeats)):
+        t0 = time.perf_counter()
+        quad.reset(seed=i)
+        resets_q.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        pend.reset(seed=i)
+        resets_p.append(time.perf_counter() - t0)
+    r_q, r_p = np.median(resets_q) * 1e6, np.median(resets_p) * 1e6
+    record("quad_reset_us", r_q, f"QuadAttitude-v0 reset       {r_q:8.0f} µs")
+    record("pendulum_reset_us", r_p, f"Pendulum-v1 reset           {r_p:8.0f} µs")
+
+    quad_np = gym.make("QuadAttitude-v0")
+    quad_np.unwrapped.task.backend = "numpy"
+    t_np = np.median([timed_steps(quad_np, pd_policy, max(200, n // 10)) for _ in range(max(1, repeats // 2))])
+    record("quad_step_numpy_us", t_np * 1e6, f"QuadAttitude-v0 step, numpy backend {t_np * 1e6:8.1f} µs")
+
+
+# ---- 2. vector env -----------------------------------------------------------------------------------------------
+def vector_rate(env, n_envs: int, steps: int, policy: Callable = pd_policy, seed: int = 0) -> float:
+    """env-steps/s of a vector env over ``steps`` timed ``step`` calls."""
+    obs, _ = env.reset(seed=seed)
+    for _ in range(2):
+        obs, *_ = env.step(policy(obs))
+    pc = time.perf_counter
+    total = 0.0
+    for _ in range(steps):
+        a = policy(obs)
+        t0 = pc()
+        obs, *_ = env.step(a)
+        total += pc() - t0
+    return n_envs * steps / total
+
+
+def vector_env(repeats: int, sizes: list[int], sync_limit: int, quick: bool) -> None:
+    print("\n== 2. vector env: env-steps/s (PD actions; timed step calls) ==")
+    print(f"{'N':>6} {'native':>12} {'SyncVectorEnv':>14} {'native/sync':>12}")
+    for n in sizes:
+        steps = int(np.clip(200_000 // n if not quick else 40_000 // n, 10, 2000))
+        venv = QuadAttitudeVectorEnv(n)
+        rates = [vector_rate(venv, n, steps) for _ in range(repeats)]
+        native = float(np.median(rates))
+        RESULTS[f"vector_native_N{n}"] = native
+        if n <= sync_limit:
+            sync = gym.vector.SyncVectorEnv([lambda: gym.make("QuadAttitude-v0") for _ in range(n)])
+            s_steps = int(np.clip(20_000 // n if not quick else 4_000 // n, 3, 500))
+            srates = [vector_rate(sync, n, s_steps) for _ in range(max(1, repeats // 2))]
+            srate = float(np.median(srates))
+            sync.close()
+            RESULTS[f"vector_sync_N{n}"] = srate
+            RESULTS[f"vector_ratio_N{n}"] = native / srate
+            print(f"{n:>6} {native:>12,.0f} {srate:>14,.0f} {native / srate:>11.1f}×", flush=True)
+        else:
+            print(f"{n:>6} {native:>12,.0f} {'(skipped)':>14} {'':>12}", flush=True)
+
+    n = 1024
+    venv = QuadAttitudeVectorEnv(n)
+    venv.reset(seed=0)
+    one = np.zeros(n, dtype=bool)
+    costs = []
+    for i in range(max(5, repeats)):
+        one[:] = False
+        one[i] = True
+        t0 = time.perf_counter()
+        venv.reset(options={"reset_mask": one})
+        costs.append(time.perf_counter() - t0)
+    t_reset = float(np.median(costs))
+    record("vector_reset_one_us", t_reset * 1e6, f"one autoreset (episode draw + fingerprint): {t_reset * 1e6:,.0f} µs")
+    t_step = n / RESULTS["vector_native_N1024"]
+    derived = n / (t_step + n / 1000 * t_reset)
+    record(
+        "vector_N1024_with_resets_derived",
+        derived,
+        f"N=1024 incl. autoresets of 1000-step episodes (derived: step + N/1000 resets): {derived:,.0f} env-steps/s",
+    )
+    rng = np.random.default_rng(0)
+    randoms = [rng.uniform(-1, 1, (n, 3)).astype(np.float32) for _ in range(16)]
+    it = iter(range(10**9))
+    rand_rate = np.median(
+        [vector_rate(venv, n, 30 if quick else 100, lambda o: randoms[next(it) % 16]) for _ in range(repeats)]
+    )
+    record(
+        "vector_N1024_random_actions",
+        rand_rate,
+        f"N=1024 random actions (episodes ~35 steps, reset-bound, measured): {rand_rate:,.0f} env-steps/s",
+    )
+    venv_nofp = QuadAttitudeVectorEnv(n, fingerprints=False)
+    rand_nofp = np.median(
+        [vector_rate(venv_nofp, n, 30 if quick else 100, lambda o: randoms[next(it) % 16]) for _ in range(repeats)]
+    )
+    record(
+        "vector_N1024_random_actions_nofp",
+        rand_nofp,
+        f"N=1024 random actions, fingerprints=False (measured): {rand_nofp:,.0f} env-steps/s",
+    )
+
+
+# ---- 3. controllers ----------------------------------------------------------------------------------------------
+def controllers(repeats: int, n_calls: int) -> None:
+    print("\n== 3. controllers: predict µs per call (1 env) and per env (N = 1024) ==")
+    try:
+        from controllers import CascadePID, PPNPICascade
+    except ImportError as exc:  # pragma: no cover
+        print(f"skipped: controllers not importable ({exc})")
+        return
+    env = gym.make("QuadAttitude-v0")
+    obs1, _ = env.reset(seed=0)
+    venv = QuadAttitudeVectorEnv(1024)
+    obs_n, _ = venv.reset(seed=0)
+    for name, cls in (("PPN-PI", PPNPICascade), ("PID", CascadePID)):
+        ctrl = cls.from_env(env)
+        one, batch = [], []
+        for _ in range(repeats):
+            state, start = None, np.array([True])
+            ctrl.predict(obs1, state, start)
+            t0 = time.perf_counter()
+            for _ in range(n_calls):
+                _, state = ctrl.predict(obs1, state, start)
+                start = np.array([False])
+            one.append((time.perf_counter() - t0) / n_calls)
+            state, start = None, np.ones(1024, dtype=bool)
+            reps = max(5, n_calls // 200)
+            t0 = time.perf_counter()
+            for _ in range(reps):
+                _, state = ctrl.predict(obs_n, state, start)
+                start = np.zeros(1024, dtype=bool)
+            batch.append((time.perf_counter() - t0) / reps / 1024)
+        key = name.replace("-", "").lower()
+        t1, tn = np.median(one) * 1e6, np.median(batch) * 1e6
+        RESULTS[f"{key}_predict_us"], RESULTS[f"{key}_predict_per_env_us_N1024"] = t1, tn
+        target = "  (target ≤ 15 µs)" if name == "PPN-PI" else ""
+        print(f"{name:7s} predict: {t1:7.1f} µs per call (1 env){target};  {tn:6.3f} µs per env (N = 1024)")
+
+
+# ---- 4. PPO --------------------------------------------------------------------------------------------------------
+def ppo(repeats: int, total: int) -> None:
+    print(f"\n== 4. PPO training steps/s (SB3 PPO, MlpPolicy, n_steps=128, batch 256, {total} steps, 1 thread) ==")
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from quad_attitude_env.sb3_vec import QuadAttitudeSB3VecEnv
+
+    torch.set_num_threads(1)
+
+    def learn_rate(make_venv, n_envs: int) -> tuple[float, float]:
+        venv = make_venv(n_envs)
+        venv.seed(0)
+        model = PPO("MlpPolicy", venv, n_steps=128, batch_size=256, n_epochs=4, seed=0, device="cpu", verbose=0)
+        t0 = time.perf_counter()
+        model.learn(total)
+        learn = model.num_timesteps / (time.perf_counter() - t0)  # whole rollouts: may exceed ``total``
+        # rollout collection alone (policy forward + env), the part the env can speed up
+        obs = venv.reset()
+        t0 = time.perf_counter()
+        steps = 0
+        while steps < total // 2:
+            with torch.no_grad():
+                actions, _, _ = model.policy(torch.as_tensor(obs))
+            obs, _, _, _ = venv.step(np.clip(actions.numpy(), -1, 1))
+            steps += n_envs
+        collect = steps / (time.perf_counter() - t0)
+        venv.close()
+        return learn, collect
+
+    makers = {
+        "DummyVecEnv(8)": (lambda n: DummyVecEnv([lambda: gym.make("QuadAttitude-v0") for _ in range(n)]), 8),
+        "native adapter(8)": (lambda n: QuadAttitudeSB3VecEnv(n, fingerprints=False), 8),
+        "native adapter(64)": (lambda n: QuadAttitudeSB3VecEnv(n, fingerprints=False), 64),
+    }
+    base = None
+    for name, (make, n) in makers.items():
+        runs = [learn_rate(make, n) for _ in range(repeats)]
+        learn, collect = float(np.median([r[0] for r in runs])), float(np.median([r[1] for r in runs]))
+        key = name.replace(" ", "_").replace("(", "_").replace(")", "")
+        RESULTS[f"ppo_learn_{key}"], RESULTS[f"ppo_collect_{key}"] = learn, collect
+        base = base or learn
+        print(
+            f"{name:20s} learn {learn:8,.0f} steps/s ({learn / base:4.2f}× DummyVecEnv)   "
+            f"rollout collection only {collect:9,.0f} steps/s",
+            flush=True,
+        )
+
+
+# ---- 5. start-up ---------------------------------------------------------------------------------------------------
+def startup() -> None:
+    print("\n== 5. start-up: fresh interpreter, import + make + reset + first step ==")
+    code = (
+        "import time; t=time.perf_counter(); import gymnasium as gym, numpy as np, quad_attitude_env; "
+        "e=gym.make('QuadAttitude-v0'); e.reset(seed=0); e.step(np.zeros(3)); "
+        "from quad_attitude_env.vector_env import QuadAttitudeVectorEnv; v=QuadAttitudeVectorEnv(4); v.reset(seed=0); "
+        "v.step(np.zeros((4, 3))); print(time.perf_counter()-t)"
+    )
+    warm = float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        cold = float(
+            subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env).stdout
+        )
+    env = {**os.environ, "QUAD_ATTITUDE_BACKEND": "numpy"}
+    numpy_only = float(
+        subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env).stdout
+    )
+    record("startup_warm_s", warm, f"numba cache warm: {warm:5.2f} s")
+    record("startup_cold_s", cold, f"numba cache cold (compiles the kernels): {cold:5.2f} s")
+    record("startup_numpy_s", numpy_only, f"numpy backend (no numba import): {numpy_only:5.2f} s")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="short run (fewer repeats and steps)")
+    parser.add_argument("--repeats", type=int, default=None, help="rounds per measurement (default 7, quick 3)")
+    parser.add_argument("--json", default=None, help="also write the numbers to this JSON file")
+    parser.add_argument("--skip", nargs="*", default=[], choices=["single", "vector", "controllers", "ppo", "startup"])
+    args = parser.parse_args(argv)
+    repeats = args.repeats or (3 if args.quick else 7)
+    import numba
+
+    versions = f"python {sys.version.split()[0]}  numpy {np.__version__}  gymnasium {gym.__version__}"
+    print(f"quad-attitude benchmark  {versions}  numba {numba.__version__}")
+    print(f"backend {quad_attitude_env.dynamics.default_backend()}, {os.cpu_count()} CPUs, repeats {repeats}")
+    if "single" not in args.skip:
+        single_env(repeats, 1500 if args.quick else 5000)
+    if "vector" not in args.skip:
+        vector_env(repeats, [1, 64, 1024, 4096], 1024 if args.quick else 4096, args.quick)
+    if "controllers" not in args.skip:
+        controllers(repeats, 1000 if args.quick else 5000)
+    if "ppo" not in args.skip:
+        ppo(1 if args.quick else 3, 4096 if args.quick else 16384)
+    if "startup" not in args.skip:
+        startup()
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(RESULTS, f, indent=2)
+        print(f"\nwrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
