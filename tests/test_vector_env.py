@@ -210,3 +210,18 @@ def test_fingerprints_can_be_switched_off():
     venv.step(np.zeros((2, 3)))
     *_, infos = venv.step(np.zeros((2, 3)))
     assert "fingerprint" not in infos and infos["_torque_scale"].all()
+
+
+def test_gymnasium_vector_wrappers_and_fresh_returned_arrays():
+    from gymnasium.wrappers.vector import RecordEpisodeStatistics
+
+    envs = RecordEpisodeStatistics(QuadAttitudeVectorEnv(3, episode_seconds=0.05))
+    obs0, _ = envs.reset(seed=0)
+    kept = obs0.copy()
+    episodes = 0
+    for _ in range(11):  # two 5-step episodes (NEXT_STEP: the 6th step resets)
+        obs, rew, term, trunc, infos = envs.step(np.zeros((3, 3)))
+        assert obs is not obs0
+        episodes += int(infos.get("_episode", np.zeros(3, bool)).sum())
+    np.testing.assert_array_equal(obs0, kept)  # returned observations are never overwritten later
+    assert episodes == 6 and infos["episode"]["l"].tolist() == [5, 5, 5]
