@@ -86,6 +86,12 @@ def split_outputs(out: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, np
     return out[:, lay["reward"][0]], out[:, lay["terminated"][0]] != 0.0, terms, info
 
 
+def _check_steps(k: np.ndarray, last: int) -> None:
+    """The compiled kernel does not bounds-check: refuse step indices outside the episode's draws."""
+    if k.size and (k.min() < 0 or k.max() > last):
+        raise ValueError(f"step index k must be in [0, {last}] for this episode, got [{k.min()}, {k.max()}]")
+
+
 class AttitudeTask:
     """Scenario constants plus the batched task functions.
 
@@ -200,12 +206,14 @@ class AttitudeTask:
     def observe(self, x: np.ndarray, episode: Episode, k: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
         """Observation (N, OBS_DIM) float32 after ``k`` (N,) control steps."""
         n = x.shape[0]
+        k = np.ascontiguousarray(np.broadcast_to(k, (n,)), dtype=np.int64)
+        _check_steps(k, episode.sensor.shape[1] - 1)
         obs = np.empty((n, OBS_DIM), dtype=np.float32)
         self.observe_packed(
             self.rows(n),
             np.ascontiguousarray(x, dtype=np.float64),
             np.ascontiguousarray(np.broadcast_to(prev_action, (n, 3)), dtype=np.float64),
-            np.ascontiguousarray(np.broadcast_to(k, (n,)), dtype=np.int64),
+            k,
             self.model(episode),
             np.ascontiguousarray(episode.sensor, dtype=np.float32),
             obs,
@@ -227,6 +235,7 @@ class AttitudeTask:
         x = np.array(x, dtype=np.float64, order="C")
         prev = np.array(np.broadcast_to(prev_action, (n, 3)), dtype=np.float64, order="C")
         k = np.array(np.broadcast_to(k, (n,)), dtype=np.int64)
+        _check_steps(k, episode.sensor.shape[1] - 2)
         out = np.empty((n, dyn.OUT_SIZE))
         obs = np.empty((n, OBS_DIM), dtype=np.float32)
         act = np.ascontiguousarray(action, dtype=np.float64)

@@ -120,3 +120,15 @@ def test_gauss_markov_is_bit_identical_to_the_disturbance_model(backend):
     a = np.exp(-0.01 / 0.5)
     got = dyn.gauss_markov(white, a, np.sqrt(1.0 - a * a), backend=backend)
     np.testing.assert_array_equal(got, disturbances._gauss_markov(white, 0.5, 0.01))
+
+
+def test_generic_task_calls_refuse_steps_past_the_episode():
+    env = gym.make("QuadAttitude-v0", episode_seconds=0.05)
+    env.reset(seed=0)
+    u = env.unwrapped
+    k_last = np.array([u.task.n_steps - 1])
+    u.task.step(u._x, np.zeros((1, 3)), np.zeros((1, 3)), u._episode, k_last)  # the last step is fine
+    with pytest.raises(ValueError, match="step index"):
+        u.task.step(u._x, np.zeros((1, 3)), np.zeros((1, 3)), u._episode, k_last + 1)
+    with pytest.raises(ValueError, match="step index"):
+        u.task.observe(u._x, u._episode, k_last + 2, np.zeros((1, 3)))
