@@ -23,7 +23,8 @@ reference → errors → reward terms → observation, :func:`env_step`) are wri
 *one env's scalars*, indexed by ``i``. The same source runs two ways (the *backend*):
 
 - ``"numpy"``: ``i`` is an integer index array of the rows to step, so every scalar expression is a
-  vectorized numpy operation over those rows (plain numpy, no compiler);
+  vectorized numpy operation over those rows (plain numpy, no compiler); for a few rows (the single env),
+  ``i`` is an int and the expressions are numpy scalar operations;
 - ``"numba"``: the helpers are registered with :func:`numba.extending.register_jitable` and a small driver
   compiled with ``numba.njit(cache=True)`` loops over the rows calling them with a scalar ``i``.
 
@@ -498,17 +499,28 @@ def env_step(i, x, prev, act, k, model, torque, sensor, c, out, obs):
 
 
 # ---- drivers ---------------------------------------------------------------------------------------------
+SCALAR_ROWS = 4
+"""numpy backend: up to this many rows are stepped one at a time with a scalar index (numpy scalars are ~6×
+faster than 1-element arrays; same operations, bit-identical results), more as one vectorized call."""
+
+
 def _step_rows_numpy(rows, x, prev, act, k, model, torque, sensor, c, out, obs):
     if not np.all(np.isfinite(act[rows])):
         return False
-    if rows.shape[0]:
-        with np.errstate(over="ignore", invalid="ignore"):  # a diverging state is detected and reported
+    with np.errstate(over="ignore", invalid="ignore"):  # a diverging state is detected and reported
+        if rows.shape[0] <= SCALAR_ROWS:
+            for i in rows.tolist():
+                env_step(i, x, prev, act, k, model, torque, sensor, c, out, obs)
+        else:
             env_step(rows, x, prev, act, k, model, torque, sensor, c, out, obs)
     return True
 
 
 def _observe_rows_numpy(rows, x, prev, k, model, sensor, c, obs):
-    if rows.shape[0]:
+    if rows.shape[0] <= SCALAR_ROWS:
+        for i in rows.tolist():
+            env_observe(i, x, prev, k, model, sensor, c, obs)
+    else:
         env_observe(rows, x, prev, k, model, sensor, c, obs)
 
 

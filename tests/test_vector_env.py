@@ -225,3 +225,29 @@ def test_gymnasium_vector_wrappers_and_fresh_returned_arrays():
         episodes += int(infos.get("_episode", np.zeros(3, bool)).sum())
     np.testing.assert_array_equal(obs0, kept)  # returned observations are never overwritten later
     assert episodes == 6 and infos["episode"]["l"].tolist() == [5, 5, 5]
+
+
+def test_numpy_backend_vectorized_rows_equal_the_single_env_exactly():
+    """With the numpy backend a batch of more than dynamics.SCALAR_ROWS rows runs as array operations and
+    the single env as scalar ones: still the same numbers."""
+    from quad_attitude_env import dynamics as dyn
+
+    n = dyn.SCALAR_ROWS + 4
+    venv = QuadAttitudeVectorEnv(n, scenario="hard", backend="numpy")
+    obs, _ = venv.reset(seed=0)
+    rng = np.random.default_rng(2)
+    actions = [_actions(rng, t, n) for t in range(60)]
+    rows = [obs]
+    for a in actions:
+        rows.append(venv.step(a)[:4])
+    for i in (0, n - 1):
+        env = gym.make("QuadAttitude-v0", scenario="hard")
+        env.unwrapped.task.backend = "numpy"
+        o, _ = env.reset(seed=i)
+        np.testing.assert_array_equal(rows[0][i], o)
+        for t, a in enumerate(actions, start=1):
+            o, r, te, tr, _ = env.step(a[i])
+            np.testing.assert_array_equal(rows[t][0][i], o)
+            assert rows[t][1][i] == r and rows[t][2][i] == te
+            if te or tr:
+                break
