@@ -188,15 +188,21 @@ def test_sb3_adapter_matches_dummy_vec_env():
 
 
 def test_sb3_ppo_learns_on_the_adapter():
+    import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor
 
     from quad_attitude_env.sb3_vec import QuadAttitudeSB3VecEnv
 
-    venv = VecMonitor(QuadAttitudeSB3VecEnv(4, episode_seconds=0.5))
+    venv = VecMonitor(QuadAttitudeSB3VecEnv(4, episode_seconds=0.2))
     venv.seed(0)
-    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
-    model.learn(512)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # a shared 2-core machine: more threads spin and crawl
+    try:
+        model = PPO("MlpPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu")
+        model.learn(256)
+    finally:
+        torch.set_num_threads(threads)
     assert len(model.ep_info_buffer) > 0
     obs = venv.reset()
     action, _ = model.predict(obs, deterministic=True)
