@@ -28,6 +28,7 @@ def parse_args(argv: list[str] | None, default_hyperparams: str, default_out: st
                    help='extra env keyword arguments as JSON, e.g. \'{"episode_seconds": 1}\'')
     p.add_argument("--torch-threads", type=int, default=TrainConfig.torch_threads)
     p.add_argument("--ship", default=None, help="copy the result to agents/pretrained/<SHIP>.* with an eval summary")
+    p.add_argument("--ship-scenarios", nargs="*", default=[], help="also evaluate these scenarios for --ship")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--verbose", type=int, default=0)
     a = p.parse_args(argv)
@@ -36,7 +37,7 @@ def parse_args(argv: list[str] | None, default_hyperparams: str, default_out: st
         hyperparams=a.hyperparams, scenario=a.scenario, timesteps=a.timesteps, seed=a.seed, out=a.out,
         resume=a.resume, n_envs=a.n_envs, vec=a.vec, checkpoint_freq=a.checkpoint_freq, eval_freq=a.eval_freq,
         eval_episodes=a.eval_episodes, env_overrides=a.env_kwargs, progress=not a.no_progress,
-        torch_threads=a.torch_threads, ship=a.ship, command=command, verbose=a.verbose,
+        torch_threads=a.torch_threads, ship=a.ship, ship_scenarios=a.ship_scenarios, command=command, verbose=a.verbose,
     )
 
 

@@ -24,8 +24,11 @@ class LearnedAgent:
     """
 
     def __init__(self, model: Any, obs_rms: Any = None, clip_obs: float = 10.0, epsilon: float = 1e-8,
-                 meta: dict[str, Any] | None = None, action_scale: Any = None):
+                 meta: dict[str, Any] | None = None, action_scale: Any = None, history_alpha: float | None = None):
         self.model = model
+        self.history_alpha = history_alpha
+        """Lag coefficient of a training-time :class:`~agents.wrappers.HistoryFeatures` (re-applied here, with
+        its memory carried in ``state``), or None."""
         self.action_scale = None if action_scale is None else np.asarray(action_scale, dtype=np.float64)
         """Per-axis factor of a training-time :class:`~agents.wrappers.ScaledAction` (re-applied here)."""
         self.meta = dict(meta or {})
@@ -44,8 +47,19 @@ class LearnedAgent:
             return obs.astype(np.float32)
         return np.clip((obs - self.obs_mean) / self.obs_std, -self.clip_obs, self.clip_obs).astype(np.float32)
 
+    @property
+    def stateful(self) -> bool:
+        return self.history_alpha is not None
+
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
-        action, _ = self.model.predict(self.normalize(observation), deterministic=deterministic)
+        obs = np.asarray(observation, dtype=np.float32)
+        single = obs.ndim == 1
+        if self.history_alpha is not None:
+            from .wrappers import history_features
+
+            batch, state = history_features(obs[None] if single else obs, state, episode_start, self.history_alpha)
+            obs = batch[0] if single else batch
+        action, _ = self.model.predict(self.normalize(obs), deterministic=deterministic)
         action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         if self.action_scale is not None:
             action = np.clip(self.action_scale * action, -1.0, 1.0)
@@ -91,13 +105,24 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
         if vn.norm_obs:
             obs_rms = vn.obs_rms
         clip_obs, eps = vn.clip_obs, vn.epsilon
-    scale = None
-    for name, kwargs in meta.get("env_wrapper", []):
+    scale, alpha = None, None
+    for k, (name, kwargs) in enumerate(meta.get("env_wrapper", [])):
         if name.endswith("ScaledAction"):
             scale = kwargs.get("scale", 0.2)
-        elif not name.endswith("ResidualWrapper"):
+        elif name.endswith("HistoryFeatures"):
+            from quad_attitude_env import make_scenario
+
+            env_kwargs = {key: v for key, v in meta.get("env_kwargs", {}).items() if key != "reward"}
+            dt = make_scenario(env_kwargs.pop("scenario", "default"), **env_kwargs).dt
+            alpha = float(1.0 - np.exp(-dt / float(kwargs.get("motor_tau", 0.03))))
+        elif name.endswith("PrecisionReward"):
+            continue  # training-time reward shaping only
+        elif name.endswith("ResidualWrapper"):
+            if k != 0:
+                raise ValueError("ResidualWrapper must be the first (innermost) env_wrapper")
+        else:
             raise ValueError(f"load_agent cannot re-apply the training wrapper {name!r}")
-    agent = LearnedAgent(model, obs_rms, clip_obs, eps, meta, action_scale=scale)
+    agent = LearnedAgent(model, obs_rms, clip_obs, eps, meta, action_scale=scale, history_alpha=alpha)
     if meta.get("kind") == "residual":
         from .residual import ResidualPolicy, residual_kwargs_from_meta
 

@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.vec_env import VecEnvWrapper
 
 BASES = ("ppn_pi", "pid")
 
@@ -86,6 +87,68 @@ class ResidualWrapper(gym.Wrapper):
         return self._base_step(obs, False), reward, terminated, truncated, info
 
 
+class ResidualVecWrapper(VecEnvWrapper):
+    """:class:`ResidualWrapper` for a VecEnv (the ``native`` backend): one batched base controller for all envs.
+    Rows that finished are reset through ``episode_start``; ``terminal_observation`` is augmented with the
+    base action the base would have taken on it."""
+
+    def __init__(self, venv, base: str = "ppn_pi", base_params: str | dict | None = "tuned", beta: float = 0.3,
+                 include_base_action: bool = True):
+        import quad_attitude_env  # noqa: F401
+
+        self.base_name, self.beta, self.include_base_action = base, float(beta), bool(include_base_action)
+        probe = gym.make("QuadAttitude-v0", **_probe_kwargs(venv))
+        self.base = make_base(probe, base, base_params)
+        probe.close()
+        self.base_params = self.base.params.to_dict()
+        obs_space = venv.observation_space
+        if self.include_base_action:
+            obs_space = spaces.Box(np.concatenate((obs_space.low, -np.ones(3, np.float32))),
+                                   np.concatenate((obs_space.high, np.ones(3, np.float32))), dtype=np.float32)
+        super().__init__(venv, observation_space=obs_space,
+                         action_space=spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32))
+        self._state = None
+        self._base_action = np.zeros((venv.num_envs, 3), dtype=np.float32)
+
+    def _base(self, obs, start):
+        a, self._state = self.base.predict(obs, state=self._state, episode_start=start, deterministic=True)
+        self._base_action = np.asarray(a, dtype=np.float32)
+        return _augment(obs, self._base_action) if self.include_base_action else obs
+
+    def reset(self):
+        obs = self.venv.reset()
+        self._state = None
+        return self._base(obs, np.ones(self.num_envs, dtype=bool))
+
+    def step_async(self, actions):
+        res = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
+        applied = np.clip(self._base_action + self.beta * res, -1.0, 1.0).astype(np.float32)
+        self.venv.step_async(applied)
+
+    def step_wait(self):
+        obs, rew, dones, infos = self.venv.step_wait()
+        prev_state = None if self._state is None else np.array(self._state, copy=True)
+        if self.include_base_action and dones.any():
+            for i in np.flatnonzero(dones):
+                term = infos[i].get("terminal_observation")
+                if term is not None:
+                    row = None if prev_state is None else prev_state[i:i + 1]
+                    a, _ = self.base.predict(term[None], state=row, episode_start=np.array([False]))
+                    infos[i]["terminal_observation"] = _augment(term, np.asarray(a).reshape(3))
+        return self._base(obs, np.asarray(dones, dtype=bool)), rew, dones, infos
+
+
+def _probe_kwargs(venv) -> dict[str, Any]:
+    """Scenario of a native VecEnv (for dt, torque scale and inertia of the base controller)."""
+    inner = venv
+    while not hasattr(inner, "get_attr") or not inner.has_attr("scenario"):
+        inner = inner.venv
+    return {"scenario": inner.get_attr("scenario", [0])[0]}
+
+
+ResidualWrapper.vec_wrapper = ResidualVecWrapper
+
+
 class ZeroInitMlpPolicy(ActorCriticPolicy):
     """``MlpPolicy`` whose action mean starts at exactly zero (``action_net`` weights and bias zeroed)."""
 
@@ -119,14 +182,29 @@ class ResidualPolicy:
         finally:
             env.close()
 
+    @property
+    def stateful_agent(self) -> bool:
+        return bool(getattr(self.agent, "stateful", False))
+
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
+        """``state`` is the base's state, or ``(base_state, agent_state)`` if the agent has memory."""
         obs = np.asarray(observation, dtype=np.float32)
-        base_action, state = self.base.predict(obs, state=state, episode_start=episode_start, deterministic=True)
+        base_state, agent_state = (state if state is not None else (None, None)) if self.stateful_agent \
+            else (state, None)
+        base_action, base_state = self.base.predict(obs, state=base_state, episode_start=episode_start,
+                                                    deterministic=True)
         agent_obs = _augment(obs, base_action) if self.include_base_action else obs
-        residual, _ = self.agent.predict(agent_obs, deterministic=deterministic)
+        residual, agent_state = self.agent.predict(agent_obs, state=agent_state, episode_start=episode_start,
+                                                   deterministic=deterministic)
         action = np.clip(np.asarray(base_action, dtype=np.float64) + self.beta * np.asarray(residual, np.float64),
                          -1.0, 1.0)
-        return action.astype(np.float32), state
+        return action.astype(np.float32), ((base_state, agent_state) if self.stateful_agent else base_state)
+
+    def desired_rates(self, observation, state):
+        """The base cascade's desired body rates α1 (for the evaluation's envelope metrics)."""
+        from quad_attitude_env.evaluation import desired_rates
+
+        return desired_rates(self.base, observation, state[0] if self.stateful_agent else state)
 
     def __repr__(self) -> str:
         return f"ResidualPolicy(base={type(self.base).__name__}, beta={self.beta})"

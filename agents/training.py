@@ -52,7 +52,7 @@ class TrainConfig:
     """Continue from ``out/checkpoints/latest.json`` if it exists."""
     n_envs: int | None = None
     """Parallel envs (default: the file's ``n_envs``)."""
-    vec: str = "dummy"
+    vec: str = "native"
     """``dummy`` (DummyVecEnv), ``subproc`` (SubprocVecEnv) or ``native`` (the batched vector env)."""
     checkpoint_freq: int = 50_000
     """Steps between checkpoints (also written at the end)."""
@@ -67,6 +67,8 @@ class TrainConfig:
     ship: str | None = None
     """If set, copy the final model to ``agents/pretrained/<ship>.{zip,_vecnormalize.pkl,json}`` with an
     evaluation summary on 20 episodes (seeds 0..19) of the training scenario."""
+    ship_scenarios: list[str] = field(default_factory=list)
+    """Further scenarios evaluated into the shipped JSON (e.g. ``hard``)."""
     command: str | None = None
     """The command line (provenance)."""
     verbose: int = 0
@@ -106,9 +108,11 @@ def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Pa
 
     env_kwargs = env_kwargs_for(hp, cfg)
     if cfg.vec == "native":
-        from quad_attitude_env import sb3_vec
+        from quad_attitude_env.sb3_vec import QuadAttitudeSB3VecEnv
 
-        venv = sb3_vec.make_sb3_vec_env(n_envs=n_envs, **env_kwargs)
+        keys = sorted({k for name, _ in hp.env_wrapper
+                       for k in getattr(getattr(import_by_name(name), "vec_wrapper", None), "info_keys", ())})
+        venv = QuadAttitudeSB3VecEnv(n_envs, info_keys=tuple(keys), **env_kwargs)
         venv = VecMonitor(venv, str(monitor_dir / "vec") if monitor_dir else None)
         for name, kwargs in hp.env_wrapper:
             cls = import_by_name(name)
@@ -286,6 +290,10 @@ def train(cfg: TrainConfig) -> Path:
         model = PPO(policy, venv, seed=cfg.seed, device="cpu", tensorboard_log=str(out / "tb"),
                     verbose=cfg.verbose, **algo_kwargs)
 
+    commands = [cfg.command]
+    if ckpt is not None and (out / "commands.json").exists():
+        commands = [*json.loads((out / "commands.json").read_text())["commands"], cfg.command]
+    _write_json_atomic(out / "commands.json", {"commands": commands})
     remaining = max(0, total - int(model.num_timesteps))
     start = time.time()
     callbacks = _callbacks(cfg, out, hp, start, wall_offset)
@@ -303,7 +311,8 @@ def train(cfg: TrainConfig) -> Path:
     meta = {
         "kind": "residual" if any(name.endswith("ResidualWrapper") for name, _ in hp.env_wrapper) else "ppo",
         "algo": "PPO",
-        "command": cfg.command,
+        "command": commands[0],
+        "commands": commands,
         "config": _jsonable(dataclasses.asdict(cfg)),
         "hyperparams": _jsonable(hp.raw),
         "env_id": ENV_ID,
@@ -326,7 +335,7 @@ def train(cfg: TrainConfig) -> Path:
     _write_json_atomic(out / "meta.json", meta)
     venv.close()
     if cfg.ship:
-        ship(out, cfg.ship)
+        ship(out, cfg.ship, scenarios=tuple(cfg.ship_scenarios))
     return out / "model.zip"
 
 
@@ -354,23 +363,99 @@ def _versions() -> dict[str, str]:
             "quad_attitude_env": quad_attitude_env.__version__}
 
 
-def ship(run_dir: str | Path, name: str, episodes: int = 20, dest: Path = PRETRAINED_DIR) -> Path:
-    """Copy a finished run into ``dest`` as ``<name>.zip``, ``<name>_vecnormalize.pkl`` and ``<name>.json``
-    (its meta plus an evaluation summary on seeds ``0..episodes-1`` of its training scenario)."""
-    from .policy import load_agent
-    from .rollout import evaluate_seeds, summarize
-
+def ship(run_dir: str | Path, name: str, episodes: int = 20, dest: Path = PRETRAINED_DIR,
+         baselines: tuple[str, ...] | None = None, scenarios: tuple[str, ...] = ()) -> Path:
+    """Copy a finished run into ``dest`` as ``<name>.zip``, ``<name>_vecnormalize.pkl``, ``<name>.json`` (its
+    meta plus an evaluation on seeds ``0..episodes-1`` of its training scenario — and of ``scenarios`` — against
+    the ``baselines`` that are available, with paired bootstrap intervals of the mean 3-axis RMSE) and
+    ``<name>_learning_curve.png``."""
     run_dir = Path(run_dir)
     dest.mkdir(parents=True, exist_ok=True)
     meta = json.loads((run_dir / "meta.json").read_text())
+    if baselines is None:
+        baselines = ("pid", "ppn_pi_tuned", "ppn_pi") + (("ppo",) if meta["kind"] == "residual" else ())
     shutil.copyfile(run_dir / "model.zip", dest / f"{name}.zip")
     if (run_dir / "vecnormalize.pkl").exists():
         shutil.copyfile(run_dir / "vecnormalize.pkl", dest / f"{name}_vecnormalize.pkl")
-    agent = load_agent(run_dir / "model.zip")
+    if (run_dir / "learning_curve.csv").exists():
+        shutil.copyfile(run_dir / "learning_curve.csv", dest / f"{name}_learning_curve.csv")
     env_kwargs = {k: v for k, v in meta["env_kwargs"].items() if k != "reward"}
-    seeds = list(range(episodes))
-    results = evaluate_seeds(agent, lambda: gym.make(ENV_ID, **env_kwargs), seeds)
-    meta["eval"] = {"env_kwargs": env_kwargs, "seeds": seeds, "summary": summarize(results),
-                    "rmse_deg_per_seed": [r["rmse_deg"] for r in results]}
+    train_scenario = env_kwargs.pop("scenario", "default")
+    meta["eval"] = {}
+    for scenario in dict.fromkeys((train_scenario, *scenarios)):
+        meta["eval"][scenario] = compare(dest / f"{name}.zip", name, scenario, episodes, baselines, **env_kwargs)
     _write_json_atomic(dest / f"{name}.json", meta)
+    if (run_dir / "learning_curve.csv").exists():
+        plot_learning_curve(run_dir / "learning_curve.csv", dest / f"{name}_learning_curve.png",
+                            meta["eval"][train_scenario], name)
     return dest / f"{name}.zip"
+
+
+def compare(agent_path: str | Path, name: str, scenario: str, episodes: int = 20,
+            baselines: tuple[str, ...] = ("pid", "ppn_pi_tuned", "ppn_pi", "ppo"), **env_kwargs: Any) -> dict:
+    """Evaluate ``agent_path`` and the available ``baselines`` on seeds ``0..episodes-1`` of ``scenario``
+    (``quad_attitude_env.evaluation``); mean 3-axis RMSE per policy and paired differences agent − baseline."""
+    from quad_attitude_env import metrics as M
+    from quad_attitude_env.evaluation import evaluate, make_policy
+
+    from .policy import load_agent
+
+    policies: dict[str, Any] = {name: load_agent(agent_path)}
+    skipped = {}
+    for b in baselines:
+        if b == name:
+            continue
+        try:
+            policies[b] = make_policy(b)
+        except ValueError as exc:
+            skipped[b] = str(exc)
+    res = evaluate(policies, scenario=scenario, seeds=range(episodes), keep_trajectories=False, **env_kwargs)
+    axes = ("roll", "pitch", "yaw")
+    rmse = {n: np.mean([res.column(f"rmse_{a}_deg", n) for a in axes], axis=0) for n in res.policies}
+    out: dict[str, Any] = {"scenario": scenario, "seeds": list(range(episodes)), "env_overrides": env_kwargs,
+                           "metric": "rmse_mean_deg = mean over roll/pitch/yaw of the per-episode RMSE [deg]",
+                           "skipped": skipped, "policies": {}, "paired": {}}
+    for n in res.policies:
+        m, lo, hi = M.bootstrap_ci(rmse[n], M.mean, n_boot=10_000, seed=0)
+        out["policies"][n] = {
+            "rmse_mean_deg": m, "ci": [lo, hi],
+            **{f"rmse_{a}_deg": float(res.column(f"rmse_{a}_deg", n).mean()) for a in axes},
+            "terminations": int(res.column("terminated", n).sum()),
+            "envelope_violation_angle": float(np.nanmean(res.column("envelope_violation_angle", n))),
+            "envelope_violation_rate": float(np.nanmean(res.column("envelope_violation_rate", n))),
+            "effort": float(res.column("effort", n).mean()),
+            "per_episode_rmse_mean_deg": [round(float(x), 5) for x in rmse[n]],
+        }
+    for b in res.policies[1:]:
+        d = rmse[name] - rmse[b]
+        m, lo, hi = M.bootstrap_ci(d, M.mean, n_boot=10_000, seed=0)
+        out["paired"][f"{name} - {b}"] = {"mean_diff": m, "ci": [lo, hi], "relative": m / float(rmse[b].mean()),
+                                          "fraction_a_better": float(np.mean(d < 0))}
+    return out
+
+
+def plot_learning_curve(csv_path: Path, png_path: Path, summary: dict | None = None, name: str = "agent") -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = np.genfromtxt(csv_path, delimiter=",", names=True)
+    data = np.atleast_1d(data)
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
+    ax.plot(data["timesteps"], data["rmse_deg"], "o-", label=f"{name} (4 episodes, seeds 10000+)")
+    for b, style in (("pid", "--"), ("ppn_pi_tuned", ":"), ("ppo", "-.")):
+        if summary and b in summary.get("policies", {}) and b != name:
+            ax.axhline(summary["policies"][b]["rmse_mean_deg"], ls=style, color="k", lw=1,
+                       label=f"{b} (20 eval episodes)")
+    ax.set_yscale("log")
+    ax.set_xlabel("training steps")
+    ax.set_ylabel("RMSE over all axes [deg]")
+    top = ax.secondary_xaxis("top", functions=(lambda x: np.interp(x, data["timesteps"], data["wall_s"]),
+                                                lambda w: np.interp(w, data["wall_s"], data["timesteps"])))
+    top.set_xlabel("wall time [s]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png_path)
+    plt.close(fig)

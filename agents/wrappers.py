@@ -8,6 +8,8 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from quad_attitude_env.task import OBS_SLICES, RATE_BOUND
+
 
 class ScaledAction(gym.ActionWrapper):
     """Agent action ``u ∈ [−1, 1]³`` → env action ``clip(scale · u, −1, 1)``.
@@ -46,3 +48,138 @@ class ScaledActionVec(VecEnvWrapper):
 
 
 ScaledAction.vec_wrapper = ScaledActionVec
+
+
+# ---- history features ------------------------------------------------------------------------------------------
+_RATES = OBS_SLICES["rates"]
+_PREV = OBS_SLICES["prev_action"]
+_TIME = OBS_SLICES["time"].start
+N_HISTORY = 6
+"""Extra observation dims of :class:`HistoryFeatures`: Δ body rates over one step (3), low-passed applied action (3)."""
+
+
+def history_features(obs: np.ndarray, memory: np.ndarray | None, episode_start: np.ndarray | None,
+                     alpha: float) -> tuple[np.ndarray, np.ndarray]:
+    """Append :data:`N_HISTORY` features to a batch ``obs`` (n, d ≥ 19) given per-row ``memory`` (n, 6):
+    ``rates_t − rates_{t−1}`` [rad/s per step] (a measured angular acceleration) and the applied action passed
+    through a first-order lag ``ā ← ā + α (a_prev − ā)`` (an estimate of the rotor torque the motors have reached).
+    Rows with ``episode_start`` True, observed time 0, or no memory start fresh (Δrate 0, ā = a_prev)."""
+    obs = np.asarray(obs, dtype=np.float32)
+    n = obs.shape[0]
+    rates = obs[:, _RATES].astype(np.float64)
+    prev = obs[:, _PREV].astype(np.float64)
+    fresh = obs[:, _TIME] <= 0.0
+    if episode_start is not None:
+        fresh = fresh | np.asarray(episode_start, dtype=bool).reshape(n)
+    if memory is None or np.shape(memory) != (n, 6):
+        memory = np.zeros((n, 6))
+        fresh = np.ones(n, dtype=bool)
+    last_rates = np.where(fresh[:, None], rates, memory[:, :3])
+    lpf = np.where(fresh[:, None], prev, memory[:, 3:] + alpha * (prev - memory[:, 3:]))
+    feat = np.concatenate((obs, (rates - last_rates).astype(np.float32), lpf.astype(np.float32)), axis=1)
+    return feat, np.concatenate((rates, lpf), axis=1)
+
+
+def _extended_box(box: spaces.Box) -> spaces.Box:
+    high = np.concatenate((box.high, np.full(3, 2 * RATE_BOUND, np.float32), np.ones(3, np.float32)))
+    low = np.concatenate((box.low, -high[-6:]))
+    return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+
+
+class HistoryFeatures(gym.Wrapper):
+    """Give a memoryless policy the two signals a cascade PID gets from its filters: the one-step change of the
+    measured body rates (angular acceleration, the D term) and a first-order lag of the applied actions with the
+    nominal motor time constant (where the rotor torque is, which the observation's ``prev_action`` alone does
+    not tell under motor lag). Appends :data:`N_HISTORY` dims; :func:`agents.load_agent` re-applies it in
+    ``predict`` with the memory carried in ``state``."""
+
+    def __init__(self, env: gym.Env, motor_tau: float = 0.03):
+        super().__init__(env)
+        self.motor_tau = float(motor_tau)
+        self.alpha = float(1.0 - np.exp(-env.unwrapped.dt / self.motor_tau))
+        self.observation_space = _extended_box(env.observation_space)
+        self._mem = None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        feat, self._mem = history_features(obs[None], None, np.array([True]), self.alpha)
+        return feat[0], info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        feat, self._mem = history_features(obs[None], self._mem, None, self.alpha)
+        return feat[0], reward, terminated, truncated, info
+
+
+class HistoryFeaturesVec(VecEnvWrapper):
+    """:class:`HistoryFeatures` for a VecEnv (the ``native`` backend)."""
+
+    def __init__(self, venv, motor_tau: float = 0.03, dt: float = 0.01):
+        self.motor_tau = float(motor_tau)
+        self.alpha = float(1.0 - np.exp(-dt / self.motor_tau))
+        super().__init__(venv, observation_space=_extended_box(venv.observation_space))
+        self._mem = None
+
+    def reset(self):
+        obs = self.venv.reset()
+        feat, self._mem = history_features(obs, None, None, self.alpha)
+        return feat
+
+    def step_wait(self):
+        obs, rew, dones, infos = self.venv.step_wait()
+        old = self._mem
+        for i in np.flatnonzero(dones):
+            term = infos[i].get("terminal_observation")
+            if term is not None and old is not None:
+                f, _ = history_features(term[None], old[i:i + 1], None, self.alpha)
+                infos[i]["terminal_observation"] = f[0]
+        feat, self._mem = history_features(obs, old, dones, self.alpha)
+        return feat, rew, dones, infos
+
+
+HistoryFeatures.vec_wrapper = HistoryFeaturesVec
+
+
+class PrecisionReward(gym.Wrapper):
+    """Add ``weight · exp(−‖z1‖₁ / sigma)`` to the env's reward, ``z1`` the true angle error [rad] of ``info``.
+
+    The env's tracking term ``−‖z1‖₁ / angle_scale`` has the same slope at 10° as at 0.1°, so once a policy
+    tracks within a degree, better precision earns almost nothing next to the noise of the returns. This bonus
+    is steep near zero error (slope ``weight/sigma``) and bounded (no incentive to end an episode early).
+    """
+
+    def __init__(self, env: gym.Env, sigma: float = 0.02, weight: float = 1.0):
+        super().__init__(env)
+        if not (sigma > 0 and weight >= 0):
+            raise ValueError(f"need sigma > 0 and weight >= 0, got {sigma!r}, {weight!r}")
+        self.sigma, self.weight = float(sigma), float(weight)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        bonus = self.weight * float(np.exp(-np.abs(np.asarray(info["angle_error"])).sum() / self.sigma))
+        info["reward/precision"] = bonus
+        return obs, float(reward) + bonus, terminated, truncated, info
+
+
+class PrecisionRewardVec(VecEnvWrapper):
+    """:class:`PrecisionReward` for a VecEnv (the native adapter must copy ``angle_error`` into the infos)."""
+
+    info_keys = ("angle_error",)
+
+    def __init__(self, venv, sigma: float = 0.02, weight: float = 1.0):
+        super().__init__(venv)
+        self.sigma, self.weight = float(sigma), float(weight)
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_wait(self):
+        obs, rew, dones, infos = self.venv.step_wait()
+        err = np.abs(np.stack([np.asarray(info["angle_error"]) for info in infos])).sum(axis=1)
+        bonus = self.weight * np.exp(-err / self.sigma)
+        for info, b in zip(infos, bonus):
+            info["reward/precision"] = float(b)
+        return obs, (rew + bonus).astype(np.float32), dones, infos
+
+
+PrecisionReward.vec_wrapper = PrecisionRewardVec

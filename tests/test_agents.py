@@ -60,29 +60,37 @@ def test_resume_continues_step_count(tiny_run: Path, tmp_path: Path):
 
 
 def test_save_load_round_trip(tiny_run: Path):
-    """load_agent == the saved SB3 model fed with observations normalized by the saved VecNormalize."""
+    """load_agent (raw observations in) == the saved SB3 model fed with the training wrappers' observations,
+    normalized by the saved VecNormalize (and actions scaled as in training)."""
     from stable_baselines3 import PPO
+
+    from agents.wrappers import HistoryFeatures
 
     agent = load_agent(tiny_run)
     model = PPO.load(tiny_run / "model.zip", device="cpu")
     with open(tiny_run / "vecnormalize.pkl", "rb") as f:
         vn = pickle.load(f)
-    scale = np.asarray(dict(agent.meta["env_wrapper"])["agents.wrappers.ScaledAction"]["scale"])
-    env = gym.make("QuadAttitude-v0", episode_seconds=1)
-    obs, _ = env.reset(seed=0)
-    batch = []
+    wrappers = dict(agent.meta["env_wrapper"])
+    scale = np.asarray(wrappers["agents.wrappers.ScaledAction"]["scale"])
+    assert "agents.wrappers.HistoryFeatures" in wrappers
+    env = HistoryFeatures(gym.make("QuadAttitude-v0", episode_seconds=1))
+    feat, _ = env.reset(seed=0)
+    state, start, batch = None, np.array([True]), []
     for _ in range(20):
-        a, _ = agent.predict(obs, deterministic=True)
-        ref, _ = model.predict(vn.normalize_obs(obs), deterministic=True)
+        obs = feat[:19]
+        a, state = agent.predict(obs, state=state, episode_start=start, deterministic=True)
+        start = np.array([False])
+        ref, _ = model.predict(vn.normalize_obs(feat), deterministic=True)
         np.testing.assert_array_equal(a, np.clip(scale * ref, -1, 1).astype(np.float32))
         assert a.dtype == np.float32 and a.shape == (3,) and env.action_space.contains(a)
         batch.append(obs)
-        obs, *_ = env.step(a)
+        feat, *_ = env.step(a)
     again = load_agent(tiny_run / "model.zip")
-    b1, _ = agent.predict(np.stack(batch), deterministic=True)
-    b2, _ = again.predict(np.stack(batch), deterministic=True)
+    b1, s1 = agent.predict(np.stack(batch), deterministic=True)
+    b2, s2 = again.predict(np.stack(batch), deterministic=True)
     assert b1.shape == (20, 3)
     np.testing.assert_array_equal(b1, b2)
+    np.testing.assert_array_equal(s1, s2)
 
 
 def test_hyperparams_file_parses():
@@ -120,3 +128,38 @@ def test_rl_zoo3_trains_with_our_file(tmp_path: Path):
                     "-n", "4096", "--log-folder", str(tmp_path), "--eval-freq", "-1", "--seed", "0"],
                    cwd=ROOT, check=True, timeout=600)
     assert list(tmp_path.rglob("QuadAttitude-v0.zip"))
+
+
+def test_native_vec_wrappers_match_per_env_wrappers():
+    """HistoryFeatures/ScaledAction/ResidualWrapper on the native VecEnv == the gym wrappers under DummyVecEnv."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.config import Hyperparams
+    from agents.training import TrainConfig, make_vec_env
+
+    wrappers = [("agents.residual.ResidualWrapper", {"base": "pid", "base_params": "hand", "beta": 0.2}),
+                ("agents.wrappers.HistoryFeatures", {"motor_tau": 0.03}),
+                ("agents.wrappers.ScaledAction", {"scale": 0.5}),
+                ("agents.wrappers.PrecisionReward", {"sigma": 0.02, "weight": 1.0})]
+    hp = Hyperparams(env_wrapper=wrappers)
+    envs = {}
+    for vec in ("dummy", "native"):
+        cfg = TrainConfig(vec=vec, env_overrides={"episode_seconds": 0.3})
+        envs[vec] = make_vec_env(hp, cfg, 3, None)
+        envs[vec].seed(7)
+    assert isinstance(envs["dummy"], DummyVecEnv)
+    obs = {k: v.reset() for k, v in envs.items()}
+    np.testing.assert_allclose(obs["dummy"], obs["native"], atol=1e-6)
+    assert obs["dummy"].shape == (3, 19 + 3 + 6)
+    rng = np.random.default_rng(0)
+    for _ in range(70):  # several autoresets
+        a = rng.uniform(-1, 1, size=(3, 3)).astype(np.float32)
+        out = {k: v.step(a) for k, v in envs.items()}
+        np.testing.assert_allclose(out["dummy"][0], out["native"][0], atol=1e-5)
+        np.testing.assert_allclose(out["dummy"][1], out["native"][1], rtol=1e-5, atol=1e-5)
+        np.testing.assert_array_equal(out["dummy"][2], out["native"][2])
+        for i in np.flatnonzero(out["dummy"][2]):
+            np.testing.assert_allclose(out["dummy"][3][i]["terminal_observation"],
+                                       out["native"][3][i]["terminal_observation"], atol=1e-5)
+    for v in envs.values():
+        v.close()

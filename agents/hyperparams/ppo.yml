@@ -4,11 +4,18 @@
 QuadAttitude-v0:
   env_kwargs:
     scenario: default
+    reward:
+      angle_scale: 0.5
   env_wrapper:
+    - agents.wrappers.HistoryFeatures:
+        motor_tau: 0.03
     - agents.wrappers.ScaledAction:
         scale: 0.2
+    - agents.wrappers.PrecisionReward:
+        sigma: 0.02
+        weight: 1.0
   n_envs: 8
-  n_timesteps: !!float 1e6
+  n_timesteps: !!float 1.2e6
   policy: 'agents.residual.ZeroInitMlpPolicy'
   normalize: "dict(norm_obs=True, norm_reward=True)"
   n_steps: 512
@@ -16,7 +23,7 @@ QuadAttitude-v0:
   n_epochs: 10
   gamma: 0.98
   gae_lambda: 0.95
-  learning_rate: !!float 5e-4
+  learning_rate: lin_7e-4
   clip_range: 0.2
   ent_coef: 0.0
   vf_coef: 0.5

@@ -7,12 +7,19 @@
 QuadAttitude-v0:
   env_kwargs:
     scenario: default
+    reward:
+      angle_scale: 0.5
   env_wrapper:
     - agents.residual.ResidualWrapper:
         base: ppn_pi
         base_params: tuned
         beta: 0.1
         include_base_action: true
+    - agents.wrappers.HistoryFeatures:
+        motor_tau: 0.03
+    - agents.wrappers.PrecisionReward:
+        sigma: 0.02
+        weight: 1.0
   n_envs: 8
   n_timesteps: !!float 3e5
   policy: 'agents.residual.ZeroInitMlpPolicy'
@@ -22,7 +29,7 @@ QuadAttitude-v0:
   n_epochs: 10
   gamma: 0.98
   gae_lambda: 0.95
-  learning_rate: !!float 3e-4
+  learning_rate: lin_7e-4
   clip_range: 0.2
   ent_coef: 0.0
   vf_coef: 0.5
