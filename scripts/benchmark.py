@@ -167,6 +167,15 @@ def vector_env(repeats: int, sizes: list[int], sync_limit: int, quick: bool) -> 
         derived,
         f"N=1024 incl. autoresets of 1000-step episodes (derived: step + N/1000 resets): {derived:,.0f} env-steps/s",
     )
+    cycle = QuadAttitudeVectorEnv(n)
+    steps = cycle.task.n_steps + 1  # one full episode of every env plus the (batched) autoreset step
+    full = vector_rate(cycle, n, steps)
+    record(
+        "vector_N1024_full_cycle",
+        full,
+        f"N=1024 PD, {steps} steps = one 10 s episode per env + its batched autoreset (measured): "
+        f"{full:,.0f} env-steps/s",
+    )
     rng = np.random.default_rng(0)
     randoms = [rng.uniform(-1, 1, (n, 3)).astype(np.float32) for _ in range(16)]
     it = iter(range(10**9))
