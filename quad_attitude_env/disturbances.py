@@ -18,7 +18,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .dynamics import Plant, plant_from_params
+from .dynamics import Plant, gauss_markov, plant_from_params
 from .params import QuadParams, replace_validated
 from .references import Reference, ReferenceConfig
 
@@ -275,18 +275,6 @@ def _draw_one(
     return out
 
 
-def _gauss_markov(white: np.ndarray, tau: float, dt: float) -> np.ndarray:
-    """First-order Gauss–Markov filter along axis 1 of ``white`` (N, T, 3), scaled so that a white input of
-    standard deviation σ gives a stationary output of standard deviation σ; starts stationary."""
-    a = np.exp(-dt / tau)
-    b = np.sqrt(1.0 - a * a)
-    out = np.empty_like(white)
-    out[:, 0] = white[:, 0]
-    for k in range(1, white.shape[1]):
-        out[:, k] = a * out[:, k - 1] + b * white[:, k]
-    return out
-
-
 def sample_episodes(
     rngs: Sequence[np.random.Generator],
     ref_cfg: ReferenceConfig,
@@ -301,7 +289,8 @@ def sample_episodes(
     stack = lambda key: np.stack([d[key] for d in draws])  # noqa: E731
     torque = stack("torque")
     if dist.gust.enabled:
-        torque = torque + _gauss_markov(stack("gust_white"), dist.gust.tau, dt)
+        a = np.exp(-dt / dist.gust.tau)  # first-order Gauss–Markov, stationary std = the white input's std
+        torque = torque + gauss_markov(stack("gust_white"), a, np.sqrt(1.0 - a * a))
     nominal = plant_from_params(params, len(draws))
     plant = nominal._replace(
         inertia=stack("inertia"),
