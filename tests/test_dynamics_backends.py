@@ -113,13 +113,15 @@ def test_backend_selection(monkeypatch):
 
 
 @pytest.mark.parametrize("backend", dyn.BACKENDS)
-def test_gauss_markov_is_bit_identical_to_the_disturbance_model(backend):
-    from quad_attitude_env import disturbances
-
+def test_gauss_markov_is_bit_identical_to_the_numpy_recursion(backend):
     white = np.random.default_rng(0).standard_normal((3, 1001, 3)) * 0.01
     a = np.exp(-0.01 / 0.5)
-    got = dyn.gauss_markov(white, a, np.sqrt(1.0 - a * a), backend=backend)
-    np.testing.assert_array_equal(got, disturbances._gauss_markov(white, 0.5, 0.01))
+    b = np.sqrt(1.0 - a * a)
+    expected = np.empty_like(white)
+    expected[:, 0] = white[:, 0]
+    for k in range(1, white.shape[1]):
+        expected[:, k] = a * expected[:, k - 1] + b * white[:, k]
+    np.testing.assert_array_equal(dyn.gauss_markov(white, a, b, backend=backend), expected)
 
 
 def test_generic_task_calls_refuse_steps_past_the_episode():
