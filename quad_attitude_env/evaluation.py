@@ -530,6 +530,10 @@ def _worker_init() -> None:
         torch.set_num_threads(1)
 
 
+class PolicyError(RuntimeError):
+    """A policy failed during an episode; the message names the policy and the seed."""
+
+
 _POLICY_CACHE: dict[tuple[str, str, str], Any] = {}
 
 
@@ -541,8 +545,14 @@ def _run_task(task: tuple) -> tuple[int, Trajectory]:
         if key not in _POLICY_CACHE:
             _POLICY_CACHE[key] = make_policy(os.fspath(policy), env)
         policy = _POLICY_CACHE[key]
-    traj = rollout(policy, env, seed, name=name, episode=episode, deterministic=deterministic)
-    env.close()
+    try:
+        traj = rollout(policy, env, seed, name=name, episode=episode, deterministic=deterministic)
+    except Exception as exc:
+        raise PolicyError(
+            f"policy {name!r} failed in episode {episode} (seed {seed}): {type(exc).__name__}: {exc}"
+        ) from exc
+    finally:
+        env.close()
     return index, traj
 
 

@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
             keep_trajectories=not args.no_plots,
             **overrides,
         )
-    except ValueError as exc:
+    except (ValueError, E.PolicyError) as exc:
         raise SystemExit(f"error: {exc}") from exc
     full_argv = ["scripts/evaluate.py", *(sys.argv[1:] if argv is None else argv)]
     summary = E.summarize(results, n_boot=args.n_boot)

@@ -83,6 +83,15 @@ def test_errors_are_clear():
     with pytest.raises(ValueError, match="scenario"):
         evaluate({"z": ZeroPolicy()}, "nope", seeds=[0])
 
+    class Broken:
+        def predict(self, obs, state=None, episode_start=None, deterministic=False):
+            raise ValueError("bad shapes")
+
+    from quad_attitude_env.evaluation import PolicyError
+
+    with pytest.raises(PolicyError, match=r"'broken' failed in episode 0 \(seed 7\).*bad shapes"):
+        evaluate({"broken": Broken()}, "default", seeds=[7], **FAST)
+
 
 def test_ppn_pi_desired_rates_reconstructed_from_upsilon():
     controllers = pytest.importorskip("controllers")
