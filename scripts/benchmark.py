@@ -17,7 +17,8 @@ Sections:
 5. start-up: import + first step in a fresh interpreter, with the numba cache warm and cold.
 
 Everything runs on one core (torch threads = 1, numba not parallel). The machine may be shared: medians of
-``--repeats`` rounds are reported, and ratios are taken within a round.
+``--repeats`` rounds are reported (with the best round where load matters), and ratios are taken within a
+round.
 """
 
 from __future__ import annotations
@@ -80,13 +81,18 @@ def single_env(repeats: int, n: int) -> None:
         t_q.append(timed_steps(quad, pd_policy, n))
     t_p, t_q = np.array(t_p), np.array(t_q)
     ratio = float(np.median(t_q / t_p))
+    RESULTS["single_step_ratio_best"] = float(t_q.min() / t_p.min())
     record("pendulum_step_us", np.median(t_p) * 1e6, f"Pendulum-v1 step            {np.median(t_p) * 1e6:8.2f} µs")
     record(
         "quad_step_us",
         np.median(t_q) * 1e6,
         f"QuadAttitude-v0 step        {np.median(t_q) * 1e6:8.2f} µs  (backend {quad.unwrapped.task.backend})",
     )
-    record("single_step_ratio", ratio, f"ratio quad / pendulum       {ratio:8.2f}   (target ≤ 1.0)")
+    record(
+        "single_step_ratio",
+        ratio,
+        f"ratio quad / pendulum       {ratio:8.2f}   (target ≤ 1.0; best/best {RESULTS['single_step_ratio_best']:.2f})",
+    )
     space_q = quad.action_space
     space_q.seed(0)
     t_r = np.median([timed_steps(quad, lambda o: space_q.sample(), n) for _ in range(max(1, repeats // 2))])
@@ -128,13 +134,13 @@ def vector_rate(env, n_envs: int, steps: int, policy: Callable = pd_policy, seed
 
 def vector_env(repeats: int, sizes: list[int], sync_limit: int, quick: bool) -> None:
     print("\n== 2. vector env: env-steps/s (PD actions; timed step calls) ==")
-    print(f"{'N':>6} {'native':>12} {'SyncVectorEnv':>14} {'native/sync':>12}")
+    print(f"{'N':>6} {'native':>12} {'(best)':>12} {'SyncVectorEnv':>14} {'native/sync':>12}")
     for n in sizes:
         steps = int(np.clip(200_000 // n if not quick else 40_000 // n, 10, 2000))
         venv = QuadAttitudeVectorEnv(n)
         rates = [vector_rate(venv, n, steps) for _ in range(repeats)]
-        native = float(np.median(rates))
-        RESULTS[f"vector_native_N{n}"] = native
+        native, best = float(np.median(rates)), float(np.max(rates))
+        RESULTS[f"vector_native_N{n}"], RESULTS[f"vector_native_best_N{n}"] = native, best
         if n <= sync_limit:
             sync = gym.vector.SyncVectorEnv([lambda: gym.make("QuadAttitude-v0") for _ in range(n)])
             s_steps = int(np.clip(20_000 // n if not quick else 4_000 // n, 3, 500))
@@ -143,20 +149,18 @@ def vector_env(repeats: int, sizes: list[int], sync_limit: int, quick: bool) -> 
             sync.close()
             RESULTS[f"vector_sync_N{n}"] = srate
             RESULTS[f"vector_ratio_N{n}"] = native / srate
-            print(f"{n:>6} {native:>12,.0f} {srate:>14,.0f} {native / srate:>11.1f}×", flush=True)
+            print(f"{n:>6} {native:>12,.0f} {best:>12,.0f} {srate:>14,.0f} {native / srate:>11.1f}×", flush=True)
         else:
-            print(f"{n:>6} {native:>12,.0f} {'(skipped)':>14} {'':>12}", flush=True)
+            print(f"{n:>6} {native:>12,.0f} {best:>12,.0f} {'(skipped)':>14} {'':>12}", flush=True)
 
     n = 1024
     venv = QuadAttitudeVectorEnv(n)
     venv.reset(seed=0)
-    one = np.zeros(n, dtype=bool)
+    obs = np.empty((n, 19), dtype=np.float32)
     costs = []
     for i in range(max(5, repeats)):
-        one[:] = False
-        one[i] = True
         t0 = time.perf_counter()
-        venv.reset(options={"reset_mask": one})
+        venv._reset_rows(np.array([i]), obs)  # what an autoreset inside step() does for one env
         costs.append(time.perf_counter() - t0)
     t_reset = float(np.median(costs))
     record("vector_reset_one_us", t_reset * 1e6, f"one autoreset (episode draw + fingerprint): {t_reset * 1e6:,.0f} µs")
