@@ -75,6 +75,8 @@ def single_env(repeats: int, n: int) -> None:
     quad = gym.make("QuadAttitude-v0")
     space = pend.action_space
     space.seed(0)
+    timed_steps(pend, lambda o: space.sample(), 200)  # warm-up (loads the numba kernels, fills caches)
+    timed_steps(quad, pd_policy, 200)
     t_p, t_q = [], []
     for _ in range(repeats):
         t_p.append(timed_steps(pend, lambda o: space.sample(), n))
