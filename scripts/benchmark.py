@@ -274,8 +274,8 @@ def ppo(repeats: int, total: int) -> None:
 
     makers = {
         "DummyVecEnv(8)": (lambda n: DummyVecEnv([lambda: gym.make("QuadAttitude-v0") for _ in range(n)]), 8),
-        "native adapter(8)": (lambda n: QuadAttitudeSB3VecEnv(n, fingerprints=False), 8),
-        "native adapter(64)": (lambda n: QuadAttitudeSB3VecEnv(n, fingerprints=False), 64),
+        "native adapter(8)": (lambda n: QuadAttitudeSB3VecEnv(n), 8),
+        "native adapter(64)": (lambda n: QuadAttitudeSB3VecEnv(n), 64),
     }
     base = None
     for name, (make, n) in makers.items():
