@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
-BUILTIN = {"ppo": "ppo_default", "residual": "residual_default"}
+BUILTIN = {"ppo": "ppo_default", "residual": "residual_default", "residual_pid": "residual_pid_default"}
 """Names of the shipped models in ``agents/pretrained/``."""
 
 

@@ -11,8 +11,9 @@ import numpy as np
 
 
 def rollout(policy: Any, env: gym.Env, seed: int, deterministic: bool = True) -> dict[str, float]:
-    """One episode from ``env.reset(seed=seed)``. Returns the RMSE of the true angle error over all three axes
-    [deg] (root of the mean over time and axes of the squared error), per-axis RMSE, return and length."""
+    """One episode from ``env.reset(seed=seed)``. Returns the per-axis RMSE of the true angle error [deg] over
+    the episode and their mean over the three axes (``rmse_deg``, as in the evaluation summaries), the return
+    and the length."""
     obs, _ = env.reset(seed=seed)
     state, start = None, np.ones((1,), dtype=bool)
     errs, ret, done, terminated = [], 0.0, False, False
@@ -26,7 +27,7 @@ def rollout(policy: Any, env: gym.Env, seed: int, deterministic: bool = True) ->
     e = np.rad2deg(np.asarray(errs))
     per_axis = np.sqrt(np.mean(e**2, axis=0))
     return {
-        "rmse_deg": float(np.sqrt(np.mean(e**2))),
+        "rmse_deg": float(per_axis.mean()),
         "rmse_roll_deg": float(per_axis[0]),
         "rmse_pitch_deg": float(per_axis[1]),
         "rmse_yaw_deg": float(per_axis[2]),

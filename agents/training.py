@@ -142,7 +142,7 @@ def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def save_checkpoint(model, out: Path, keep: int = 2) -> Path:
+def save_checkpoint(model, out: Path, wall_s: float | None = None, keep: int = 2) -> Path:
     """Write model + VecNormalize + step count into a fresh directory, then point ``latest.json`` at it."""
     ckdir = out / "checkpoints"
     ckdir.mkdir(parents=True, exist_ok=True)
@@ -155,7 +155,7 @@ def save_checkpoint(model, out: Path, keep: int = 2) -> Path:
     vn = model.get_vec_normalize_env()
     if vn is not None:
         vn.save(str(tmp / "vecnormalize.pkl"))
-    _write_json_atomic(tmp / "state.json", {"num_timesteps": steps, "time": time.time()})
+    _write_json_atomic(tmp / "state.json", {"num_timesteps": steps, "time": time.time(), "wall_s": wall_s})
     shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)
     _write_json_atomic(ckdir / "latest.json", {"dir": final.name, "num_timesteps": steps})
@@ -186,7 +186,7 @@ def _callbacks(cfg: TrainConfig, out: Path, hp: Hyperparams, start_wall: float, 
 
         def _on_step(self) -> bool:
             if cfg.checkpoint_freq and self.num_timesteps - self.last >= cfg.checkpoint_freq:
-                save_checkpoint(self.model, out)
+                save_checkpoint(self.model, out, wall_offset + time.time() - start_wall)
                 self.last = self.num_timesteps
             return True
 
@@ -278,9 +278,7 @@ def train(cfg: TrainConfig) -> Path:
         state = json.loads((ckpt / "state.json").read_text())
         if (ckpt / "vecnormalize.pkl").exists():
             venv = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
-        prev_meta = out / "progress.json"
-        if prev_meta.exists():
-            wall_offset = float(json.loads(prev_meta.read_text()).get("wall_s", 0.0))
+        wall_offset = float(state.get("wall_s") or 0.0)  # training wall time up to the checkpoint
         venv.seed(cfg.seed + int(state["num_timesteps"]))
         model = PPO.load(ckpt / "model.zip", env=venv, device="cpu", tensorboard_log=str(out / "tb"))
         print(f"resuming from {ckpt} at {model.num_timesteps} steps", flush=True)
@@ -303,8 +301,7 @@ def train(cfg: TrainConfig) -> Path:
                         progress_bar=cfg.progress, tb_log_name="PPO")
     finally:
         wall = wall_offset + time.time() - start
-        _write_json_atomic(out / "progress.json", {"wall_s": wall, "num_timesteps": int(model.num_timesteps)})
-    save_checkpoint(model, out)
+    save_checkpoint(model, out, wall)
     if cfg.eval_freq and remaining > 0 and callbacks[1].last != model.num_timesteps:
         callbacks[1].evaluate()
 
@@ -382,6 +379,7 @@ def ship(run_dir: str | Path, name: str, episodes: int = 20, dest: Path = PRETRA
     env_kwargs = {k: v for k, v in meta["env_kwargs"].items() if k != "reward"}
     train_scenario = env_kwargs.pop("scenario", "default")
     meta["eval"] = {}
+    _write_json_atomic(dest / f"{name}.json", meta)  # load_agent reads the wrappers from it
     for scenario in dict.fromkeys((train_scenario, *scenarios)):
         meta["eval"][scenario] = compare(dest / f"{name}.zip", name, scenario, episodes, baselines, **env_kwargs)
     _write_json_atomic(dest / f"{name}.json", meta)
@@ -443,7 +441,7 @@ def plot_learning_curve(csv_path: Path, png_path: Path, summary: dict | None = N
     data = np.genfromtxt(csv_path, delimiter=",", names=True)
     data = np.atleast_1d(data)
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
-    ax.plot(data["timesteps"], data["rmse_deg"], "o-", label=f"{name} (4 episodes, seeds 10000+)")
+    ax.plot(data["timesteps"], data["rmse_deg"], "o-", label=f"{name} (deterministic, seeds 10000+)")
     for b, style in (("pid", "--"), ("ppn_pi_tuned", ":"), ("ppo", "-.")):
         if summary and b in summary.get("policies", {}) and b != name:
             ax.axhline(summary["policies"][b]["rmse_mean_deg"], ls=style, color="k", lw=1,
@@ -451,9 +449,10 @@ def plot_learning_curve(csv_path: Path, png_path: Path, summary: dict | None = N
     ax.set_yscale("log")
     ax.set_xlabel("training steps")
     ax.set_ylabel("RMSE over all axes [deg]")
-    top = ax.secondary_xaxis("top", functions=(lambda x: np.interp(x, data["timesteps"], data["wall_s"]),
-                                                lambda w: np.interp(w, data["wall_s"], data["timesteps"])))
-    top.set_xlabel("wall time [s]")
+    if np.all(np.diff(data["wall_s"]) > 0) and np.all(np.diff(data["timesteps"]) > 0):
+        top = ax.secondary_xaxis("top", functions=(lambda x: np.interp(x, data["timesteps"], data["wall_s"]),
+                                                    lambda w: np.interp(w, data["wall_s"], data["timesteps"])))
+        top.set_xlabel("training wall time [s]")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

@@ -163,3 +163,17 @@ def test_native_vec_wrappers_match_per_env_wrappers():
                                        out["native"][3][i]["terminal_observation"], atol=1e-5)
     for v in envs.values():
         v.close()
+
+
+def test_ship_writes_model_stats_provenance_and_curve(tiny_run: Path, tmp_path: Path):
+    from agents.training import ship
+
+    ship(tiny_run, "tiny", episodes=2, dest=tmp_path, baselines=("pid",))
+    for suffix in (".zip", "_vecnormalize.pkl", ".json", "_learning_curve.png", "_learning_curve.csv"):
+        assert (tmp_path / f"tiny{suffix}").exists(), suffix
+    meta = json.loads((tmp_path / "tiny.json").read_text())
+    ev = meta["eval"]["default"]
+    assert set(ev["policies"]) == {"tiny", "pid"} and "tiny - pid" in ev["paired"]
+    assert len(ev["policies"]["tiny"]["per_episode_rmse_mean_deg"]) == 2
+    agent = load_agent(tmp_path / "tiny.zip")
+    assert agent.history_alpha is not None and agent.action_scale is not None

@@ -21,7 +21,7 @@ QuadAttitude-v0:
         sigma: 0.02
         weight: 1.0
   n_envs: 8
-  n_timesteps: !!float 3e5
+  n_timesteps: !!float 1e6
   policy: 'agents.residual.ZeroInitMlpPolicy'
   normalize: "dict(norm_obs=True, norm_reward=True)"
   n_steps: 512
