@@ -17,6 +17,12 @@ wraps it into SB3's protocol
   needs (it keeps ``episode_start`` True for envs that have finished their share of episodes).
 - The input ``state`` is never modified; a new array is returned.
 
+Speed: each law is written once, elementwise, and runs on two kinds of operands — numpy arrays for a batch
+(all rows and axes at once) and, for one observation, Python floats axis by axis (:class:`FloatOps`; numpy
+costs ~1 µs per operation on a 3-element array). Both give bit-identical results (tested); measured on the
+shared 2-core machine (``scripts/benchmark.py`` section 3), one env: PPN-PI (paper) 39 → 7 µs per call,
+PID 43 → 8 µs; N = 1024: ≈ 0.24 µs per env, unchanged.
+
 Controllers read only the observation and their constructor arguments: control step ``dt`` [s], action
 scale ``torque_scale`` [N·m per unit action] (``env.unwrapped.torque_scale``) and, for the "accel" units
 option, the nominal inertia ``inertia`` [kg·m²] (``env.unwrapped.scenario.params.inertia``).
@@ -31,6 +37,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from quad_attitude_env.dynamics import _euler_rates_to_body, euler_rates_to_body_rates
 from quad_attitude_env.task import OBS_DIM, OBS_SLICES
 
 UNITS = ("accel", "torque")
@@ -41,6 +48,78 @@ TUNED_GAINS_PATH = Path(__file__).with_name("tuned_gains.json")
 """Where :mod:`scripts.tune_controllers` writes the tuned gains (committed with provenance)."""
 
 _T = slice(OBS_SLICES["time"].start, OBS_SLICES["time"].stop)
+_ANG, _REF_RATE = OBS_SLICES["angles"], OBS_SLICES["ref_rates"]
+T_COL = OBS_SLICES["time"].start
+"""Observation columns for the one-env path: time, and the first (roll) column of the per-axis blocks."""
+ANG_COL, RATE_COL = OBS_SLICES["angles"].start, OBS_SLICES["rates"].start
+REF_RATE_COL, ERR_COL = OBS_SLICES["ref_rates"].start, OBS_SLICES["angle_error"].start
+_ONE_ROW = ((OBS_DIM,), (1, OBS_DIM))
+
+
+# ---- elementwise operations: one control law, two kinds of operands ---------------------------------------
+class ArrayOps:
+    """The law's non-arithmetic operations on numpy arrays: the batched path (rows × axes at once)."""
+
+    exp = staticmethod(np.exp)
+    clip = staticmethod(np.clip)
+    where = staticmethod(np.where)
+
+
+_EXP_CACHE: dict[float, float] = {}
+_EXP_CACHE_SIZE = 8192
+
+
+class FloatOps:
+    """The same operations on Python floats: the one-env path calls the law once per axis with floats (numpy
+    on 1-element arrays costs ~1 µs per operation, a float operation ~30 ns). Rounding matches
+    :class:`ArrayOps` bit for bit: ``exp`` is numpy's (``math.exp`` differs in the last bit for ~5 % of
+    inputs), memoized (the controllers' exponents are −l·t on the episode's time grid, so they repeat every
+    episode); ``clip`` returns ``v`` unless it is outside [lo, hi], like ``np.clip`` (NaN passes through)."""
+
+    @staticmethod
+    def exp(x: float) -> float:
+        y = _EXP_CACHE.get(x)
+        if y is None:
+            if len(_EXP_CACHE) >= _EXP_CACHE_SIZE:
+                _EXP_CACHE.clear()
+            y = _EXP_CACHE[x] = float(np.exp(x))
+        return y
+
+    @staticmethod
+    def clip(v: float, lo: float, hi: float) -> float:
+        return lo if v < lo else hi if v > hi else v
+
+    @staticmethod
+    def where(cond: bool, a: float, b: float) -> float:
+        return a if cond else b
+
+
+def feedforward_rows(obs: np.ndarray) -> np.ndarray:
+    """Reference Euler rates of a batch of observations mapped to body rates, (n, 3)."""
+    return euler_rates_to_body_rates(obs[:, _ANG], obs[:, _REF_RATE])
+
+
+def feedforward_one(o: list[float]) -> list[float]:
+    """The same for one observation as a list of floats (the same kinematics function, on floats)."""
+    r = REF_RATE_COL
+    return [float(v) for v in _euler_rates_to_body(o[ANG_COL], o[ANG_COL + 1], o[r], o[r + 1], o[r + 2])]
+
+
+def pushes_saturation(action, signal):
+    """True where ``action`` is saturated (|a| ≥ 1) and ``signal`` pushes it further (same sign): the
+    conditional-integration test of the anti-windup (arrays or floats)."""
+    return (action >= 1.0) & (signal > 0) | (action <= -1.0) & (signal < 0)
+
+
+def _start_flag(episode_start) -> bool | None:
+    """``episode_start`` of one env as a bool, or None if it is not one env's flag (the general path decides)."""
+    if episode_start is None:
+        return False
+    if type(episode_start) is np.ndarray:
+        return bool(episode_start.item()) if episode_start.size == 1 else None
+    if isinstance(episode_start, bool | np.bool_):
+        return bool(episode_start)
+    return None
 
 
 # ---- parameter validation ---------------------------------------------------------------------------------
@@ -121,11 +200,16 @@ def load_tuned(key: str, path: Path | str | None = None) -> dict[str, Any]:
 class BatchController:
     """Base of the classical controllers: SB3 ``predict`` over a pure batched control law.
 
-    Subclasses set ``state_dim``, fill ``self._gains`` (dict of per-axis gain arrays, shape (3,) — or
-    (n_envs, 3) for the tuner's stacked controllers, see :meth:`stack`) and implement :meth:`_law`.
+    Subclasses set ``state_dim`` and ``GAINS``, fill ``self._gains`` (dict of per-axis gain arrays, shape (3,)
+    — or (n_envs, 3) for the tuner's stacked controllers, see :meth:`stack`), call :meth:`_pack`, and write
+    the law ONCE, elementwise (``_law(ops, ...)`` on :class:`ArrayOps` or :class:`FloatOps` operands), plus
+    two thin adapters that feed it: :meth:`_law_rows` (a batch; (n, 3) operands, all axes at once) and
+    :meth:`_law_one` (one env; the law called per axis on floats — ``predict``'s fast path, same rounding).
     """
 
     state_dim: ClassVar[int] = 0
+    GAINS: ClassVar[tuple[str, ...]] = ()
+    """Keys of ``_gains`` in the order the law unpacks them (``_out_scale`` is appended as the last one)."""
     params: Any
 
     def __init__(self, dt: float, torque_scale, inertia=None, units: str = "accel"):
@@ -146,6 +230,17 @@ class BatchController:
         scale = self.inertia if units == "accel" else np.ones(3)
         self._out_scale = scale / self.torque_scale
         self._gains: dict[str, np.ndarray] = {}
+        self._g: tuple = ()
+        self._g_axes: list[tuple[float, ...]] | None = None
+
+    def _pack(self) -> None:
+        """Gains as the law takes them: ``_g`` a tuple of arrays (rows path) and, unless the gains differ per
+        row (stacked), ``_g_axes`` one tuple of floats per axis (one-env path). Call after changing ``_gains``."""
+        self._g = (*(self._gains[k] for k in self.GAINS), self._out_scale)
+        if all(np.ndim(v) == 1 for v in self._g):
+            self._g_axes = [tuple(float(v[j]) for v in self._g) for j in range(3)]
+        else:
+            self._g_axes = None
 
     @staticmethod
     def _env_args(env) -> dict[str, Any]:
@@ -175,7 +270,17 @@ class BatchController:
     # -- SB3 protocol -------------------------------------------------------------------------------------
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
         """SB3 ``PolicyPredictor.predict``; see the module docstring. ``deterministic`` is ignored (the
-        controllers are deterministic)."""
+        controllers are deterministic). One observation (a ``(19,)`` or ``(1, 19)`` ndarray) takes the float
+        path (:meth:`_predict_one`); batches and stacked controllers the array path."""
+        if self._g_axes is not None and type(observation) is np.ndarray and observation.shape in _ONE_ROW:
+            start = _start_flag(episode_start)
+            if start is not None:
+                return self._predict_one(observation, state, start)
+        return self._predict_rows(observation, state, episode_start)
+
+    __call__ = predict
+
+    def _predict_rows(self, observation, state, episode_start):
         obs = np.asarray(observation, dtype=np.float64)
         single = obs.ndim == 1
         obs = obs.reshape(-1, obs.shape[-1]) if obs.ndim else obs
@@ -192,21 +297,36 @@ class BatchController:
         if episode_start is not None:
             fresh |= np.asarray(episode_start, dtype=bool).reshape(-1)
         state[fresh] = 0.0
-        action, state = self._law(obs, state)
+        action, state = self._law_rows(obs, state)
         action = np.clip(action, -1.0, 1.0).astype(np.float32)
         return (action[0] if single else action), state
 
-    __call__ = predict
+    def _predict_one(self, observation: np.ndarray, state, start: bool):
+        """``predict`` for one env on Python floats: the same law and state semantics as the array path."""
+        o = observation.tolist()
+        if observation.ndim == 2:
+            o = o[0]
+        sd = self.state_dim
+        mem = None
+        if not start and not o[T_COL] <= 0.0 and state is not None:
+            st = state if type(state) is np.ndarray else np.asarray(state)
+            if st.shape == (1, sd):
+                mem = (st if st.dtype == np.float64 else st.astype(np.float64)).tolist()[0]
+        if mem is None:
+            mem = [0.0] * sd
+        action, new = self._law_one(o, mem)
+        action = np.array([-1.0 if a < -1.0 else 1.0 if a > 1.0 else a for a in action], dtype=np.float32)
+        return (action if observation.ndim == 1 else action.reshape(1, 3)), np.array([new])
 
-    def _law(self, obs: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Unclipped normalized action (n, 3) and the new state (n, state_dim) (may update ``state`` in place)."""
+    def _law_rows(self, obs: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unclipped normalized action (n, 3) and the new state (n, state_dim) of a batch (obs float64)."""
+        raise NotImplementedError
+
+    def _law_one(self, o: list[float], mem: list[float]) -> tuple[list[float], list[float]]:
+        """The same for one env: observation and state row as lists of floats -> (3 actions, new state row)."""
         raise NotImplementedError
 
     # -- helpers for subclasses and the tuner -------------------------------------------------------------
-    def _to_action(self, u: np.ndarray) -> np.ndarray:
-        """Normalized action of the law output ``u`` (accel [rad/s²] or torque [N·m], per ``units``)."""
-        return u * self._out_scale
-
     def _from_action(self, a: np.ndarray) -> np.ndarray:
         return a / self._out_scale
 
@@ -222,6 +342,7 @@ class BatchController:
             if type(c) is not type(first) or c._options() != first._options():
                 raise ValueError("stack() needs controllers of one class with identical options")
         out._gains = {k: np.repeat(np.stack([c._gains[k] for c in controllers]), repeats, axis=0) for k in first._gains}
+        out._pack()
         return out
 
     def _options(self) -> tuple:

@@ -34,13 +34,24 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from quad_attitude_env.dynamics import euler_rates_to_body_rates
 from quad_attitude_env.task import OBS_SLICES
 
-from .base import BatchController, ParamsMixin, check_nonneg, check_positive, load_tuned
+from .base import (
+    ERR_COL,
+    RATE_COL,
+    ArrayOps,
+    BatchController,
+    FloatOps,
+    ParamsMixin,
+    check_nonneg,
+    check_positive,
+    feedforward_one,
+    feedforward_rows,
+    load_tuned,
+    pushes_saturation,
+)
 
-_ANG, _RATE = OBS_SLICES["angles"], OBS_SLICES["rates"]
-_REF_RATE, _ERR = OBS_SLICES["ref_rates"], OBS_SLICES["angle_error"]
+_RATE, _ERR = OBS_SLICES["rates"], OBS_SLICES["angle_error"]
 
 
 @dataclass(frozen=True)
@@ -94,6 +105,7 @@ class CascadePID(BatchController):
     """
 
     state_dim = 7
+    GAINS = PIDParams.VECTOR_FIELDS
 
     def __init__(self, params: PIDParams | None = None, *, dt: float, torque_scale, inertia=None):
         self.params = params if params is not None else PIDParams()
@@ -103,6 +115,8 @@ class CascadePID(BatchController):
         p = self.params
         self._gains = {k: np.asarray(getattr(p, k), dtype=float) for k in PIDParams.VECTOR_FIELDS}
         self._lpf = self.dt / (self.dt + 1.0 / (2.0 * np.pi * p.d_cutoff_hz))
+        self._feedforward = bool(p.feedforward)
+        self._pack()
 
     @classmethod
     def from_env(cls, env, params: PIDParams | dict | str = "tuned", **overrides: Any) -> CascadePID:
@@ -121,21 +135,38 @@ class CascadePID(BatchController):
     def _options(self) -> tuple:
         return (*super()._options(), self.params.feedforward, self.params.d_cutoff_hz)
 
-    def _law(self, obs: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        g, dt = self._gains, self.dt
-        rate_sp = g["att_p"] * obs[:, _ERR]
-        if self.params.feedforward:
-            rate_sp = rate_sp + euler_rates_to_body_rates(obs[:, _ANG], obs[:, _REF_RATE])
-        rate_sp = np.clip(rate_sp, -g["rate_max"], g["rate_max"])
-        w = obs[:, _RATE]
-        started = state[:, 6:7] > 0
-        wf_prev = np.where(started, state[:, 3:6], w)
+    def _law(self, ops, z1, w, ff, integ, wf_state, started, g):
+        """The cascade PID, elementwise (see the module docstring): angle error ``z1``, measured rate ``w``,
+        feedforward ``ff`` (or None), integrator, filtered rate and started flag of the state, gains ``g``
+        (``GAINS`` + the output scale). Returns the unclipped normalized action, new integrator, filtered rate."""
+        att_p, rate_max, rate_p, rate_i, rate_d, i_limit, scale = g
+        dt = self.dt
+        rate_sp = att_p * z1
+        if ff is not None:
+            rate_sp = rate_sp + ff
+        rate_sp = ops.clip(rate_sp, -rate_max, rate_max)
+        wf_prev = ops.where(started, wf_state, w)
         wf = wf_prev + self._lpf * (w - wf_prev)
         err = rate_sp - w
-        integ = state[:, 0:3]
-        action = self._to_action(g["rate_p"] * err + integ - g["rate_d"] * (wf - wf_prev) / dt)
-        sat = np.sign(action) * (np.abs(action) >= 1.0)
-        step = np.where(sat * err > 0, 0.0, g["rate_i"] * err * dt)
-        integ = np.clip(integ + step, -g["i_limit"], g["i_limit"])
-        new = np.concatenate((integ, wf, np.ones((obs.shape[0], 1))), axis=1)
-        return action, new
+        action = (rate_p * err + integ - rate_d * (wf - wf_prev) / dt) * scale
+        step = ops.where(pushes_saturation(action, err), 0.0, rate_i * err * dt)
+        integ = ops.clip(integ + step, -i_limit, i_limit)
+        return action, integ, wf
+
+    def _law_rows(self, obs: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ff = feedforward_rows(obs) if self._feedforward else None
+        started = state[:, 6:7] > 0
+        action, integ, wf = self._law(
+            ArrayOps, obs[:, _ERR], obs[:, _RATE], ff, state[:, 0:3], state[:, 3:6], started, self._g
+        )
+        return action, np.concatenate((integ, wf, np.ones((obs.shape[0], 1))), axis=1)
+
+    def _law_one(self, o: list[float], mem: list[float]) -> tuple[list[float], list[float]]:
+        ff = feedforward_one(o) if self._feedforward else (None, None, None)
+        started, law = mem[6] > 0, self._law
+        cols = [
+            law(FloatOps, o[ERR_COL + j], o[RATE_COL + j], ff[j], mem[j], mem[3 + j], started, g)
+            for j, g in enumerate(self._g_axes)
+        ]
+        action, integ, wf = zip(*cols)
+        return action, [*integ, *wf, 1.0]

@@ -71,27 +71,46 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from quad_attitude_env.dynamics import euler_rates_to_body_rates
 from quad_attitude_env.task import OBS_SLICES
 
-from .base import BatchController, ParamsMixin, check_nonneg, check_positive, load_tuned
+from .base import (
+    ERR_COL,
+    RATE_COL,
+    T_COL,
+    ArrayOps,
+    BatchController,
+    FloatOps,
+    ParamsMixin,
+    check_nonneg,
+    check_positive,
+    feedforward_one,
+    feedforward_rows,
+    load_tuned,
+    pushes_saturation,
+)
 
-_ANG, _RATE = OBS_SLICES["angles"], OBS_SLICES["rates"]
-_REF_RATE, _ERR, _TIME = OBS_SLICES["ref_rates"], OBS_SLICES["angle_error"], OBS_SLICES["time"]
+_RATE, _ERR, _TIME = OBS_SLICES["rates"], OBS_SLICES["angle_error"], OBS_SLICES["time"]
 UPSILON_CLIP = 1e6
+
+
+def _rho(ops, t, rho0, rho_inf, decay):
+    return (rho0 - rho_inf) * ops.exp(-decay * t) + rho_inf
+
+
+def _gamma(y):
+    y2 = y * y
+    return y * (1.0 + y2 * (1.0 / 3.0 + y2 / 5.0))
 
 
 def rho(t, rho0, rho_inf, decay):
     """Performance function ρ(t) = (ρ0 − ρ∞)·exp(−l·t) + ρ∞ (broadcasting)."""
-    rho0, rho_inf = np.asarray(rho0, dtype=float), np.asarray(rho_inf, dtype=float)
-    return (rho0 - rho_inf) * np.exp(-np.asarray(decay, dtype=float) * np.asarray(t, dtype=float)) + rho_inf
+    f = lambda v: np.asarray(v, dtype=float)  # noqa: E731
+    return _rho(ArrayOps, f(t), f(rho0), f(rho_inf), f(decay))
 
 
 def gamma(upsilon):
     """Γ(Υ) = Υ + Υ³/3 + Υ⁵/5, the paper's 5th-order truncation of artanh(Υ)."""
-    y = np.asarray(upsilon, dtype=float)
-    y2 = y * y
-    return y * (1.0 + y2 * (1.0 / 3.0 + y2 / 5.0))
+    return _gamma(np.asarray(upsilon, dtype=float))
 
 
 @dataclass(frozen=True)
@@ -171,6 +190,7 @@ class PPNPICascade(BatchController):
     """
 
     state_dim = 12
+    GAINS = (*PPNPIParams.VECTOR_FIELDS, "upsilon_max")
 
     def __init__(self, params: PPNPIParams | None = None, *, dt: float, torque_scale, inertia=None):
         self.params = params if params is not None else PPNPIParams.paper()
@@ -180,6 +200,8 @@ class PPNPICascade(BatchController):
         p = self.params
         self._gains = {k: np.asarray(getattr(p, k), dtype=float) for k in PPNPIParams.VECTOR_FIELDS}
         self._gains["upsilon_max"] = np.full(3, min(UPSILON_CLIP, p.upsilon_max))
+        self._anti_windup, self._feedforward = bool(p.anti_windup), bool(p.feedforward)
+        self._pack()
 
     @classmethod
     def from_env(cls, env, params: PPNPIParams | dict | str = "paper", **overrides: Any) -> PPNPICascade:
@@ -197,27 +219,39 @@ class PPNPICascade(BatchController):
     def _options(self) -> tuple:
         return (*super()._options(), self.params.anti_windup, self.params.feedforward)
 
-    def _law(self, obs: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        g, dt = self._gains, self.dt
-        t = obs[:, _TIME]
-        i1, i2 = state[:, 0:3], state[:, 3:6]
-        y1 = obs[:, _ERR] / rho(t, g["rho1_0"], g["rho1_inf"], g["l1"])
-        clip = g["upsilon_max"]
-        g1 = gamma(np.clip(y1, -clip, clip))
-        alpha = g["lambda_p"] * g1 + g["lambda_i"] * i1
-        if self.params.feedforward:
-            alpha = alpha + euler_rates_to_body_rates(obs[:, _ANG], obs[:, _REF_RATE])
-        y2 = (alpha - obs[:, _RATE]) / rho(t, g["rho2_0"], g["rho2_inf"], g["l2"])
-        g2 = gamma(np.clip(y2, -clip, clip))
-        action = self._to_action(g["k_p"] * g2 + g["k_i"] * i2)
-        if self.params.anti_windup:
-            sat = np.sign(action) * (np.abs(action) >= 1.0)
-            d1 = np.where(sat * g1 > 0, 0.0, g1)
-            d2 = np.where(sat * g2 > 0, 0.0, g2)
-        else:
-            d1, d2 = g1, g2
-        new = np.concatenate((i1 + d1 * dt, i2 + d2 * dt, y1, y2), axis=1)
-        return action, new
+    def _law(self, ops, t, z1, w, ff, i1, i2, g):
+        """The PPN-PI law, elementwise (see the module docstring): angle error ``z1``, measured rate ``w``,
+        feedforward ``ff`` (or None), integrators ``i1`` = ∫Γ1 dt, ``i2`` = ∫Γ2 dt, gains ``g`` (``GAINS`` +
+        the output scale). Returns the unclipped normalized action, the new integrators, Υ1 and Υ2."""
+        rho1_0, rho1_inf, l1, rho2_0, rho2_inf, l2, lambda_p, lambda_i, k_p, k_i, clip, scale = g
+        y1 = z1 / _rho(ops, t, rho1_0, rho1_inf, l1)
+        g1 = _gamma(ops.clip(y1, -clip, clip))
+        alpha = lambda_p * g1 + lambda_i * i1
+        if ff is not None:
+            alpha = alpha + ff
+        y2 = (alpha - w) / _rho(ops, t, rho2_0, rho2_inf, l2)
+        g2 = _gamma(ops.clip(y2, -clip, clip))
+        action = (k_p * g2 + k_i * i2) * scale
+        if self._anti_windup:
+            g1 = ops.where(pushes_saturation(action, g1), 0.0, g1)
+            g2 = ops.where(pushes_saturation(action, g2), 0.0, g2)
+        dt = self.dt
+        return action, i1 + g1 * dt, i2 + g2 * dt, y1, y2
+
+    def _law_rows(self, obs: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ff = feedforward_rows(obs) if self._feedforward else None
+        out = self._law(ArrayOps, obs[:, _TIME], obs[:, _ERR], obs[:, _RATE], ff, state[:, 0:3], state[:, 3:6], self._g)
+        return out[0], np.concatenate(out[1:], axis=1)
+
+    def _law_one(self, o: list[float], mem: list[float]) -> tuple[list[float], list[float]]:
+        ff = feedforward_one(o) if self._feedforward else (None, None, None)
+        t, law = o[T_COL], self._law
+        cols = [
+            law(FloatOps, t, o[ERR_COL + j], o[RATE_COL + j], ff[j], mem[j], mem[3 + j], g)
+            for j, g in enumerate(self._g_axes)
+        ]
+        action, i1, i2, y1, y2 = zip(*cols)
+        return action, [*i1, *i2, *y1, *y2]
 
     def normalized_errors(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(Υ1, Υ2), each (n_envs, 3): the normalized angle and rate errors computed from the observation

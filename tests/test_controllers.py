@@ -276,6 +276,66 @@ def test_ppn_pi_tuned_envelope_on_seed():
     np.testing.assert_array_less(np.rad2deg(np.sqrt(np.mean(errs**2, axis=0))), [0.2, 0.25, 0.4])
 
 
+# ---- the one-env fast path (floats) equals the batched path (arrays) ------------------------------------------
+FAST_PATH_MAKERS = {
+    **MAKERS,
+    "ppn_pi_torque_all_options": lambda env: PPNPICascade.from_env(
+        env, units="torque", anti_windup=True, feedforward=True, upsilon_max=1.3
+    ),
+    "pid_hand_no_feedforward": lambda env: CascadePID.from_env(env, "hand", feedforward=False),
+}
+
+
+@pytest.mark.parametrize("name", sorted(FAST_PATH_MAKERS))
+def test_one_env_fast_path_equals_batched_path(name):
+    """``predict`` on one observation runs the law per axis on Python floats; the batch runs it on arrays.
+    Same law, same rounding: bit-identical on random observations and states (saturating and not, fresh and
+    continued rows, every input form of one env)."""
+    env = make_env()
+    ctrl = FAST_PATH_MAKERS[name](env)
+    rng = np.random.default_rng(7)
+    n = 300
+    obs = (rng.normal(0.0, 1.0, (n, OBS_DIM)) * rng.choice([0.01, 0.3, 3.0], (n, OBS_DIM))).astype(np.float32)
+    obs[:, OBS_SLICES["time"]] = rng.choice([0.0, 0.01, 0.5, 3.0, 9.99], (n, 1))
+    state = rng.normal(0.0, 1.0, (n, ctrl.state_dim)) * rng.choice([0.0, 0.1, 10.0, 1e3], (n, ctrl.state_dim))
+    if isinstance(ctrl, CascadePID):
+        state[:, 6] = rng.choice([0.0, 1.0], n)  # the PID's started flag
+    start = rng.random(n) < 0.1
+    batch_a, batch_s = ctrl.predict(obs, state, start)
+    assert np.mean(np.abs(batch_a) == 1.0) > 0.05  # the saturated branches are exercised
+    for i in range(n):
+        row = slice(i, i + 1)
+        for o, s, e in (
+            (obs[i], state[row], np.array([start[i]])),
+            (obs[row], state[row], bool(start[i])),
+            (obs[i].astype(np.float64), state[row].tolist(), [start[i]]),  # a list flag: general path, 1 row
+        ):
+            a, new = ctrl.predict(o, s, e)
+            np.testing.assert_array_equal(np.reshape(a, 3), batch_a[i])
+            assert a.shape == np.shape(o)[:-1] + (3,) and a.dtype == np.float32
+            np.testing.assert_array_equal(new, batch_s[row])
+    # no state: every row fresh, as in the batch
+    np.testing.assert_array_equal(ctrl.predict(obs[0])[0], ctrl.predict(obs[:1], None)[0][0])
+    np.testing.assert_array_equal(ctrl.predict(obs[0])[1], ctrl.predict(obs[:2], None)[1][:1])
+
+
+@pytest.mark.parametrize("name", ["ppn_pi_tuned", "pid"])
+def test_one_env_fast_path_closed_loop(name):
+    """A closed-loop episode through ``predict`` (fast path) and through the array path give the same actions."""
+    env = make_env(episode_seconds=1.0)
+    ctrl = MAKERS[name](env)
+    obs, _ = env.reset(seed=11)
+    state = state_rows = None
+    for _ in range(100):
+        action, state = ctrl.predict(obs, state)
+        action_rows, state_rows = ctrl._predict_rows(obs, state_rows, None)
+        np.testing.assert_array_equal(action, action_rows)
+        np.testing.assert_array_equal(state, state_rows)
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+
+
 def test_stack_and_pickle():
     """The tuner's stacked controller gives row i·repeats + m the gains of controller i; controllers pickle
     (for worker processes)."""
