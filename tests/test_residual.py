@@ -134,3 +134,18 @@ def test_train_save_load_round_trip(tmp_path: Path):
     a2, _ = _episode(again, env, 3)
     np.testing.assert_array_equal(a1, a2)
     assert np.all(np.abs(a1) <= 1)
+
+
+@pytest.mark.parametrize("name", ["residual", "residual_pid"])
+def test_shipped_residual_loads_and_flies(name):
+    from agents import BUILTIN, PRETRAINED_DIR
+
+    if not (PRETRAINED_DIR / f"{BUILTIN[name]}.zip").exists():
+        pytest.skip(f"no shipped {name} model")
+    policy = load_agent(name)
+    assert isinstance(policy, ResidualPolicy)
+    meta = json.loads((PRETRAINED_DIR / f"{BUILTIN[name]}.json").read_text())
+    assert meta["kind"] == "residual" and meta["residual"]["base_params"] and "eval" in meta
+    env = gym.make("QuadAttitude-v0", scenario="default", episode_seconds=2)
+    actions, _ = _episode(policy, env, 0)
+    assert len(actions) == 200 and np.all(np.abs(actions) <= 1)
