@@ -82,8 +82,9 @@ COLUMN_DOCS: dict[str, str] = {
     "maxerr_roll_deg": "maximum absolute roll error [deg] (the paper's 'MAE')",
     "maxerr_pitch_deg": "maximum absolute pitch error [deg]",
     "maxerr_yaw_deg": "maximum absolute yaw error [deg]",
-    "settling_time_s": "earliest time after which all three angle errors stay below 0.03 rad (ρ∞, 1.72°) to the "
-    "end of the episode, for at least the last 1 s [s]; the episode length if never settled (see 'settled')",
+    "settling_time_s": "earliest time after which all three angle errors stay inside the settling band (default "
+    "ρ∞ = 0.03 rad = 1.72°; settling_band_rad in summary.json) to the end of the episode, for at least the last "
+    "1 s [s]; the episode length if never settled (see 'settled')",
     "settled": "1 if the errors settled as above, else 0 (settling_time_s is then censored at the episode length)",
     "effort": "RMS over the episode of the commanded torque norm ‖τ_cmd‖ [N·m] (the paper's norm is unspecified)",
     "energy": "∫‖τ_cmd‖² dt over the episode [N²·m²·s]",
@@ -164,11 +165,11 @@ class Trajectory:
         return self.time, self.reference_body_rates - self.rates, "reference"
 
 
-def episode_metrics(traj: Trajectory) -> dict[str, Any]:
+def episode_metrics(traj: Trajectory, settling_band: float = M.SETTLING_BAND) -> dict[str, Any]:
     """One ``episodes.csv`` row (without wall time) for a trajectory; see :data:`COLUMN_DOCS`."""
     rmse = M.rmse_deg(traj.angle_error)
     maxerr = M.max_abs_deg(traj.angle_error)
-    t_s, settled = M.settling_time(traj.angle_error, traj.time, horizon=traj.horizon)
+    t_s, settled = M.settling_time(traj.angle_error, traj.time, band=settling_band, horizon=traj.horizon)
     rate_t, rate_err, which = traj.rate_error()
     row: dict[str, Any] = {
         "policy": traj.policy,
@@ -565,6 +566,7 @@ def evaluate(
     jobs: int = 1,
     progress: bool = False,
     keep_trajectories: bool = True,
+    settling_band: float = M.SETTLING_BAND,
     **env_overrides: Any,
 ) -> Results:
     """Evaluate every policy on the same seeds.
@@ -572,7 +574,8 @@ def evaluate(
     ``policies`` maps names to policy objects or specs for :func:`make_policy` (a list of specs uses the specs as
     names). One episode per (policy, seed) on ``QuadAttitudeEnv(scenario, **env_overrides)`` reset with the seed.
     ``jobs > 1`` runs episodes in that many worker processes (policies are built or pickled per worker); the
-    results do not depend on ``jobs``. ``progress`` shows a tqdm bar over episodes.
+    results do not depend on ``jobs``. ``progress`` shows a tqdm bar over episodes. ``settling_band`` [rad] is the
+    band of the settling time (default ρ∞ = 0.03 rad).
     """
     if not isinstance(policies, Mapping):
         policies = {os.fspath(p) if not isinstance(p, str) else p: p for p in policies}
@@ -594,6 +597,7 @@ def evaluate(
         "env_overrides": _jsonable(dict(env_overrides)),
         "seeds": seeds,
         "deterministic": deterministic,
+        "settling_band_rad": settling_band,
         "policies": {n: policy_config(resolved[n], policies[n]) for n in names},
     }
     tasks = []
@@ -628,7 +632,7 @@ def evaluate(
     rows, wall, trajs = [], {n: [] for n in names}, {n: [] for n in names}
     for traj in out:
         assert traj is not None
-        rows.append(episode_metrics(traj))
+        rows.append(episode_metrics(traj, settling_band))
         wall[traj.policy].append(traj.wall_time_s)
         if keep_trajectories:
             trajs[traj.policy].append(traj)
@@ -823,6 +827,7 @@ def paper_table(results: Results, summary: dict[str, Any] | None = None) -> str:
     summary = summary if summary is not None else summarize(results)
     pp = summary["per_policy"]
     pols = results.policies
+    band = float(results.config.get("settling_band_rad", M.SETTLING_BAND))
     head = ["metric", "paper: Traditional PID", "paper: Proposed PPN-PI", *[f"ours: {p}" for p in pols]]
     lines = [
         f"Table 2 of the paper vs. our measurement on `{results.scenario}` "
@@ -846,7 +851,8 @@ def paper_table(results: Results, summary: dict[str, Any] | None = None) -> str:
     lines += [
         "",
         "MAE = maximum absolute error. Settling time: earliest time after which all three angle errors stay below "
-        "0.03 rad (1.72°) to the end, for at least 1 s; episodes that never settle count as the episode length. "
+        f"{band:.4g} rad ({np.rad2deg(band):.3g}°) to the end, for at least 1 s; episodes that never settle count "
+        "as the episode length. "
         "Control effort: RMS of the commanded torque norm [N·m] (the paper's 'norm' is unspecified, so its "
         "values are not comparable in scale). Crashed episodes' metrics cover the time until the crash.",
     ]

@@ -13,6 +13,7 @@ The logic lives in :mod:`quad_attitude_env.evaluation`; this file only parses ar
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -73,6 +74,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--episode-seconds", type=float, default=None, help="override the scenario's episode length [s] (smoke tests)"
     )
+    p.add_argument(
+        "--settling-band-deg",
+        type=float,
+        default=None,
+        help="band of the settling time [deg]: the time after which all three angle errors stay inside it "
+        "(default: the paper's steady envelope rho_inf = 0.03 rad = 1.72 deg)",
+    )
     p.add_argument("--plot-episode", type=int, default=0, help="episode shown in Figures 2-6 (default: %(default)s)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples (default: %(default)s)")
@@ -109,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
             jobs=args.jobs,
             progress=not args.quiet,
             keep_trajectories=not args.no_plots,
+            **({} if args.settling_band_deg is None else {"settling_band": math.radians(args.settling_band_deg)}),
             **overrides,
         )
     except (ValueError, E.PolicyError) as exc:

@@ -247,3 +247,11 @@ def test_saved_agent_path_is_a_policy(tmp_path):
     assert cfg["path"].endswith("model.zip") and len(cfg["sha256"]) == 64
     again = evaluate([str(tmp_path)], "default", seeds=[0, 1], **FAST)
     assert again.rows == res.rows  # deterministic actions
+
+
+def test_settling_band_option():
+    wide = evaluate({"pd": PDPolicy()}, "seed", seeds=[0], settling_band=1.0, episode_seconds=1.5)
+    tight = evaluate({"pd": PDPolicy()}, "seed", seeds=[0], settling_band=1e-6, episode_seconds=1.5)
+    assert wide.rows[0]["settled"] == 1 and wide.rows[0]["settling_time_s"] == pytest.approx(0.01)
+    assert tight.rows[0]["settled"] == 0 and tight.rows[0]["settling_time_s"] == pytest.approx(1.5)
+    assert wide.config["settling_band_rad"] == 1.0
