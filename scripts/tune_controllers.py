@@ -33,10 +33,10 @@ Budget (both): ``generations × candidates × episodes`` episodes of ``episode_s
 (defaults 30 × 24 × 16 = 11 520 ten-second episodes per controller; ≈ 30 s each on one core with the numba
 kernel).
 
-Rollouts run all candidates × episodes of one generation as one batch through
-:class:`quad_attitude_env.task.AttitudeTask` (the code the single env runs; episode draws come from
-``gymnasium.utils.seeding.np_random(seed)``, exactly what ``env.reset(seed=seed)`` uses, so a tuning episode
-is the env's episode of that seed) and through the controllers' own batched ``predict``.
+Rollouts run all candidates × episodes of one generation as one batch: one
+:class:`quad_attitude_env.vector_env.QuadAttitudeVectorEnv` (autoreset disabled, ``reset(seed=[...])``, one
+episode per env; env i seeded with s is exactly ``gym.make("QuadAttitude-v0").reset(seed=s)``'s episode) driven
+by the controllers' own batched ``predict`` — the same rollout code every user of the vector env runs.
 
 Usage::
 
@@ -60,11 +60,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from gymnasium.utils import seeding
 
 from controllers import TUNED_GAINS_PATH, CascadePID, PIDParams, PPNPICascade, PPNPIParams
 from quad_attitude_env.scenarios import make_scenario
-from quad_attitude_env.task import AttitudeTask
+from quad_attitude_env.task import OBS_SLICES, AttitudeTask
+from quad_attitude_env.vector_env import QuadAttitudeVectorEnv
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -154,34 +154,49 @@ def params_of(theta: np.ndarray, base, dims, fixed: dict[str, Any]):
 
 
 # ---- batched rollouts --------------------------------------------------------------------------------------------
+HOLD_P, HOLD_D = np.array([4.0, 4.0, 2.0]), 0.3
+
+
+def hold_action(obs: np.ndarray) -> np.ndarray:
+    """A crude PD on the observation (angle error, measured rates) that keeps an unscored row flying."""
+    return np.clip(HOLD_P * obs[:, OBS_SLICES["angle_error"]] - HOLD_D * obs[:, OBS_SLICES["rates"]], -1.0, 1.0)
+
+
 def rollout(controllers, scenario, seeds, penalty: float) -> dict[str, np.ndarray]:
     """Run every controller on every seed in one batch. Returns per (controller, seed): ``cost``,
-    ``rmse_deg`` (3), ``terminated`` and ``survived`` (fraction of the episode)."""
-    task = AttitudeTask(scenario)
+    ``rmse_deg`` (3), ``terminated`` and ``survived`` (fraction of the episode).
+
+    One :class:`QuadAttitudeVectorEnv` with autoreset disabled, env ``i·len(seeds) + m`` running controller
+    ``i`` on seed ``seeds[m]``: one episode per env, stepped until every episode has ended. A row whose
+    episode terminated is masked out of the statistics; the vector env refuses to step a finished env, so it
+    is reset (a new episode of its generator, never scored) and flown by :func:`hold_action` from then on, so
+    that it does not crash again (a reset costs ~0.3 ms per row, as much as one step of the whole batch)."""
     n_c, n_s = len(controllers), len(seeds)
+    n = n_c * n_s
+    venv = QuadAttitudeVectorEnv(n, scenario=scenario, autoreset_mode="disabled", fingerprints=False)
     ctrl = type(controllers[0]).stack(controllers, repeats=n_s)
-    rngs = [seeding.np_random(int(s))[0] for _ in range(n_c) for s in seeds]
-    x, episode = task.sample(rngs)
-    n = len(rngs)
-    k = np.zeros(n, dtype=np.int64)
-    prev = np.zeros((n, 3))
-    obs = task.observe(x, episode, k, prev)
+    obs, _ = venv.reset(seed=[int(s) for _ in range(n_c) for s in seeds])
+    n_steps = venv.task.n_steps
     state = None
     alive = np.ones(n, dtype=bool)
     sq = np.zeros((n, 3))
     steps = np.zeros(n)
-    for _ in range(task.n_steps):
+    for k in range(n_steps):
         action, state = ctrl.predict(obs, state)
-        a = np.clip(action.astype(np.float64), -1.0, 1.0)  # what the env's validate_action does
-        res = task.step(x, a, prev, episode, k)
-        x, prev, k, obs = res.state, a, k + 1, res.obs
-        sq += alive[:, None] * res.info["angle_error"] ** 2
+        if not alive.all():
+            action[~alive] = hold_action(obs[~alive])
+        obs, _, terminated, truncated, info = venv.step(action)
+        sq += alive[:, None] * info["angle_error"] ** 2
         steps += alive
-        alive &= ~res.terminated
-        if not alive.any():
+        alive &= ~terminated
+        if not alive.any() or k == n_steps - 1:  # every episode ended (the last step truncates the survivors)
             break
+        ended = terminated | truncated
+        if ended.any():
+            obs, _ = venv.reset(options={"reset_mask": ended})
+    venv.close()
     rmse = np.rad2deg(np.sqrt(sq / np.maximum(steps, 1)[:, None]))
-    survived = steps / task.n_steps
+    survived = steps / n_steps
     cost = np.where(alive, rmse.mean(axis=1), penalty * (2.0 - survived))
     shape = (n_c, n_s)
     return {
