@@ -38,6 +38,14 @@ Rollouts run all candidates × episodes of one generation as one batch: one
 episode per env; env i seeded with s is exactly ``gym.make("QuadAttitude-v0").reset(seed=s)``'s episode) driven
 by the controllers' own batched ``predict`` — the same rollout code every user of the vector env runs.
 
+Reproducibility: a run is deterministic for a given code version, but the PPN-PI search is sensitive to the
+plant's last-bit rounding. The committed ``tuned_gains.json`` is reproduced exactly by its recorded commit
+(59c7d2f); with later kernels (most likely 8b9d6ef, reciprocals instead of divisions) ulp-level differences grow in
+marginal candidates' episodes (best cost of generation 5: 0.949554466584 vs 0.949554463043), flip the elite
+ranking from generation 7 on, and the search ends at different but equally good gains (tuning 0.4217 →
+0.4198, validation 0.452 → 0.442, no crash either way; gains within ~10 %). The PID search ends at the same
+gains (objectives equal to 1e-11). The committed file was kept (other results are built on it).
+
 Usage::
 
     nice .venv/bin/python scripts/tune_controllers.py                   # both, writes controllers/tuned_gains.json
