@@ -141,10 +141,7 @@ class CascadePID(BatchController):
         (``GAINS`` + the output scale). Returns the unclipped normalized action, new integrator, filtered rate."""
         att_p, rate_max, rate_p, rate_i, rate_d, i_limit, scale = g
         dt = self.dt
-        rate_sp = att_p * z1
-        if ff is not None:
-            rate_sp = rate_sp + ff
-        rate_sp = ops.clip(rate_sp, -rate_max, rate_max)
+        rate_sp = self._rate_setpoint(ops, z1, ff, att_p, rate_max)
         wf_prev = ops.where(started, wf_state, w)
         wf = wf_prev + self._lpf * (w - wf_prev)
         err = rate_sp - w
@@ -152,6 +149,19 @@ class CascadePID(BatchController):
         step = ops.where(pushes_saturation(action, err), 0.0, rate_i * err * dt)
         integ = ops.clip(integ + step, -i_limit, i_limit)
         return action, integ, wf
+
+    @staticmethod
+    def _rate_setpoint(ops, z1, ff, att_p, rate_max):
+        """Outer loop: rate setpoint = clip(K_att·z1 + feedforward, ±rate_max) [rad/s]."""
+        rate_sp = att_p * z1 if ff is None else att_p * z1 + ff
+        return ops.clip(rate_sp, -rate_max, rate_max)
+
+    def desired_rates(self, observation, state=None) -> np.ndarray:
+        """The rate setpoint [rad/s] (n, 3) the outer loop commands for ``observation`` (n, obs_dim) — the PID's
+        counterpart of PPN-PI's α1 (a function of the observation alone; ``state`` is not needed)."""
+        obs = np.atleast_2d(np.asarray(observation, dtype=float))
+        ff = feedforward_rows(obs) if self._feedforward else None
+        return self._rate_setpoint(ArrayOps, obs[:, _ERR], ff, self._g[0], self._g[1])
 
     def _law_rows(self, obs: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ff = feedforward_rows(obs) if self._feedforward else None

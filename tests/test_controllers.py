@@ -165,6 +165,30 @@ def test_ppn_pi_first_step_matches_hand_computation():
         np.testing.assert_allclose(state[0, :3], gamma(obs[12:15] / 0.1) * dt)  # ∫Γ1 after one step
 
 
+def test_pid_desired_rates_is_its_rate_setpoint():
+    """desired_rates = clip(K_att·z1 + feedforward, ±rate_max); with I = D = 0 and rate_p = 1 the action is
+    exactly (setpoint − ω)·J/torque_scale, which ties it to what the inner loop tracks."""
+    dt, scale, inertia = 0.01, np.array([1.5, 1.5, 1.2]), np.array([6.23e-3, 6.23e-3, 1.12e-3])
+    obs = np.zeros((2, OBS_DIM))
+    obs[:, OBS_SLICES["angle_error"]] = [[0.05, -0.02, 0.01], [1.0, 0.0, -1.0]]
+    obs[:, OBS_SLICES["rates"]] = [[0.1, 0.0, -0.2], [0.0, 0.3, 0.0]]
+    params = PIDParams(att_p=(6.0, 5.0, 3.0), rate_max=(3.0, 3.0, 2.0), rate_p=1.0, rate_i=0.0, rate_d=0.0)
+    for ff in (False, True):
+        obs[:, OBS_SLICES["ref_rates"]] = [[0.2, -0.1, 0.3], [0.0, 0.0, 0.1]] if ff else 0.0
+        ctrl = CascadePID(params.replace(feedforward=ff), dt=dt, torque_scale=scale, inertia=inertia)
+        sp = ctrl.desired_rates(obs)
+        body_ff = np.zeros((2, 3))
+        if ff:
+            from quad_attitude_env.dynamics import euler_rates_to_body_rates
+
+            body_ff = euler_rates_to_body_rates(obs[:, OBS_SLICES["angles"]], obs[:, OBS_SLICES["ref_rates"]])
+        expected = np.clip(np.array([6.0, 5.0, 3.0]) * obs[:, OBS_SLICES["angle_error"]] + body_ff, -3.0, 3.0)
+        expected[:, 2] = np.clip(expected[:, 2], -2.0, 2.0)
+        np.testing.assert_allclose(sp, expected, rtol=1e-12)
+        action, _ = ctrl.predict(obs)
+        np.testing.assert_allclose(action, np.clip((sp - obs[:, 3:6]) * inertia / scale, -1, 1), rtol=1e-5)
+
+
 # ---- parameters -----------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize(
     ("cls", "kwargs", "field"),
