@@ -27,8 +27,10 @@ from .dynamics import euler_rates_to_body_rates
 from .env import QuadAttitudeEnv
 from .task import OBS_SLICES
 
-BUILTIN_POLICIES = ("ppn_pi", "ppn_pi_tuned", "pid", "ppo", "residual")
-"""Names :func:`make_policy` resolves (``ppo``/``residual`` load the shipped agents via ``agents.load_agent``)."""
+BUILTIN_POLICIES = ("ppn_pi", "ppn_pi_tuned", "pid", "ppo", "residual", "residual_pid")
+"""Names :func:`make_policy` resolves (``ppo``, ``residual`` — on the tuned PPN-PI — and ``residual_pid`` — on the
+tuned PID — load the shipped agents via ``agents.load_agent``)."""
+LEARNED_POLICIES = ("ppo", "residual", "residual_pid")
 
 EPISODE_COLUMNS = (
     "policy",
@@ -268,7 +270,8 @@ def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
     - ``ppn_pi_tuned``: the PPN-PI cascade with the retuned gains (``from_env(env, "tuned")``, from
       ``controllers/tuned_gains.json``);
     - ``pid``: :class:`controllers.CascadePID` with its tuned gains (``from_env(env)``);
-    - ``ppo``, ``residual`` or a path to a saved agent (run directory or ``.zip``): ``agents.load_agent``;
+    - ``ppo``, ``residual``, ``residual_pid`` or a path to a saved agent (run directory or ``.zip``):
+      ``agents.load_agent``;
     - ``zero``: :class:`ZeroPolicy` (open-loop baseline);
     - ``package.module:attr``: an importable policy — a class with ``from_env(env)``, a class built with no
       arguments, a factory called with the env, or a policy object.
@@ -319,12 +322,12 @@ def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
 
 
 def available_policies(skipped: dict[str, str] | None = None) -> list[str]:
-    """The built-in names that resolve on this install (``ppo``/``residual`` only if their shipped models load).
+    """The built-in names that resolve on this install (learned agents only if their shipped models load).
     If ``skipped`` is a dict, the reason each other built-in is unavailable is stored in it."""
     out = []
     env = QuadAttitudeEnv("default", episode_seconds=0.1)
     for name in BUILTIN_POLICIES:
-        if name in ("ppo", "residual") and _agent_path(name) is None:  # skip the seconds-long SB3 import
+        if name in LEARNED_POLICIES and _agent_path(name) is None:  # skip the seconds-long SB3 import
             if skipped is not None:
                 skipped[name] = "no shipped model in agents/pretrained/"
             continue

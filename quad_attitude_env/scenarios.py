@@ -34,8 +34,10 @@ class RewardConfig:
     """
 
     alive: float = 1.0
-    angle_scale: float = 0.15
-    """Angle error [rad] (summed over axes) that cancels the alive bonus."""
+    angle_scale: float = 0.5
+    """Angle error [rad] (summed over axes) that cancels the alive bonus. Measured with PPO: at 0.15 the
+    per-step reward turns negative above 8.6° of summed error, and early policies learned to crash on purpose
+    (episodes fell to ~60 steps); at 0.5 no training crashes from 150k steps."""
     rate_weight: float = 0.02
     effort_weight: float = 0.01
     smoothness_weight: float = 0.05

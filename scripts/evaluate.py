@@ -50,8 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help=f"policies to evaluate: built-in names ({', '.join(BUILTIN_POLICIES)}) or paths to saved agents "
         "(a run directory or .zip). ppn_pi = the paper's gains, ppn_pi_tuned = retuned PPN-PI, pid = cascade "
-        "PID, ppo / residual = the shipped learned agents. Default: every built-in that is available on this "
-        "install (ppo/residual only when their shipped models load).",
+        "PID, ppo / residual (on tuned PPN-PI) / residual_pid (on PID) = the shipped learned agents. Default: "
+        "every built-in that is available on this install (learned agents only when their shipped models load).",
     )
     p.add_argument(
         "--scenario", default="default", choices=sorted(SCENARIOS), help="scenario preset (default: %(default)s)"
