@@ -19,16 +19,21 @@ class LearnedAgent:
 
     ``predict(observation, state=None, episode_start=None, deterministic=False) -> (action, state)`` as SB3's
     ``PolicyPredictor``: one observation ``(obs_dim,)`` or a batch ``(n, obs_dim)`` of *raw* env observations;
-    actions are float32 inside ``[-1, 1]``. The agent is memoryless, so ``state`` is passed through.
+    actions are float32 inside ``[-1, 1]``. With a training-time ``HistoryFeatures`` the wrapper's memory is carried
+    in ``state`` (reset where ``episode_start`` is True); otherwise ``state`` is passed through.
     Evaluation uses ``deterministic=True`` (the Gaussian mean, clipped).
     """
 
     def __init__(self, model: Any, obs_rms: Any = None, clip_obs: float = 10.0, epsilon: float = 1e-8,
-                 meta: dict[str, Any] | None = None, action_scale: Any = None, history_alpha: float | None = None):
+                 meta: dict[str, Any] | None = None, action_scale: Any = None, history_alpha: float | None = None,
+                 integral_lambda: float | None = None):
         self.model = model
         self.history_alpha = history_alpha
         """Lag coefficient of a training-time :class:`~agents.wrappers.HistoryFeatures` (re-applied here, with
         its memory carried in ``state``), or None."""
+        self.integral_lambda = integral_lambda
+        """Decay of the leaky angle-error integrator of a training-time ``HistoryFeatures(integral_tau=...)``,
+        or None."""
         self.action_scale = None if action_scale is None else np.asarray(action_scale, dtype=np.float64)
         """Per-axis factor of a training-time :class:`~agents.wrappers.ScaledAction` (re-applied here)."""
         self.meta = dict(meta or {})
@@ -57,7 +62,8 @@ class LearnedAgent:
         if self.history_alpha is not None:
             from .wrappers import history_features
 
-            batch, state = history_features(obs[None] if single else obs, state, episode_start, self.history_alpha)
+            batch, state = history_features(obs[None] if single else obs, state, episode_start, self.history_alpha,
+                                            self.integral_lambda)
             obs = batch[0] if single else batch
         action, _ = self.model.predict(self.normalize(obs), deterministic=deterministic)
         action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
@@ -105,7 +111,7 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
         if vn.norm_obs:
             obs_rms = vn.obs_rms
         clip_obs, eps = vn.clip_obs, vn.epsilon
-    scale, alpha = None, None
+    scale, alpha, lam = None, None, None
     for k, (name, kwargs) in enumerate(meta.get("env_wrapper", [])):
         if name.endswith("ScaledAction"):
             scale = kwargs.get("scale", 0.2)
@@ -115,6 +121,9 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
             env_kwargs = {key: v for key, v in meta.get("env_kwargs", {}).items() if key != "reward"}
             dt = make_scenario(env_kwargs.pop("scenario", "default"), **env_kwargs).dt
             alpha = float(1.0 - np.exp(-dt / float(kwargs.get("motor_tau", 0.03))))
+            from .wrappers import integral_lambda
+
+            lam = integral_lambda(dt, kwargs.get("integral_tau"))
         elif name.endswith("PrecisionReward"):
             continue  # training-time reward shaping only
         elif name.endswith("ResidualWrapper"):
@@ -122,7 +131,8 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
                 raise ValueError("ResidualWrapper must be the first (innermost) env_wrapper")
         else:
             raise ValueError(f"load_agent cannot re-apply the training wrapper {name!r}")
-    agent = LearnedAgent(model, obs_rms, clip_obs, eps, meta, action_scale=scale, history_alpha=alpha)
+    agent = LearnedAgent(model, obs_rms, clip_obs, eps, meta, action_scale=scale, history_alpha=alpha,
+                         integral_lambda=lam)
     if meta.get("kind") == "residual":
         from .residual import ResidualPolicy, residual_kwargs_from_meta
 

@@ -53,76 +53,109 @@ ScaledAction.vec_wrapper = ScaledActionVec
 # ---- history features ------------------------------------------------------------------------------------------
 _RATES = OBS_SLICES["rates"]
 _PREV = OBS_SLICES["prev_action"]
+_ERR = OBS_SLICES["angle_error"]
 _TIME = OBS_SLICES["time"].start
 N_HISTORY = 6
-"""Extra observation dims of :class:`HistoryFeatures`: Δ body rates over one step (3), low-passed applied action (3)."""
+"""Extra observation dims of :class:`HistoryFeatures`: Δ body rates over one step (3), low-passed applied action (3);
+plus :data:`N_INTEGRAL` with ``integral_tau`` set."""
+N_INTEGRAL = 3
+"""Extra dims of :class:`HistoryFeatures` with ``integral_tau``: leaky integral of the angle error (3)."""
+
+
+def integral_lambda(dt: float, integral_tau: float | None) -> float | None:
+    """Per-step decay ``λ = exp(−dt/τ)`` of the leaky error integrator, or None (no integral features)."""
+    if integral_tau is None:
+        return None
+    if not integral_tau > 0:
+        raise ValueError(f"integral_tau must be > 0 s, got {integral_tau!r}")
+    return float(np.exp(-dt / float(integral_tau)))
 
 
 def history_features(obs: np.ndarray, memory: np.ndarray | None, episode_start: np.ndarray | None,
-                     alpha: float) -> tuple[np.ndarray, np.ndarray]:
+                     alpha: float, lam: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Append :data:`N_HISTORY` features to a batch ``obs`` (n, d ≥ 19) given per-row ``memory`` (n, 6):
     ``rates_t − rates_{t−1}`` [rad/s per step] (a measured angular acceleration) and the applied action passed
     through a first-order lag ``ā ← ā + α (a_prev − ā)`` (an estimate of the rotor torque the motors have reached).
-    Rows with ``episode_start`` True, observed time 0, or no memory start fresh (Δrate 0, ā = a_prev)."""
+    With ``lam`` (see :func:`integral_lambda`) also :data:`N_INTEGRAL` dims, memory (n, 9): the leaky integral
+    of the measured wrapped angle error ``obs[angle_error]`` normalized by its time constant,
+    ``z ← λ z + (1 − λ) e`` (= ``(1/τ)∫ e^{−(t−s)/τ} e(s) ds`` [rad]: the error's recent mean, same unit and scale
+    as ``angle_error``; the integral action a memoryless policy lacks).
+    Rows with ``episode_start`` True, observed time 0, or no memory start fresh (Δrate 0, ā = a_prev, z from 0)."""
     obs = np.asarray(obs, dtype=np.float32)
     n = obs.shape[0]
+    width = 6 if lam is None else 9
     rates = obs[:, _RATES].astype(np.float64)
     prev = obs[:, _PREV].astype(np.float64)
     fresh = obs[:, _TIME] <= 0.0
     if episode_start is not None:
         fresh = fresh | np.asarray(episode_start, dtype=bool).reshape(n)
-    if memory is None or np.shape(memory) != (n, 6):
-        memory = np.zeros((n, 6))
+    if memory is None or np.shape(memory) != (n, width):
+        memory = np.zeros((n, width))
         fresh = np.ones(n, dtype=bool)
     last_rates = np.where(fresh[:, None], rates, memory[:, :3])
-    lpf = np.where(fresh[:, None], prev, memory[:, 3:] + alpha * (prev - memory[:, 3:]))
-    feat = np.concatenate((obs, (rates - last_rates).astype(np.float32), lpf.astype(np.float32)), axis=1)
-    return feat, np.concatenate((rates, lpf), axis=1)
+    lpf = np.where(fresh[:, None], prev, memory[:, 3:6] + alpha * (prev - memory[:, 3:6]))
+    parts, mem = [obs, (rates - last_rates).astype(np.float32), lpf.astype(np.float32)], [rates, lpf]
+    if lam is not None:
+        err = obs[:, _ERR].astype(np.float64)
+        z = np.where(fresh[:, None], 0.0, lam * memory[:, 6:9]) + (1.0 - lam) * err
+        parts.append(z.astype(np.float32))
+        mem.append(z)
+    return np.concatenate(parts, axis=1), np.concatenate(mem, axis=1)
 
 
-def _extended_box(box: spaces.Box) -> spaces.Box:
-    high = np.concatenate((box.high, np.full(3, 2 * RATE_BOUND, np.float32), np.ones(3, np.float32)))
-    low = np.concatenate((box.low, -high[-6:]))
+def _extended_box(box: spaces.Box, integral: bool = False) -> spaces.Box:
+    extra = [np.full(3, 2 * RATE_BOUND, np.float32), np.ones(3, np.float32)]
+    if integral:
+        extra.append(np.full(3, np.pi, np.float32))
+    ext = np.concatenate(extra)
+    high = np.concatenate((box.high, ext))
+    low = np.concatenate((box.low, -ext))
     return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
 
 class HistoryFeatures(gym.Wrapper):
-    """Give a memoryless policy the two signals a cascade PID gets from its filters: the one-step change of the
-    measured body rates (angular acceleration, the D term) and a first-order lag of the applied actions with the
+    """Give a memoryless policy the signals a cascade PID gets from its filters: the one-step change of the
+    measured body rates (angular acceleration, the D term), a first-order lag of the applied actions with the
     nominal motor time constant (where the rotor torque is, which the observation's ``prev_action`` alone does
-    not tell under motor lag). Appends :data:`N_HISTORY` dims; :func:`agents.load_agent` re-applies it in
+    not tell under motor lag) and, with ``integral_tau`` [s], a leaky integral of the angle error (the I term:
+    it sees the slowly varying disturbance torques and sensor-bias effects a memoryless policy cannot).
+    Appends :data:`N_HISTORY` (+ :data:`N_INTEGRAL`) dims; :func:`agents.load_agent` re-applies it in
     ``predict`` with the memory carried in ``state``."""
 
-    def __init__(self, env: gym.Env, motor_tau: float = 0.03):
+    def __init__(self, env: gym.Env, motor_tau: float = 0.03, integral_tau: float | None = None):
         super().__init__(env)
         self.motor_tau = float(motor_tau)
         self.alpha = float(1.0 - np.exp(-env.unwrapped.dt / self.motor_tau))
-        self.observation_space = _extended_box(env.observation_space)
+        self.integral_tau = integral_tau
+        self.lam = integral_lambda(env.unwrapped.dt, integral_tau)
+        self.observation_space = _extended_box(env.observation_space, self.lam is not None)
         self._mem = None
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        feat, self._mem = history_features(obs[None], None, np.array([True]), self.alpha)
+        feat, self._mem = history_features(obs[None], None, np.array([True]), self.alpha, self.lam)
         return feat[0], info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        feat, self._mem = history_features(obs[None], self._mem, None, self.alpha)
+        feat, self._mem = history_features(obs[None], self._mem, None, self.alpha, self.lam)
         return feat[0], reward, terminated, truncated, info
 
 
 class HistoryFeaturesVec(VecEnvWrapper):
     """:class:`HistoryFeatures` for a VecEnv (the ``native`` backend)."""
 
-    def __init__(self, venv, motor_tau: float = 0.03, dt: float = 0.01):
+    def __init__(self, venv, motor_tau: float = 0.03, integral_tau: float | None = None, dt: float = 0.01):
         self.motor_tau = float(motor_tau)
         self.alpha = float(1.0 - np.exp(-dt / self.motor_tau))
-        super().__init__(venv, observation_space=_extended_box(venv.observation_space))
+        self.integral_tau = integral_tau
+        self.lam = integral_lambda(dt, integral_tau)
+        super().__init__(venv, observation_space=_extended_box(venv.observation_space, self.lam is not None))
         self._mem = None
 
     def reset(self):
         obs = self.venv.reset()
-        feat, self._mem = history_features(obs, None, None, self.alpha)
+        feat, self._mem = history_features(obs, None, None, self.alpha, self.lam)
         return feat
 
     def step_wait(self):
@@ -131,9 +164,9 @@ class HistoryFeaturesVec(VecEnvWrapper):
         for i in np.flatnonzero(dones):
             term = infos[i].get("terminal_observation")
             if term is not None and old is not None:
-                f, _ = history_features(term[None], old[i:i + 1], None, self.alpha)
+                f, _ = history_features(term[None], old[i:i + 1], None, self.alpha, self.lam)
                 infos[i]["terminal_observation"] = f[0]
-        feat, self._mem = history_features(obs, old, dones, self.alpha)
+        feat, self._mem = history_features(obs, old, dones, self.alpha, self.lam)
         return feat, rew, dones, infos
 
 

@@ -73,7 +73,8 @@ def test_save_load_round_trip(tiny_run: Path):
     wrappers = dict(agent.meta["env_wrapper"])
     scale = np.asarray(wrappers["agents.wrappers.ScaledAction"]["scale"])
     assert "agents.wrappers.HistoryFeatures" in wrappers
-    env = HistoryFeatures(gym.make("QuadAttitude-v0", episode_seconds=1))
+    env = HistoryFeatures(gym.make("QuadAttitude-v0", episode_seconds=1),
+                          **wrappers["agents.wrappers.HistoryFeatures"])
     feat, _ = env.reset(seed=0)
     state, start, batch = None, np.array([True]), []
     for _ in range(20):
@@ -130,7 +131,8 @@ def test_rl_zoo3_trains_with_our_file(tmp_path: Path):
     assert list(tmp_path.rglob("QuadAttitude-v0.zip"))
 
 
-def test_native_vec_wrappers_match_per_env_wrappers():
+@pytest.mark.parametrize("integral_tau", [None, 0.5])
+def test_native_vec_wrappers_match_per_env_wrappers(integral_tau):
     """HistoryFeatures/ScaledAction/ResidualWrapper on the native VecEnv == the gym wrappers under DummyVecEnv."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -138,7 +140,7 @@ def test_native_vec_wrappers_match_per_env_wrappers():
     from agents.training import TrainConfig, make_vec_env
 
     wrappers = [("agents.residual.ResidualWrapper", {"base": "pid", "base_params": "hand", "beta": 0.2}),
-                ("agents.wrappers.HistoryFeatures", {"motor_tau": 0.03}),
+                ("agents.wrappers.HistoryFeatures", {"motor_tau": 0.03, "integral_tau": integral_tau}),
                 ("agents.wrappers.ScaledAction", {"scale": 0.5}),
                 ("agents.wrappers.PrecisionReward", {"sigma": 0.02, "weight": 1.0})]
     hp = Hyperparams(env_wrapper=wrappers)
@@ -150,7 +152,7 @@ def test_native_vec_wrappers_match_per_env_wrappers():
     assert isinstance(envs["dummy"], DummyVecEnv)
     obs = {k: v.reset() for k, v in envs.items()}
     np.testing.assert_allclose(obs["dummy"], obs["native"], atol=1e-6)
-    assert obs["dummy"].shape == (3, 19 + 3 + 6)
+    assert obs["dummy"].shape == (3, 19 + 3 + 6 + (3 if integral_tau else 0))
     rng = np.random.default_rng(0)
     for _ in range(70):  # several autoresets
         a = rng.uniform(-1, 1, size=(3, 3)).astype(np.float32)
@@ -177,3 +179,58 @@ def test_ship_writes_model_stats_provenance_and_curve(tiny_run: Path, tmp_path: 
     assert len(ev["policies"]["tiny"]["per_episode_rmse_mean_deg"]) == 2
     agent = load_agent(tmp_path / "tiny.zip")
     assert agent.history_alpha is not None and agent.action_scale is not None
+
+
+class _EchoModel:
+    """Stands in for an SB3 model: returns the last three observation dims as the action."""
+
+    def __init__(self, dim: int):
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+        self.action_space = gym.spaces.Box(-1, 1, (3,), np.float32)
+
+    def predict(self, obs, deterministic=True):
+        return np.asarray(obs)[..., -3:], None
+
+
+def test_integral_features_state_reset_and_predict():
+    """HistoryFeatures(integral_tau): z ← λz + (1−λ)e of the observed angle error; LearnedAgent.predict carries
+    the same memory in ``state`` (identical to the gym wrapper), and ``episode_start`` resets it."""
+    from agents.policy import LearnedAgent
+    from agents.wrappers import HistoryFeatures, history_features, integral_lambda
+    from quad_attitude_env.task import OBS_SLICES
+
+    tau = 0.5
+    env = HistoryFeatures(gym.make("QuadAttitude-v0", episode_seconds=1), integral_tau=tau)
+    lam = integral_lambda(env.unwrapped.dt, tau)
+    assert lam == pytest.approx(np.exp(-0.01 / tau))
+    assert env.observation_space.shape == (19 + 9,)
+    agent = LearnedAgent(_EchoModel(28), history_alpha=env.alpha, integral_lambda=lam)
+    assert agent.stateful
+    feat, _ = env.reset(seed=4)
+    err = OBS_SLICES["angle_error"]
+    z = (1 - lam) * feat[err].astype(np.float64)
+    state, start, raw = None, np.array([True]), []
+    for k in range(30):
+        assert env.observation_space.contains(feat)
+        np.testing.assert_allclose(feat[-3:], z, rtol=1e-5, atol=1e-9)
+        a, state = agent.predict(feat[:19], state=state, episode_start=start, deterministic=True)
+        np.testing.assert_array_equal(a, np.clip(feat[-3:], -1, 1))  # the agent saw the wrapper's features
+        start = np.array([False])
+        raw.append(feat[:19])
+        feat, *_ = env.step(np.full(3, 0.02 * (-1) ** k, np.float32))
+        z = lam * z + (1 - lam) * feat[err].astype(np.float64)
+    assert np.abs(z).max() > 0
+    # episode_start resets the memory mid-stream (also for a batch row), as a fresh wrapper would
+    _, s_fresh = history_features(np.stack(raw[5:6]), None, None, env.alpha, lam)
+    _, s_reset = history_features(np.stack(raw[5:6]), state, np.array([True]), env.alpha, lam)
+    np.testing.assert_array_equal(s_reset, s_fresh)
+    np.testing.assert_allclose(s_reset[0, 6:], (1 - lam) * raw[5][err].astype(np.float64))
+    batch = np.stack([raw[6], raw[6]])
+    _, s2 = history_features(batch, np.concatenate([state, state]), np.array([False, True]), env.alpha, lam)
+    np.testing.assert_allclose(s2[0, 6:], lam * state[0, 6:] + (1 - lam) * raw[6][err])
+    np.testing.assert_allclose(s2[1, 6:], (1 - lam) * raw[6][err].astype(np.float64))
+    # an old 6-wide state (no integral) is treated as no memory; integral_tau must be positive
+    _, s3 = history_features(batch, np.zeros((2, 6)), None, env.alpha, lam)
+    assert s3.shape == (2, 9)
+    with pytest.raises(ValueError):
+        integral_lambda(0.01, 0.0)
