@@ -1,4 +1,5 @@
-"""Per-episode metrics and the statistics used to compare policies (pure NumPy functions).
+"""Per-episode metrics (pure NumPy functions); the statistics over episodes live in :mod:`.statistics` and are
+re-exported here (``mean``, ``iqm``, ``bootstrap_ci``).
 
 Every function here is the definition the README and ``episodes.csv`` refer to. Signals are sampled at the
 control rate: row ``k`` of a ``(T, 3)`` array is the state after control step ``k + 1`` (time ``(k + 1)·dt``),
@@ -10,10 +11,29 @@ rates ``ρ0 = 1 rad/s, ρ∞ = 0.03 rad/s, l = 4 /s``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
+from .statistics import bootstrap_ci, iqm, mean
+
+__all__ = [
+    "ANGLE_ENVELOPE",
+    "AXES",
+    "RATE_ENVELOPE",
+    "SETTLING_BAND",
+    "SETTLING_DWELL",
+    "Envelope",
+    "bootstrap_ci",
+    "control_effort",
+    "control_energy",
+    "envelope_violation",
+    "iqm",
+    "max_abs_deg",
+    "mean",
+    "rmse_deg",
+    "settling_time",
+]
 
 AXES = ("roll", "pitch", "yaw")
 
@@ -136,52 +156,3 @@ def envelope_violation(error: np.ndarray, time: np.ndarray, envelope: Envelope) 
     if out.ndim > 1:
         out = out.any(axis=1)
     return float(np.mean(out))
-
-
-# ---- statistics over episodes --------------------------------------------------------------------------
-def iqm(x: np.ndarray) -> float:
-    """Interquartile mean: the mean of the middle 50 % (drop ``floor(n/4)`` values at each end, as
-    ``scipy.stats.trim_mean(x, 0.25)``/rliable). NaNs are ignored."""
-    v = np.sort(np.asarray(x, dtype=float).ravel())
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return float("nan")
-    cut = int(0.25 * v.size)
-    return float(np.mean(v[cut : v.size - cut]))
-
-
-def mean(x: np.ndarray) -> float:
-    """Mean ignoring NaNs (NaN if nothing finite)."""
-    v = np.asarray(x, dtype=float).ravel()
-    v = v[np.isfinite(v)]
-    return float(np.mean(v)) if v.size else float("nan")
-
-
-def bootstrap_ci(
-    x: np.ndarray, stat: Callable[[np.ndarray], float] = mean, n_boot: int = 2000, level: float = 0.95, seed: int = 0
-) -> tuple[float, float, float]:
-    """``(stat(x), low, high)``: percentile bootstrap interval of ``stat`` over the values ``x``.
-
-    Resamples with replacement ``n_boot`` times from a generator seeded with ``seed`` (deterministic output).
-    For paired comparisons pass the per-seed differences. NaNs are dropped first; fewer than two values give
-    ``(stat, nan, nan)``.
-    """
-    v = np.asarray(x, dtype=float).ravel()
-    v = v[np.isfinite(v)]
-    point = stat(v) if v.size else float("nan")
-    if v.size < 2:
-        return float(point), float("nan"), float("nan")
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, v.size, size=(n_boot, v.size))
-    samples = v[idx]
-    if stat is mean:
-        boots = samples.mean(axis=1)
-    elif stat is iqm:
-        s = np.sort(samples, axis=1)
-        cut = int(0.25 * v.size)
-        boots = s[:, cut : v.size - cut].mean(axis=1)
-    else:
-        boots = np.array([stat(row) for row in samples])
-    alpha = (1.0 - level) / 2.0
-    low, high = np.quantile(boots, [alpha, 1.0 - alpha])
-    return float(point), float(low), float(high)
