@@ -1,0 +1,234 @@
+"""Policy resolution: the names :func:`make_policy` turns into policy objects, and what the evaluation records
+about a policy (:func:`policy_config`, its desired body rates α1 via :func:`desired_rates`).
+
+Any object with SB3's ``predict(observation, state, episode_start, deterministic) -> (action, state)`` is a
+policy (classical controllers, PPO models, residual agents).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from .env import QuadAttitudeEnv
+from .serialization import jsonable
+from .task import OBS_SLICES
+
+CONTROLLER_POLICIES = ("ppn_pi", "ppn_pi_tuned", "pid")
+"""Built-in names that build a classical controller from ``controllers``."""
+LEARNED_POLICIES = ("ppo", "residual", "residual_pid")
+"""Built-in names that load a shipped agent."""
+BUILTIN_POLICIES = CONTROLLER_POLICIES + LEARNED_POLICIES
+"""Names :func:`make_policy` resolves (``ppo``, ``residual`` — on the tuned PPN-PI — and ``residual_pid`` — on the
+tuned PID — load the shipped agents via ``agents.load_agent``)."""
+
+
+def desired_rates(policy: Any, observation: np.ndarray, state: Any) -> np.ndarray | None:
+    """The desired body rates α1 [rad/s] (3,) a cascade policy computed in the ``predict`` call that took
+    ``observation`` (1, obs_dim) and returned ``state``; None if the policy does not expose them.
+
+    Looked up, in order:
+
+    1. ``policy.desired_rates(observation, state)`` → (1, 3) or (3,);
+    2. PPN-PI style: ``policy.normalized_errors(state) -> (Υ1, Υ2)`` with ``policy.params.rho2_0/rho2_inf/l2``:
+       α1 = Υ2·ρ2(t) + ω_measured, since the controller defines Υ2 = (α1 − ω_measured)/ρ2(t) with t the
+       observation's time (exact up to rounding);
+    3. a residual policy with a ``base`` controller (and the base's ``state``): the base's α1;
+    4. a ``desired_rates`` entry of a dict ``state``.
+    """
+    value = None
+    obs = np.atleast_2d(np.asarray(observation, dtype=float))
+    fn = getattr(policy, "desired_rates", None)
+    if callable(fn):
+        value = fn(obs, state)
+    elif callable(getattr(policy, "normalized_errors", None)) and hasattr(getattr(policy, "params", None), "rho2_0"):
+        p = policy.params
+        _, y2 = policy.normalized_errors(state)
+        t = obs[:, OBS_SLICES["time"]]
+        r0, rinf, decay = (np.asarray(v, dtype=float) for v in (p.rho2_0, p.rho2_inf, p.l2))
+        value = np.asarray(y2, dtype=float) * ((r0 - rinf) * np.exp(-decay * t) + rinf) + obs[:, OBS_SLICES["rates"]]
+    elif getattr(policy, "base", None) is not None:  # residual policies: the base cascade's α1 (state = base's)
+        return desired_rates(policy.base, obs, state)
+    elif isinstance(state, Mapping):
+        value = state.get("desired_rates")
+    if value is None:
+        return None
+    arr = np.asarray(value, dtype=float)
+    return arr.reshape(-1, 3)[0] if arr.size >= 3 else None
+
+
+class ZeroPolicy:
+    """Open-loop baseline: always commands zero torque (the ``zero`` policy). Shows what the disturbances alone
+    do and calibrates the metrics."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=False):
+        obs = np.asarray(observation)
+        shape = (3,) if obs.ndim == 1 else (obs.shape[0], 3)
+        return np.zeros(shape, dtype=np.float32), state
+
+    def to_dict(self) -> dict[str, Any]:
+        return {}
+
+
+def _import_spec(spec: str, env: QuadAttitudeEnv) -> Any:
+    import importlib
+
+    module_name, _, attr = spec.partition(":")
+    try:
+        obj = getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"policy {spec!r}: cannot import {attr!r} from {module_name!r} ({exc})") from exc
+    if hasattr(obj, "from_env"):
+        return obj.from_env(env)
+    if isinstance(obj, type):
+        return obj()
+    if callable(obj) and not hasattr(obj, "predict"):
+        return obj(env)
+    return obj
+
+
+def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
+    """Resolve a policy spec to a policy object.
+
+    - ``ppn_pi``: :class:`controllers.PPNPICascade` with the paper's parameters (``from_env(env, "paper")``);
+    - ``ppn_pi_tuned``: the PPN-PI cascade with the retuned gains (``from_env(env, "tuned")``, from
+      ``controllers/tuned_gains.json``);
+    - ``pid``: :class:`controllers.CascadePID` with its tuned gains (``from_env(env)``);
+    - ``ppo``, ``residual``, ``residual_pid`` or a path to a saved agent (run directory or ``.zip``):
+      ``agents.load_agent``;
+    - ``zero``: :class:`ZeroPolicy` (open-loop baseline);
+    - ``package.module:attr``: an importable policy — a class with ``from_env(env)``, a class built with no
+      arguments, a factory called with the env, or a policy object.
+
+    Imports happen here, lazily, so a missing piece raises a ``ValueError`` naming it instead of breaking
+    the import of this module.
+    """
+    env = env if env is not None else QuadAttitudeEnv("default")
+    if name == "zero":
+        return ZeroPolicy()
+    if ":" in name and not os.path.exists(name) and not name.startswith(("/", ".")):
+        return _import_spec(name, env)
+    if name in CONTROLLER_POLICIES:
+        try:
+            import controllers
+        except ImportError as exc:  # pragma: no cover - depends on the installed tree
+            raise ValueError(f"policy {name!r} needs the controllers package: {exc}") from exc
+        cls_name = "CascadePID" if name == "pid" else "PPNPICascade"
+        cls = getattr(controllers, cls_name, None)
+        if cls is None:
+            raise ValueError(f"policy {name!r} needs controllers.{cls_name}, which is not available")
+        try:
+            if name == "pid":
+                return cls.from_env(env)
+            return cls.from_env(env, "paper" if name == "ppn_pi" else "tuned")
+        except (FileNotFoundError, KeyError) as exc:
+            raise ValueError(f"policy {name!r} is not available: {exc}") from exc
+    try:
+        import agents
+    except ImportError as exc:  # pragma: no cover
+        raise ValueError(f"policy {name!r} needs the agents package: {exc}") from exc
+    load = getattr(agents, "load_agent", None)
+    if load is None:
+        raise ValueError(
+            f"policy {name!r} is not a built-in controller ({', '.join(CONTROLLER_POLICIES)}) and "
+            "agents.load_agent is not available to load it"
+        )
+    import inspect
+
+    try:
+        kwargs = {"env": env} if "env" in inspect.signature(load).parameters else {}
+    except (TypeError, ValueError):  # pragma: no cover
+        kwargs = {}
+    try:
+        return load(name, **kwargs)
+    except (FileNotFoundError, KeyError) as exc:
+        raise ValueError(f"policy {name!r}: no saved agent found ({exc})") from exc
+
+
+def available_policies(skipped: dict[str, str] | None = None) -> list[str]:
+    """The built-in names that resolve on this install (learned agents only if their shipped models load).
+    If ``skipped`` is a dict, the reason each other built-in is unavailable is stored in it."""
+    out = []
+    env = QuadAttitudeEnv("default", episode_seconds=0.1)
+    for name in BUILTIN_POLICIES:
+        if name in LEARNED_POLICIES and _agent_path(name) is None:  # skip the seconds-long SB3 import
+            if skipped is not None:
+                skipped[name] = "no shipped model in agents/pretrained/"
+            continue
+        try:
+            make_policy(name, env)
+        except Exception as exc:  # noqa: BLE001 - anything that fails to resolve is simply not available
+            if skipped is not None:
+                skipped[name] = f"{type(exc).__name__}: {exc}"
+            continue
+        out.append(name)
+    return out
+
+
+def policy_config(policy: Any, spec: Any = None) -> dict[str, Any]:
+    """What to record about a policy: its class, spec (name or path) and ``to_dict()`` if it has one."""
+    cfg: dict[str, Any] = {"class": f"{type(policy).__module__}.{type(policy).__qualname__}"}
+    if isinstance(spec, str | os.PathLike):
+        cfg["spec"] = os.fspath(spec)
+    params = getattr(policy, "params", None)
+    for fn in (getattr(policy, "to_dict", None), getattr(policy, "config", None), getattr(params, "to_dict", None)):
+        if callable(fn):
+            try:
+                cfg["params"] = jsonable(fn())
+                break
+            except Exception:  # noqa: BLE001
+                pass
+    if "params" not in cfg and params is not None:
+        cfg["params"] = jsonable(params)
+    for attr in ("dt", "torque_scale", "units"):
+        if hasattr(policy, attr) and not callable(getattr(policy, attr)):
+            cfg[attr] = jsonable(getattr(policy, attr))
+    for attr in ("path", "model_path", "agent_path"):
+        value = getattr(policy, attr, None)
+        if isinstance(value, str | os.PathLike):
+            cfg["path"] = os.fspath(value)
+    meta = getattr(policy, "meta", None)
+    if isinstance(meta, Mapping) and meta:
+        cfg["meta"] = jsonable(meta)
+    base = getattr(policy, "base", None)
+    if base is not None:
+        cfg["base"] = policy_config(base)
+        if hasattr(policy, "beta"):
+            cfg["beta"] = jsonable(policy.beta)
+    if "path" not in cfg and isinstance(spec, str | os.PathLike) and spec not in CONTROLLER_POLICIES:
+        path = _agent_path(os.fspath(spec))
+        if path is not None:
+            cfg["path"] = path
+            cfg["sha256"] = _sha256(path)
+    return cfg
+
+
+def _agent_path(spec: str) -> str | None:
+    """The model file a saved-agent spec refers to (built-in names via ``agents.policy``), if it exists."""
+    try:
+        from agents import policy as agents_policy
+
+        builtin = getattr(agents_policy, "BUILTIN", {})
+        if spec in builtin:
+            path = os.path.join(os.fspath(agents_policy.PRETRAINED_DIR), f"{builtin[spec]}.zip")
+            return path if os.path.exists(path) else None
+    except ImportError:
+        pass
+    if os.path.isdir(spec) and os.path.exists(os.path.join(spec, "model.zip")):
+        return os.path.abspath(os.path.join(spec, "model.zip"))
+    if os.path.isfile(spec):
+        return os.path.abspath(spec)
+    return None
+
+
+def _sha256(path: str) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()

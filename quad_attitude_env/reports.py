@@ -1,0 +1,312 @@
+"""What an evaluation writes: the summary (per-policy statistics and paired differences), its Markdown and JSON
+forms, the paper's Table 2 beside ours, ``episodes.csv`` — every file written atomically."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from . import metrics as M
+from . import statistics as S
+from .columns import COLUMN_DOCS, EPISODE_COLUMNS, METRIC_COLUMNS
+from .serialization import json_dumps
+
+if TYPE_CHECKING:
+    from .evaluation import Results
+
+
+# ---- the summary --------------------------------------------------------------------------------------------
+def summarize(results: Results, n_boot: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """Per-policy mean and IQM with 95 % percentile-bootstrap intervals for every metric, and paired
+    differences ``A − B`` between every two policies (per-episode differences on identical seeds, bootstrap
+    interval of their mean; ``p_a_less`` is the fraction of episodes with A < B). The bootstrap generator is
+    seeded with ``seed``, so the summary is deterministic."""
+    per_policy: dict[str, Any] = {}
+    for name in results.policies:
+        stats: dict[str, Any] = {
+            col: S.describe(results.column(col, name), n_boot=n_boot, seed=seed) for col in METRIC_COLUMNS
+        }
+        stats["settled_fraction"] = float(np.mean(results.column("settled", name)))
+        stats["termination_rate"] = float(np.mean(results.column("terminated", name)))
+        per_policy[name] = stats
+    paired: dict[str, Any] = {}
+    for i, a in enumerate(results.policies):
+        for b in results.policies[i + 1 :]:
+            same = list(results.column("fingerprint", a)) == list(results.column("fingerprint", b))
+            metrics = {
+                col: S.paired_difference(results.column(col, a), results.column(col, b), n_boot=n_boot, seed=seed)
+                for col in METRIC_COLUMNS
+            }
+            paired[f"{a} - {b}"] = {"a": a, "b": b, "identical_inputs": same, "metrics": metrics}
+    bootstrap = {"n_boot": n_boot, "seed": seed, "level": S.CI_LEVEL}
+    return {"per_policy": per_policy, "paired": paired, "bootstrap": bootstrap}
+
+
+def _git_commit() -> dict[str, Any]:
+    import subprocess
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        cmd = ["git", "status", "--porcelain", "--untracked-files=no"]
+        dirty = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=10).stdout.strip()
+        return {"commit": head, "dirty": bool(dirty)}
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+
+
+def run_configuration(results: Results, argv: Sequence[str] | None = None, jobs: int = 1) -> dict[str, Any]:
+    """What ran: package version, git commit, Python/NumPy versions, command line, scenario, policies."""
+    import platform
+
+    from . import __version__
+
+    wall = {
+        n: {"mean_s": float(np.mean(v)), "total_s": float(np.sum(v)), "per_episode_s": [round(x, 4) for x in v]}
+        for n, v in results.wall_times.items()
+    }
+    return {
+        "package": "quad-attitude",
+        "version": __version__,
+        "git": _git_commit(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "argv": list(argv) if argv is not None else None,
+        "jobs": jobs,
+        **results.config,
+        "wall_time": wall,
+        "columns": COLUMN_DOCS,
+    }
+
+
+def _fmt(x: float, digits: int = 3) -> str:
+    if x is None or not np.isfinite(x):
+        return "—"
+    ax = abs(x)
+    if ax != 0 and (ax >= 1e4 or ax < 1e-3):
+        return f"{x:.2e}"
+    return f"{x:.{digits}g}" if ax >= 1 else f"{x:.{digits}f}".rstrip("0").rstrip(".") if ax else "0"
+
+
+def _ci(stat: dict, key: str) -> str:
+    lo, hi = stat[f"{key}_ci"] if f"{key}_ci" in stat else stat["ci"]
+    point = stat[key] if key in stat else stat["mean_diff"]
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return _fmt(point)
+    return f"{_fmt(point)} [{_fmt(lo)}, {_fmt(hi)}]"
+
+
+# ---- Markdown -----------------------------------------------------------------------------------------------
+def _row(first: str, cells: Iterable[str]) -> str:
+    """One Markdown table row: ``| first | cell | ... |``."""
+    return "| " + " | ".join([first, *cells]) + " |"
+
+
+def _header(first: str, columns: Sequence[str]) -> list[str]:
+    """The two header lines of a Markdown table with a ``first`` column and then ``columns``."""
+    return [_row(first, columns), "|---|" + "---|" * len(columns)]
+
+
+PAPER_TABLE2: tuple[tuple[str, str, str, str], ...] = (
+    ("RMSE for φ (deg)", "rmse_roll_deg", "0.85", "0.12"),
+    ("MAE for φ (deg)", "maxerr_roll_deg", "2.10", "0.30"),
+    ("RMSE for θ (deg)", "rmse_pitch_deg", "0.78", "0.10"),
+    ("MAE for θ (deg)", "maxerr_pitch_deg", "1.95", "0.28"),
+    ("RMSE for ψ (deg)", "rmse_yaw_deg", "1.20", "0.15"),
+    ("MAE for ψ (deg)", "maxerr_yaw_deg", "3.00", "0.35"),
+    ("Settling time (s)", "settling_time_s", "3.5", "1.2"),
+    ("Control effort (N·m, ours: RMS ‖τ_cmd‖)", "effort", "12.5", "8.7"),
+)
+"""The paper's Table 2: (row label, our column, Traditional PID, Proposed PPN-PI). "MAE" is the maximum absolute
+error; the paper's effort "norm" has no stated definition or unit (ours: RMS ‖τ_cmd‖ [N·m])."""
+
+
+def summary_markdown(results: Results, summary: dict[str, Any], config: dict[str, Any]) -> str:
+    """The human-readable summary: per-policy mean and IQM (95 % CIs), paired differences, configuration."""
+    pols = results.policies
+    lines = [
+        f"# Evaluation on `{results.scenario}`: {len(results.seeds)} episodes per policy",
+        "",
+        f"Seeds {results.seeds[0]}…{results.seeds[-1]} (episode k of every policy uses seed {results.seeds[0]} + k; "
+        "identical exogenous inputs, see the `fingerprint` column of episodes.csv). Intervals: 95 % percentile "
+        f"bootstrap ({summary['bootstrap']['n_boot']} resamples, seed {summary['bootstrap']['seed']}).",
+        "",
+        "## Mean [95 % CI]",
+        "",
+        *_header("metric", pols),
+    ]
+    pp = summary["per_policy"]
+    for col in METRIC_COLUMNS:
+        lines.append(_row(col, (_ci(pp[p][col], "mean") for p in pols)))
+    lines.append(_row("settled fraction", (_fmt(pp[p]["settled_fraction"]) for p in pols)))
+    lines += ["", "## IQM [95 % CI]", "", *_header("metric", pols)]
+    for col in METRIC_COLUMNS:
+        lines.append(_row(col, (_ci(pp[p][col], "iqm") for p in pols)))
+    if summary["paired"]:
+        pairs = list(summary["paired"])
+        lines += [
+            "",
+            "## Paired differences A − B, mean over episodes [95 % CI] (negative = A lower)",
+            "",
+            *_header("metric", pairs),
+        ]
+        for col in METRIC_COLUMNS:
+            lines.append(_row(col, (_ci(summary["paired"][k]["metrics"][col], "mean_diff") for k in pairs)))
+        same = all(v["identical_inputs"] for v in summary["paired"].values())
+        lines += ["", f"Identical exogenous inputs across policies (fingerprints): {'yes' if same else 'NO'}."]
+    wall = config.get("wall_time", {})
+    lines += [
+        "",
+        "## Configuration",
+        "",
+        f"- package {config.get('package')} {config.get('version')}, git {config.get('git', {}).get('commit')}"
+        f"{' (dirty tree)' if config.get('git', {}).get('dirty') else ''}, Python {config.get('python')}, "
+        f"NumPy {config.get('numpy')}",
+        f"- command: `{' '.join(config['argv'])}`" if config.get("argv") else "- command: (from Python)",
+        f"- scenario `{results.scenario}`, overrides {json_dumps(config.get('env_overrides', {}))}; full scenario in "
+        "summary.json",
+    ]
+    for name in pols:
+        pc = config.get("policies", {}).get(name, {})
+        w = wall.get(name, {})
+        lines.append(
+            f"- `{name}`: {pc.get('class')}"
+            + (f", path {pc['path']}" if "path" in pc else "")
+            + (f", params {json_dumps(pc['params'])}" if "params" in pc else "")
+            + (f"; wall time {w['mean_s']:.3f} s/episode" if w else "")
+        )
+    lines += ["", "## Columns", ""]
+    lines += [f"- `{k}`: {v}" for k, v in COLUMN_DOCS.items()]
+    return "\n".join(lines) + "\n"
+
+
+def paper_table(results: Results, summary: dict[str, Any] | None = None) -> str:
+    """The paper's Table 2 beside our measured means (and 95 % CIs) per policy, as Markdown."""
+    summary = summary if summary is not None else summarize(results)
+    pp = summary["per_policy"]
+    pols = results.policies
+    band = float(results.config.get("settling_band_rad", M.SETTLING_BAND))
+    n = len(results.seeds)
+    lines = [
+        f"Table 2 of the paper vs. our measurement on `{results.scenario}` (mean [95 % CI] over {n} episodes)",
+        "",
+        *_header("metric", ["paper: Traditional PID", "paper: Proposed PPN-PI", *[f"ours: {p}" for p in pols]]),
+    ]
+    for label, col, pid, ppn in PAPER_TABLE2:
+        lines.append(_row(label, [pid, ppn, *(_ci(pp[p][col], "mean") for p in pols)]))
+    for label, key in (("Crashed episodes", "termination_rate"), ("Settled episodes", "settled_fraction")):
+        lines.append(_row(label, ["—", "—", *(f"{int(round(pp[p][key] * n))}/{n}" for p in pols)]))
+    lines += [
+        "",
+        "MAE = maximum absolute error. Settling time: earliest time after which all three angle errors stay below "
+        f"{band:.4g} rad ({np.rad2deg(band):.3g}°) to the end, for at least 1 s; episodes that never settle count "
+        "as the episode length. "
+        "Control effort: RMS of the commanded torque norm [N·m] (the paper's 'norm' is unspecified, so its "
+        "values are not comparable in scale). Crashed episodes' metrics cover the time until the crash.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def short_summary(results: Results, summary: dict[str, Any]) -> str:
+    """A compact plain-text table of the headline means for the terminal."""
+    cols = ("rmse_roll_deg", "rmse_pitch_deg", "rmse_yaw_deg", "settling_time_s", "effort", "return")
+    heads = ("RMSE φ°", "RMSE θ°", "RMSE ψ°", "settle s", "effort N·m", "return", "crashed")
+    width = max(12, *(len(p) for p in results.policies))
+    lines = [f"{'policy':<{width}} " + " ".join(f"{h:>10}" for h in heads)]
+    for p in results.policies:
+        st = summary["per_policy"][p]
+        cells = [f"{_fmt(st[c]['mean']):>10}" for c in cols] + [f"{st['termination_rate']:>10.0%}"]
+        lines.append(f"{p:<{width}} " + " ".join(cells))
+    return "\n".join(lines)
+
+
+# ---- files (atomic) -----------------------------------------------------------------------------------------
+def atomic_write(path: str | os.PathLike, data: str | bytes) -> None:
+    """Write ``data`` to a temporary file in the target directory, flush and fsync it, then ``os.replace``
+    it over ``path``: readers see the old file or the complete new one, never a partial file."""
+    import tempfile
+
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=directory)
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)  # mkstemp creates 0600; give the file the usual permissions
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode("utf-8") if isinstance(data, str) else data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _csv_value(v: Any) -> str:
+    if isinstance(v, bool | np.bool_):
+        return str(int(v))
+    if isinstance(v, float | np.floating):
+        return repr(float(v)) if np.isfinite(v) else "nan"
+    return str(v)
+
+
+def episodes_csv(results: Results) -> str:
+    """``episodes.csv`` text: a header of :data:`EPISODE_COLUMNS`, one row per (policy, episode), floats in
+    shortest round-trip form (``repr``), so identical runs give byte-identical files."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(EPISODE_COLUMNS)
+    for row in results.rows:
+        writer.writerow([_csv_value(row[c]) for c in EPISODE_COLUMNS])
+    return buf.getvalue()
+
+
+def write_outputs(
+    results: Results,
+    out_dir: str | os.PathLike,
+    *,
+    with_paper_table: bool = False,
+    plots: bool = True,
+    plot_episode: int = 0,
+    argv: Sequence[str] | None = None,
+    jobs: int = 1,
+    n_boot: int = 2000,
+    summary: dict[str, Any] | None = None,
+) -> dict[str, str]:
+    """Write ``episodes.csv``, ``summary.json``, ``summary.md``, the figures and (optionally)
+    ``paper_table.md`` into ``out_dir``, each atomically. Returns {name: path}."""
+    out = os.fspath(out_dir)
+    os.makedirs(out, exist_ok=True)
+    paths: dict[str, str] = {}
+    summary = summary if summary is not None else summarize(results, n_boot=n_boot)
+    config = run_configuration(results, argv=argv, jobs=jobs)
+
+    def put(name: str, data: str | bytes) -> None:
+        path = os.path.join(out, name)
+        atomic_write(path, data)
+        paths[name] = path
+
+    put("episodes.csv", episodes_csv(results))
+    put("summary.json", json_dumps({"summary": summary, "configuration": config}, indent=2, ensure_ascii=False) + "\n")
+    put("summary.md", summary_markdown(results, summary, config))
+    if with_paper_table:
+        put("paper_table.md", paper_table(results, summary))
+    if plots:
+        from . import plots as P
+
+        for name, data in P.all_figures(results, episode=plot_episode).items():
+            put(name, data)
+    return paths
