@@ -86,14 +86,32 @@ def _stable(trajs: list[Trajectory]) -> list[Trajectory]:
     return ok or trajs
 
 
+def _longest(trajs: list[Trajectory]) -> Trajectory:
+    """The trajectory that lasted longest (its reference covers every other policy's episode)."""
+    return max(trajs, key=lambda t: len(t.time))
+
+
+def _envelope(trajs: list[Trajectory], envelope: M.Envelope) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, ρ(t))`` sampled at 500 points over the longest episode horizon."""
+    tt = np.linspace(0.0, max(t.horizon for t in trajs), 500)
+    return tt, envelope(tt)
+
+
+def _finish(fig, axes, trajs: list[Trajectory], fontsize: int = 8, ncol: int = 2) -> bytes:
+    """Legend on the top panel, the x axis over the episode, and the figure as PNG bytes."""
+    axes[0].legend(loc="upper right", fontsize=fontsize, ncol=ncol)
+    _xlim(axes, trajs)
+    return _png(fig)
+
+
 def euler_tracking(results: Results, episode: int = 0) -> bytes:
     """Figure 2: Euler angles of every policy against the reference [deg]."""
     trajs = _episode(results, episode)
     colors = _colors(results.policies)
     ref = trajs[0]
     fig, axes = _grid(f"Euler angle tracking — {results.scenario}, episode {episode} (seed {ref.seed})", "deg")
+    longest = _longest(trajs)
     for j, ax in enumerate(axes):
-        longest = max(trajs, key=lambda t: len(t.time))
         ax.plot(longest.time, np.rad2deg(longest.reference[:, j]), "k--", lw=1.6, label="reference")
         for t in trajs:
             ax.plot(t.time, np.rad2deg(t.euler[:, j]), color=colors[t.policy], lw=1.1, label=_label(t))
@@ -101,9 +119,7 @@ def euler_tracking(results: Results, episode: int = 0) -> bytes:
                 ax.plot(t.time[-1], np.rad2deg(t.euler[-1, j]), "x", color=colors[t.policy], ms=8)
         lim = _limit([np.rad2deg(longest.reference[:, j])] + [np.rad2deg(t.euler[:, j]) for t in _stable(trajs)], 1.0)
         ax.set_ylim(-lim, lim)
-    axes[0].legend(loc="upper right", fontsize=8, ncol=2)
-    _xlim(axes, trajs)
-    return _png(fig)
+    return _finish(fig, axes, trajs)
 
 
 def tracking_errors(results: Results, episode: int = 0) -> bytes:
@@ -113,9 +129,8 @@ def tracking_errors(results: Results, episode: int = 0) -> bytes:
     fig, axes = _grid(
         f"Angle tracking errors and prescribed envelope ±ρ1(t) — {results.scenario}, episode {episode}", "deg"
     )
-    horizon = max(t.horizon for t in trajs)
-    tt = np.linspace(0.0, horizon, 500)
-    rho = np.rad2deg(M.ANGLE_ENVELOPE(tt))
+    tt, rho = _envelope(trajs, M.ANGLE_ENVELOPE)
+    rho = np.rad2deg(rho)
     for j, ax in enumerate(axes):
         ax.fill_between(tt, -rho, rho, color="0.85", label="±ρ1(t)")
         ax.plot(tt, rho, color="0.4", lw=0.8)
@@ -124,9 +139,7 @@ def tracking_errors(results: Results, episode: int = 0) -> bytes:
             ax.plot(t.time, np.rad2deg(t.angle_error[:, j]), color=colors[t.policy], lw=1.1, label=_label(t))
         lim = _limit([np.rad2deg(t.angle_error[:, j]) for t in _stable(trajs)], float(rho[0]))
         ax.set_ylim(-lim, lim)
-    axes[0].legend(loc="upper right", fontsize=8, ncol=2)
-    _xlim(axes, trajs)
-    return _png(fig)
+    return _finish(fig, axes, trajs)
 
 
 def body_rates(results: Results, episode: int = 0) -> bytes:
@@ -139,7 +152,7 @@ def body_rates(results: Results, episode: int = 0) -> bytes:
         "rad/s",
         labels=RATE_LABELS,
     )
-    longest = max(trajs, key=lambda t: len(t.time))
+    longest = _longest(trajs)
     ref_w = longest.reference_body_rates
     for j, ax in enumerate(axes):
         ax.plot(longest.time, ref_w[:, j], "k:", lw=1.4, label="reference body rate")
@@ -152,9 +165,7 @@ def body_rates(results: Results, episode: int = 0) -> bytes:
             if not t.terminated:
                 vals.append(t.rates[:, j])
         ax.set_ylim(-_limit(vals, 0.1), _limit(vals, 0.1))
-    axes[0].legend(loc="upper right", fontsize=7, ncol=3)
-    _xlim(axes, trajs)
-    return _png(fig)
+    return _finish(fig, axes, trajs, fontsize=7, ncol=3)
 
 
 def rate_errors(results: Results, episode: int = 0) -> bytes:
@@ -167,9 +178,7 @@ def rate_errors(results: Results, episode: int = 0) -> bytes:
         "rad/s",
         labels=[f"α1,{c} − {c}" for c in RATE_LABELS],
     )
-    horizon = max(t.horizon for t in trajs)
-    tt = np.linspace(0.0, horizon, 500)
-    rho = M.RATE_ENVELOPE(tt)
+    tt, rho = _envelope(trajs, M.RATE_ENVELOPE)
     errs = {t.policy: t.rate_error() for t in trajs}
     for j, ax in enumerate(axes):
         ax.fill_between(tt, -rho, rho, color="0.85", label="±ρ2(t)")
@@ -182,9 +191,7 @@ def rate_errors(results: Results, episode: int = 0) -> bytes:
                 vals.append(err[:, j])
         lim = _limit(vals, float(rho[0]))
         ax.set_ylim(-lim, lim)
-    axes[0].legend(loc="upper right", fontsize=8, ncol=2)
-    _xlim(axes, trajs)
-    return _png(fig)
+    return _finish(fig, axes, trajs)
 
 
 def control_inputs(results: Results, episode: int = 0) -> bytes:
@@ -207,9 +214,7 @@ def control_inputs(results: Results, episode: int = 0) -> bytes:
             ax.axhline(-scale[j], color="k", ls=":", lw=1)
             lim = max(lim, 1.1 * scale[j])
         ax.set_ylim(-lim, lim)
-    axes[0].legend(loc="upper right", fontsize=8, ncol=2)
-    _xlim(axes, trajs)
-    return _png(fig)
+    return _finish(fig, axes, trajs)
 
 
 METRIC_TITLES = {
