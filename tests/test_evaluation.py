@@ -11,6 +11,14 @@ from quad_attitude_env.evaluation import EPISODE_COLUMNS, Trajectory, evaluate, 
 FAST = {"episode_seconds": 0.5}
 
 
+def _require(module: str, attr: str):
+    """Import ``module`` and check it has ``attr``, or skip the test."""
+    mod = pytest.importorskip(module)
+    if not hasattr(mod, attr):
+        pytest.skip(f"{module}.{attr} not available")
+    return mod
+
+
 class ZeroPolicy:
     """Always commands zero torque."""
 
@@ -94,9 +102,7 @@ def test_errors_are_clear():
 
 
 def test_ppn_pi_desired_rates_reconstructed_from_upsilon():
-    controllers = pytest.importorskip("controllers")
-    if not hasattr(controllers, "PPNPICascade"):
-        pytest.skip("controllers.PPNPICascade not available")
+    controllers = _require("controllers", "PPNPICascade")
     from quad_attitude_env.evaluation import desired_rates
 
     env = QuadAttitudeEnv("seed", **FAST)
@@ -234,9 +240,7 @@ def test_saved_agent_path_is_a_policy(tmp_path):
     pytest.importorskip("stable_baselines3")
     from stable_baselines3 import PPO
 
-    agents = pytest.importorskip("agents")
-    if not hasattr(agents, "load_agent"):
-        pytest.skip("agents.load_agent not available")
+    _require("agents", "load_agent")
     env = QuadAttitudeEnv("default", **FAST)
     model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, policy_kwargs={"net_arch": [8]}, device="cpu", seed=0)
     model.save(tmp_path / "model.zip")
@@ -255,3 +259,15 @@ def test_settling_band_option():
     assert wide.rows[0]["settled"] == 1 and wide.rows[0]["settling_time_s"] == pytest.approx(0.01)
     assert tight.rows[0]["settled"] == 0 and tight.rows[0]["settling_time_s"] == pytest.approx(1.5)
     assert wide.config["settling_band_rad"] == 1.0
+
+
+def test_split_modules_are_re_exported_from_evaluation():
+    from quad_attitude_env import columns, evaluation, policies, reports, serialization
+
+    for module in (columns, policies, reports, serialization):
+        for name in getattr(module, "__all__", None) or [n for n in vars(module) if not n.startswith("_")]:
+            if name in evaluation.__all__:
+                assert getattr(evaluation, name) is getattr(module, name), name
+    assert set(columns.METRIC_COLUMNS) < set(columns.EPISODE_COLUMNS) == set(columns.COLUMN_DOCS)
+    assert [c for c in columns.EPISODE_COLUMNS if c in columns.METRIC_COLUMNS] == list(columns.METRIC_COLUMNS)
+    assert policies.BUILTIN_POLICIES == policies.CONTROLLER_POLICIES + policies.LEARNED_POLICIES

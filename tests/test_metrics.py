@@ -94,3 +94,17 @@ def test_iqm_and_bootstrap_deterministic():
     generic = M.bootstrap_ci(x, lambda v: float(np.mean(v)), seed=1)
     np.testing.assert_allclose(generic, M.bootstrap_ci(x, M.mean, seed=1))
     assert np.isnan(M.bootstrap_ci(np.array([1.0]))[1])
+
+
+def test_describe_and_paired_difference():
+    from quad_attitude_env import statistics as S
+
+    assert M.bootstrap_ci is S.bootstrap_ci and M.iqm is S.iqm and M.mean is S.mean  # re-exported
+    x = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 100.0, np.nan])
+    d = S.describe(x, n_boot=200, seed=2)
+    assert d["n"] == 8 and d["median"] == pytest.approx(4.5)
+    assert (d["mean"], *d["mean_ci"]) == S.bootstrap_ci(x, S.mean, n_boot=200, seed=2)
+    assert (d["iqm"], *d["iqm_ci"]) == S.bootstrap_ci(x, S.iqm, n_boot=200, seed=2)
+    p = S.paired_difference(np.array([1.0, 2.0, 5.0, np.nan]), np.array([2.0, 2.5, 4.0, 1.0]), n_boot=200)
+    assert p["n"] == 3 and p["mean_diff"] == pytest.approx(-0.5 / 3) and p["p_a_less"] == pytest.approx(2 / 3)
+    assert np.isnan(S.paired_difference(np.array([np.nan]), np.array([1.0]))["p_a_less"])
