@@ -7,7 +7,9 @@ Examples::
     python scripts/evaluate.py --policies ppn_pi pid ppo --scenario default --episodes 20 --out results/default
     python scripts/evaluate.py --policies ppn_pi ppn_pi_tuned pid --scenario seed --paper-table --out results/seed
 
-The logic lives in :mod:`quad_attitude_env.evaluation`; this file only parses arguments.
+The logic lives in :mod:`quad_attitude_env.evaluation` (the rollout loop; it re-exports the policy names of
+:mod:`quad_attitude_env.policies` and the summaries/files of :mod:`quad_attitude_env.reports`); this file only
+parses arguments.
 """
 
 from __future__ import annotations
