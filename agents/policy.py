@@ -26,7 +26,7 @@ class LearnedAgent:
 
     def __init__(self, model: Any, obs_rms: Any = None, clip_obs: float = 10.0, epsilon: float = 1e-8,
                  meta: dict[str, Any] | None = None, action_scale: Any = None, history_alpha: float | None = None,
-                 integral_lambda: float | None = None):
+                 integral_lambda: float | None = None, fine_scale: float | None = None):
         self.model = model
         self.history_alpha = history_alpha
         """Lag coefficient of a training-time :class:`~agents.wrappers.HistoryFeatures` (re-applied here, with
@@ -34,6 +34,8 @@ class LearnedAgent:
         self.integral_lambda = integral_lambda
         """Decay of the leaky angle-error integrator of a training-time ``HistoryFeatures(integral_tau=...)``,
         or None."""
+        self.fine_scale = fine_scale
+        """``fine_scale`` of a training-time ``HistoryFeatures`` (fine-resolution error features), or None."""
         self.action_scale = None if action_scale is None else np.asarray(action_scale, dtype=np.float64)
         """Per-axis factor of a training-time :class:`~agents.wrappers.ScaledAction` (re-applied here)."""
         self.meta = dict(meta or {})
@@ -63,7 +65,7 @@ class LearnedAgent:
             from .wrappers import history_features
 
             batch, state = history_features(obs[None] if single else obs, state, episode_start, self.history_alpha,
-                                            self.integral_lambda)
+                                            self.integral_lambda, self.fine_scale)
             obs = batch[0] if single else batch
         action, _ = self.model.predict(self.normalize(obs), deterministic=deterministic)
         action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
@@ -111,7 +113,7 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
         if vn.norm_obs:
             obs_rms = vn.obs_rms
         clip_obs, eps = vn.clip_obs, vn.epsilon
-    scale, alpha, lam = None, None, None
+    scale, alpha, lam, fine = None, None, None, None
     for k, (name, kwargs) in enumerate(meta.get("env_wrapper", [])):
         if name.endswith("ScaledAction"):
             scale = kwargs.get("scale", 0.2)
@@ -124,6 +126,7 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
             from .wrappers import integral_lambda
 
             lam = integral_lambda(dt, kwargs.get("integral_tau"))
+            fine = kwargs.get("fine_scale")
         elif name.endswith("PrecisionReward"):
             continue  # training-time reward shaping only
         elif name.endswith("ResidualWrapper"):
@@ -132,7 +135,7 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
         else:
             raise ValueError(f"load_agent cannot re-apply the training wrapper {name!r}")
     agent = LearnedAgent(model, obs_rms, clip_obs, eps, meta, action_scale=scale, history_alpha=alpha,
-                         integral_lambda=lam)
+                         integral_lambda=lam, fine_scale=fine)
     if meta.get("kind") == "residual":
         from .residual import ResidualPolicy, residual_kwargs_from_meta
 

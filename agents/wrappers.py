@@ -60,6 +60,15 @@ N_HISTORY = 6
 plus :data:`N_INTEGRAL` with ``integral_tau`` set."""
 N_INTEGRAL = 3
 """Extra dims of :class:`HistoryFeatures` with ``integral_tau``: leaky integral of the angle error (3)."""
+FINE_RATE_RATIO = 10.0
+"""``fine_scale`` [rad] × this = the scale [rad/s] of the fine body-rate tracking error feature."""
+_REF_RATES = OBS_SLICES["ref_rates"]
+
+
+def n_fine(fine_scale: float | None, integral: bool) -> int:
+    """Extra dims of :class:`HistoryFeatures` with ``fine_scale``: tanh(angle error / s), tanh(rate error /
+    (10 s)) and, with the integral, tanh(z / s)."""
+    return 0 if fine_scale is None else 6 + (3 if integral else 0)
 
 
 def integral_lambda(dt: float, integral_tau: float | None) -> float | None:
@@ -72,7 +81,8 @@ def integral_lambda(dt: float, integral_tau: float | None) -> float | None:
 
 
 def history_features(obs: np.ndarray, memory: np.ndarray | None, episode_start: np.ndarray | None,
-                     alpha: float, lam: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     alpha: float, lam: float | None = None,
+                     fine_scale: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Append :data:`N_HISTORY` features to a batch ``obs`` (n, d ≥ 19) given per-row ``memory`` (n, 6):
     ``rates_t − rates_{t−1}`` [rad/s per step] (a measured angular acceleration) and the applied action passed
     through a first-order lag ``ā ← ā + α (a_prev − ā)`` (an estimate of the rotor torque the motors have reached).
@@ -80,6 +90,10 @@ def history_features(obs: np.ndarray, memory: np.ndarray | None, episode_start: 
     of the measured wrapped angle error ``obs[angle_error]`` normalized by its time constant,
     ``z ← λ z + (1 − λ) e`` (= ``(1/τ)∫ e^{−(t−s)/τ} e(s) ds`` [rad]: the error's recent mean, same unit and scale
     as ``angle_error``; the integral action a memoryless policy lacks).
+    With ``fine_scale`` ``s`` [rad] also :func:`n_fine` memoryless dims ``tanh(e/s)``, ``tanh((ref_rates −
+    rates)/(10 s))`` (and ``tanh(z/s)``): the errors at fine resolution. ``VecNormalize``'s running statistics
+    are set by the large errors of early training and initial transients (std of ``angle_error`` ≈ 0.1 rad), so
+    the sub-degree errors the policy must resolve at the end arrive as inputs of ~0.05 without these.
     Rows with ``episode_start`` True, observed time 0, or no memory start fresh (Δrate 0, ā = a_prev, z from 0)."""
     obs = np.asarray(obs, dtype=np.float32)
     n = obs.shape[0]
@@ -100,13 +114,25 @@ def history_features(obs: np.ndarray, memory: np.ndarray | None, episode_start: 
         z = np.where(fresh[:, None], 0.0, lam * memory[:, 6:9]) + (1.0 - lam) * err
         parts.append(z.astype(np.float32))
         mem.append(z)
+    if fine_scale is not None:
+        fine = [obs[:, _ERR] / fine_scale, (obs[:, _REF_RATES] - obs[:, _RATES]) / (FINE_RATE_RATIO * fine_scale)]
+        if lam is not None:
+            fine.append(z / fine_scale)
+        parts.append(np.tanh(np.concatenate(fine, axis=1)).astype(np.float32))
     return np.concatenate(parts, axis=1), np.concatenate(mem, axis=1)
 
 
-def _extended_box(box: spaces.Box, integral: bool = False) -> spaces.Box:
+def _check_fine(fine_scale: float | None) -> float | None:
+    if fine_scale is not None and not fine_scale > 0:
+        raise ValueError(f"fine_scale must be > 0 rad, got {fine_scale!r}")
+    return None if fine_scale is None else float(fine_scale)
+
+
+def _extended_box(box: spaces.Box, integral: bool = False, fine: int = 0) -> spaces.Box:
     extra = [np.full(3, 2 * RATE_BOUND, np.float32), np.ones(3, np.float32)]
     if integral:
         extra.append(np.full(3, np.pi, np.float32))
+    extra.append(np.ones(fine, np.float32))
     ext = np.concatenate(extra)
     high = np.concatenate((box.high, ext))
     low = np.concatenate((box.low, -ext))
@@ -118,44 +144,51 @@ class HistoryFeatures(gym.Wrapper):
     measured body rates (angular acceleration, the D term), a first-order lag of the applied actions with the
     nominal motor time constant (where the rotor torque is, which the observation's ``prev_action`` alone does
     not tell under motor lag) and, with ``integral_tau`` [s], a leaky integral of the angle error (the I term:
-    it sees the slowly varying disturbance torques and sensor-bias effects a memoryless policy cannot).
-    Appends :data:`N_HISTORY` (+ :data:`N_INTEGRAL`) dims; :func:`agents.load_agent` re-applies it in
+    it sees the slowly varying disturbance torques and sensor-bias effects a memoryless policy cannot) and, with
+    ``fine_scale`` [rad], the errors at fine resolution (``tanh(e/s)``, see :func:`history_features`).
+    Appends :data:`N_HISTORY` (+ :data:`N_INTEGRAL`, + :func:`n_fine`) dims; :func:`agents.load_agent` re-applies it in
     ``predict`` with the memory carried in ``state``."""
 
-    def __init__(self, env: gym.Env, motor_tau: float = 0.03, integral_tau: float | None = None):
+    def __init__(self, env: gym.Env, motor_tau: float = 0.03, integral_tau: float | None = None,
+                 fine_scale: float | None = None):
         super().__init__(env)
         self.motor_tau = float(motor_tau)
         self.alpha = float(1.0 - np.exp(-env.unwrapped.dt / self.motor_tau))
         self.integral_tau = integral_tau
         self.lam = integral_lambda(env.unwrapped.dt, integral_tau)
-        self.observation_space = _extended_box(env.observation_space, self.lam is not None)
+        self.fine_scale = _check_fine(fine_scale)
+        self.observation_space = _extended_box(env.observation_space, self.lam is not None,
+                                               n_fine(fine_scale, self.lam is not None))
         self._mem = None
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        feat, self._mem = history_features(obs[None], None, np.array([True]), self.alpha, self.lam)
+        feat, self._mem = history_features(obs[None], None, np.array([True]), self.alpha, self.lam, self.fine_scale)
         return feat[0], info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        feat, self._mem = history_features(obs[None], self._mem, None, self.alpha, self.lam)
+        feat, self._mem = history_features(obs[None], self._mem, None, self.alpha, self.lam, self.fine_scale)
         return feat[0], reward, terminated, truncated, info
 
 
 class HistoryFeaturesVec(VecEnvWrapper):
     """:class:`HistoryFeatures` for a VecEnv (the ``native`` backend)."""
 
-    def __init__(self, venv, motor_tau: float = 0.03, integral_tau: float | None = None, dt: float = 0.01):
+    def __init__(self, venv, motor_tau: float = 0.03, integral_tau: float | None = None,
+                 fine_scale: float | None = None, dt: float = 0.01):
         self.motor_tau = float(motor_tau)
         self.alpha = float(1.0 - np.exp(-dt / self.motor_tau))
         self.integral_tau = integral_tau
         self.lam = integral_lambda(dt, integral_tau)
-        super().__init__(venv, observation_space=_extended_box(venv.observation_space, self.lam is not None))
+        self.fine_scale = _check_fine(fine_scale)
+        box = _extended_box(venv.observation_space, self.lam is not None, n_fine(fine_scale, self.lam is not None))
+        super().__init__(venv, observation_space=box)
         self._mem = None
 
     def reset(self):
         obs = self.venv.reset()
-        feat, self._mem = history_features(obs, None, None, self.alpha, self.lam)
+        feat, self._mem = history_features(obs, None, None, self.alpha, self.lam, self.fine_scale)
         return feat
 
     def step_wait(self):
@@ -164,9 +197,9 @@ class HistoryFeaturesVec(VecEnvWrapper):
         for i in np.flatnonzero(dones):
             term = infos[i].get("terminal_observation")
             if term is not None and old is not None:
-                f, _ = history_features(term[None], old[i:i + 1], None, self.alpha, self.lam)
+                f, _ = history_features(term[None], old[i:i + 1], None, self.alpha, self.lam, self.fine_scale)
                 infos[i]["terminal_observation"] = f[0]
-        feat, self._mem = history_features(obs, old, dones, self.alpha, self.lam)
+        feat, self._mem = history_features(obs, old, dones, self.alpha, self.lam, self.fine_scale)
         return feat, rew, dones, infos
 
 

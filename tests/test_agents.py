@@ -131,8 +131,8 @@ def test_rl_zoo3_trains_with_our_file(tmp_path: Path):
     assert list(tmp_path.rglob("QuadAttitude-v0.zip"))
 
 
-@pytest.mark.parametrize("integral_tau", [None, 0.5])
-def test_native_vec_wrappers_match_per_env_wrappers(integral_tau):
+@pytest.mark.parametrize("integral_tau, fine_scale", [(None, None), (0.5, 0.01)])
+def test_native_vec_wrappers_match_per_env_wrappers(integral_tau, fine_scale):
     """HistoryFeatures/ScaledAction/ResidualWrapper on the native VecEnv == the gym wrappers under DummyVecEnv."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -140,7 +140,8 @@ def test_native_vec_wrappers_match_per_env_wrappers(integral_tau):
     from agents.training import TrainConfig, make_vec_env
 
     wrappers = [("agents.residual.ResidualWrapper", {"base": "pid", "base_params": "hand", "beta": 0.2}),
-                ("agents.wrappers.HistoryFeatures", {"motor_tau": 0.03, "integral_tau": integral_tau}),
+                ("agents.wrappers.HistoryFeatures", {"motor_tau": 0.03, "integral_tau": integral_tau,
+                                                     "fine_scale": fine_scale}),
                 ("agents.wrappers.ScaledAction", {"scale": 0.5}),
                 ("agents.wrappers.PrecisionReward", {"sigma": 0.02, "weight": 1.0})]
     hp = Hyperparams(env_wrapper=wrappers)
@@ -152,7 +153,7 @@ def test_native_vec_wrappers_match_per_env_wrappers(integral_tau):
     assert isinstance(envs["dummy"], DummyVecEnv)
     obs = {k: v.reset() for k, v in envs.items()}
     np.testing.assert_allclose(obs["dummy"], obs["native"], atol=1e-6)
-    assert obs["dummy"].shape == (3, 19 + 3 + 6 + (3 if integral_tau else 0))
+    assert obs["dummy"].shape == (3, 19 + 3 + 6 + (3 + 9 if integral_tau else 0))
     rng = np.random.default_rng(0)
     for _ in range(70):  # several autoresets
         a = rng.uniform(-1, 1, size=(3, 3)).astype(np.float32)
@@ -234,3 +235,11 @@ def test_integral_features_state_reset_and_predict():
     assert s3.shape == (2, 9)
     with pytest.raises(ValueError):
         integral_lambda(0.01, 0.0)
+    # fine-resolution features: tanh(e/s), tanh((ref_rates - rates)/(10 s)), tanh(z/s)
+    s = 0.01
+    f4, s4 = history_features(batch, np.concatenate([state, state]), None, env.alpha, lam, fine_scale=s)
+    assert f4.shape == (2, 19 + 9 + 9)
+    np.testing.assert_allclose(f4[:, 28:31], np.tanh(batch[:, err] / s), rtol=1e-5)
+    rate_err = batch[:, OBS_SLICES["ref_rates"]] - batch[:, OBS_SLICES["rates"]]
+    np.testing.assert_allclose(f4[:, 31:34], np.tanh(rate_err / (10 * s)), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(f4[:, 34:37], np.tanh(s4[:, 6:9] / s), rtol=1e-5, atol=1e-6)
