@@ -12,6 +12,7 @@ import numpy as np
 from . import metrics as M
 from . import statistics as S
 from .columns import COLUMN_DOCS, EPISODE_COLUMNS, METRIC_COLUMNS
+from .provenance import atomic_write, git_state
 from .serialization import json_dumps
 
 if TYPE_CHECKING:
@@ -45,21 +46,6 @@ def summarize(results: Results, n_boot: int = 2000, seed: int = 0) -> dict[str, 
     return {"per_policy": per_policy, "paired": paired, "bootstrap": bootstrap}
 
 
-def _git_commit() -> dict[str, Any]:
-    import subprocess
-
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    try:
-        head = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10, check=True
-        ).stdout.strip()
-        cmd = ["git", "status", "--porcelain", "--untracked-files=no"]
-        dirty = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=10).stdout.strip()
-        return {"commit": head, "dirty": bool(dirty)}
-    except (OSError, subprocess.SubprocessError):
-        return {"commit": None, "dirty": None}
-
-
 def run_configuration(results: Results, argv: Sequence[str] | None = None, jobs: int = 1) -> dict[str, Any]:
     """What ran: package version, git commit, Python/NumPy versions, command line, scenario, policies."""
     import platform
@@ -73,7 +59,7 @@ def run_configuration(results: Results, argv: Sequence[str] | None = None, jobs:
     return {
         "package": "quad-attitude",
         "version": __version__,
-        "git": _git_commit(),
+        "git": git_state(),
         "python": platform.python_version(),
         "numpy": np.__version__,
         "argv": list(argv) if argv is not None else None,
@@ -226,32 +212,6 @@ def short_summary(results: Results, summary: dict[str, Any]) -> str:
 
 
 # ---- files (atomic) -----------------------------------------------------------------------------------------
-def atomic_write(path: str | os.PathLike, data: str | bytes) -> None:
-    """Write ``data`` to a temporary file in the target directory, flush and fsync it, then ``os.replace``
-    it over ``path``: readers see the old file or the complete new one, never a partial file."""
-    import tempfile
-
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=directory)
-    try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)  # mkstemp creates 0600; give the file the usual permissions
-        with os.fdopen(fd, "wb") as f:
-            f.write(data.encode("utf-8") if isinstance(data, str) else data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
 def _csv_value(v: Any) -> str:
     if isinstance(v, bool | np.bool_):
         return str(int(v))

@@ -58,10 +58,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
-import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -70,11 +67,10 @@ from typing import Any
 import numpy as np
 
 from controllers import TUNED_GAINS_PATH, CascadePID, PIDParams, PPNPICascade, PPNPIParams
+from quad_attitude_env.provenance import atomic_write, git_state
 from quad_attitude_env.scenarios import make_scenario
 from quad_attitude_env.task import OBS_SLICES, AttitudeTask
 from quad_attitude_env.vector_env import QuadAttitudeVectorEnv
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 @dataclass
@@ -298,31 +294,9 @@ def cem(key: str, args: Args, scenario, log) -> dict[str, Any]:
 
 
 def git_commit() -> str:
-    try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True)
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--", "controllers/*.py", "scripts/tune_controllers.py"],
-            cwd=REPO,
-            capture_output=True,
-            text=True,
-            check=True,
-        )
-        return sha.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def write_atomic(path: Path, data: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=1)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """The commit of the code that ran, ``+dirty`` if the controllers or this script have uncommitted changes."""
+    state = git_state(["controllers/*.py", "scripts/tune_controllers.py"])
+    return "unknown" if state["commit"] is None else state["commit"] + ("+dirty" if state["dirty"] else "")
 
 
 def parse_args(argv=None) -> Args:
@@ -367,7 +341,7 @@ def main(argv=None) -> dict[str, Any]:
             }
         )
         data["controllers"][key] = entry
-        write_atomic(args.out, data)
+        atomic_write(args.out, json.dumps(data, indent=1) + "\n")
         obj = entry["objective"]
         print(
             f"[{key}] start {obj['start_tuning']:.3f} -> best {obj['best_tuning']:.3f} (tuning), "
