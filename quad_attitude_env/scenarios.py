@@ -118,6 +118,15 @@ def _seed() -> Scenario:
     )
 
 
+def _seed_ideal() -> Scenario:
+    """The paper's simulation on an idealized actuator: rotor lag 3 ms and 500 Hz control. The paper's PPN-PI
+    gains need this to run at all (on the realistic 30 ms rotor at 100 Hz they diverge; see controllers.ppn_pi)."""
+    seed = _seed()
+    return dataclasses.replace(
+        seed, name="seed_ideal", params=replace_validated(seed.params, {"motor_tau": 0.003}, "params"), control_hz=500.0
+    )
+
+
 def _default() -> Scenario:
     """Randomized smooth references and initial state, every disturbance at moderate strength."""
     return Scenario(name="default")
@@ -138,7 +147,7 @@ def _hard() -> Scenario:
     )
 
 
-SCENARIOS = {"seed": _seed, "default": _default, "hard": _hard}
+SCENARIOS = {"seed": _seed, "seed_ideal": _seed_ideal, "default": _default, "hard": _hard}
 
 
 def make_scenario(name: str = "default", **overrides: Any) -> Scenario:
