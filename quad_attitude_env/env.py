@@ -85,7 +85,6 @@ class QuadAttitudeEnv(gym.Env):
         self._model = task.model(self._episode)
         self._k = np.zeros(1, dtype=np.int64)
         self._prev_action = np.zeros((1, 3))
-        self._last_info: dict[str, Any] | None = None
         obs = np.empty((1, OBS_DIM), dtype=np.float32)
         task.observe_packed(task.rows(1), self._x, self._prev_action, self._k, self._model, self._episode.sensor, obs)
         info = {"fingerprint": fingerprint(self._episode), "torque_scale": self.torque_scale.copy(), "time": 0.0}
@@ -122,7 +121,6 @@ class QuadAttitudeEnv(gym.Env):
         if terminated:
             info["termination"] = "nonfinite" if nonfinite else "tilt"
         truncated = not terminated and int(self._k[0]) >= task.n_steps
-        self._last_info = info
         if self.render_mode == "human":
             self.render()
         return obs[0], vals[6], terminated, truncated, info
