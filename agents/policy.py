@@ -26,7 +26,7 @@ class LearnedAgent:
 
     def __init__(self, model: Any, obs_rms: Any = None, clip_obs: float = 10.0, epsilon: float = 1e-8,
                  meta: dict[str, Any] | None = None, action_scale: Any = None, history_alpha: float | None = None,
-                 integral_lambda: float | None = None, fine_scale: float | None = None):
+                 integral_lambda: float | None = None, fine_scale: float | None = None, delta_rates: bool = True):
         self.model = model
         self.history_alpha = history_alpha
         """Lag coefficient of a training-time :class:`~agents.wrappers.HistoryFeatures` (re-applied here, with
@@ -36,6 +36,7 @@ class LearnedAgent:
         or None."""
         self.fine_scale = fine_scale
         """``fine_scale`` of a training-time ``HistoryFeatures`` (fine-resolution error features), or None."""
+        self.delta_rates = bool(delta_rates)
         self.action_scale = None if action_scale is None else np.asarray(action_scale, dtype=np.float64)
         """Per-axis factor of a training-time :class:`~agents.wrappers.ScaledAction` (re-applied here)."""
         self.meta = dict(meta or {})
@@ -65,7 +66,7 @@ class LearnedAgent:
             from .wrappers import history_features
 
             batch, state = history_features(obs[None] if single else obs, state, episode_start, self.history_alpha,
-                                            self.integral_lambda, self.fine_scale)
+                                            self.integral_lambda, self.fine_scale, self.delta_rates)
             obs = batch[0] if single else batch
         action, _ = self.model.predict(self.normalize(obs), deterministic=deterministic)
         action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
@@ -113,7 +114,7 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
         if vn.norm_obs:
             obs_rms = vn.obs_rms
         clip_obs, eps = vn.clip_obs, vn.epsilon
-    scale, alpha, lam, fine = None, None, None, None
+    scale, alpha, lam, fine, drates = None, None, None, None, True
     for k, (name, kwargs) in enumerate(meta.get("env_wrapper", [])):
         if name.endswith("ScaledAction"):
             scale = kwargs.get("scale", 0.2)
@@ -127,6 +128,7 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
 
             lam = integral_lambda(dt, kwargs.get("integral_tau"))
             fine = kwargs.get("fine_scale")
+            drates = bool(kwargs.get("delta_rates", True))
         elif name.endswith("PrecisionReward"):
             continue  # training-time reward shaping only
         elif name.endswith("ResidualWrapper"):
@@ -135,7 +137,7 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
         else:
             raise ValueError(f"load_agent cannot re-apply the training wrapper {name!r}")
     agent = LearnedAgent(model, obs_rms, clip_obs, eps, meta, action_scale=scale, history_alpha=alpha,
-                         integral_lambda=lam, fine_scale=fine)
+                         integral_lambda=lam, fine_scale=fine, delta_rates=drates)
     if meta.get("kind") == "residual":
         from .residual import ResidualPolicy, residual_kwargs_from_meta
 

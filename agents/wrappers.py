@@ -82,7 +82,7 @@ def integral_lambda(dt: float, integral_tau: float | None) -> float | None:
 
 def history_features(obs: np.ndarray, memory: np.ndarray | None, episode_start: np.ndarray | None,
                      alpha: float, lam: float | None = None,
-                     fine_scale: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     fine_scale: float | None = None, delta_rates: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Append :data:`N_HISTORY` features to a batch ``obs`` (n, d ≥ 19) given per-row ``memory`` (n, 6):
     ``rates_t − rates_{t−1}`` [rad/s per step] (a measured angular acceleration) and the applied action passed
     through a first-order lag ``ā ← ā + α (a_prev − ā)`` (an estimate of the rotor torque the motors have reached).
@@ -94,6 +94,7 @@ def history_features(obs: np.ndarray, memory: np.ndarray | None, episode_start: 
     rates)/(10 s))`` (and ``tanh(z/s)``): the errors at fine resolution. ``VecNormalize``'s running statistics
     are set by the large errors of early training and initial transients (std of ``angle_error`` ≈ 0.1 rad), so
     the sub-degree errors the policy must resolve at the end arrive as inputs of ~0.05 without these.
+    ``delta_rates=False`` leaves out the Δ-rate dims (with gyro noise they are mostly differentiated noise).
     Rows with ``episode_start`` True, observed time 0, or no memory start fresh (Δrate 0, ā = a_prev, z from 0)."""
     obs = np.asarray(obs, dtype=np.float32)
     n = obs.shape[0]
@@ -109,6 +110,8 @@ def history_features(obs: np.ndarray, memory: np.ndarray | None, episode_start: 
     last_rates = np.where(fresh[:, None], rates, memory[:, :3])
     lpf = np.where(fresh[:, None], prev, memory[:, 3:6] + alpha * (prev - memory[:, 3:6]))
     parts, mem = [obs, (rates - last_rates).astype(np.float32), lpf.astype(np.float32)], [rates, lpf]
+    if not delta_rates:
+        del parts[1]
     if lam is not None:
         err = obs[:, _ERR].astype(np.float64)
         z = np.where(fresh[:, None], 0.0, lam * memory[:, 6:9]) + (1.0 - lam) * err
@@ -128,8 +131,8 @@ def _check_fine(fine_scale: float | None) -> float | None:
     return None if fine_scale is None else float(fine_scale)
 
 
-def _extended_box(box: spaces.Box, integral: bool = False, fine: int = 0) -> spaces.Box:
-    extra = [np.full(3, 2 * RATE_BOUND, np.float32), np.ones(3, np.float32)]
+def _extended_box(box: spaces.Box, integral: bool = False, fine: int = 0, delta_rates: bool = True) -> spaces.Box:
+    extra = [np.full(3 if delta_rates else 0, 2 * RATE_BOUND, np.float32), np.ones(3, np.float32)]
     if integral:
         extra.append(np.full(3, np.pi, np.float32))
     extra.append(np.ones(fine, np.float32))
@@ -150,25 +153,28 @@ class HistoryFeatures(gym.Wrapper):
     ``predict`` with the memory carried in ``state``."""
 
     def __init__(self, env: gym.Env, motor_tau: float = 0.03, integral_tau: float | None = None,
-                 fine_scale: float | None = None):
+                 fine_scale: float | None = None, delta_rates: bool = True):
         super().__init__(env)
         self.motor_tau = float(motor_tau)
         self.alpha = float(1.0 - np.exp(-env.unwrapped.dt / self.motor_tau))
         self.integral_tau = integral_tau
         self.lam = integral_lambda(env.unwrapped.dt, integral_tau)
         self.fine_scale = _check_fine(fine_scale)
+        self.delta_rates = bool(delta_rates)
         self.observation_space = _extended_box(env.observation_space, self.lam is not None,
-                                               n_fine(fine_scale, self.lam is not None))
+                                               n_fine(fine_scale, self.lam is not None), self.delta_rates)
         self._mem = None
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        feat, self._mem = history_features(obs[None], None, np.array([True]), self.alpha, self.lam, self.fine_scale)
+        feat, self._mem = history_features(obs[None], None, np.array([True]), self.alpha, self.lam, self.fine_scale,
+                                           self.delta_rates)
         return feat[0], info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        feat, self._mem = history_features(obs[None], self._mem, None, self.alpha, self.lam, self.fine_scale)
+        feat, self._mem = history_features(obs[None], self._mem, None, self.alpha, self.lam, self.fine_scale,
+                                           self.delta_rates)
         return feat[0], reward, terminated, truncated, info
 
 
@@ -176,19 +182,22 @@ class HistoryFeaturesVec(VecEnvWrapper):
     """:class:`HistoryFeatures` for a VecEnv (the ``native`` backend)."""
 
     def __init__(self, venv, motor_tau: float = 0.03, integral_tau: float | None = None,
-                 fine_scale: float | None = None, dt: float = 0.01):
+                 fine_scale: float | None = None, delta_rates: bool = True, dt: float = 0.01):
         self.motor_tau = float(motor_tau)
         self.alpha = float(1.0 - np.exp(-dt / self.motor_tau))
         self.integral_tau = integral_tau
         self.lam = integral_lambda(dt, integral_tau)
         self.fine_scale = _check_fine(fine_scale)
-        box = _extended_box(venv.observation_space, self.lam is not None, n_fine(fine_scale, self.lam is not None))
+        self.delta_rates = bool(delta_rates)
+        box = _extended_box(venv.observation_space, self.lam is not None, n_fine(fine_scale, self.lam is not None),
+                            self.delta_rates)
         super().__init__(venv, observation_space=box)
         self._mem = None
 
     def reset(self):
         obs = self.venv.reset()
-        feat, self._mem = history_features(obs, None, None, self.alpha, self.lam, self.fine_scale)
+        feat, self._mem = history_features(obs, None, None, self.alpha, self.lam, self.fine_scale,
+                                           self.delta_rates)
         return feat
 
     def step_wait(self):
@@ -197,9 +206,11 @@ class HistoryFeaturesVec(VecEnvWrapper):
         for i in np.flatnonzero(dones):
             term = infos[i].get("terminal_observation")
             if term is not None and old is not None:
-                f, _ = history_features(term[None], old[i:i + 1], None, self.alpha, self.lam, self.fine_scale)
+                f, _ = history_features(term[None], old[i:i + 1], None, self.alpha, self.lam, self.fine_scale,
+                                           self.delta_rates)
                 infos[i]["terminal_observation"] = f[0]
-        feat, self._mem = history_features(obs, old, dones, self.alpha, self.lam, self.fine_scale)
+        feat, self._mem = history_features(obs, old, dones, self.alpha, self.lam, self.fine_scale,
+                                           self.delta_rates)
         return feat, rew, dones, infos
 
 

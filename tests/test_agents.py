@@ -131,8 +131,8 @@ def test_rl_zoo3_trains_with_our_file(tmp_path: Path):
     assert list(tmp_path.rglob("QuadAttitude-v0.zip"))
 
 
-@pytest.mark.parametrize("integral_tau, fine_scale", [(None, None), (0.5, 0.01)])
-def test_native_vec_wrappers_match_per_env_wrappers(integral_tau, fine_scale):
+@pytest.mark.parametrize("integral_tau, fine_scale, delta_rates", [(None, None, True), (0.5, 0.01, False)])
+def test_native_vec_wrappers_match_per_env_wrappers(integral_tau, fine_scale, delta_rates):
     """HistoryFeatures/ScaledAction/ResidualWrapper on the native VecEnv == the gym wrappers under DummyVecEnv."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -141,7 +141,7 @@ def test_native_vec_wrappers_match_per_env_wrappers(integral_tau, fine_scale):
 
     wrappers = [("agents.residual.ResidualWrapper", {"base": "pid", "base_params": "hand", "beta": 0.2}),
                 ("agents.wrappers.HistoryFeatures", {"motor_tau": 0.03, "integral_tau": integral_tau,
-                                                     "fine_scale": fine_scale}),
+                                                     "fine_scale": fine_scale, "delta_rates": delta_rates}),
                 ("agents.wrappers.ScaledAction", {"scale": 0.5}),
                 ("agents.wrappers.PrecisionReward", {"sigma": 0.02, "weight": 1.0})]
     hp = Hyperparams(env_wrapper=wrappers)
@@ -153,7 +153,7 @@ def test_native_vec_wrappers_match_per_env_wrappers(integral_tau, fine_scale):
     assert isinstance(envs["dummy"], DummyVecEnv)
     obs = {k: v.reset() for k, v in envs.items()}
     np.testing.assert_allclose(obs["dummy"], obs["native"], atol=1e-6)
-    assert obs["dummy"].shape == (3, 19 + 3 + 6 + (3 + 9 if integral_tau else 0))
+    assert obs["dummy"].shape == (3, 19 + 3 + 6 + (3 + 9 if integral_tau else 0) - (0 if delta_rates else 3))
     rng = np.random.default_rng(0)
     for _ in range(70):  # several autoresets
         a = rng.uniform(-1, 1, size=(3, 3)).astype(np.float32)

@@ -1,0 +1,34 @@
+# PPO on QuadAttitude-v0, in rl-zoo3's format. Used by scripts/train_ppo.py (agents.training) and by
+#   python -m rl_zoo3.train --algo ppo --env QuadAttitude-v0 --gym-packages quad_attitude_env \
+#       -conf agents/hyperparams/ppo.yml
+QuadAttitude-v0:
+  env_kwargs:
+    scenario: default
+    reward:
+      angle_scale: 0.5
+  env_wrapper:
+    - agents.wrappers.HistoryFeatures:
+        motor_tau: 0.03
+        integral_tau: 1.0    # leaky angle-error integral (the I term); measured: 0.424 -> 0.390 deg
+        fine_scale: 0.01     # tanh(error / 10 mrad) features; measured with the integral: 0.390 -> 0.290 deg
+        delta_rates: false   # experiment: no one-step rate differences
+    - agents.wrappers.ScaledAction:
+        scale: 0.2
+    - agents.wrappers.PrecisionReward:
+        sigma: 0.02
+        weight: 1.0
+  n_envs: 8
+  n_timesteps: !!float 1.5e6
+  policy: 'agents.residual.ZeroInitMlpPolicy'
+  normalize: "dict(norm_obs=True, norm_reward=True)"
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.98
+  gae_lambda: 0.95
+  learning_rate: lin_7e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=nn.Tanh)"
