@@ -45,15 +45,6 @@ def evaluate_seeds(policy: Any, make_env: Callable[[], gym.Env], seeds: Sequence
         env.close()
 
 
-def paired_bootstrap(a: Sequence[float], b: Sequence[float], n_boot: int = 10_000, seed: int = 0) -> dict[str, float]:
-    """Mean of the per-seed differences ``a − b`` and its 95 % percentile-bootstrap interval."""
-    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
-    rng = np.random.default_rng(seed)
-    means = d[rng.integers(0, len(d), size=(n_boot, len(d)))].mean(axis=1)
-    lo, hi = np.percentile(means, [2.5, 97.5])
-    return {"mean_diff": float(d.mean()), "ci_low": float(lo), "ci_high": float(hi)}
-
-
 def summarize(results: list[dict[str, float]]) -> dict[str, float]:
     keys = ("rmse_deg", "rmse_roll_deg", "rmse_pitch_deg", "rmse_yaw_deg", "return", "length")
     out = {k: float(np.mean([r[k] for r in results])) for k in keys}

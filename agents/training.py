@@ -20,7 +20,6 @@ import dataclasses
 import json
 import os
 import shutil
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -29,6 +28,8 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from quad_attitude_env.provenance import atomic_write, git_state
 
 from .config import ENV_ID, Hyperparams, import_by_name, read_hyperparams
 
@@ -134,12 +135,7 @@ def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Pa
 
 # ---- checkpoints ---------------------------------------------------------------------------------------------
 def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=2, default=str)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    atomic_write(path, json.dumps(data, indent=2, default=str))
 
 
 def save_checkpoint(model, out: Path, wall_s: float | None = None, keep: int = 2) -> Path:
@@ -229,18 +225,6 @@ def _callbacks(cfg: TrainConfig, out: Path, hp: Hyperparams, start_wall: float, 
 
 
 # ---- provenance ----------------------------------------------------------------------------------------------
-def git_commit(path: Path | None = None) -> dict[str, Any]:
-    path = path or Path(__file__).resolve().parent
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=path, capture_output=True, text=True,
-                                check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=path,
-                               capture_output=True, text=True, check=True).stdout.strip()
-        return {"commit": commit, "dirty": bool(dirty)}
-    except (OSError, subprocess.CalledProcessError):
-        return {"commit": None, "dirty": None}
-
-
 def _jsonable(x: Any) -> Any:
     if isinstance(x, dict):
         return {str(k): _jsonable(v) for k, v in x.items()}
@@ -320,7 +304,7 @@ def train(cfg: TrainConfig) -> Path:
         "n_envs": n_envs,
         "vec": cfg.vec,
         "wall_time_s": round(wall, 1),
-        "git": git_commit(),
+        "git": git_state(),
         "versions": _versions(),
     }
     if meta["kind"] == "residual":
