@@ -163,6 +163,7 @@ def episode_metrics(traj: Trajectory, settling_band: float = M.SETTLING_BAND) ->
     }
     for j, axis in enumerate(M.AXES):
         row[f"rmse_{axis}_deg"] = float(rmse[j])
+    row["rmse_mean_deg"] = float(np.mean(rmse))
     for j, axis in enumerate(M.AXES):
         row[f"maxerr_{axis}_deg"] = float(maxerr[j])
     row.update(

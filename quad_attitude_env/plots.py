@@ -221,6 +221,7 @@ METRIC_TITLES = {
     "rmse_roll_deg": "RMSE φ [deg]",
     "rmse_pitch_deg": "RMSE θ [deg]",
     "rmse_yaw_deg": "RMSE ψ [deg]",
+    "rmse_mean_deg": "RMSE, mean of φ θ ψ [deg]",
     "maxerr_roll_deg": "max |error| φ [deg]",
     "maxerr_pitch_deg": "max |error| θ [deg]",
     "maxerr_yaw_deg": "max |error| ψ [deg]",

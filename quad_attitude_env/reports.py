@@ -200,8 +200,8 @@ def paper_table(results: Results, summary: dict[str, Any] | None = None) -> str:
 
 def short_summary(results: Results, summary: dict[str, Any]) -> str:
     """A compact plain-text table of the headline means for the terminal."""
-    cols = ("rmse_roll_deg", "rmse_pitch_deg", "rmse_yaw_deg", "settling_time_s", "effort", "return")
-    heads = ("RMSE φ°", "RMSE θ°", "RMSE ψ°", "settle s", "effort N·m", "return", "crashed")
+    cols = ("rmse_roll_deg", "rmse_pitch_deg", "rmse_yaw_deg", "rmse_mean_deg", "settling_time_s", "effort", "return")
+    heads = ("RMSE φ°", "RMSE θ°", "RMSE ψ°", "RMSE mean°", "settle s", "effort N·m", "return", "crashed")
     width = max(12, *(len(p) for p in results.policies))
     lines = [f"{'policy':<{width}} " + " ".join(f"{h:>10}" for h in heads)]
     for p in results.policies:
