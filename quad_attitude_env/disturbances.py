@@ -21,6 +21,7 @@ import numpy as np
 from .dynamics import Plant, gauss_markov, plant_from_params
 from .params import QuadParams, replace_validated
 from .references import Reference, ReferenceConfig
+from .references import evaluate as evaluate_reference
 
 
 def _check_nonneg(name: str, values: Any) -> None:
@@ -234,7 +235,7 @@ def _draw_one(
         out["euler0"] = np.deg2rad(init_cfg.angles_deg)
         out["rates0"] = np.asarray(init_cfg.rates, dtype=float)
     else:
-        ref0 = (amplitude * np.sin(phase)).sum(axis=1)
+        ref0 = evaluate_reference(Reference(amplitude[None], omega[None], phase[None]), 0.0)[0][0]
         out["euler0"] = ref0 + np.deg2rad(init_cfg.angle_offset_deg) * rng.uniform(-1, 1, 3)
         out["rates0"] = init_cfg.rate_range * rng.uniform(-1, 1, 3)
 

@@ -236,3 +236,17 @@ def test_render_rgb_array():
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
     assert frame.std() > 0
     env.close()
+
+
+def test_observed_reference_matches_the_reference_definition():
+    """The kernel's reference (observation) equals references.evaluate on the episode's drawn sinusoids."""
+    from quad_attitude_env.dynamics import wrap_angle
+    from quad_attitude_env.references import evaluate
+
+    env = gym.make(ENV_ID).unwrapped
+    obs, _ = env.reset(seed=5)
+    for k in range(50):
+        ref, ref_rate = evaluate(env._episode.reference, k * env.dt)
+        np.testing.assert_allclose(obs[OBS_SLICES["ref_angles"]], wrap_angle(ref[0]), atol=1e-6)
+        np.testing.assert_allclose(obs[OBS_SLICES["ref_rates"]], ref_rate[0], atol=1e-6)
+        obs, *_ = env.step(np.zeros(3, dtype=np.float32))
