@@ -43,6 +43,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .jit import JITABLE, clamp, jitable, select, wrap
+
 STATE_DIM = 11
 QUAT = slice(0, 4)
 RATES = slice(4, 7)
@@ -74,33 +76,7 @@ class Plant(NamedTuple):
 # Scalar-or-column helpers: the one implementation. Each works on scalars (numba) and on equal-length
 # arrays (numpy). Only elementwise operations, no Python branches on values (use ``select``).
 # ======================================================================================================
-_JITABLE: list = []
-
-
-def _jitable(fn):
-    """Mark ``fn`` as a helper the numba backend compiles (registered lazily, on first numba use)."""
-    _JITABLE.append(fn)
-    return fn
-
-
-def select(cond, a, b):
-    """``a`` where ``cond`` else ``b`` (``np.where``; a scalar conditional under numba)."""
-    return np.where(cond, a, b)
-
-
-@_jitable
-def clamp(v, lo, hi):
-    """``v`` limited to [lo, hi] (``np.clip``)."""
-    return np.minimum(np.maximum(v, lo), hi)
-
-
-@_jitable
-def wrap(angle):
-    """Wrap an angle [rad] to (−π, π]."""
-    return np.pi - np.mod(np.pi - angle, 2.0 * np.pi)
-
-
-@_jitable
+@jitable
 def _wrench(n1, n2, n3, n4, ct, cm, geo):
     """Total thrust [N] and body torque (τx, τy, τz) [N·m] of rotor speeds [rpm]; ``ct``, ``cm`` 4-tuples of
     coefficients, ``geo`` the 12-tuple (x1..x4, y1..y4, s1..s4) of rotor positions [m] and spin signs."""
@@ -116,7 +92,7 @@ def _wrench(n1, n2, n3, n4, ct, cm, geo):
     return thrust, tx, ty, tz
 
 
-@_jitable
+@jitable
 def _deriv(s, u, pl, geo):
     """State derivative. ``s`` the 11-tuple state, ``u`` the 7-tuple (n_cmd 1..4 [rpm], τ_d x, y, z [N·m]),
     ``pl`` the 15-tuple plant (Jx, Jy, Jz, 1/Jx, 1/Jy, 1/Jz, 1/τ_m, c_T 1..4, c_M 1..4) (reciprocals, not
@@ -140,7 +116,7 @@ def _deriv(s, u, pl, geo):
     )
 
 
-@_jitable
+@jitable
 def _axpy(s, h, k):
     """``s + h·k`` on 11-tuples."""
     return (
@@ -149,7 +125,7 @@ def _axpy(s, h, k):
     )  # fmt: skip
 
 
-@_jitable
+@jitable
 def _rk4_substep(s, u, pl, geo, h):
     """One RK4 step of ``h`` [s] with inputs held, then quaternion renormalization."""
     k1 = _deriv(s, u, pl, geo)
@@ -174,13 +150,13 @@ def _rk4_substep(s, u, pl, geo, h):
     )  # fmt: skip
 
 
-@_jitable
+@jitable
 def _mix_rotor(w0, w1, w2, w3, a0, a1, a2, a3, lo2, hi2):
     """One rotor's speed command [rpm] from the wrench (T, τx, τy, τz) and its row of B⁻¹, n² clipped."""
     return np.sqrt(clamp(w0 * a0 + w1 * a1 + w2 * a2 + w3 * a3, lo2, hi2))
 
 
-@_jitable
+@jitable
 def _quat_to_euler(qw, qx, qy, qz):
     roll = np.arctan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
     pitch = np.arcsin(clamp(2.0 * (qw * qy - qz * qx), -1.0, 1.0))
@@ -188,7 +164,7 @@ def _quat_to_euler(qw, qx, qy, qz):
     return roll, pitch, yaw
 
 
-@_jitable
+@jitable
 def _euler_rates_to_body(roll, pitch, droll, dpitch, dyaw):
     sr, cr, sp, cp = np.sin(roll), np.cos(roll), np.sin(pitch), np.cos(pitch)
     return droll - sp * dyaw, cr * dpitch + sr * cp * dyaw, -sr * dpitch + cr * cp * dyaw
@@ -353,7 +329,7 @@ OUT_SIZE = 47
 REWARD_TERMS = ("alive", "tracking", "rate", "effort", "smoothness", "crash")
 
 
-@_jitable
+@jitable
 def _reference_axis(i, model, t, j, nk):
     """Reference angle [rad] and Euler-angle rate [rad/s] of axis ``j`` at time ``t`` [s]."""
     base = M_PLANT + j * nk
@@ -368,7 +344,7 @@ def _reference_axis(i, model, t, j, nk):
     return val, rate
 
 
-@_jitable
+@jitable
 def _reference(i, model, t, c):
     nk = int(c[C_K])
     r0, d0 = _reference_axis(i, model, t, 0, nk)
@@ -377,7 +353,7 @@ def _reference(i, model, t, c):
     return (r0, r1, r2), (d0, d1, d2)
 
 
-@_jitable
+@jitable
 def _write_obs(i, obs, euler, rates, ref, ref_rate, prev, t, kk, sensor, c):
     """Observation row ``i`` at step index ``kk`` (time ``t``) from true Euler angles and rates."""
     a0 = wrap(euler[0] + np.float64(sensor[i, kk, 0]))
@@ -397,7 +373,7 @@ def _write_obs(i, obs, euler, rates, ref, ref_rate, prev, t, kk, sensor, c):
         obs[i, j] = clamp(vals[j], c[C_OBS_LOW + j], c[C_OBS_HIGH + j])
 
 
-@_jitable
+@jitable
 def env_observe(i, x, prev, k, model, sensor, c, obs):
     """Observation of rows ``i`` after ``k[i]`` control steps, written to ``obs[i]`` (float32)."""
     kk = k[i]
@@ -408,7 +384,7 @@ def env_observe(i, x, prev, k, model, sensor, c, obs):
                t, kk, sensor, c)  # fmt: skip
 
 
-@_jitable
+@jitable
 def env_step(i, x, prev, act, k, model, torque, sensor, c, out, obs):
     """One control step of rows ``i``: updates ``x[i]``, ``prev[i]`` (the clipped action) and ``k[i]`` in
     place, writes the step's outputs to ``out[i]`` (layout :data:`OUT_LAYOUT`) and the observation at
@@ -576,7 +552,7 @@ def kernels(backend: str) -> tuple:
 
             return impl
 
-        for fn in _JITABLE:
+        for fn in JITABLE:
             register_jitable(fn)
         _KERNELS[backend] = (
             numba.njit(cache=True)(_step_rows_loop),
