@@ -1,47 +1,59 @@
-"""Command line shared by ``scripts/train_ppo.py`` and ``scripts/train_residual.py``."""
+"""The command line of the training scripts: :class:`~agents.training.TrainConfig` as flags
+(:mod:`quad_attitude_env.cli`), with each script's own description and defaults."""
 
 from __future__ import annotations
 
-import argparse
-import json
+import dataclasses
 import shlex
 import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 
-from .training import VEC_BACKENDS, TrainConfig, train
+from quad_attitude_env.cli import option, parse
+
+from .residual import BASE_PRESETS, BASES
+from .training import TrainConfig, check_config, train
+
+PRESET_NAMES = tuple(sorted({p for presets in BASE_PRESETS.values() for p in presets}))
 
 
-def parse_args(argv: list[str] | None, default_hyperparams: str, default_out: str) -> TrainConfig:
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--hyperparams", default=default_hyperparams,
-                   help="rl-zoo3 hyperparameter file (path, or name in agents/hyperparams/)")
-    p.add_argument("--scenario", default="default")
-    p.add_argument("--timesteps", type=int, default=None, help="total env steps (default: the file's n_timesteps)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=default_out)
-    p.add_argument("--resume", action="store_true", help="continue from the run's newest checkpoint")
-    p.add_argument("--n-envs", type=int, default=None)
-    p.add_argument("--vec", choices=VEC_BACKENDS, default=TrainConfig.vec)
-    p.add_argument("--checkpoint-freq", type=int, default=TrainConfig.checkpoint_freq)
-    p.add_argument("--eval-freq", type=int, default=TrainConfig.eval_freq, help="learning-curve interval (0: off)")
-    p.add_argument("--eval-episodes", type=int, default=TrainConfig.eval_episodes)
-    p.add_argument("--env-kwargs", type=json.loads, default={},
-                   help='extra env keyword arguments as JSON, e.g. \'{"episode_seconds": 1}\'')
-    p.add_argument("--torch-threads", type=int, default=TrainConfig.torch_threads)
-    p.add_argument("--ship", default=None, help="copy the result to agents/pretrained/<SHIP>.* with an eval summary")
-    p.add_argument("--ship-scenarios", nargs="*", default=[], help="also evaluate these scenarios for --ship")
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--verbose", type=int, default=0)
-    a = p.parse_args(argv)
-    command = shlex.join(["python", sys.argv[0], *(sys.argv[1:] if argv is None else argv)])
-    return TrainConfig(
-        hyperparams=a.hyperparams, scenario=a.scenario, timesteps=a.timesteps, seed=a.seed, out=a.out,
-        resume=a.resume, n_envs=a.n_envs, vec=a.vec, checkpoint_freq=a.checkpoint_freq, eval_freq=a.eval_freq,
-        eval_episodes=a.eval_episodes, env_overrides=a.env_kwargs, progress=not a.no_progress,
-        torch_threads=a.torch_threads, ship=a.ship, ship_scenarios=a.ship_scenarios, command=command, verbose=a.verbose,
+@dataclass
+class ResidualTrainConfig(TrainConfig):
+    """:class:`TrainConfig` with the residual's base controller as flags."""
+
+    base: str | None = option(None, "base controller (default: the hyperparameter file's)", choices=BASES)
+    base_preset: str | None = option(
+        None,
+        "parameter preset of the base: "
+        + "; ".join(f"{b}: {', '.join(p)}" for b, p in BASE_PRESETS.items())
+        + " (default: the file's base_params)",
+        choices=PRESET_NAMES,
     )
 
 
-def main(argv: list[str] | None = None, default_hyperparams: str = "ppo", default_out: str = "runs/ppo") -> None:
-    cfg = parse_args(argv, default_hyperparams, default_out)
+def parse_args(
+    argv: Sequence[str] | None, description: str, prog: str, residual: bool = False, **defaults
+) -> TrainConfig:
+    """The training configuration from ``argv``, checked before any work (one-line errors)."""
+    cls = ResidualTrainConfig if residual else TrainConfig
+    cfg = parse(cls, argv, description, prog=prog, checks=[check_config], defaults=defaults)
+    cfg.command = shlex.join(["python", f"scripts/{prog}", *(sys.argv[1:] if argv is None else argv)])
+    return TrainConfig(**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(TrainConfig)})
+
+
+def main(
+    argv: Sequence[str] | None,
+    description: str,
+    prog: str,
+    residual: bool = False,
+    after: Callable[[TrainConfig, Path], None] | None = None,
+    **defaults,
+) -> Path:
+    """Parse, train, then ``after(cfg, model_path)`` (the scripts pass the shipping step); returns the model path."""
+    cfg = parse_args(argv, description, prog, residual, **defaults)
     path = train(cfg)
     print(f"saved {path}")
+    if after is not None:
+        after(cfg, path)
+    return path

@@ -21,8 +21,17 @@ import yaml
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 ENV_ID = "QuadAttitude-v0"
 
-ZOO_KEYS = ("n_envs", "n_timesteps", "normalize", "env_wrapper", "env_kwargs", "frame_stack", "callback",
-            "vec_env_wrapper", "monitor_kwargs")
+ZOO_KEYS = (
+    "n_envs",
+    "n_timesteps",
+    "normalize",
+    "env_wrapper",
+    "env_kwargs",
+    "frame_stack",
+    "callback",
+    "vec_env_wrapper",
+    "monitor_kwargs",
+)
 
 
 class LinearSchedule:
@@ -79,7 +88,7 @@ def _wrappers(spec: Any) -> list[tuple[str, dict[str, Any]]]:
         if isinstance(item, str):
             out.append((item, {}))
         elif isinstance(item, dict) and len(item) == 1:
-            (name, kwargs), = item.items()
+            ((name, kwargs),) = item.items()
             out.append((name, dict(kwargs or {})))
         else:
             raise ValueError(f"bad env_wrapper entry {item!r}")

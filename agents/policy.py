@@ -24,9 +24,19 @@ class LearnedAgent:
     Evaluation uses ``deterministic=True`` (the Gaussian mean, clipped).
     """
 
-    def __init__(self, model: Any, obs_rms: Any = None, clip_obs: float = 10.0, epsilon: float = 1e-8,
-                 meta: dict[str, Any] | None = None, action_scale: Any = None, history_alpha: float | None = None,
-                 integral_lambda: float | None = None, fine_scale: float | None = None, delta_rates: bool = True):
+    def __init__(
+        self,
+        model: Any,
+        obs_rms: Any = None,
+        clip_obs: float = 10.0,
+        epsilon: float = 1e-8,
+        meta: dict[str, Any] | None = None,
+        action_scale: Any = None,
+        history_alpha: float | None = None,
+        integral_lambda: float | None = None,
+        fine_scale: float | None = None,
+        delta_rates: bool = True,
+    ):
         self.model = model
         self.history_alpha = history_alpha
         """Lag coefficient of a training-time :class:`~agents.wrappers.HistoryFeatures` (re-applied here, with
@@ -65,14 +75,22 @@ class LearnedAgent:
         if self.history_alpha is not None:
             from .wrappers import history_features
 
-            batch, state = history_features(obs[None] if single else obs, state, episode_start, self.history_alpha,
-                                            self.integral_lambda, self.fine_scale, self.delta_rates)
+            batch, state = history_features(
+                obs[None] if single else obs,
+                state,
+                episode_start,
+                self.history_alpha,
+                self.integral_lambda,
+                self.fine_scale,
+                self.delta_rates,
+            )
             obs = batch[0] if single else batch
         action, _ = self.model.predict(self.normalize(obs), deterministic=deterministic)
-        action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         if self.action_scale is not None:
-            action = np.clip(self.action_scale * action, -1.0, 1.0)
-        return action.astype(np.float32), state
+            from .wrappers import scale_action
+
+            return scale_action(action, self.action_scale).astype(np.float32), state
+        return np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0).astype(np.float32), state
 
     def __repr__(self) -> str:
         return f"LearnedAgent({self.meta.get('kind', 'ppo')}, steps={self.meta.get('num_timesteps')})"
@@ -121,12 +139,13 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
         elif name.endswith("HistoryFeatures"):
             from quad_attitude_env import make_scenario
 
-            env_kwargs = {key: v for key, v in meta.get("env_kwargs", {}).items() if key != "reward"}
-            dt = make_scenario(env_kwargs.pop("scenario", "default"), **env_kwargs).dt
-            alpha = float(1.0 - np.exp(-dt / float(kwargs.get("motor_tau", 0.03))))
-            from .wrappers import integral_lambda
+            from .residual import training_env_kwargs
+            from .wrappers import integral_lambda, lag_coefficient
 
-            lam = integral_lambda(dt, kwargs.get("integral_tau"))
+            env_kwargs = training_env_kwargs(meta)
+            scenario = make_scenario(env_kwargs.pop("scenario", "default"), **env_kwargs)
+            alpha = lag_coefficient(scenario.dt, scenario.params.motor_tau)  # the training env's, as in training
+            lam = integral_lambda(scenario.dt, kwargs.get("integral_tau"))
             fine = kwargs.get("fine_scale")
             drates = bool(kwargs.get("delta_rates", True))
         elif name.endswith("PrecisionReward"):
@@ -136,8 +155,18 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
                 raise ValueError("ResidualWrapper must be the first (innermost) env_wrapper")
         else:
             raise ValueError(f"load_agent cannot re-apply the training wrapper {name!r}")
-    agent = LearnedAgent(model, obs_rms, clip_obs, eps, meta, action_scale=scale, history_alpha=alpha,
-                         integral_lambda=lam, fine_scale=fine, delta_rates=drates)
+    agent = LearnedAgent(
+        model,
+        obs_rms,
+        clip_obs,
+        eps,
+        meta,
+        action_scale=scale,
+        history_alpha=alpha,
+        integral_lambda=lam,
+        fine_scale=fine,
+        delta_rates=drates,
+    )
     if meta.get("kind") == "residual":
         from .residual import ResidualPolicy, residual_kwargs_from_meta
 

@@ -20,19 +20,30 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from controllers import pid, ppn_pi
+
+from .wrappers import vec_scenario
+
 BASES = ("ppn_pi", "pid")
+"""Classical controllers a residual can sit on."""
+BASE_PRESETS = {"ppn_pi": tuple(sorted(ppn_pi.PRESETS)), "pid": tuple(sorted(pid.PRESETS))}
+"""The parameter presets of each base (``base_params`` by name)."""
 
 
 def make_base(env: gym.Env, base: str = "ppn_pi", base_params: str | dict | None = "tuned"):
     """A classical controller built from ``env`` (dt, torque scale, nominal inertia): ``"ppn_pi"`` →
     :class:`controllers.PPNPICascade`, ``"pid"`` → :class:`controllers.CascadePID`; ``base_params`` is a preset
     name or a dict of fields."""
-    import controllers
-
-    classes = {"ppn_pi": controllers.PPNPICascade, "pid": controllers.CascadePID}
+    classes = {"ppn_pi": ppn_pi.PPNPICascade, "pid": pid.CascadePID}
     if base not in classes:
         raise ValueError(f"unknown residual base {base!r}; available: {sorted(classes)}")
     return classes[base].from_env(env, params=base_params if base_params is not None else "tuned")
+
+
+def mix(base_action, residual, beta: float) -> np.ndarray:
+    """The applied action ``clip(base + β · clip(residual, −1, 1), −1, 1)`` (float64, any batch shape)."""
+    res = np.clip(np.asarray(residual, dtype=np.float64), -1.0, 1.0)
+    return np.clip(np.asarray(base_action, dtype=np.float64) + beta * res, -1.0, 1.0)
 
 
 def _augment(obs: np.ndarray, base_action: np.ndarray) -> np.ndarray:
@@ -47,8 +58,14 @@ class ResidualWrapper(gym.Wrapper):
     action to the observation). ``info`` gains ``base_action``, ``residual`` and ``applied_action``.
     """
 
-    def __init__(self, env: gym.Env, base: str = "ppn_pi", base_params: str | dict | None = "tuned",
-                 beta: float = 0.3, include_base_action: bool = True):
+    def __init__(
+        self,
+        env: gym.Env,
+        base: str = "ppn_pi",
+        base_params: str | dict | None = "tuned",
+        beta: float = 0.3,
+        include_base_action: bool = True,
+    ):
         super().__init__(env)
         if not (np.isfinite(beta) and beta > 0):
             raise ValueError(f"beta must be > 0, got {beta!r}")
@@ -59,15 +76,18 @@ class ResidualWrapper(gym.Wrapper):
         self.action_space = spaces.Box(-1.0, 1.0, shape=env.action_space.shape, dtype=np.float32)
         if self.include_base_action:
             box = env.observation_space
-            self.observation_space = spaces.Box(np.concatenate((box.low, -np.ones(3, np.float32))),
-                                                np.concatenate((box.high, np.ones(3, np.float32))),
-                                                dtype=np.float32)
+            self.observation_space = spaces.Box(
+                np.concatenate((box.low, -np.ones(3, np.float32))),
+                np.concatenate((box.high, np.ones(3, np.float32))),
+                dtype=np.float32,
+            )
         self._state = None
         self._base_action = np.zeros(3, dtype=np.float32)
 
     def _base_step(self, obs: np.ndarray, start: bool) -> np.ndarray:
-        action, self._state = self.base.predict(obs, state=self._state, episode_start=np.array([start]),
-                                                deterministic=True)
+        action, self._state = self.base.predict(
+            obs, state=self._state, episode_start=np.array([start]), deterministic=True
+        )
         self._base_action = np.asarray(action, dtype=np.float32).reshape(3)
         return _augment(obs, self._base_action) if self.include_base_action else obs
 
@@ -80,7 +100,7 @@ class ResidualWrapper(gym.Wrapper):
 
     def step(self, residual):
         residual = np.asarray(residual, dtype=np.float64).reshape(3)
-        applied = np.clip(self._base_action + self.beta * np.clip(residual, -1.0, 1.0), -1.0, 1.0)
+        applied = mix(self._base_action, residual, self.beta)
         base_action = self._base_action.copy()
         obs, reward, terminated, truncated, info = self.env.step(applied.astype(np.float32))
         info["base_action"], info["residual"], info["applied_action"] = base_action, residual, applied
@@ -92,21 +112,31 @@ class ResidualVecWrapper(VecEnvWrapper):
     Rows that finished are reset through ``episode_start``; ``terminal_observation`` is augmented with the
     base action the base would have taken on it."""
 
-    def __init__(self, venv, base: str = "ppn_pi", base_params: str | dict | None = "tuned", beta: float = 0.3,
-                 include_base_action: bool = True):
+    def __init__(
+        self,
+        venv,
+        base: str = "ppn_pi",
+        base_params: str | dict | None = "tuned",
+        beta: float = 0.3,
+        include_base_action: bool = True,
+    ):
         import quad_attitude_env  # noqa: F401
 
         self.base_name, self.beta, self.include_base_action = base, float(beta), bool(include_base_action)
-        probe = gym.make("QuadAttitude-v0", **_probe_kwargs(venv))
+        probe = gym.make("QuadAttitude-v0", scenario=vec_scenario(venv))
         self.base = make_base(probe, base, base_params)
         probe.close()
         self.base_params = self.base.params.to_dict()
         obs_space = venv.observation_space
         if self.include_base_action:
-            obs_space = spaces.Box(np.concatenate((obs_space.low, -np.ones(3, np.float32))),
-                                   np.concatenate((obs_space.high, np.ones(3, np.float32))), dtype=np.float32)
-        super().__init__(venv, observation_space=obs_space,
-                         action_space=spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32))
+            obs_space = spaces.Box(
+                np.concatenate((obs_space.low, -np.ones(3, np.float32))),
+                np.concatenate((obs_space.high, np.ones(3, np.float32))),
+                dtype=np.float32,
+            )
+        super().__init__(
+            venv, observation_space=obs_space, action_space=spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        )
         self._state = None
         self._base_action = np.zeros((venv.num_envs, 3), dtype=np.float32)
 
@@ -121,9 +151,7 @@ class ResidualVecWrapper(VecEnvWrapper):
         return self._base(obs, np.ones(self.num_envs, dtype=bool))
 
     def step_async(self, actions):
-        res = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
-        applied = np.clip(self._base_action + self.beta * res, -1.0, 1.0).astype(np.float32)
-        self.venv.step_async(applied)
+        self.venv.step_async(mix(self._base_action, actions, self.beta).astype(np.float32))
 
     def step_wait(self):
         obs, rew, dones, infos = self.venv.step_wait()
@@ -132,18 +160,10 @@ class ResidualVecWrapper(VecEnvWrapper):
             for i in np.flatnonzero(dones):
                 term = infos[i].get("terminal_observation")
                 if term is not None:
-                    row = None if prev_state is None else prev_state[i:i + 1]
+                    row = None if prev_state is None else prev_state[i : i + 1]
                     a, _ = self.base.predict(term[None], state=row, episode_start=np.array([False]))
                     infos[i]["terminal_observation"] = _augment(term, np.asarray(a).reshape(3))
         return self._base(obs, np.asarray(dones, dtype=bool)), rew, dones, infos
-
-
-def _probe_kwargs(venv) -> dict[str, Any]:
-    """Scenario of a native VecEnv (for dt, torque scale and inertia of the base controller)."""
-    inner = venv
-    while not hasattr(inner, "get_attr") or not inner.has_attr("scenario"):
-        inner = inner.venv
-    return {"scenario": inner.get_attr("scenario", [0])[0]}
 
 
 ResidualWrapper.vec_wrapper = ResidualVecWrapper
@@ -171,9 +191,15 @@ class ResidualPolicy:
         self.meta = getattr(agent, "meta", {})
 
     @classmethod
-    def from_config(cls, agent: Any, base: str = "ppn_pi", base_params: str | dict | None = "tuned",
-                    beta: float = 0.3, include_base_action: bool = True,
-                    env_kwargs: dict[str, Any] | None = None) -> ResidualPolicy:
+    def from_config(
+        cls,
+        agent: Any,
+        base: str = "ppn_pi",
+        base_params: str | dict | None = "tuned",
+        beta: float = 0.3,
+        include_base_action: bool = True,
+        env_kwargs: dict[str, Any] | None = None,
+    ) -> ResidualPolicy:
         import quad_attitude_env  # noqa: F401
 
         env = gym.make("QuadAttitude-v0", **(env_kwargs or {}))
@@ -189,25 +215,32 @@ class ResidualPolicy:
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = False):
         """``state`` is the base's state, or ``(base_state, agent_state)`` if the agent has memory."""
         obs = np.asarray(observation, dtype=np.float32)
-        base_state, agent_state = (state if state is not None else (None, None)) if self.stateful_agent \
-            else (state, None)
-        base_action, base_state = self.base.predict(obs, state=base_state, episode_start=episode_start,
-                                                    deterministic=True)
+        base_state, agent_state = (
+            (state if state is not None else (None, None)) if self.stateful_agent else (state, None)
+        )
+        base_action, base_state = self.base.predict(
+            obs, state=base_state, episode_start=episode_start, deterministic=True
+        )
         agent_obs = _augment(obs, base_action) if self.include_base_action else obs
-        residual, agent_state = self.agent.predict(agent_obs, state=agent_state, episode_start=episode_start,
-                                                   deterministic=deterministic)
-        action = np.clip(np.asarray(base_action, dtype=np.float64) + self.beta * np.asarray(residual, np.float64),
-                         -1.0, 1.0)
+        residual, agent_state = self.agent.predict(
+            agent_obs, state=agent_state, episode_start=episode_start, deterministic=deterministic
+        )
+        action = mix(base_action, residual, self.beta)
         return action.astype(np.float32), ((base_state, agent_state) if self.stateful_agent else base_state)
 
     def desired_rates(self, observation, state):
-        """The base cascade's desired body rates α1 (for the evaluation's envelope metrics)."""
-        from quad_attitude_env.evaluation import desired_rates
-
-        return desired_rates(self.base, observation, state[0] if self.stateful_agent else state)
+        """The base cascade's desired body rates α1 [rad/s] (n, 3), or None if the base has none."""
+        fn = getattr(self.base, "desired_rates", None)
+        return fn(observation, state[0] if self.stateful_agent else state) if callable(fn) else None
 
     def __repr__(self) -> str:
         return f"ResidualPolicy(base={type(self.base).__name__}, beta={self.beta})"
+
+
+def training_env_kwargs(meta: dict[str, Any]) -> dict[str, Any]:
+    """The keyword arguments of the env a run trained on (``meta["env_kwargs"]``: scenario, control rate, plant
+    and every other override; the reward is left out, it does not change what a policy sees)."""
+    return {k: v for k, v in meta.get("env_kwargs", {}).items() if k != "reward"}
 
 
 def residual_kwargs_from_meta(meta: dict[str, Any]) -> dict[str, Any]:
@@ -218,7 +251,6 @@ def residual_kwargs_from_meta(meta: dict[str, Any]) -> dict[str, Any]:
             out = dict(kwargs)
             if "residual" in meta and "base_params" in meta["residual"]:
                 out["base_params"] = meta["residual"]["base_params"]
-            env_kwargs = {k: v for k, v in meta.get("env_kwargs", {}).items() if k in ("scenario", "params")}
-            out["env_kwargs"] = env_kwargs
+            out["env_kwargs"] = training_env_kwargs(meta)
             return out
     raise ValueError("meta has no ResidualWrapper entry in env_wrapper")

@@ -22,65 +22,132 @@ import os
 import shutil
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from quad_attitude_env.cli import check_writable_dir, option
 from quad_attitude_env.provenance import atomic_write, git_state
+from quad_attitude_env.scenarios import SCENARIOS
 
-from .config import ENV_ID, Hyperparams, import_by_name, read_hyperparams
+from .config import ENV_ID, HYPERPARAMS_DIR, Hyperparams, import_by_name, read_hyperparams
 
-PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+LEARNING_CURVE_HEADER = "timesteps,wall_s,rmse_mean_deg,return,terminations\n"
+"""Columns of ``learning_curve.csv``: steps, training wall time [s], and over the curve's seeds the mean of
+``episodes.csv``'s ``rmse_mean_deg`` [deg], the mean return and the number of crashes."""
 VEC_BACKENDS = ("dummy", "subproc", "native")
+
+
+HYPERPARAM_NAMES = tuple(
+    sorted(str(p.relative_to(HYPERPARAMS_DIR).with_suffix("")) for p in HYPERPARAMS_DIR.rglob("*.yml"))
+)
+"""The hyperparameter files shipped in ``agents/hyperparams/``, by the name ``--hyperparams`` takes."""
 
 
 @dataclass
 class TrainConfig:
-    """Everything a training run depends on (the CLI's arguments)."""
+    """Everything a training run depends on; each field with help text is a flag of the training scripts."""
 
-    hyperparams: str = "ppo"
-    """rl-zoo3 hyperparameter file: a path or a name in ``agents/hyperparams/`` (``ppo``, ``residual``)."""
-    scenario: str = "default"
-    """Scenario preset of the training env (overrides ``env_kwargs.scenario`` of the file)."""
-    timesteps: int | None = None
-    """Total environment steps (default: the file's ``n_timesteps``)."""
-    seed: int = 0
-    out: str = "runs/ppo"
-    resume: bool = False
-    """Continue from ``out/checkpoints/latest.json`` if it exists."""
-    n_envs: int | None = None
-    """Parallel envs (default: the file's ``n_envs``)."""
-    vec: str = "native"
-    """``dummy`` (DummyVecEnv), ``subproc`` (SubprocVecEnv) or ``native`` (the batched vector env)."""
-    checkpoint_freq: int = 50_000
-    """Steps between checkpoints (also written at the end)."""
-    eval_freq: int = 100_000
-    """Steps between deterministic evaluations for the learning curve (0: none)."""
-    eval_episodes: int = 4
-    """Episodes per learning-curve point (seeds 10_000, 10_001, ...: disjoint from the evaluation seeds)."""
-    env_overrides: dict[str, Any] = field(default_factory=dict)
-    """Extra env keyword arguments (e.g. ``episode_seconds`` for quick tests)."""
-    progress: bool = True
-    torch_threads: int = 1
-    ship: str | None = None
-    """If set, copy the final model to ``agents/pretrained/<ship>.{zip,_vecnormalize.pkl,json}`` with an
-    evaluation summary on 20 episodes (seeds 0..19) of the training scenario."""
-    ship_scenarios: list[str] = field(default_factory=list)
-    """Further scenarios evaluated into the shipped JSON (e.g. ``hard``)."""
+    hyperparams: str = option("ppo", f"rl-zoo3 hyperparameter file: a path, or one of {', '.join(HYPERPARAM_NAMES)}")
+    scenario: str = option(
+        "default",
+        "scenario preset of the training env (overrides the file's env_kwargs.scenario)",
+        choices=sorted(SCENARIOS),
+    )
+    timesteps: int | None = option(None, "total environment steps (default: the file's n_timesteps)")
+    seed: int = option(0, "random seed of the run")
+    out: str = option("runs/ppo", "run directory, checked writable before any work")
+    resume: bool = option(False, "continue from OUT/checkpoints/latest.json if it exists")
+    n_envs: int | None = option(None, "parallel envs (default: the file's n_envs)")
+    vec: str = option(
+        "native",
+        "dummy (DummyVecEnv), subproc (SubprocVecEnv) or native (the batched vector env)",
+        choices=VEC_BACKENDS,
+    )
+    checkpoint_freq: int = option(50_000, "steps between checkpoints (also written at the end)")
+    eval_freq: int = option(100_000, "steps between deterministic learning-curve evaluations (0: none)")
+    eval_episodes: int = option(4, "episodes per learning-curve point (seeds 10000, 10001, ...)")
+    env_overrides: dict[str, Any] = option(
+        {}, "extra env keyword arguments as JSON, e.g. '{\"episode_seconds\": 1}'", flag="--env-kwargs", metavar="JSON"
+    )
+    progress: bool = option(True, "hide the progress bar (shown by default)")
+    torch_threads: int = option(1, "torch threads")
+    ship: str | None = option(
+        None,
+        "copy the result to agents/pretrained/<SHIP>.* with an evaluation summary on "
+        "seeds 0..19 of the training scenario",
+    )
+    ship_scenarios: list[str] = option(
+        [], "also evaluate these scenarios for --ship", choices=sorted(SCENARIOS), nargs="*"
+    )
+    verbose: int = option(0, "SB3 verbosity", choices=(0, 1, 2))
+    base: str | None = None
+    """Residual runs: the base controller (``ppn_pi`` or ``pid``) replacing the file's ``ResidualWrapper`` base."""
+    base_preset: str | None = None
+    """Residual runs: the base's parameter preset replacing the file's ``base_params``."""
     command: str | None = None
     """The command line (provenance)."""
-    verbose: int = 0
+
+
+def check_config(cfg: TrainConfig) -> None:
+    """``ValueError`` naming the flag for a configuration that cannot run (before any work)."""
+    path = Path(cfg.hyperparams)
+    if not path.exists() and cfg.hyperparams not in HYPERPARAM_NAMES:
+        raise ValueError(f"--hyperparams {cfg.hyperparams!r}: no such file; available: {', '.join(HYPERPARAM_NAMES)}")
+    for flag, value in (("--checkpoint-freq", cfg.checkpoint_freq), ("--eval-freq", cfg.eval_freq)):
+        if value < 0:
+            raise ValueError(f"{flag} must be >= 0, got {value}")
+    positive = {
+        "--timesteps": cfg.timesteps,
+        "--n-envs": cfg.n_envs,
+        "--torch-threads": cfg.torch_threads,
+        "--eval-episodes": cfg.eval_episodes,
+    }
+    for flag, value in positive.items():
+        if value is not None and value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
+    if cfg.base is not None or cfg.base_preset is not None:
+        from .residual import BASE_PRESETS
+
+        hp = read_hyperparams(cfg.hyperparams)
+        entry = next((kw for name, kw in hp.env_wrapper if name.endswith("ResidualWrapper")), None)
+        if entry is None:
+            raise ValueError(
+                f"--base/--base-preset need a residual hyperparameter file; {cfg.hyperparams!r} has no ResidualWrapper"
+            )
+        base = cfg.base or entry.get("base", "ppn_pi")
+        if cfg.base_preset is not None and cfg.base_preset not in BASE_PRESETS[base]:
+            raise ValueError(
+                f"--base-preset {cfg.base_preset!r} is not a preset of {base}; "
+                f"available: {', '.join(BASE_PRESETS[base])}"
+            )
+    check_writable_dir(cfg.out)
+
+
+def env_wrappers(hp: Hyperparams, cfg: TrainConfig) -> list[tuple[str, dict[str, Any]]]:
+    """The file's ``env_wrapper`` list with ``cfg.base``/``cfg.base_preset`` applied to its ``ResidualWrapper``."""
+    out = []
+    for name, kwargs in hp.env_wrapper:
+        if name.endswith("ResidualWrapper"):
+            kwargs = dict(kwargs)
+            if cfg.base is not None:
+                kwargs["base"] = cfg.base
+            if cfg.base_preset is not None:
+                kwargs["base_params"] = cfg.base_preset
+        out.append((name, kwargs))
+    return out
 
 
 # ---- envs ----------------------------------------------------------------------------------------------------
 class EnvFactory:
     """Picklable env constructor (for SubprocVecEnv): ``gym.make(ENV_ID, **env_kwargs)`` + wrappers + Monitor."""
 
-    def __init__(self, env_kwargs: dict[str, Any], wrappers: list[tuple[str, dict[str, Any]]],
-                 monitor_path: str | None = None):
+    def __init__(
+        self, env_kwargs: dict[str, Any], wrappers: list[tuple[str, dict[str, Any]]], monitor_path: str | None = None
+    ):
         self.env_kwargs = dict(env_kwargs)
         self.wrappers = list(wrappers)
         self.monitor_path = monitor_path
@@ -111,8 +178,13 @@ def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Pa
     if cfg.vec == "native":
         from quad_attitude_env.sb3_vec import QuadAttitudeSB3VecEnv
 
-        keys = sorted({k for name, _ in hp.env_wrapper
-                       for k in getattr(getattr(import_by_name(name), "vec_wrapper", None), "info_keys", ())})
+        keys = sorted(
+            {
+                k
+                for name, _ in hp.env_wrapper
+                for k in getattr(getattr(import_by_name(name), "vec_wrapper", None), "info_keys", ())
+            }
+        )
         venv = QuadAttitudeSB3VecEnv(n_envs, info_keys=tuple(keys), **env_kwargs)
         venv = VecMonitor(venv, str(monitor_dir / "vec") if monitor_dir else None)
         for name, kwargs in hp.env_wrapper:
@@ -124,8 +196,10 @@ def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Pa
         return venv
     if monitor_dir is not None:
         monitor_dir.mkdir(parents=True, exist_ok=True)
-    fns = [EnvFactory(env_kwargs, hp.env_wrapper, str(monitor_dir / str(i)) if monitor_dir else None)
-           for i in range(n_envs)]
+    fns = [
+        EnvFactory(env_kwargs, hp.env_wrapper, str(monitor_dir / str(i)) if monitor_dir else None)
+        for i in range(n_envs)
+    ]
     if cfg.vec == "dummy":
         return DummyVecEnv(fns)
     if cfg.vec == "subproc":
@@ -197,7 +271,7 @@ def _callbacks(cfg: TrainConfig, out: Path, hp: Hyperparams, start_wall: float, 
         def _on_training_start(self) -> None:
             self.last = self.num_timesteps
             if not self.path.exists():
-                self.path.write_text("timesteps,wall_s,rmse_deg,return,terminations\n")
+                self.path.write_text(LEARNING_CURVE_HEADER)
 
         def _on_step(self) -> bool:
             if cfg.eval_freq and self.num_timesteps - self.last >= cfg.eval_freq:
@@ -206,20 +280,32 @@ def _callbacks(cfg: TrainConfig, out: Path, hp: Hyperparams, start_wall: float, 
             return True
 
         def evaluate(self) -> None:
+            from quad_attitude_env.metrics import episode_metrics
+            from quad_attitude_env.rollout import rollout
+
             from .policy import LearnedAgent
-            from .rollout import evaluate_seeds, summarize
 
             vn = self.model.get_vec_normalize_env()
-            agent = LearnedAgent(self.model, vn.obs_rms if vn is not None and vn.norm_obs else None,
-                                 vn.clip_obs if vn is not None else 10.0, vn.epsilon if vn is not None else 1e-8)
-            factory = EnvFactory(env_kwargs_for(hp, cfg), hp.env_wrapper)
-            seeds = range(10_000, 10_000 + cfg.eval_episodes)
-            s = summarize(evaluate_seeds(agent, factory, seeds))
+            agent = LearnedAgent(
+                self.model,
+                vn.obs_rms if vn is not None and vn.norm_obs else None,
+                vn.clip_obs if vn is not None else 10.0,
+                vn.epsilon if vn is not None else 1e-8,
+            )
+            env = EnvFactory(env_kwargs_for(hp, cfg), hp.env_wrapper)()
+            try:
+                seeds = range(10_000, 10_000 + cfg.eval_episodes)
+                rows = [episode_metrics(rollout(agent, env, seed)) for seed in seeds]
+            finally:
+                env.close()
+            rmse = float(np.mean([r["rmse_mean_deg"] for r in rows]))
+            ret = float(np.mean([r["return"] for r in rows]))
+            crashes = sum(r["terminated"] for r in rows)
             wall = wall_offset + time.time() - start_wall
             with open(self.path, "a") as f:
-                f.write(f"{self.num_timesteps},{wall:.1f},{s['rmse_deg']:.5f},{s['return']:.3f},{s['terminations']}\n")
-            self.logger.record("eval/rmse_deg", s["rmse_deg"])
-            self.logger.record("eval/return", s["return"])
+                f.write(f"{self.num_timesteps},{wall:.1f},{rmse:.5f},{ret:.3f},{crashes}\n")
+            self.logger.record("eval/rmse_mean_deg", rmse)
+            self.logger.record("eval/return", ret)
 
     return [Checkpoint(), Curve()]
 
@@ -247,6 +333,7 @@ def train(cfg: TrainConfig) -> Path:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     hp = read_hyperparams(cfg.hyperparams)
+    hp = dataclasses.replace(hp, env_wrapper=env_wrappers(hp, cfg))
     total = int(cfg.timesteps if cfg.timesteps is not None else hp.n_timesteps)
     n_envs = int(cfg.n_envs or hp.n_envs)
     algo_kwargs = dict(hp.algo_kwargs)
@@ -269,8 +356,15 @@ def train(cfg: TrainConfig) -> Path:
     else:
         if hp.normalize is not None:
             venv = VecNormalize(venv, **hp.normalize)
-        model = PPO(policy, venv, seed=cfg.seed, device="cpu", tensorboard_log=str(out / "tb"),
-                    verbose=cfg.verbose, **algo_kwargs)
+        model = PPO(
+            policy,
+            venv,
+            seed=cfg.seed,
+            device="cpu",
+            tensorboard_log=str(out / "tb"),
+            verbose=cfg.verbose,
+            **algo_kwargs,
+        )
 
     commands = [cfg.command]
     if ckpt is not None and (out / "commands.json").exists():
@@ -281,8 +375,13 @@ def train(cfg: TrainConfig) -> Path:
     callbacks = _callbacks(cfg, out, hp, start, wall_offset)
     try:
         if remaining > 0:
-            model.learn(remaining, callback=callbacks, reset_num_timesteps=ckpt is None,
-                        progress_bar=cfg.progress, tb_log_name="PPO")
+            model.learn(
+                remaining,
+                callback=callbacks,
+                reset_num_timesteps=ckpt is None,
+                progress_bar=cfg.progress,
+                tb_log_name="PPO",
+            )
     finally:
         wall = wall_offset + time.time() - start
     save_checkpoint(model, out, wall)
@@ -315,8 +414,6 @@ def train(cfg: TrainConfig) -> Path:
         vn.save(str(out / "vecnormalize.pkl"))
     _write_json_atomic(out / "meta.json", meta)
     venv.close()
-    if cfg.ship:
-        ship(out, cfg.ship, scenarios=tuple(cfg.ship_scenarios))
     return out / "model.zip"
 
 
@@ -327,8 +424,13 @@ def describe_residual(hp: Hyperparams, cfg: TrainConfig) -> dict[str, Any]:
         w = env
         while not hasattr(w, "base_params"):
             w = w.env
-        return {"base": w.base_name, "base_class": type(w.base).__name__, "base_params": w.base_params,
-                "beta": w.beta, "include_base_action": w.include_base_action}
+        return {
+            "base": w.base_name,
+            "base_class": type(w.base).__name__,
+            "base_params": w.base_params,
+            "beta": w.beta,
+            "include_base_action": w.include_base_action,
+        }
     finally:
         env.close()
 
@@ -339,106 +441,11 @@ def _versions() -> dict[str, str]:
 
     import quad_attitude_env
 
-    return {"python": sys.version.split()[0], "numpy": np.__version__, "torch": torch.__version__,
-            "stable_baselines3": stable_baselines3.__version__, "gymnasium": gym.__version__,
-            "quad_attitude_env": quad_attitude_env.__version__}
-
-
-def ship(run_dir: str | Path, name: str, episodes: int = 20, dest: Path = PRETRAINED_DIR,
-         baselines: tuple[str, ...] | None = None, scenarios: tuple[str, ...] = ()) -> Path:
-    """Copy a finished run into ``dest`` as ``<name>.zip``, ``<name>_vecnormalize.pkl``, ``<name>.json`` (its
-    meta plus an evaluation on seeds ``0..episodes-1`` of its training scenario — and of ``scenarios`` — against
-    the ``baselines`` that are available, with paired bootstrap intervals of the mean 3-axis RMSE) and
-    ``<name>_learning_curve.png``."""
-    run_dir = Path(run_dir)
-    dest.mkdir(parents=True, exist_ok=True)
-    meta = json.loads((run_dir / "meta.json").read_text())
-    if baselines is None:
-        baselines = ("pid", "ppn_pi_tuned", "ppn_pi") + (("ppo",) if meta["kind"] == "residual" else ())
-    shutil.copyfile(run_dir / "model.zip", dest / f"{name}.zip")
-    if (run_dir / "vecnormalize.pkl").exists():
-        shutil.copyfile(run_dir / "vecnormalize.pkl", dest / f"{name}_vecnormalize.pkl")
-    if (run_dir / "learning_curve.csv").exists():
-        shutil.copyfile(run_dir / "learning_curve.csv", dest / f"{name}_learning_curve.csv")
-    env_kwargs = {k: v for k, v in meta["env_kwargs"].items() if k != "reward"}
-    train_scenario = env_kwargs.pop("scenario", "default")
-    meta["eval"] = {}
-    _write_json_atomic(dest / f"{name}.json", meta)  # load_agent reads the wrappers from it
-    for scenario in dict.fromkeys((train_scenario, *scenarios)):
-        meta["eval"][scenario] = compare(dest / f"{name}.zip", name, scenario, episodes, baselines, **env_kwargs)
-    _write_json_atomic(dest / f"{name}.json", meta)
-    if (run_dir / "learning_curve.csv").exists():
-        plot_learning_curve(run_dir / "learning_curve.csv", dest / f"{name}_learning_curve.png",
-                            meta["eval"][train_scenario], name)
-    return dest / f"{name}.zip"
-
-
-def compare(agent_path: str | Path, name: str, scenario: str, episodes: int = 20,
-            baselines: tuple[str, ...] = ("pid", "ppn_pi_tuned", "ppn_pi", "ppo"), **env_kwargs: Any) -> dict:
-    """Evaluate ``agent_path`` and the available ``baselines`` on seeds ``0..episodes-1`` of ``scenario``
-    (``quad_attitude_env.evaluation``); mean 3-axis RMSE per policy and paired differences agent − baseline."""
-    from quad_attitude_env import metrics as M
-    from quad_attitude_env.evaluation import evaluate, make_policy
-
-    from .policy import load_agent
-
-    policies: dict[str, Any] = {name: load_agent(agent_path)}
-    skipped = {}
-    for b in baselines:
-        if b == name:
-            continue
-        try:
-            policies[b] = make_policy(b)
-        except ValueError as exc:
-            skipped[b] = str(exc)
-    res = evaluate(policies, scenario=scenario, seeds=range(episodes), keep_trajectories=False, **env_kwargs)
-    axes = ("roll", "pitch", "yaw")
-    rmse = {n: np.mean([res.column(f"rmse_{a}_deg", n) for a in axes], axis=0) for n in res.policies}
-    out: dict[str, Any] = {"scenario": scenario, "seeds": list(range(episodes)), "env_overrides": env_kwargs,
-                           "metric": "rmse_mean_deg = mean over roll/pitch/yaw of the per-episode RMSE [deg]",
-                           "skipped": skipped, "policies": {}, "paired": {}}
-    for n in res.policies:
-        m, lo, hi = M.bootstrap_ci(rmse[n], M.mean, n_boot=10_000, seed=0)
-        out["policies"][n] = {
-            "rmse_mean_deg": m, "ci": [lo, hi],
-            **{f"rmse_{a}_deg": float(res.column(f"rmse_{a}_deg", n).mean()) for a in axes},
-            "terminations": int(res.column("terminated", n).sum()),
-            "envelope_violation_angle": float(np.nanmean(res.column("envelope_violation_angle", n))),
-            "envelope_violation_rate": float(np.nanmean(res.column("envelope_violation_rate", n))),
-            "effort": float(res.column("effort", n).mean()),
-            "per_episode_rmse_mean_deg": [round(float(x), 5) for x in rmse[n]],
-        }
-    for b in res.policies[1:]:
-        d = rmse[name] - rmse[b]
-        m, lo, hi = M.bootstrap_ci(d, M.mean, n_boot=10_000, seed=0)
-        out["paired"][f"{name} - {b}"] = {"mean_diff": m, "ci": [lo, hi], "relative": m / float(rmse[b].mean()),
-                                          "fraction_a_better": float(np.mean(d < 0))}
-    return out
-
-
-def plot_learning_curve(csv_path: Path, png_path: Path, summary: dict | None = None, name: str = "agent") -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    data = np.genfromtxt(csv_path, delimiter=",", names=True)
-    data = np.atleast_1d(data)
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
-    ax.plot(data["timesteps"], data["rmse_deg"], "o-", label=f"{name} (deterministic, seeds 10000+)")
-    for b, style in (("pid", "--"), ("ppn_pi_tuned", ":"), ("ppo", "-.")):
-        if summary and b in summary.get("policies", {}) and b != name:
-            ax.axhline(summary["policies"][b]["rmse_mean_deg"], ls=style, color="k", lw=1,
-                       label=f"{b} (20 eval episodes)")
-    ax.set_yscale("log")
-    ax.set_xlabel("training steps")
-    ax.set_ylabel("RMSE over all axes [deg]")
-    if np.all(np.diff(data["wall_s"]) > 0) and np.all(np.diff(data["timesteps"]) > 0):
-        top = ax.secondary_xaxis("top", functions=(lambda x: np.interp(x, data["timesteps"], data["wall_s"]),
-                                                    lambda w: np.interp(w, data["wall_s"], data["timesteps"])))
-        top.set_xlabel("training wall time [s]")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(png_path)
-    plt.close(fig)
+    return {
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "torch": torch.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "gymnasium": gym.__version__,
+        "quad_attitude_env": quad_attitude_env.__version__,
+    }

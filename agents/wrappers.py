@@ -8,7 +8,30 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from quad_attitude_env.scenarios import Scenario
 from quad_attitude_env.task import OBS_SLICES, RATE_BOUND
+
+
+def vec_scenario(venv) -> Scenario:
+    """The :class:`~quad_attitude_env.scenarios.Scenario` of a native VecEnv (below any VecEnv wrappers): the
+    one source of dt, rotor lag and plant constants for the VecEnv forms of the wrappers."""
+    inner = venv
+    while not hasattr(inner, "get_attr") or not inner.has_attr("scenario"):
+        inner = inner.venv
+    return inner.get_attr("scenario", [0])[0]
+
+
+def scale_action(action, scale: np.ndarray) -> np.ndarray:
+    """``clip(scale · clip(u, −1, 1), −1, 1)`` as float64: what :class:`ScaledAction` sends to the env."""
+    return np.clip(scale * np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0), -1.0, 1.0)
+
+
+def lag_coefficient(dt: float, tau: float) -> float:
+    """Per-step coefficient ``α = 1 − exp(−dt/τ)`` of a first-order lag with time constant ``tau`` [s] sampled
+    every ``dt`` [s] (the rotor-lag model of the env's physics, at the control rate)."""
+    if not tau > 0:
+        raise ValueError(f"motor_tau must be > 0 s, got {tau!r}")
+    return float(1.0 - np.exp(-dt / tau))
 
 
 class ScaledAction(gym.ActionWrapper):
@@ -27,7 +50,7 @@ class ScaledAction(gym.ActionWrapper):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
 
     def action(self, action):
-        return np.clip(self.scale * np.clip(np.asarray(action, dtype=np.float64), -1, 1), -1, 1).astype(np.float32)
+        return scale_action(action, self.scale).astype(np.float32)
 
 
 class ScaledActionVec(VecEnvWrapper):
@@ -38,7 +61,7 @@ class ScaledActionVec(VecEnvWrapper):
         self.scale = np.broadcast_to(np.asarray(scale, dtype=np.float64), (3,)).copy()
 
     def step_async(self, actions):
-        self.venv.step_async(np.clip(self.scale * np.clip(actions, -1, 1), -1, 1).astype(np.float32))
+        self.venv.step_async(scale_action(actions, self.scale).astype(np.float32))
 
     def reset(self):
         return self.venv.reset()
@@ -80,9 +103,15 @@ def integral_lambda(dt: float, integral_tau: float | None) -> float | None:
     return float(np.exp(-dt / float(integral_tau)))
 
 
-def history_features(obs: np.ndarray, memory: np.ndarray | None, episode_start: np.ndarray | None,
-                     alpha: float, lam: float | None = None,
-                     fine_scale: float | None = None, delta_rates: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def history_features(
+    obs: np.ndarray,
+    memory: np.ndarray | None,
+    episode_start: np.ndarray | None,
+    alpha: float,
+    lam: float | None = None,
+    fine_scale: float | None = None,
+    delta_rates: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
     """Append :data:`N_HISTORY` features to a batch ``obs`` (n, d ≥ 19) given per-row ``memory`` (n, 6):
     ``rates_t − rates_{t−1}`` [rad/s per step] (a measured angular acceleration) and the applied action passed
     through a first-order lag ``ā ← ā + α (a_prev − ā)`` (an estimate of the rotor torque the motors have reached).
@@ -146,58 +175,64 @@ class HistoryFeatures(gym.Wrapper):
     """Give a memoryless policy the signals a cascade PID gets from its filters: the one-step change of the
     measured body rates (angular acceleration, the D term), a first-order lag of the applied actions with the
     nominal motor time constant (where the rotor torque is, which the observation's ``prev_action`` alone does
-    not tell under motor lag) and, with ``integral_tau`` [s], a leaky integral of the angle error (the I term:
+    not tell under motor lag; dt and the time constant are the wrapped env's: its control step and its scenario's
+    nominal ``params.motor_tau``) and, with ``integral_tau`` [s], a leaky integral of the angle error (the I term:
     it sees the slowly varying disturbance torques and sensor-bias effects a memoryless policy cannot) and, with
     ``fine_scale`` [rad], the errors at fine resolution (``tanh(e/s)``, see :func:`history_features`).
     Appends :data:`N_HISTORY` (+ :data:`N_INTEGRAL`, + :func:`n_fine`) dims; :func:`agents.load_agent` re-applies it in
     ``predict`` with the memory carried in ``state``."""
 
-    def __init__(self, env: gym.Env, motor_tau: float = 0.03, integral_tau: float | None = None,
-                 fine_scale: float | None = None, delta_rates: bool = True):
+    def __init__(
+        self, env: gym.Env, integral_tau: float | None = None, fine_scale: float | None = None, delta_rates: bool = True
+    ):
         super().__init__(env)
-        self.motor_tau = float(motor_tau)
-        self.alpha = float(1.0 - np.exp(-env.unwrapped.dt / self.motor_tau))
+        scenario = env.unwrapped.scenario
+        self.alpha = lag_coefficient(scenario.dt, scenario.params.motor_tau)
         self.integral_tau = integral_tau
-        self.lam = integral_lambda(env.unwrapped.dt, integral_tau)
+        self.lam = integral_lambda(scenario.dt, integral_tau)
         self.fine_scale = _check_fine(fine_scale)
         self.delta_rates = bool(delta_rates)
-        self.observation_space = _extended_box(env.observation_space, self.lam is not None,
-                                               n_fine(fine_scale, self.lam is not None), self.delta_rates)
+        self.observation_space = _extended_box(
+            env.observation_space, self.lam is not None, n_fine(fine_scale, self.lam is not None), self.delta_rates
+        )
         self._mem = None
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        feat, self._mem = history_features(obs[None], None, np.array([True]), self.alpha, self.lam, self.fine_scale,
-                                           self.delta_rates)
+        feat, self._mem = history_features(
+            obs[None], None, np.array([True]), self.alpha, self.lam, self.fine_scale, self.delta_rates
+        )
         return feat[0], info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        feat, self._mem = history_features(obs[None], self._mem, None, self.alpha, self.lam, self.fine_scale,
-                                           self.delta_rates)
+        feat, self._mem = history_features(
+            obs[None], self._mem, None, self.alpha, self.lam, self.fine_scale, self.delta_rates
+        )
         return feat[0], reward, terminated, truncated, info
 
 
 class HistoryFeaturesVec(VecEnvWrapper):
-    """:class:`HistoryFeatures` for a VecEnv (the ``native`` backend)."""
+    """:class:`HistoryFeatures` for a VecEnv (the ``native`` backend); dt and the rotor lag from its scenario."""
 
-    def __init__(self, venv, motor_tau: float = 0.03, integral_tau: float | None = None,
-                 fine_scale: float | None = None, delta_rates: bool = True, dt: float = 0.01):
-        self.motor_tau = float(motor_tau)
-        self.alpha = float(1.0 - np.exp(-dt / self.motor_tau))
+    def __init__(
+        self, venv, integral_tau: float | None = None, fine_scale: float | None = None, delta_rates: bool = True
+    ):
+        scenario = vec_scenario(venv)
+        self.alpha = lag_coefficient(scenario.dt, scenario.params.motor_tau)
         self.integral_tau = integral_tau
-        self.lam = integral_lambda(dt, integral_tau)
+        self.lam = integral_lambda(scenario.dt, integral_tau)
         self.fine_scale = _check_fine(fine_scale)
         self.delta_rates = bool(delta_rates)
-        box = _extended_box(venv.observation_space, self.lam is not None, n_fine(fine_scale, self.lam is not None),
-                            self.delta_rates)
+        box = _extended_box(
+            venv.observation_space, self.lam is not None, n_fine(fine_scale, self.lam is not None), self.delta_rates
+        )
         super().__init__(venv, observation_space=box)
         self._mem = None
 
     def reset(self):
         obs = self.venv.reset()
-        feat, self._mem = history_features(obs, None, None, self.alpha, self.lam, self.fine_scale,
-                                           self.delta_rates)
+        feat, self._mem = history_features(obs, None, None, self.alpha, self.lam, self.fine_scale, self.delta_rates)
         return feat
 
     def step_wait(self):
@@ -206,11 +241,11 @@ class HistoryFeaturesVec(VecEnvWrapper):
         for i in np.flatnonzero(dones):
             term = infos[i].get("terminal_observation")
             if term is not None and old is not None:
-                f, _ = history_features(term[None], old[i:i + 1], None, self.alpha, self.lam, self.fine_scale,
-                                           self.delta_rates)
+                f, _ = history_features(
+                    term[None], old[i : i + 1], None, self.alpha, self.lam, self.fine_scale, self.delta_rates
+                )
                 infos[i]["terminal_observation"] = f[0]
-        feat, self._mem = history_features(obs, old, dones, self.alpha, self.lam, self.fine_scale,
-                                           self.delta_rates)
+        feat, self._mem = history_features(obs, old, dones, self.alpha, self.lam, self.fine_scale, self.delta_rates)
         return feat, rew, dones, infos
 
 

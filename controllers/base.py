@@ -326,10 +326,7 @@ class BatchController:
         """The same for one env: observation and state row as lists of floats -> (3 actions, new state row)."""
         raise NotImplementedError
 
-    # -- helpers for subclasses and the tuner -------------------------------------------------------------
-    def _from_action(self, a: np.ndarray) -> np.ndarray:
-        return a / self._out_scale
-
+    # -- stacking, for the tuner -------------------------------------------------------------
     @classmethod
     def stack(cls, controllers, repeats: int = 1):
         """One controller whose row ``i·repeats + m`` uses ``controllers[i]``'s gains (m < repeats): the tuner

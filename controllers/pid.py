@@ -98,6 +98,10 @@ class PIDParams(ParamsMixin):
         return cls.from_dict(load_tuned("pid_tuned", path)).replace(**overrides)
 
 
+PRESETS = {"tuned": PIDParams.tuned, "hand": PIDParams}
+"""Named parameter sets of :meth:`CascadePID.from_env`: the committed tuned gains and the hand-set defaults."""
+
+
 class CascadePID(BatchController):
     """Cascade PID as an SB3 ``PolicyPredictor`` (see :mod:`controllers.base` for the protocol).
 
@@ -124,10 +128,9 @@ class CascadePID(BatchController):
         :class:`PIDParams`, a dict of fields, or "tuned" (default; the committed tuned gains) or "hand"
         (the hand-set :class:`PIDParams` defaults); ``overrides`` replace single fields."""
         if isinstance(params, str):
-            presets = {"tuned": PIDParams.tuned, "hand": PIDParams}
-            if params not in presets:
-                raise ValueError(f"unknown PID preset {params!r}; available: {sorted(presets)}")
-            params = presets[params]()
+            if params not in PRESETS:
+                raise ValueError(f"unknown PID preset {params!r}; available: {sorted(PRESETS)}")
+            params = PRESETS[params]()
         elif isinstance(params, dict):
             params = PIDParams.from_dict(params)
         return cls(params.replace(**overrides), **cls._env_args(env))

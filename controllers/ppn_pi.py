@@ -71,6 +71,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from quad_attitude_env.metrics import rho as performance_bound
 from quad_attitude_env.task import OBS_SLICES
 
 from .base import (
@@ -94,7 +95,7 @@ UPSILON_CLIP = 1e6
 
 
 def _rho(ops, t, rho0, rho_inf, decay):
-    return (rho0 - rho_inf) * ops.exp(-decay * t) + rho_inf
+    return performance_bound(t, rho0, rho_inf, decay, exp=ops.exp)
 
 
 def _gamma(y):
@@ -103,9 +104,9 @@ def _gamma(y):
 
 
 def rho(t, rho0, rho_inf, decay):
-    """Performance function ρ(t) = (ρ0 − ρ∞)·exp(−l·t) + ρ∞ (broadcasting)."""
+    """Performance function ρ(t) = (ρ0 − ρ∞)·exp(−l·t) + ρ∞ (broadcasting; :func:`quad_attitude_env.metrics.rho`)."""
     f = lambda v: np.asarray(v, dtype=float)  # noqa: E731
-    return _rho(ArrayOps, f(t), f(rho0), f(rho_inf), f(decay))
+    return performance_bound(f(t), f(rho0), f(rho_inf), f(decay))
 
 
 def gamma(upsilon):
@@ -252,6 +253,15 @@ class PPNPICascade(BatchController):
         ]
         action, i1, i2, y1, y2 = zip(*cols)
         return action, [*i1, *i2, *y1, *y2]
+
+    def desired_rates(self, observation, state) -> np.ndarray:
+        """The desired body rates α1 [rad/s] (n, 3) of the :meth:`predict` call that took ``observation``
+        (n, obs_dim) and returned ``state``: ``α1 = Υ2·ρ2(t) + ω`` with the measured rates ω and the
+        observation's time t, since the law defines Υ2 = (α1 − ω)/ρ2(t) (exact up to rounding)."""
+        obs = np.atleast_2d(np.asarray(observation, dtype=float))
+        _, y2 = self.normalized_errors(state)
+        g = self._gains  # per axis (3,), or per row (n, 3) for stacked controllers
+        return y2 * performance_bound(obs[:, _TIME], g["rho2_0"], g["rho2_inf"], g["l2"]) + obs[:, _RATE]
 
     def normalized_errors(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(Υ1, Υ2), each (n_envs, 3): the normalized angle and rate errors computed from the observation

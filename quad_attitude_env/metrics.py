@@ -1,5 +1,5 @@
-"""Per-episode metrics (pure NumPy functions); the statistics over episodes live in :mod:`.statistics` and are
-re-exported here (``mean``, ``iqm``, ``bootstrap_ci``).
+"""Per-episode metrics (pure NumPy functions) and :func:`episode_metrics`, the one ``episodes.csv`` row of a
+trajectory; the statistics over episodes live in :mod:`quad_attitude_env.evaluation.statistics`.
 
 Every function here is the definition the README and ``episodes.csv`` refer to. Signals are sampled at the
 control rate: row ``k`` of a ``(T, 3)`` array is the state after control step ``k + 1`` (time ``(k + 1)·dt``),
@@ -12,10 +12,12 @@ rates ``ρ0 = 1 rad/s, ρ∞ = 0.03 rad/s, l = 4 /s``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .statistics import bootstrap_ci, iqm, mean
+if TYPE_CHECKING:  # pragma: no cover
+    from .rollout import Trajectory
 
 __all__ = [
     "ANGLE_ENVELOPE",
@@ -24,13 +26,11 @@ __all__ = [
     "SETTLING_BAND",
     "SETTLING_DWELL",
     "Envelope",
-    "bootstrap_ci",
     "control_effort",
     "control_energy",
     "envelope_violation",
-    "iqm",
+    "episode_metrics",
     "max_abs_deg",
-    "mean",
     "rmse_deg",
     "settling_time",
 ]
@@ -50,8 +50,15 @@ class Envelope:
     """Decay rate l [1/s]."""
 
     def __call__(self, t: np.ndarray | float) -> np.ndarray:
-        t = np.asarray(t, dtype=float)
-        return (self.rho0 - self.rho_inf) * np.exp(-self.decay * t) + self.rho_inf
+        return rho(np.asarray(t, dtype=float), self.rho0, self.rho_inf, self.decay)
+
+
+def rho(t, rho0, rho_inf, decay, exp=np.exp):
+    """The paper's performance function ``ρ(t) = (ρ0 − ρ∞)·exp(−l·t) + ρ∞`` [rad or rad/s] at time ``t`` [s].
+
+    Elementwise on whatever operands it gets: numpy arrays (broadcasting per-axis bounds against times) or
+    Python floats, with ``exp`` the matching exponential (the controllers pass their float-path ``exp``)."""
+    return (rho0 - rho_inf) * exp(-decay * t) + rho_inf
 
 
 ANGLE_ENVELOPE = Envelope(0.1, 0.03, 1.0)
@@ -156,3 +163,36 @@ def envelope_violation(error: np.ndarray, time: np.ndarray, envelope: Envelope) 
     if out.ndim > 1:
         out = out.any(axis=1)
     return float(np.mean(out))
+
+
+def episode_metrics(traj: Trajectory, settling_band: float = SETTLING_BAND) -> dict[str, Any]:
+    """One ``episodes.csv`` row (without wall time) for a :class:`~quad_attitude_env.rollout.Trajectory`; the
+    columns are documented in :data:`quad_attitude_env.columns.COLUMN_DOCS`. ``settling_band`` [rad]."""
+    rmse = rmse_deg(traj.angle_error)
+    maxerr = max_abs_deg(traj.angle_error)
+    t_s, settled = settling_time(traj.angle_error, traj.time, band=settling_band, horizon=traj.horizon)
+    rate_t, rate_err, which = traj.rate_error()
+    row: dict[str, Any] = {
+        "policy": traj.policy,
+        "episode": traj.episode,
+        "seed": traj.seed,
+        "fingerprint": traj.fingerprint,
+    }
+    for j, axis in enumerate(AXES):
+        row[f"rmse_{axis}_deg"] = float(rmse[j])
+    row["rmse_mean_deg"] = float(np.mean(rmse))
+    for j, axis in enumerate(AXES):
+        row[f"maxerr_{axis}_deg"] = float(maxerr[j])
+    row.update(
+        settling_time_s=t_s,
+        settled=int(settled),
+        effort=control_effort(traj.torque_cmd, traj.dt),
+        energy=control_energy(traj.torque_cmd, traj.dt),
+        envelope_violation_angle=envelope_violation(traj.angle_error, traj.time, ANGLE_ENVELOPE),
+        envelope_violation_rate=envelope_violation(rate_err, rate_t, RATE_ENVELOPE),
+        rate_reference=which,
+        steps=len(traj.time),
+    )
+    row["return"] = float(np.sum(traj.reward))
+    row["terminated"] = int(traj.terminated)
+    return row

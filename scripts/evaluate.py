@@ -7,18 +7,22 @@ Examples::
     python scripts/evaluate.py --policies ppn_pi pid ppo --scenario default --episodes 20 --out results/default
     python scripts/evaluate.py --policies ppn_pi ppn_pi_tuned pid --scenario seed --paper-table --out results/seed
 
-The logic lives in :mod:`quad_attitude_env.evaluation` (the rollout loop; it re-exports the policy names of
-:mod:`quad_attitude_env.policies` and the summaries/files of :mod:`quad_attitude_env.reports`); this file only
-parses arguments.
+The logic lives in :mod:`quad_attitude_env.evaluation`; this file declares the options (:class:`EvaluateArgs`)
+and calls it.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import sys
 import time
+from dataclasses import dataclass
+
+from quad_attitude_env.cli import check_writable_dir, option, parse
+from quad_attitude_env.evaluation import BACKENDS, BUILTIN_POLICIES
+from quad_attitude_env.evaluation.registry import check_spec
+from quad_attitude_env.scenarios import SCENARIOS
 
 DESCRIPTION = """\
 Evaluate policies on identical seeds: episode k of every policy is reset with seed (seed-offset + k), so every
@@ -38,76 +42,65 @@ policy sees the same reference, initial state, plant draw, disturbance and senso
 """
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from quad_attitude_env.evaluation import BUILTIN_POLICIES
-    from quad_attitude_env.scenarios import SCENARIOS
+@dataclass
+class EvaluateArgs:
+    """The options of ``scripts/evaluate.py``."""
 
-    p = argparse.ArgumentParser(
-        prog="evaluate.py", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument(
-        "--policies",
-        nargs="+",
-        metavar="POLICY",
-        default=None,
-        help=f"policies to evaluate: built-in names ({', '.join(BUILTIN_POLICIES)}) or paths to saved agents "
+    policies: list[str] | None = option(
+        None,
+        f"policies to evaluate: built-in names ({', '.join(BUILTIN_POLICIES)}, zero) or paths to saved agents "
         "(a run directory or .zip). ppn_pi = the paper's gains, ppn_pi_tuned = retuned PPN-PI, pid = cascade "
         "PID, ppo / residual (on tuned PPN-PI) / residual_pid (on PID) = the shipped learned agents. Default: "
-        "every built-in that is available on this install (learned agents only when their shipped models load).",
+        "every built-in that is available on this install (learned agents only when their shipped models load)",
+        metavar="POLICY",
     )
-    p.add_argument(
-        "--scenario", default="default", choices=sorted(SCENARIOS), help="scenario preset (default: %(default)s)"
+    scenario: str = option("default", "scenario preset", choices=sorted(SCENARIOS))
+    episodes: int = option(20, "episodes per policy")
+    seed_offset: int = option(0, "episode k uses reset seed SEED_OFFSET + k")
+    out: str | None = option(None, "output directory, checked writable before any work (default: results/<scenario>)")
+    paper_table: bool = option(False, "also print the paper's Table 2 beside ours, write paper_table.md")
+    backend: str = option(
+        "serial",
+        "vector: all seeds of a policy as one batch on the vector env; serial: one episode at a time (same rows)",
+        choices=BACKENDS,
     )
-    p.add_argument("--episodes", type=int, default=20, help="episodes per policy (default: %(default)s)")
-    p.add_argument(
-        "--seed-offset", type=int, default=0, help="episode k uses reset seed SEED_OFFSET + k (default: %(default)s)"
-    )
-    p.add_argument("--out", default=None, help="output directory (default: results/<scenario>)")
-    p.add_argument(
-        "--paper-table", action="store_true", help="also print the paper's Table 2 beside ours, write paper_table.md"
-    )
-    p.add_argument(
-        "--jobs",
-        type=int,
-        default=1,
-        help="worker processes for episodes (default: %(default)s: on the shared 2-core dev machine 2 processes "
-        "did not pay, 60 default episodes took 9-12 s either way). Results do not depend on it.",
-    )
-    p.add_argument(
-        "--episode-seconds", type=float, default=None, help="override the scenario's episode length [s] (smoke tests)"
-    )
-    p.add_argument(
-        "--settling-band-deg",
-        type=float,
-        default=None,
-        help="band of the settling time [deg]: the time after which all three angle errors stay inside it "
+    jobs: int = option(1, "worker processes (results do not depend on it)")
+    episode_seconds: float | None = option(None, "override the scenario's episode length [s] (smoke tests)")
+    settling_band_deg: float | None = option(
+        None,
+        "band of the settling time [deg]: the time after which all three angle errors stay inside it "
         "(default: the paper's steady envelope rho_inf = 0.03 rad = 1.72 deg)",
     )
-    p.add_argument("--plot-episode", type=int, default=0, help="episode shown in Figures 2-6 (default: %(default)s)")
-    p.add_argument("--no-plots", action="store_true", help="skip the figures")
-    p.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples (default: %(default)s)")
-    p.add_argument(
-        "--stochastic", action="store_true", help="sample actions from learned policies (default: deterministic)"
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary printout")
-    return p
+    plot_episode: int = option(0, "episode shown in Figures 2-6")
+    no_plots: bool = option(False, "skip the figures")
+    n_boot: int = option(2000, "bootstrap resamples")
+    stochastic: bool = option(False, "sample actions from learned policies (default: deterministic)")
+    quiet: bool = option(False, "no progress bar and no summary printout")
+
+
+def _checks(a: EvaluateArgs) -> None:
+    for flag, value in (("--episodes", a.episodes), ("--jobs", a.jobs), ("--n-boot", a.n_boot)):
+        if value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
+    if not 0 <= a.plot_episode < a.episodes:
+        raise ValueError(f"--plot-episode must be in 0..{a.episodes - 1}, got {a.plot_episode}")
+    for name in a.policies or ():
+        check_spec(name)
+    a.out = a.out or os.path.join("results", a.scenario)
+    check_writable_dir(a.out)
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = parse(EvaluateArgs, argv, DESCRIPTION, prog="evaluate.py", checks=[_checks])
     from quad_attitude_env import evaluation as E
+    from quad_attitude_env.evaluation import reports as R
 
-    if args.episodes < 1:
-        raise SystemExit("--episodes must be >= 1")
-    if args.jobs < 1:
-        raise SystemExit("--jobs must be >= 1")
     skipped: dict[str, str] = {}
     policies = args.policies or E.available_policies(skipped)
     for name, why in skipped.items():
         print(f"note: built-in policy {name!r} not available, skipped ({why})", file=sys.stderr)
     if not policies:
-        raise SystemExit("no policies available (controllers/agents not installed?)")
-    out = args.out or os.path.join("results", args.scenario)
+        raise SystemExit("evaluate.py: error: no policies available (controllers/agents not installed?)")
     overrides = {} if args.episode_seconds is None else {"episode_seconds": args.episode_seconds}
     start = time.perf_counter()
     try:
@@ -116,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
             args.scenario,
             seeds=range(args.seed_offset, args.seed_offset + args.episodes),
             deterministic=not args.stochastic,
+            backend=args.backend,
             jobs=args.jobs,
             progress=not args.quiet,
             keep_trajectories=not args.no_plots,
@@ -123,12 +117,12 @@ def main(argv: list[str] | None = None) -> int:
             **overrides,
         )
     except (ValueError, E.PolicyError) as exc:
-        raise SystemExit(f"error: {exc}") from exc
+        raise SystemExit(f"evaluate.py: error: {exc}") from exc
     full_argv = ["scripts/evaluate.py", *(sys.argv[1:] if argv is None else argv)]
-    summary = E.summarize(results, n_boot=args.n_boot)
-    paths = E.write_outputs(
+    summary = R.summarize(results, n_boot=args.n_boot)
+    paths = R.write_outputs(
         results,
-        out,
+        args.out,
         with_paper_table=args.paper_table,
         plots=not args.no_plots,
         plot_episode=args.plot_episode,
@@ -138,10 +132,10 @@ def main(argv: list[str] | None = None) -> int:
         summary=summary,
     )
     if args.paper_table:
-        print(E.paper_table(results, summary))
+        print(R.paper_table(results, summary))
     if not args.quiet:
-        print(E.short_summary(results, summary))
-        print(f"wrote {len(paths)} files to {out} in {time.perf_counter() - start:.1f} s")
+        print(R.short_summary(results, summary))
+        print(f"wrote {len(paths)} files to {args.out} in {time.perf_counter() - start:.1f} s")
     return 0
 
 

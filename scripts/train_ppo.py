@@ -1,12 +1,34 @@
 #!/usr/bin/env python
-"""Train PPO on QuadAttitude-v0 (logic in :mod:`agents.training`).
+"""Train PPO on QuadAttitude-v0 (logic in :mod:`agents.training`). Examples::
 
-    python scripts/train_ppo.py --scenario default --timesteps 1000000 --seed 0 --out runs/ppo
-    python scripts/train_ppo.py --out runs/ppo --resume          # continue a killed run
-    python scripts/train_ppo.py ... --ship ppo_default           # also write agents/pretrained/ppo_default.*
+python scripts/train_ppo.py --scenario default --timesteps 1000000 --seed 0 --out runs/ppo
+python scripts/train_ppo.py --out runs/ppo --resume          # continue a killed run
+python scripts/train_ppo.py ... --ship ppo_default           # also write agents/pretrained/ppo_default.*
 """
 
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
 from agents.cli import main
+from agents.training import TrainConfig
+
+DESCRIPTION = """\
+Train a PPO agent on QuadAttitude-v0 with the hyperparameters of an rl-zoo3 file (agents/hyperparams/). Writes
+OUT/model.zip, vecnormalize.pkl, meta.json (provenance), checkpoints/ (resumable with --resume),
+learning_curve.csv (deterministic RMSE on seeds 10000+) and TensorBoard logs; with --ship also the model, its
+evaluation against the classical baselines and its learning curve in agents/pretrained/.
+"""
+
+
+def ship_after_training(cfg: TrainConfig, model: Path) -> None:
+    """With ``--ship``: copy the run into ``agents/pretrained/`` with its evaluation (the evaluation layer)."""
+    if cfg.ship:
+        from quad_attitude_env.evaluation.shipping import ship
+
+        print(f"shipped {ship(model.parent, cfg.ship, scenarios=tuple(cfg.ship_scenarios))}")
+
 
 if __name__ == "__main__":
-    main(default_hyperparams="ppo", default_out="runs/ppo")
+    main(sys.argv[1:], DESCRIPTION, "train_ppo.py", after=ship_after_training, hyperparams="ppo", out="runs/ppo")

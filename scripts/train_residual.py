@@ -1,12 +1,36 @@
 #!/usr/bin/env python
-"""Train a residual PPO agent on top of a classical controller (logic in :mod:`agents.training`; the base
-controller and β are in the hyperparameter file's ``env_wrapper`` entry).
+"""Train a residual PPO agent on top of a classical controller (logic in :mod:`agents.training`). Examples::
 
-    python scripts/train_residual.py --scenario default --timesteps 300000 --seed 0 --out runs/residual
-    python scripts/train_residual.py --out runs/residual --resume
+python scripts/train_residual.py --scenario default --timesteps 300000 --seed 0 --out runs/residual
+python scripts/train_residual.py --base pid --base-preset tuned --out runs/residual_pid
+python scripts/train_residual.py --out runs/residual --resume
 """
 
-from agents.cli import main
+from __future__ import annotations
+
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from train_ppo import ship_after_training  # noqa: E402
+
+from agents.cli import main  # noqa: E402
+
+DESCRIPTION = """\
+Train a residual agent: PPO learns a bounded correction beta * residual on top of a classical base controller
+(applied action clip(base + beta * residual, -1, 1); the untrained agent is exactly the base). The base, its
+parameters and beta come from the hyperparameter file's ResidualWrapper entry; --base and --base-preset replace
+them. Writes the same run directory as train_ppo.py; with --ship also agents/pretrained/<SHIP>.*.
+"""
 
 if __name__ == "__main__":
-    main(default_hyperparams="residual", default_out="runs/residual")
+    main(
+        sys.argv[1:],
+        DESCRIPTION,
+        "train_residual.py",
+        residual=True,
+        after=ship_after_training,
+        hyperparams="residual",
+        out="runs/residual",
+    )

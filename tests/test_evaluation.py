@@ -5,8 +5,9 @@ import os
 import numpy as np
 import pytest
 
+from quad_attitude_env.columns import EPISODE_COLUMNS
 from quad_attitude_env.env import QuadAttitudeEnv
-from quad_attitude_env.evaluation import EPISODE_COLUMNS, Trajectory, evaluate, rollout
+from quad_attitude_env.evaluation import Trajectory, evaluate, rollout
 
 FAST = {"episode_seconds": 0.5}
 
@@ -103,7 +104,6 @@ def test_errors_are_clear():
 
 def test_ppn_pi_desired_rates_reconstructed_from_upsilon():
     controllers = _require("controllers", "PPNPICascade")
-    from quad_attitude_env.evaluation import desired_rates
 
     env = QuadAttitudeEnv("seed", **FAST)
     ctrl = controllers.PPNPICascade.from_env(env, "paper")
@@ -111,11 +111,11 @@ def test_ppn_pi_desired_rates_reconstructed_from_upsilon():
     _, state = ctrl.predict(obs[None], None, np.array([True]))
     p = ctrl.params
     expected = np.asarray(p.lambda_p) * controllers.gamma(obs[12:15] / np.asarray(p.rho1_0))  # t = 0, ∫ = 0
-    np.testing.assert_allclose(desired_rates(ctrl, obs[None], state), expected, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(ctrl.desired_rates(obs[None], state)[0], expected, rtol=1e-9, atol=1e-12)
 
 
 def test_episodes_csv_identical_across_runs(tmp_path):
-    from quad_attitude_env.evaluation import episodes_csv, write_outputs
+    from quad_attitude_env.evaluation.reports import episodes_csv, write_outputs
 
     a = evaluate({"zero": ZeroPolicy(), "pd": PDPolicy()}, "default", seeds=[0, 1], **FAST)
     b = evaluate({"zero": ZeroPolicy(), "pd": PDPolicy()}, "default", seeds=[0, 1], **FAST)
@@ -130,7 +130,8 @@ def test_episodes_csv_identical_across_runs(tmp_path):
 def test_summary_paired_and_paper_table():
     import json
 
-    from quad_attitude_env.evaluation import json_dumps, paper_table, summarize
+    from quad_attitude_env.evaluation.reports import paper_table, summarize
+    from quad_attitude_env.serialization import json_dumps
 
     res = evaluate({"zero": ZeroPolicy(), "pd": PDPolicy()}, "default", seeds=range(4), **FAST)
     s = summarize(res, n_boot=300)
@@ -147,7 +148,8 @@ def test_summary_paired_and_paper_table():
 
 
 def test_interrupted_write_leaves_no_partial_file(tmp_path, monkeypatch):
-    from quad_attitude_env import evaluation as E
+    from quad_attitude_env import provenance
+    from quad_attitude_env.evaluation import reports as E
 
     res = evaluate({"zero": ZeroPolicy()}, "default", seeds=[0], **FAST)
     target = tmp_path / "episodes.csv"
@@ -157,14 +159,14 @@ def test_interrupted_write_leaves_no_partial_file(tmp_path, monkeypatch):
     def boom(fd):
         raise KeyboardInterrupt("interrupted mid-write")
 
-    monkeypatch.setattr(E.os, "fsync", boom)
+    monkeypatch.setattr(provenance.os, "fsync", boom)
     with pytest.raises(KeyboardInterrupt):
-        E.atomic_write(target, E.episodes_csv(res))
+        provenance.atomic_write(target, E.episodes_csv(res))
     assert not target.exists() and list(tmp_path.iterdir()) == []
     # an existing file survives an interrupted rewrite intact
-    monkeypatch.setattr(E.os, "fsync", real_fsync)
-    E.atomic_write(target, "old contents\n")
-    monkeypatch.setattr(E.os, "fsync", boom)
+    monkeypatch.setattr(provenance.os, "fsync", real_fsync)
+    provenance.atomic_write(target, "old contents\n")
+    monkeypatch.setattr(provenance.os, "fsync", boom)
     with pytest.raises(KeyboardInterrupt):
         E.write_outputs(res, tmp_path, plots=False, n_boot=50)
     assert target.read_text() == "old contents\n"
@@ -181,7 +183,7 @@ def test_cli_end_to_end(tmp_path):
     help_text = subprocess.run([sys.executable, str(script), "--help"], check=True, capture_output=True, text=True)
     for flag in ("--policies", "--scenario", "--episodes", "--seed-offset", "--out", "--paper-table", "--jobs"):
         assert flag in help_text.stdout
-    policies = ["zero", "quad_attitude_env.evaluation:ZeroPolicy"]
+    policies = ["zero", "quad_attitude_env.evaluation.registry:ZeroPolicy"]
     cmd = [sys.executable, str(script), "--policies", *policies, "--scenario", "seed", "--episodes", "2"]
     cmd += ["--episode-seconds", "0.3", "--out", str(out), "--paper-table", "--quiet", "--n-boot", "100"]
     proc = subprocess.run(cmd, check=True, capture_output=True, text=True)
@@ -212,8 +214,13 @@ def test_residual_policy_reports_its_base_desired_rates_and_specs_in_workers():
             action, state = self.base.predict(obs, state, episode_start)
             return action, state
 
-    res = evaluate({"res": Residual()}, "default", seeds=[0], **FAST)
+    class Delegating(Residual):
+        def desired_rates(self, obs, state):
+            return self.base.desired_rates(obs, state)
+
+    res = evaluate({"res": Delegating(), "silent": Residual()}, "default", seeds=[0], **FAST)
     assert res.rows[0]["rate_reference"] == "alpha1"
+    assert res.rows[1]["rate_reference"] == "reference"  # the evaluation asks the policy, never its parts
     assert res.config["policies"]["res"]["beta"] == 0.3
     one = evaluate(["zero"], "default", seeds=[0, 1], **FAST)
     two = evaluate(["zero"], "default", seeds=[0, 1], jobs=2, **FAST)
@@ -261,13 +268,12 @@ def test_settling_band_option():
     assert wide.config["settling_band_rad"] == 1.0
 
 
-def test_split_modules_are_re_exported_from_evaluation():
-    from quad_attitude_env import columns, evaluation, policies, reports, serialization
+def test_evaluation_package_api_and_columns():
+    from quad_attitude_env import columns, evaluation
+    from quad_attitude_env.evaluation import registry
 
-    for module in (columns, policies, reports, serialization):
-        for name in getattr(module, "__all__", None) or [n for n in vars(module) if not n.startswith("_")]:
-            if name in evaluation.__all__:
-                assert getattr(evaluation, name) is getattr(module, name), name
+    assert {"evaluate", "rollout", "make_policy"} <= set(evaluation.__all__)
+    assert all(hasattr(evaluation, name) for name in evaluation.__all__)
     assert set(columns.METRIC_COLUMNS) < set(columns.EPISODE_COLUMNS) == set(columns.COLUMN_DOCS)
     assert [c for c in columns.EPISODE_COLUMNS if c in columns.METRIC_COLUMNS] == list(columns.METRIC_COLUMNS)
-    assert policies.BUILTIN_POLICIES == policies.CONTROLLER_POLICIES + policies.LEARNED_POLICIES
+    assert registry.BUILTIN_POLICIES == registry.CONTROLLER_POLICIES + registry.LEARNED_POLICIES

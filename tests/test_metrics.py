@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from quad_attitude_env import metrics as M
+from quad_attitude_env.evaluation import statistics as S
 
 
 def test_sinusoid_rmse_and_max_abs():
@@ -82,24 +83,22 @@ def test_envelope_and_violation_fraction():
 
 def test_iqm_and_bootstrap_deterministic():
     x = np.array([0, 1, 2, 3, 4, 5, 6, 100.0])
-    assert M.iqm(x) == pytest.approx(np.mean([2, 3, 4, 5]))
-    a = M.bootstrap_ci(x, M.mean, seed=3)
-    b = M.bootstrap_ci(x, M.mean, seed=3)
+    assert S.iqm(x) == pytest.approx(np.mean([2, 3, 4, 5]))
+    a = S.bootstrap_ci(x, S.mean, seed=3)
+    b = S.bootstrap_ci(x, S.mean, seed=3)
     assert a == b
     point, lo, hi = a
     assert lo <= point <= hi
-    p2, lo2, hi2 = M.bootstrap_ci(x, M.iqm)
+    p2, lo2, hi2 = S.bootstrap_ci(x, S.iqm)
     assert lo2 <= p2 <= hi2 and hi2 < 100
     # generic statistic path agrees with the fast path
-    generic = M.bootstrap_ci(x, lambda v: float(np.mean(v)), seed=1)
-    np.testing.assert_allclose(generic, M.bootstrap_ci(x, M.mean, seed=1))
-    assert np.isnan(M.bootstrap_ci(np.array([1.0]))[1])
+    generic = S.bootstrap_ci(x, lambda v: float(np.mean(v)), seed=1)
+    np.testing.assert_allclose(generic, S.bootstrap_ci(x, S.mean, seed=1))
+    assert np.isnan(S.bootstrap_ci(np.array([1.0]))[1])
 
 
 def test_describe_and_paired_difference():
-    from quad_attitude_env import statistics as S
 
-    assert M.bootstrap_ci is S.bootstrap_ci and M.iqm is S.iqm and M.mean is S.mean  # re-exported
     x = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 100.0, np.nan])
     d = S.describe(x, n_boot=200, seed=2)
     assert d["n"] == 8 and d["median"] == pytest.approx(4.5)

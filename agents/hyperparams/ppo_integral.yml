@@ -9,7 +9,6 @@ QuadAttitude-v0:
       angle_scale: 0.5
   env_wrapper:
     - agents.wrappers.HistoryFeatures:
-        motor_tau: 0.03
         integral_tau: 1.0
     - agents.wrappers.ScaledAction:
         scale: 0.2

@@ -17,7 +17,6 @@ QuadAttitude-v0:
         beta: 0.1
         include_base_action: true
     - agents.wrappers.HistoryFeatures:
-        motor_tau: 0.03
         integral_tau: 1.0
     - agents.wrappers.PrecisionReward:
         sigma: 0.02

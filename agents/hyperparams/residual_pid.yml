@@ -16,7 +16,6 @@ QuadAttitude-v0:
         beta: 0.1
         include_base_action: true
     - agents.wrappers.HistoryFeatures:
-        motor_tau: 0.03
     - agents.wrappers.PrecisionReward:
         sigma: 0.02
         weight: 1.0

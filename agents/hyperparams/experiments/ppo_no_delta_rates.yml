@@ -8,7 +8,6 @@ QuadAttitude-v0:
       angle_scale: 0.5
   env_wrapper:
     - agents.wrappers.HistoryFeatures:
-        motor_tau: 0.03
         integral_tau: 1.0    # leaky angle-error integral (the I term); measured: 0.424 -> 0.390 deg
         fine_scale: 0.01     # tanh(error / 10 mrad) features; measured with the integral: 0.390 -> 0.290 deg
         delta_rates: false   # experiment: no one-step rate differences

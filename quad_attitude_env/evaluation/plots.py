@@ -10,10 +10,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import metrics as M
+from .. import metrics as M
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .evaluation import Results, Trajectory
+    from ..rollout import Trajectory
+    from .run import Results
 
 AXIS_LABELS = ("roll φ", "pitch θ", "yaw ψ")
 RATE_LABELS = ("p", "q", "r")

@@ -9,14 +9,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import metrics as M
+from .. import metrics as M
+from ..columns import COLUMN_DOCS, EPISODE_COLUMNS, METRIC_COLUMNS
+from ..provenance import atomic_write, git_state
+from ..serialization import json_dumps
 from . import statistics as S
-from .columns import COLUMN_DOCS, EPISODE_COLUMNS, METRIC_COLUMNS
-from .provenance import atomic_write, git_state
-from .serialization import json_dumps
 
 if TYPE_CHECKING:
-    from .evaluation import Results
+    from .run import Results
 
 
 # ---- the summary --------------------------------------------------------------------------------------------
@@ -50,7 +50,7 @@ def run_configuration(results: Results, argv: Sequence[str] | None = None, jobs:
     """What ran: package version, git commit, Python/NumPy versions, command line, scenario, policies."""
     import platform
 
-    from . import __version__
+    from .. import __version__
 
     wall = {
         n: {"mean_s": float(np.mean(v)), "total_s": float(np.sum(v)), "per_episode_s": [round(x, 4) for x in v]}

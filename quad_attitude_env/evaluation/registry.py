@@ -1,5 +1,6 @@
-"""Policy resolution: the names :func:`make_policy` turns into policy objects, and what the evaluation records
-about a policy (:func:`policy_config`, its desired body rates α1 via :func:`desired_rates`).
+"""The name registry: the names :func:`make_policy` turns into policy objects, and what the evaluation records
+about a policy (:func:`policy_config`). The only module that imports ``controllers`` and ``agents`` (lazily,
+when a name is resolved).
 
 Any object with SB3's ``predict(observation, state, episode_start, deterministic) -> (action, state)`` is a
 policy (classical controllers, PPO models, residual agents).
@@ -13,9 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from .env import QuadAttitudeEnv
-from .serialization import jsonable
-from .task import OBS_SLICES
+from ..env import QuadAttitudeEnv
+from ..serialization import jsonable
 
 CONTROLLER_POLICIES = ("ppn_pi", "ppn_pi_tuned", "pid")
 """Built-in names that build a classical controller from ``controllers``."""
@@ -24,40 +24,6 @@ LEARNED_POLICIES = ("ppo", "residual", "residual_pid")
 BUILTIN_POLICIES = CONTROLLER_POLICIES + LEARNED_POLICIES
 """Names :func:`make_policy` resolves (``ppo``, ``residual`` — on the tuned PPN-PI — and ``residual_pid`` — on the
 tuned PID — load the shipped agents via ``agents.load_agent``)."""
-
-
-def desired_rates(policy: Any, observation: np.ndarray, state: Any) -> np.ndarray | None:
-    """The desired body rates α1 [rad/s] (3,) a cascade policy computed in the ``predict`` call that took
-    ``observation`` (1, obs_dim) and returned ``state``; None if the policy does not expose them.
-
-    Looked up, in order:
-
-    1. ``policy.desired_rates(observation, state)`` → (1, 3) or (3,);
-    2. PPN-PI style: ``policy.normalized_errors(state) -> (Υ1, Υ2)`` with ``policy.params.rho2_0/rho2_inf/l2``:
-       α1 = Υ2·ρ2(t) + ω_measured, since the controller defines Υ2 = (α1 − ω_measured)/ρ2(t) with t the
-       observation's time (exact up to rounding);
-    3. a residual policy with a ``base`` controller (and the base's ``state``): the base's α1;
-    4. a ``desired_rates`` entry of a dict ``state``.
-    """
-    value = None
-    obs = np.atleast_2d(np.asarray(observation, dtype=float))
-    fn = getattr(policy, "desired_rates", None)
-    if callable(fn):
-        value = fn(obs, state)
-    elif callable(getattr(policy, "normalized_errors", None)) and hasattr(getattr(policy, "params", None), "rho2_0"):
-        p = policy.params
-        _, y2 = policy.normalized_errors(state)
-        t = obs[:, OBS_SLICES["time"]]
-        r0, rinf, decay = (np.asarray(v, dtype=float) for v in (p.rho2_0, p.rho2_inf, p.l2))
-        value = np.asarray(y2, dtype=float) * ((r0 - rinf) * np.exp(-decay * t) + rinf) + obs[:, OBS_SLICES["rates"]]
-    elif getattr(policy, "base", None) is not None:  # residual policies: the base cascade's α1 (state = base's)
-        return desired_rates(policy.base, obs, state)
-    elif isinstance(state, Mapping):
-        value = state.get("desired_rates")
-    if value is None:
-        return None
-    arr = np.asarray(value, dtype=float)
-    return arr.reshape(-1, 3)[0] if arr.size >= 3 else None
 
 
 class ZeroPolicy:
@@ -90,6 +56,28 @@ def _import_spec(spec: str, env: QuadAttitudeEnv) -> Any:
     return obj
 
 
+def _unknown(name: str) -> ValueError:
+    import difflib
+
+    valid = [*BUILTIN_POLICIES, "zero"]
+    close = difflib.get_close_matches(name, valid, n=1)
+    hint = f" Did you mean {close[0]!r}?" if close else ""
+    return ValueError(
+        f"unknown policy {name!r}.{hint} Built-in policies: classical {', '.join(CONTROLLER_POLICIES)}; learned "
+        f"{', '.join(LEARNED_POLICIES)}; zero. Or a saved agent (run directory or .zip) or package.module:attr."
+    )
+
+
+def check_spec(name: str) -> None:
+    """``ValueError`` listing every built-in name (with a did-you-mean) unless ``name`` is a built-in, an
+    existing path or a ``package.module:attr`` spec. Cheap: imports nothing."""
+    if name in BUILTIN_POLICIES or name == "zero" or os.path.exists(name):
+        return
+    if ":" in name and not name.startswith(("/", ".")):
+        return
+    raise _unknown(name)
+
+
 def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
     """Resolve a policy spec to a policy object.
 
@@ -104,48 +92,37 @@ def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
       arguments, a factory called with the env, or a policy object.
 
     Imports happen here, lazily, so a missing piece raises a ``ValueError`` naming it instead of breaking
-    the import of this module.
+    the import of this module. Any other name raises a ``ValueError`` listing every built-in name.
     """
     env = env if env is not None else QuadAttitudeEnv("default")
     if name == "zero":
         return ZeroPolicy()
-    if ":" in name and not os.path.exists(name) and not name.startswith(("/", ".")):
+    is_path = os.path.exists(name)
+    if ":" in name and not is_path and not name.startswith(("/", ".")):
         return _import_spec(name, env)
     if name in CONTROLLER_POLICIES:
-        try:
-            import controllers
-        except ImportError as exc:  # pragma: no cover - depends on the installed tree
-            raise ValueError(f"policy {name!r} needs the controllers package: {exc}") from exc
-        cls_name = "CascadePID" if name == "pid" else "PPNPICascade"
-        cls = getattr(controllers, cls_name, None)
-        if cls is None:
-            raise ValueError(f"policy {name!r} needs controllers.{cls_name}, which is not available")
+        import controllers
+
         try:
             if name == "pid":
-                return cls.from_env(env)
-            return cls.from_env(env, "paper" if name == "ppn_pi" else "tuned")
+                return controllers.CascadePID.from_env(env)
+            return controllers.PPNPICascade.from_env(env, "paper" if name == "ppn_pi" else "tuned")
         except (FileNotFoundError, KeyError) as exc:
             raise ValueError(f"policy {name!r} is not available: {exc}") from exc
-    try:
-        import agents
-    except ImportError as exc:  # pragma: no cover
-        raise ValueError(f"policy {name!r} needs the agents package: {exc}") from exc
-    load = getattr(agents, "load_agent", None)
-    if load is None:
-        raise ValueError(
-            f"policy {name!r} is not a built-in controller ({', '.join(CONTROLLER_POLICIES)}) and "
-            "agents.load_agent is not available to load it"
-        )
-    import inspect
+    check_spec(name)
+    from agents import load_agent
 
     try:
-        kwargs = {"env": env} if "env" in inspect.signature(load).parameters else {}
-    except (TypeError, ValueError):  # pragma: no cover
-        kwargs = {}
-    try:
-        return load(name, **kwargs)
+        return load_agent(name)
     except (FileNotFoundError, KeyError) as exc:
         raise ValueError(f"policy {name!r}: no saved agent found ({exc})") from exc
+
+
+def pretrained_dir():
+    """The folder of the shipped agents (``agents.PRETRAINED_DIR``)."""
+    from agents import PRETRAINED_DIR
+
+    return PRETRAINED_DIR
 
 
 def available_policies(skipped: dict[str, str] | None = None) -> list[str]:

@@ -1,0 +1,223 @@
+"""Evaluate policies on identical seeds: one rollout loop for every policy, per-episode metrics, results.
+
+Any object with SB3's ``predict(observation, state, episode_start, deterministic) -> (action, state)`` is a
+policy (classical controllers, PPO models, residual agents). Episode ``k`` of every policy is reset with the same
+seed, so it sees the same reference, initial state, plant draw, disturbance and sensor noise (all drawn at reset,
+independent of the actions); the reset ``info["fingerprint"]`` hashes those inputs and is kept per episode so
+this can be checked.
+
+The episodes run through the one loop of :mod:`quad_attitude_env.rollout` (``backend="serial"``: one
+:func:`~quad_attitude_env.rollout.rollout` per episode; ``backend="vector"``: all seeds of a policy as one
+:func:`~quad_attitude_env.rollout.rollout_batch`), each trajectory becomes an ``episodes.csv`` row through
+:func:`quad_attitude_env.metrics.episode_metrics`, and the rows are kept in :class:`Results`.
+
+>>> from quad_attitude_env.evaluation import evaluate
+>>> results = evaluate({"pid": "pid", "ppn_pi": "ppn_pi"}, scenario="seed", seeds=range(5))  # doctest: +SKIP
+>>> results.column("rmse_roll_deg", policy="pid")  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .. import metrics as M
+from ..env import QuadAttitudeEnv
+from ..rollout import Trajectory, rollout, rollout_batch
+from ..serialization import jsonable
+from .registry import make_policy, policy_config
+
+
+# ---- results ----------------------------------------------------------------------------------------------
+@dataclass(repr=False)
+class Results:
+    """Output of :func:`evaluate`.
+
+    ``rows`` holds one dict per (policy, episode), policy-major in the order the policies were given, with the
+    :data:`~quad_attitude_env.columns.EPISODE_COLUMNS`; ``wall_times[policy]`` the seconds per episode;
+    ``trajectories[policy]`` the :class:`~quad_attitude_env.rollout.Trajectory` of each episode (if kept);
+    ``config`` what ran (scenario, overrides, seeds, policies).
+    """
+
+    scenario: str
+    seeds: list[int]
+    policies: list[str]
+    rows: list[dict[str, Any]]
+    wall_times: dict[str, list[float]]
+    trajectories: dict[str, list[Trajectory]] = field(default_factory=dict)
+    config: dict[str, Any] = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        kept = sum(len(v) for v in self.trajectories.values())
+        return (
+            f"Results(scenario={self.scenario!r}, policies={self.policies}, episodes={len(self.seeds)}, "
+            f"rows={len(self.rows)}, trajectories={kept})"
+        )
+
+    def column(self, name: str, policy: str | None = None) -> np.ndarray:
+        """Values of column ``name`` in episode order, for one policy (or all rows)."""
+        rows = self.rows if policy is None else [r for r in self.rows if r["policy"] == policy]
+        values = [r[name] for r in rows]
+        if name in ("policy", "fingerprint", "rate_reference"):
+            return np.asarray(values, dtype=object)
+        return np.asarray(values, dtype=float)
+
+    def episodes(self, policy: str) -> list[dict[str, Any]]:
+        return [r for r in self.rows if r["policy"] == policy]
+
+
+BACKENDS = ("vector", "serial")
+"""How :func:`evaluate` runs episodes: all seeds of a policy as one batch on the vector env, or one at a time."""
+
+
+def _worker_init() -> None:
+    import sys
+
+    torch = sys.modules.get("torch")  # only if a policy already needed it; importing torch costs seconds
+    if torch is not None:
+        torch.set_num_threads(1)
+
+
+class PolicyError(RuntimeError):
+    """A policy failed during an episode; the message names the policy and the seed."""
+
+
+_POLICY_CACHE: dict[tuple[str, str, str], Any] = {}
+
+
+def _resolve_in_worker(name: str, policy: Any, scenario: Any, overrides: dict, env: Any) -> Any:
+    if isinstance(policy, str | os.PathLike):
+        key = (name, os.fspath(policy), repr(sorted(overrides.items())) + str(scenario))
+        if key not in _POLICY_CACHE:
+            _POLICY_CACHE[key] = make_policy(os.fspath(policy), env)
+        policy = _POLICY_CACHE[key]
+    return policy
+
+
+def _run_task(task: tuple) -> tuple[int, list[Trajectory]]:
+    """One task: ``seeds`` of one policy, serially (one env) or as one batch (the vector env)."""
+    index, name, policy, scenario, overrides, seeds, episodes, deterministic, backend = task
+    env = QuadAttitudeEnv(scenario, **overrides)
+    policy = _resolve_in_worker(name, policy, scenario, overrides, env)
+    try:
+        if backend == "vector":
+            return index, rollout_batch(
+                policy,
+                None,
+                seeds,
+                scenario=scenario,
+                name=name,
+                episodes=episodes,
+                deterministic=deterministic,
+                **overrides,
+            )
+        out = []
+        for seed, episode in zip(seeds, episodes):
+            out.append(rollout(policy, env, seed, name=name, episode=episode, deterministic=deterministic))
+        return index, out
+    except Exception as exc:
+        one = len(seeds) == 1
+        where = f"episode {episodes[0]} (seed {seeds[0]})" if one else f"episodes {episodes[0]}..{episodes[-1]}"
+        raise PolicyError(f"policy {name!r} failed in {where}: {type(exc).__name__}: {exc}") from exc
+    finally:
+        env.close()
+
+
+def evaluate(
+    policies: Mapping[str, Any] | Sequence[str],
+    scenario: str = "default",
+    seeds: Iterable[int] = range(20),
+    *,
+    deterministic: bool = True,
+    backend: str = "serial",
+    jobs: int = 1,
+    progress: bool = False,
+    keep_trajectories: bool = True,
+    settling_band: float = M.SETTLING_BAND,
+    **env_overrides: Any,
+) -> Results:
+    """Evaluate every policy on the same seeds.
+
+    ``policies`` maps names to policy objects or specs for :func:`~.registry.make_policy` (a list of specs uses
+    the specs as names). One episode per (policy, seed) on ``QuadAttitudeEnv(scenario, **env_overrides)`` reset
+    with the seed. ``backend`` is one of :data:`BACKENDS`: ``"serial"`` runs the episodes one at a time,
+    ``"vector"`` all seeds of a policy as one batch on the vector env (same rows). ``jobs > 1`` runs the work in
+    that many worker processes (serial: one task per episode; vector: one per policy; policies are built or
+    pickled per worker); the results do not depend on ``jobs``. ``progress`` shows a tqdm bar over episodes.
+    ``settling_band`` [rad] is the band of the settling time (default ρ∞ = 0.03 rad).
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if not isinstance(policies, Mapping):
+        policies = {os.fspath(p) if not isinstance(p, str) else p: p for p in policies}
+    names = list(policies)
+    if not names:
+        raise ValueError("no policies to evaluate")
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("no seeds to evaluate")
+    scenario_name = scenario if isinstance(scenario, str) else getattr(scenario, "name", str(scenario))
+    probe = QuadAttitudeEnv(scenario, **env_overrides)
+    # resolve names once in this process: fails early with a clear error and records the configuration
+    resolved = {
+        n: (make_policy(os.fspath(p), probe) if isinstance(p, str | os.PathLike) else p) for n, p in policies.items()
+    }
+    config = {
+        "scenario": scenario_name,
+        "scenario_config": jsonable(probe.scenario.to_dict()),
+        "env_overrides": jsonable(dict(env_overrides)),
+        "seeds": seeds,
+        "deterministic": deterministic,
+        "settling_band_rad": settling_band,
+        "policies": {n: policy_config(resolved[n], policies[n]) for n in names},
+    }
+    tasks = []
+    for name in names:
+        spec = policies[name] if (jobs > 1 and isinstance(policies[name], str | os.PathLike)) else resolved[name]
+        chunks = [list(range(len(seeds)))] if backend == "vector" else [[k] for k in range(len(seeds))]
+        for ks in chunks:
+            task = (len(tasks), name, spec, scenario, dict(env_overrides), [seeds[k] for k in ks], ks, deterministic)
+            tasks.append((*task, backend))
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(names) * len(seeds), desc=f"evaluate {scenario_name}", unit="ep")
+    out: list[list[Trajectory]] = [[] for _ in tasks]
+    if jobs > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init) as pool:
+            for index, trajs in pool.map(_run_task, tasks, chunksize=max(1, len(tasks) // (4 * jobs))):
+                out[index] = trajs
+                if bar is not None:
+                    bar.update(len(trajs))
+    else:
+        for task in tasks:
+            index, trajs = _run_task(task)
+            out[index] = trajs
+            if bar is not None:
+                bar.update(len(trajs))
+    if bar is not None:
+        bar.close()
+    rows, wall, kept = [], {n: [] for n in names}, {n: [] for n in names}
+    for traj in (t for trajs in out for t in trajs):
+        rows.append(M.episode_metrics(traj, settling_band))
+        wall[traj.policy].append(traj.wall_time_s)
+        if keep_trajectories:
+            kept[traj.policy].append(traj)
+    return Results(
+        scenario=scenario_name,
+        seeds=seeds,
+        policies=names,
+        rows=rows,
+        wall_times=wall,
+        trajectories=kept if keep_trajectories else {},
+        config=config,
+    )

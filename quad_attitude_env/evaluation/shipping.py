@@ -1,0 +1,150 @@
+"""Shipping a trained agent: copy a finished run into ``agents/pretrained/`` with its evaluation on identical
+seeds against the classical baselines (paired bootstrap intervals) and its learning-curve figure.
+
+It lives in the evaluation because it evaluates (agents never import the evaluation); ``scripts/train_ppo.py``
+and ``scripts/train_residual.py`` call :func:`ship` after training when ``--ship`` is given.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..provenance import atomic_write
+from . import statistics as S
+from .registry import make_policy, pretrained_dir
+from .run import evaluate
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    atomic_write(path, json.dumps(data, indent=2, default=str))
+
+
+def ship(
+    run_dir: str | Path,
+    name: str,
+    episodes: int = 20,
+    dest: Path | None = None,
+    baselines: tuple[str, ...] | None = None,
+    scenarios: tuple[str, ...] = (),
+) -> Path:
+    """Copy a finished run into ``dest`` as ``<name>.zip``, ``<name>_vecnormalize.pkl``, ``<name>.json`` (its
+    meta plus an evaluation on seeds ``0..episodes-1`` of its training scenario — and of ``scenarios`` — against
+    the ``baselines`` that are available, with paired bootstrap intervals of the mean 3-axis RMSE) and
+    ``<name>_learning_curve.png``. ``dest`` defaults to ``agents/pretrained/``."""
+    run_dir = Path(run_dir)
+    dest = pretrained_dir() if dest is None else Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    meta = json.loads((run_dir / "meta.json").read_text())
+    if baselines is None:
+        baselines = ("pid", "ppn_pi_tuned", "ppn_pi") + (("ppo",) if meta["kind"] == "residual" else ())
+    shutil.copyfile(run_dir / "model.zip", dest / f"{name}.zip")
+    if (run_dir / "vecnormalize.pkl").exists():
+        shutil.copyfile(run_dir / "vecnormalize.pkl", dest / f"{name}_vecnormalize.pkl")
+    if (run_dir / "learning_curve.csv").exists():
+        shutil.copyfile(run_dir / "learning_curve.csv", dest / f"{name}_learning_curve.csv")
+    env_kwargs = {k: v for k, v in meta["env_kwargs"].items() if k != "reward"}
+    train_scenario = env_kwargs.pop("scenario", "default")
+    meta["eval"] = {}
+    _write_json(dest / f"{name}.json", meta)  # load_agent reads the wrappers from it
+    for scenario in dict.fromkeys((train_scenario, *scenarios)):
+        meta["eval"][scenario] = compare(dest / f"{name}.zip", name, scenario, episodes, baselines, **env_kwargs)
+    _write_json(dest / f"{name}.json", meta)
+    if (run_dir / "learning_curve.csv").exists():
+        plot_learning_curve(
+            run_dir / "learning_curve.csv", dest / f"{name}_learning_curve.png", meta["eval"][train_scenario], name
+        )
+    return dest / f"{name}.zip"
+
+
+def compare(
+    agent_path: str | Path,
+    name: str,
+    scenario: str,
+    episodes: int = 20,
+    baselines: tuple[str, ...] = ("pid", "ppn_pi_tuned", "ppn_pi", "ppo"),
+    **env_kwargs: Any,
+) -> dict:
+    """Evaluate ``agent_path`` and the available ``baselines`` on seeds ``0..episodes-1`` of ``scenario``
+    (:func:`~.run.evaluate`); mean 3-axis RMSE per policy and paired differences agent − baseline."""
+    policies: dict[str, Any] = {name: make_policy(str(agent_path))}
+    skipped = {}
+    for b in baselines:
+        if b == name:
+            continue
+        try:
+            policies[b] = make_policy(b)
+        except ValueError as exc:
+            skipped[b] = str(exc)
+    res = evaluate(policies, scenario=scenario, seeds=range(episodes), keep_trajectories=False, **env_kwargs)
+    axes = ("roll", "pitch", "yaw")
+    rmse = {n: np.mean([res.column(f"rmse_{a}_deg", n) for a in axes], axis=0) for n in res.policies}
+    out: dict[str, Any] = {
+        "scenario": scenario,
+        "seeds": list(range(episodes)),
+        "env_overrides": env_kwargs,
+        "metric": "rmse_mean_deg = mean over roll/pitch/yaw of the per-episode RMSE [deg]",
+        "skipped": skipped,
+        "policies": {},
+        "paired": {},
+    }
+    for n in res.policies:
+        m, lo, hi = S.bootstrap_ci(rmse[n], S.mean, n_boot=10_000, seed=0)
+        out["policies"][n] = {
+            "rmse_mean_deg": m,
+            "ci": [lo, hi],
+            **{f"rmse_{a}_deg": float(res.column(f"rmse_{a}_deg", n).mean()) for a in axes},
+            "terminations": int(res.column("terminated", n).sum()),
+            "envelope_violation_angle": float(np.nanmean(res.column("envelope_violation_angle", n))),
+            "envelope_violation_rate": float(np.nanmean(res.column("envelope_violation_rate", n))),
+            "effort": float(res.column("effort", n).mean()),
+            "per_episode_rmse_mean_deg": [round(float(x), 5) for x in rmse[n]],
+        }
+    for b in res.policies[1:]:
+        d = rmse[name] - rmse[b]
+        m, lo, hi = S.bootstrap_ci(d, S.mean, n_boot=10_000, seed=0)
+        out["paired"][f"{name} - {b}"] = {
+            "mean_diff": m,
+            "ci": [lo, hi],
+            "relative": m / float(rmse[b].mean()),
+            "fraction_a_better": float(np.mean(d < 0)),
+        }
+    return out
+
+
+def plot_learning_curve(csv_path: Path, png_path: Path, summary: dict | None = None, name: str = "agent") -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = np.atleast_1d(np.genfromtxt(csv_path, delimiter=",", names=True))
+    rmse = data["rmse_mean_deg"] if "rmse_mean_deg" in data.dtype.names else data["rmse_deg"]  # older runs
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
+    ax.plot(data["timesteps"], rmse, "o-", label=f"{name} (deterministic, seeds 10000+)")
+    for b, style in (("pid", "--"), ("ppn_pi_tuned", ":"), ("ppo", "-.")):
+        if summary and b in summary.get("policies", {}) and b != name:
+            ax.axhline(
+                summary["policies"][b]["rmse_mean_deg"], ls=style, color="k", lw=1, label=f"{b} (20 eval episodes)"
+            )
+    ax.set_yscale("log")
+    ax.set_xlabel("training steps")
+    ax.set_ylabel("RMSE over all axes [deg]")
+    if np.all(np.diff(data["wall_s"]) > 0) and np.all(np.diff(data["timesteps"]) > 0):
+        top = ax.secondary_xaxis(
+            "top",
+            functions=(
+                lambda x: np.interp(x, data["timesteps"], data["wall_s"]),
+                lambda w: np.interp(w, data["wall_s"], data["timesteps"]),
+            ),
+        )
+        top.set_xlabel("training wall time [s]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png_path)
+    plt.close(fig)
