@@ -244,9 +244,10 @@ def rollout_batch(
     start = _time.perf_counter()
     obs, info = env.reset(seed=seeds)
     fps = [str(f) for f in info.get("fingerprint", [""] * n)]
-    recs: list[dict[str, list]] = [{k: [] for k in (*INFO_SIGNALS, "time", "reward", "action")} for _ in range(n)]
-    alphas: list[list[np.ndarray] | None] = [[] for _ in range(n)]
-    ends: list[tuple[bool, bool, str] | None] = [None] * n
+    steps: dict[str, list[np.ndarray]] = {k: [] for k in (*INFO_SIGNALS, "time", "reward", "action")}
+    alphas: list[np.ndarray] | None = []
+    length = np.zeros(n, dtype=np.int64)  # steps of each row's episode, set when it ends
+    ends: list[tuple[bool, bool, str]] = [(False, False, "")] * n
     live = np.ones(n, dtype=bool)
     state, first = None, np.ones(n, dtype=bool)
     while live.any():
@@ -254,43 +255,41 @@ def rollout_batch(
         first = np.zeros(n, dtype=bool)
         action = np.asarray(action, dtype=np.float64).reshape(n, 3)
         alpha = desired_rates_of(policy, obs, state)
+        alphas = None if alpha is None or alphas is None else [*alphas, alpha]
         obs, reward, terminated, truncated, info = env.step(action)
-        signals = {f: np.asarray(info[key], dtype=float) for f, key in INFO_SIGNALS.items()}
-        times = np.asarray(info["time"], dtype=float)
-        termination = info.get("termination")
-        for i in np.flatnonzero(live):
-            rec = recs[i]
-            for f, values in signals.items():
-                rec[f].append(values[i])
-            rec["time"].append(float(times[i]))
-            rec["reward"].append(float(reward[i]))
-            rec["action"].append(action[i])
-            if alpha is None:
-                alphas[i] = None
-            elif alphas[i] is not None:
-                alphas[i].append(alpha[i])
-            if terminated[i] or truncated[i]:
-                why = str(termination[i]) if termination is not None and terminated[i] else ""
-                ends[i] = (bool(terminated[i]), bool(truncated[i]), why or ("time_limit" if truncated[i] else ""))
-                live[i] = False
+        for f, key in INFO_SIGNALS.items():
+            steps[f].append(np.array(info[key], dtype=float))
+        steps["time"].append(np.array(info["time"], dtype=float))
+        steps["reward"].append(np.array(reward, dtype=float))
+        steps["action"].append(action)
         done = terminated | truncated
+        ended = np.flatnonzero(done & live)
+        termination = info.get("termination")
+        for i in ended:
+            why = str(termination[i]) if termination is not None and terminated[i] else ""
+            ends[i] = (bool(terminated[i]), bool(truncated[i]), why or ("time_limit" if truncated[i] else ""))
+        length[ended] = len(steps["time"])
+        live[ended] = False
         if live.any() and done.any():  # finished rows get a fresh draw nobody reads, so the batch can step on
             obs, _ = env.reset(options={"reset_mask": done})
+    stacked = {k: np.stack(v, axis=1) for k, v in steps.items()}  # (n, T, ...)
+    alpha_rows = None if alphas is None else np.stack(alphas, axis=1)
     wall = (_time.perf_counter() - start) / n
-    base = env
     return [
-        _trajectory(
-            name,
-            episodes[i],
-            seeds[i],
-            fps[i],
-            base.dt,
-            base.scenario.episode_seconds,
-            base.torque_scale,
-            recs[i],
-            alphas[i],
-            ends[i],
-            wall,
+        Trajectory(
+            policy=name,
+            episode=episodes[i],
+            seed=seeds[i],
+            fingerprint=fps[i],
+            dt=float(env.dt),
+            horizon=float(env.scenario.episode_seconds),
+            **{k: v[i, : length[i]].copy() for k, v in stacked.items()},
+            desired_rates=None if alpha_rows is None else alpha_rows[i, : length[i]].copy(),
+            torque_scale=np.asarray(env.torque_scale, dtype=float).copy(),
+            terminated=ends[i][0],
+            truncated=ends[i][1],
+            termination=ends[i][2],
+            wall_time_s=wall,
         )
         for i in range(n)
     ]

@@ -277,3 +277,65 @@ def test_evaluation_package_api_and_columns():
     assert set(columns.METRIC_COLUMNS) < set(columns.EPISODE_COLUMNS) == set(columns.COLUMN_DOCS)
     assert [c for c in columns.EPISODE_COLUMNS if c in columns.METRIC_COLUMNS] == list(columns.METRIC_COLUMNS)
     assert registry.BUILTIN_POLICIES == registry.CONTROLLER_POLICIES + registry.LEARNED_POLICIES
+
+
+class _EchoModel:
+    """Stands in for an SB3 model: a fixed elementwise map of the observation's last three dims."""
+
+    def __init__(self, dim: int):
+        import gymnasium as gym
+
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+        self.action_space = gym.spaces.Box(-1, 1, (3,), np.float32)
+
+    def predict(self, obs, deterministic=True):
+        return 0.5 * np.tanh(np.asarray(obs)[..., -3:]), None
+
+
+def test_vector_backend_equals_serial_on_every_metric():
+    """All seeds of a policy as one batch on the vector env give the serial rows exactly (crashes masked)."""
+    _require("controllers", "CascadePID")
+    from agents.policy import LearnedAgent
+    from agents.residual import ResidualPolicy, make_base
+    from agents.wrappers import lag_coefficient
+    from quad_attitude_env.evaluation.reports import episodes_csv
+
+    env = QuadAttitudeEnv("hard", episode_seconds=1.0)
+    stateful = LearnedAgent(_EchoModel(19 + 3 + 6), history_alpha=lag_coefficient(env.unwrapped.dt, 0.03))
+    residual = ResidualPolicy(make_base(env, "pid", "hand"), stateful, beta=0.1)
+    policies = {"pid": "pid", "ppn_pi": "ppn_pi", "zero": ZeroPolicy(), "pd": PDPolicy(), "residual": residual}
+    runs = {b: evaluate(policies, "hard", seeds=range(5), backend=b, episode_seconds=1.0) for b in ("serial", "vector")}
+    serial, vector = runs["serial"], runs["vector"]
+    assert episodes_csv(serial) == episodes_csv(vector)
+    assert serial.rows == vector.rows
+    assert any(r["terminated"] for r in serial.rows) and not all(r["terminated"] for r in serial.rows)
+    lengths = {r["steps"] for r in serial.rows}
+    assert len(lengths) > 1  # episodes of different lengths in one batch
+    for name in policies:
+        for a, b in zip(serial.trajectories[name], vector.trajectories[name]):
+            assert a.fingerprint == b.fingerprint and a.termination == b.termination
+            np.testing.assert_array_equal(a.action, b.action)
+
+
+def test_rollout_batch_takes_an_env_or_a_scenario():
+    from quad_attitude_env import QuadAttitudeVectorEnv
+    from quad_attitude_env.evaluation import rollout_batch
+
+    venv = QuadAttitudeVectorEnv(2, "seed", autoreset_mode="DISABLED", **FAST)
+    given = rollout_batch(PDPolicy(), venv, [3, 4], name="pd")
+    built = rollout_batch(PDPolicy(), seeds=[3, 4], scenario="seed", name="pd", **FAST)
+    single = rollout(PDPolicy(), QuadAttitudeEnv("seed", **FAST), 4, name="pd")
+    np.testing.assert_array_equal(given[1].angle_error, single.angle_error)
+    np.testing.assert_array_equal(built[1].angle_error, single.angle_error)
+    assert [t.seed for t in given] == [3, 4] and [t.episode for t in built] == [0, 1]
+    with pytest.raises(ValueError, match="autoreset"):
+        rollout_batch(PDPolicy(), QuadAttitudeVectorEnv(2, "seed", **FAST), [3, 4])
+    with pytest.raises(ValueError, match="num_envs"):
+        rollout_batch(PDPolicy(), venv, [1, 2, 3])
+
+
+def test_results_repr_is_short():
+    res = evaluate({"pd": PDPolicy()}, "seed", seeds=[0, 1], **FAST)
+    text = repr(res)
+    assert text == "Results(scenario='seed', policies=['pd'], episodes=2, rows=2, trajectories=2)"
+    assert "array" not in repr(res.trajectories["pd"][0])

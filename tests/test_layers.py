@@ -1,0 +1,81 @@
+"""The layer rules and the single episode loop, checked on the source (``quad_attitude_env.evaluation.imports``)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+from quad_attitude_env.evaluation import imports
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_no_import_breaks_the_layer_rules():
+    _, edges = imports.import_graph(ROOT)
+    assert imports.violations(edges) == []
+
+
+def test_no_import_cycle_crosses_a_layer():
+    modules, edges = imports.import_graph(ROOT)
+    crossing = [c for c in imports.cycles(modules, edges) if len({imports.layer(m) for m in c}) > 1]
+    assert crossing == []
+
+
+def test_the_rules_catch_wrong_way_and_eager_registry_imports(tmp_path):
+    files = {
+        "quad_attitude_env/__init__.py": "",
+        "quad_attitude_env/env.py": "def f():\n    import controllers\n",  # lazy, still wrong-way
+        "quad_attitude_env/evaluation/__init__.py": "",
+        "quad_attitude_env/evaluation/registry.py": "import agents\n",  # the registry, but eager
+        "quad_attitude_env/evaluation/run.py": "def g():\n    from controllers import pid\n",  # not the registry
+        "controllers/__init__.py": "",
+        "controllers/pid.py": "from ..quad_attitude_env import env\n",  # relative, allowed (core)
+        "agents/__init__.py": "import importlib\nimportlib.import_module('quad_attitude_env.evaluation.run')\n",
+    }
+    for name, text in files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text)
+    _, edges = imports.import_graph(tmp_path)
+    found = sorted({v.split(":")[0] for v in imports.violations(edges)})
+    assert found == ["agents", "quad_attitude_env.env", "quad_attitude_env.evaluation.registry",
+                     "quad_attitude_env.evaluation.run"]  # fmt: skip
+
+
+LOOP_OWNER = "quad_attitude_env/rollout.py"
+"""The one module whose functions step an env with a policy's ``predict`` in a loop."""
+NOT_YET_ON_THE_LOOP = {"scripts/tune_controllers.py"}
+"""The CEM tuner keeps its own batched loop until it is replaced by the Optuna tuner (another change)."""
+
+
+def _episode_loops(path: Path) -> list[str]:
+    """Functions of ``path`` with a loop that calls both ``.predict(`` and ``.step(``."""
+    tree = ast.parse(path.read_text())
+    found = []
+    for fn in ast.walk(tree):
+        if not isinstance(fn, ast.FunctionDef):
+            continue
+        for loop in (n for n in ast.walk(fn) if isinstance(n, ast.For | ast.While)):
+            called = {
+                c.func.attr for c in ast.walk(loop) if isinstance(c, ast.Call) and isinstance(c.func, ast.Attribute)
+            }
+            if {"predict", "step"} <= called:
+                found.append(fn.name)
+                break
+    return found
+
+
+def test_one_episode_loop():
+    owners = {}
+    for pkg in imports.PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            rel = path.relative_to(ROOT).as_posix()
+            loops = _episode_loops(path)
+            if loops and rel not in NOT_YET_ON_THE_LOOP:
+                owners[rel] = loops
+    assert owners == {LOOP_OWNER: ["rollout", "rollout_batch"]}
+
+
+def test_import_graph_command_runs(capsys):
+    assert imports.main([str(ROOT)]) == 0
+    out = capsys.readouterr().out
+    assert "# layer violations: 0" in out and "[evaluation] quad_attitude_env.evaluation.registry ->" in out
