@@ -46,6 +46,12 @@ def mix(base_action, residual, beta: float) -> np.ndarray:
     return np.clip(np.asarray(base_action, dtype=np.float64) + beta * res, -1.0, 1.0)
 
 
+def _augmented_box(box: spaces.Box) -> spaces.Box:
+    """The observation space with the base action (3 dims in [−1, 1]) appended."""
+    ones = np.ones(3, np.float32)
+    return spaces.Box(np.concatenate((box.low, -ones)), np.concatenate((box.high, ones)), dtype=np.float32)
+
+
 def _augment(obs: np.ndarray, base_action: np.ndarray) -> np.ndarray:
     return np.concatenate((np.asarray(obs, dtype=np.float32), np.asarray(base_action, dtype=np.float32)), axis=-1)
 
@@ -75,12 +81,7 @@ class ResidualWrapper(gym.Wrapper):
         """The resolved base parameters (exactly what runs; recorded in the saved metadata)."""
         self.action_space = spaces.Box(-1.0, 1.0, shape=env.action_space.shape, dtype=np.float32)
         if self.include_base_action:
-            box = env.observation_space
-            self.observation_space = spaces.Box(
-                np.concatenate((box.low, -np.ones(3, np.float32))),
-                np.concatenate((box.high, np.ones(3, np.float32))),
-                dtype=np.float32,
-            )
+            self.observation_space = _augmented_box(env.observation_space)
         self._state = None
         self._base_action = np.zeros(3, dtype=np.float32)
 
@@ -129,11 +130,7 @@ class ResidualVecWrapper(VecEnvWrapper):
         self.base_params = self.base.params.to_dict()
         obs_space = venv.observation_space
         if self.include_base_action:
-            obs_space = spaces.Box(
-                np.concatenate((obs_space.low, -np.ones(3, np.float32))),
-                np.concatenate((obs_space.high, np.ones(3, np.float32))),
-                dtype=np.float32,
-            )
+            obs_space = _augmented_box(obs_space)
         super().__init__(
             venv, observation_space=obs_space, action_space=spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         )

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -171,6 +173,36 @@ def _extended_box(box: spaces.Box, integral: bool = False, fine: int = 0, delta_
     return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
 
+@dataclass(frozen=True)
+class HistorySpec:
+    """What :func:`history_features` computes for one env: the lag coefficient ``alpha`` (rotor lag at the
+    control step), the integrator decay ``lam`` (or None), ``fine_scale`` [rad] (or None), ``delta_rates``."""
+
+    alpha: float
+    lam: float | None = None
+    fine_scale: float | None = None
+    delta_rates: bool = True
+
+    @classmethod
+    def of(cls, scenario: Scenario, integral_tau=None, fine_scale=None, delta_rates: bool = True) -> HistorySpec:
+        """From a scenario: its control step dt and nominal rotor lag ``params.motor_tau``."""
+        return cls(
+            lag_coefficient(scenario.dt, scenario.params.motor_tau),
+            integral_lambda(scenario.dt, integral_tau),
+            _check_fine(fine_scale),
+            bool(delta_rates),
+        )
+
+    def box(self, box: spaces.Box) -> spaces.Box:
+        """The observation space with the features appended."""
+        integral = self.lam is not None
+        return _extended_box(box, integral, n_fine(self.fine_scale, integral), self.delta_rates)
+
+    def __call__(self, obs, memory, episode_start) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`history_features` of a batch with this spec."""
+        return history_features(obs, memory, episode_start, self.alpha, self.lam, self.fine_scale, self.delta_rates)
+
+
 class HistoryFeatures(gym.Wrapper):
     """Give a memoryless policy the signals a cascade PID gets from its filters: the one-step change of the
     measured body rates (angular acceleration, the D term), a first-order lag of the applied actions with the
@@ -186,29 +218,19 @@ class HistoryFeatures(gym.Wrapper):
         self, env: gym.Env, integral_tau: float | None = None, fine_scale: float | None = None, delta_rates: bool = True
     ):
         super().__init__(env)
-        scenario = env.unwrapped.scenario
-        self.alpha = lag_coefficient(scenario.dt, scenario.params.motor_tau)
-        self.integral_tau = integral_tau
-        self.lam = integral_lambda(scenario.dt, integral_tau)
-        self.fine_scale = _check_fine(fine_scale)
-        self.delta_rates = bool(delta_rates)
-        self.observation_space = _extended_box(
-            env.observation_space, self.lam is not None, n_fine(fine_scale, self.lam is not None), self.delta_rates
-        )
+        self.history = HistorySpec.of(env.unwrapped.scenario, integral_tau, fine_scale, delta_rates)
+        self.alpha, self.lam, self.integral_tau = self.history.alpha, self.history.lam, integral_tau
+        self.observation_space = self.history.box(env.observation_space)
         self._mem = None
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        feat, self._mem = history_features(
-            obs[None], None, np.array([True]), self.alpha, self.lam, self.fine_scale, self.delta_rates
-        )
+        feat, self._mem = self.history(obs[None], None, np.array([True]))
         return feat[0], info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        feat, self._mem = history_features(
-            obs[None], self._mem, None, self.alpha, self.lam, self.fine_scale, self.delta_rates
-        )
+        feat, self._mem = self.history(obs[None], self._mem, None)
         return feat[0], reward, terminated, truncated, info
 
 
@@ -218,21 +240,13 @@ class HistoryFeaturesVec(VecEnvWrapper):
     def __init__(
         self, venv, integral_tau: float | None = None, fine_scale: float | None = None, delta_rates: bool = True
     ):
-        scenario = vec_scenario(venv)
-        self.alpha = lag_coefficient(scenario.dt, scenario.params.motor_tau)
-        self.integral_tau = integral_tau
-        self.lam = integral_lambda(scenario.dt, integral_tau)
-        self.fine_scale = _check_fine(fine_scale)
-        self.delta_rates = bool(delta_rates)
-        box = _extended_box(
-            venv.observation_space, self.lam is not None, n_fine(fine_scale, self.lam is not None), self.delta_rates
-        )
-        super().__init__(venv, observation_space=box)
+        self.history = HistorySpec.of(vec_scenario(venv), integral_tau, fine_scale, delta_rates)
+        self.alpha, self.lam, self.integral_tau = self.history.alpha, self.history.lam, integral_tau
+        super().__init__(venv, observation_space=self.history.box(venv.observation_space))
         self._mem = None
 
     def reset(self):
-        obs = self.venv.reset()
-        feat, self._mem = history_features(obs, None, None, self.alpha, self.lam, self.fine_scale, self.delta_rates)
+        feat, self._mem = self.history(self.venv.reset(), None, None)
         return feat
 
     def step_wait(self):
@@ -241,11 +255,8 @@ class HistoryFeaturesVec(VecEnvWrapper):
         for i in np.flatnonzero(dones):
             term = infos[i].get("terminal_observation")
             if term is not None and old is not None:
-                f, _ = history_features(
-                    term[None], old[i : i + 1], None, self.alpha, self.lam, self.fine_scale, self.delta_rates
-                )
-                infos[i]["terminal_observation"] = f[0]
-        feat, self._mem = history_features(obs, old, dones, self.alpha, self.lam, self.fine_scale, self.delta_rates)
+                infos[i]["terminal_observation"] = self.history(term[None], old[i : i + 1], None)[0][0]
+        feat, self._mem = self.history(obs, old, dones)
         return feat, rew, dones, infos
 
 

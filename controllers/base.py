@@ -209,6 +209,13 @@ class BatchController:
 
     state_dim: ClassVar[int] = 0
     GAINS: ClassVar[tuple[str, ...]] = ()
+    PARAMS: ClassVar[type]
+    """The parameters dataclass (``from_dict``, ``replace``)."""
+    PRESETS: ClassVar[dict[str, Any]] = {}
+    """Preset name -> function returning the parameters."""
+    DEFAULT_PRESET: ClassVar[str] = ""
+    LABEL: ClassVar[str] = ""
+    """Name of the controller in messages."""
     """Keys of ``_gains`` in the order the law unpacks them (``_out_scale`` is appended as the last one)."""
     params: Any
 
@@ -241,6 +248,20 @@ class BatchController:
             self._g_axes = [tuple(float(v[j]) for v in self._g) for j in range(3)]
         else:
             self._g_axes = None
+
+    @classmethod
+    def from_env(cls, env, params: Any = None, **overrides: Any):
+        """From an env (reads ``dt``, ``torque_scale`` and the nominal inertia). ``params`` is a parameters
+        object, a dict of fields, or a name of :attr:`PRESETS` (default :attr:`DEFAULT_PRESET`); ``overrides``
+        replace single fields, e.g. ``from_env(env, units="torque")``."""
+        params = cls.DEFAULT_PRESET if params is None else params
+        if isinstance(params, str):
+            if params not in cls.PRESETS:
+                raise ValueError(f"unknown {cls.LABEL} preset {params!r}; available: {sorted(cls.PRESETS)}")
+            params = cls.PRESETS[params]()
+        elif isinstance(params, dict):
+            params = cls.PARAMS.from_dict(params)
+        return cls(params.replace(**overrides), **cls._env_args(env))
 
     @staticmethod
     def _env_args(env) -> dict[str, Any]:

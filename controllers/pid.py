@@ -110,6 +110,8 @@ class CascadePID(BatchController):
 
     state_dim = 7
     GAINS = PIDParams.VECTOR_FIELDS
+    PARAMS, PRESETS, DEFAULT_PRESET, LABEL = PIDParams, PRESETS, "tuned", "PID"
+    """``from_env`` presets: "tuned" (default; the committed tuned gains) or "hand" (the hand-set defaults)."""
 
     def __init__(self, params: PIDParams | None = None, *, dt: float, torque_scale, inertia=None):
         self.params = params if params is not None else PIDParams()
@@ -121,19 +123,6 @@ class CascadePID(BatchController):
         self._lpf = self.dt / (self.dt + 1.0 / (2.0 * np.pi * p.d_cutoff_hz))
         self._feedforward = bool(p.feedforward)
         self._pack()
-
-    @classmethod
-    def from_env(cls, env, params: PIDParams | dict | str = "tuned", **overrides: Any) -> CascadePID:
-        """From an env (reads ``dt``, ``torque_scale`` and the nominal inertia). ``params`` is a
-        :class:`PIDParams`, a dict of fields, or "tuned" (default; the committed tuned gains) or "hand"
-        (the hand-set :class:`PIDParams` defaults); ``overrides`` replace single fields."""
-        if isinstance(params, str):
-            if params not in PRESETS:
-                raise ValueError(f"unknown PID preset {params!r}; available: {sorted(PRESETS)}")
-            params = PRESETS[params]()
-        elif isinstance(params, dict):
-            params = PIDParams.from_dict(params)
-        return cls(params.replace(**overrides), **cls._env_args(env))
 
     def _options(self) -> tuple:
         return (*super()._options(), self.params.feedforward, self.params.d_cutoff_hz)

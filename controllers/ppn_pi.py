@@ -192,6 +192,8 @@ class PPNPICascade(BatchController):
 
     state_dim = 12
     GAINS = (*PPNPIParams.VECTOR_FIELDS, "upsilon_max")
+    PARAMS, PRESETS, DEFAULT_PRESET, LABEL = PPNPIParams, PRESETS, "paper", "PPN-PI"
+    """``from_env`` presets: "paper" (default) or "tuned"."""
 
     def __init__(self, params: PPNPIParams | None = None, *, dt: float, torque_scale, inertia=None):
         self.params = params if params is not None else PPNPIParams.paper()
@@ -203,19 +205,6 @@ class PPNPICascade(BatchController):
         self._gains["upsilon_max"] = np.full(3, min(UPSILON_CLIP, p.upsilon_max))
         self._anti_windup, self._feedforward = bool(p.anti_windup), bool(p.feedforward)
         self._pack()
-
-    @classmethod
-    def from_env(cls, env, params: PPNPIParams | dict | str = "paper", **overrides: Any) -> PPNPICascade:
-        """From an env (reads ``dt``, ``torque_scale`` and the nominal inertia). ``params`` is a
-        :class:`PPNPIParams`, a dict of fields, or a preset name ("paper" — the default — or "tuned");
-        ``overrides`` replace single fields, e.g. ``from_env(env, units="torque")``."""
-        if isinstance(params, str):
-            if params not in PRESETS:
-                raise ValueError(f"unknown PPN-PI preset {params!r}; available: {sorted(PRESETS)}")
-            params = PRESETS[params]()
-        elif isinstance(params, dict):
-            params = PPNPIParams.from_dict(params)
-        return cls(params.replace(**overrides), **cls._env_args(env))
 
     def _options(self) -> tuple:
         return (*super()._options(), self.params.anti_windup, self.params.feedforward)
