@@ -12,8 +12,9 @@ from pathlib import Path
 
 from quad_attitude_env.cli import option, parse
 
+from .config import TrainConfig, check_config
 from .residual import BASE_PRESETS, BASES
-from .training import TrainConfig, check_config, train
+from .training import train
 
 PRESET_NAMES = tuple(sorted({p for presets in BASE_PRESETS.values() for p in presets}))
 

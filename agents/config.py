@@ -1,4 +1,5 @@
-"""Hyperparameter files in rl-zoo3's format (``agents/hyperparams/<algo>.yml``).
+"""A training run's configuration: hyperparameter files in rl-zoo3's format (``agents/hyperparams/<algo>.yml``)
+and :class:`TrainConfig`, the run's options (the training scripts' flags, through :mod:`quad_attitude_env.cli`).
 
 A file holds one mapping per env id; ``QuadAttitude-v0:`` is ours. Keys that rl-zoo3's ``ExperimentManager``
 consumes itself (``n_envs``, ``n_timesteps``, ``normalize``, ``env_wrapper``, ``env_kwargs``, ...) are split off;
@@ -17,6 +18,9 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+
+from quad_attitude_env.cli import check_writable_dir, option
+from quad_attitude_env.scenarios import SCENARIOS
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 ENV_ID = "QuadAttitude-v0"
@@ -142,3 +146,106 @@ def read_hyperparams(path: str | Path, env_id: str = ENV_ID) -> Hyperparams:
         algo_kwargs=algo,
         raw=raw,
     )
+
+
+# ---- the run configuration ------------------------------------------------------------------------------------
+VEC_BACKENDS = ("dummy", "subproc", "native")
+"""How a run builds its VecEnv: ``DummyVecEnv``, ``SubprocVecEnv`` or the batched native vector env."""
+HYPERPARAM_NAMES = tuple(
+    sorted(str(p.relative_to(HYPERPARAMS_DIR).with_suffix("")) for p in HYPERPARAMS_DIR.rglob("*.yml"))
+)
+"""The hyperparameter files shipped in ``agents/hyperparams/``, by the name ``--hyperparams`` takes."""
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run depends on; each field with help text is a flag of the training scripts."""
+
+    hyperparams: str = option("ppo", f"rl-zoo3 hyperparameter file: a path, or one of {', '.join(HYPERPARAM_NAMES)}")
+    scenario: str = option(
+        "default",
+        "scenario preset of the training env (overrides the file's env_kwargs.scenario)",
+        choices=sorted(SCENARIOS),
+    )
+    timesteps: int | None = option(None, "total environment steps (default: the file's n_timesteps)")
+    seed: int = option(0, "random seed of the run")
+    out: str = option("runs/ppo", "run directory, checked writable before any work")
+    resume: bool = option(False, "continue from OUT/checkpoints/latest.json if it exists")
+    n_envs: int | None = option(None, "parallel envs (default: the file's n_envs)")
+    vec: str = option(
+        "native",
+        "dummy (DummyVecEnv), subproc (SubprocVecEnv) or native (the batched vector env)",
+        choices=VEC_BACKENDS,
+    )
+    checkpoint_freq: int = option(50_000, "steps between checkpoints (also written at the end)")
+    eval_freq: int = option(100_000, "steps between deterministic learning-curve evaluations (0: none)")
+    eval_episodes: int = option(4, "episodes per learning-curve point (seeds 10000, 10001, ...)")
+    env_overrides: dict[str, Any] = option(
+        {}, "extra env keyword arguments as JSON, e.g. '{\"episode_seconds\": 1}'", flag="--env-kwargs", metavar="JSON"
+    )
+    progress: bool = option(True, "hide the progress bar (shown by default)")
+    torch_threads: int = option(1, "torch threads")
+    ship: str | None = option(
+        None,
+        "copy the result to agents/pretrained/<SHIP>.* with an evaluation summary on "
+        "seeds 0..19 of the training scenario",
+    )
+    ship_scenarios: list[str] = option(
+        [], "also evaluate these scenarios for --ship", choices=sorted(SCENARIOS), nargs="*"
+    )
+    verbose: int = option(0, "SB3 verbosity", choices=(0, 1, 2))
+    base: str | None = None
+    """Residual runs: the base controller (``ppn_pi`` or ``pid``) replacing the file's ``ResidualWrapper`` base."""
+    base_preset: str | None = None
+    """Residual runs: the base's parameter preset replacing the file's ``base_params``."""
+    command: str | None = None
+    """The command line (provenance)."""
+
+
+def check_config(cfg: TrainConfig) -> None:
+    """``ValueError`` naming the flag for a configuration that cannot run (before any work)."""
+    path = Path(cfg.hyperparams)
+    if not path.exists() and cfg.hyperparams not in HYPERPARAM_NAMES:
+        raise ValueError(f"--hyperparams {cfg.hyperparams!r}: no such file; available: {', '.join(HYPERPARAM_NAMES)}")
+    for flag, value in (("--checkpoint-freq", cfg.checkpoint_freq), ("--eval-freq", cfg.eval_freq)):
+        if value < 0:
+            raise ValueError(f"{flag} must be >= 0, got {value}")
+    positive = {
+        "--timesteps": cfg.timesteps,
+        "--n-envs": cfg.n_envs,
+        "--torch-threads": cfg.torch_threads,
+        "--eval-episodes": cfg.eval_episodes,
+    }
+    for flag, value in positive.items():
+        if value is not None and value < 1:
+            raise ValueError(f"{flag} must be >= 1, got {value}")
+    if cfg.base is not None or cfg.base_preset is not None:
+        from .residual import BASE_PRESETS
+
+        hp = read_hyperparams(cfg.hyperparams)
+        entry = next((kw for name, kw in hp.env_wrapper if name.endswith("ResidualWrapper")), None)
+        if entry is None:
+            raise ValueError(
+                f"--base/--base-preset need a residual hyperparameter file; {cfg.hyperparams!r} has no ResidualWrapper"
+            )
+        base = cfg.base or entry.get("base", "ppn_pi")
+        if cfg.base_preset is not None and cfg.base_preset not in BASE_PRESETS[base]:
+            raise ValueError(
+                f"--base-preset {cfg.base_preset!r} is not a preset of {base}; "
+                f"available: {', '.join(BASE_PRESETS[base])}"
+            )
+    check_writable_dir(cfg.out)
+
+
+def env_wrappers(hp: Hyperparams, cfg: TrainConfig) -> list[tuple[str, dict[str, Any]]]:
+    """The file's ``env_wrapper`` list with ``cfg.base``/``cfg.base_preset`` applied to its ``ResidualWrapper``."""
+    out = []
+    for name, kwargs in hp.env_wrapper:
+        if name.endswith("ResidualWrapper"):
+            kwargs = dict(kwargs)
+            if cfg.base is not None:
+                kwargs["base"] = cfg.base
+            if cfg.base_preset is not None:
+                kwargs["base_params"] = cfg.base_preset
+        out.append((name, kwargs))
+    return out

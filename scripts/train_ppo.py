@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from agents.cli import main
-from agents.training import TrainConfig
+from agents.config import TrainConfig
 
 DESCRIPTION = """\
 Train a PPO agent on QuadAttitude-v0 with the hyperparameters of an rl-zoo3 file (agents/hyperparams/). Writes

@@ -174,8 +174,8 @@ def test_native_vec_wrappers_match_per_env_wrappers(integral_tau, fine_scale, de
     """HistoryFeatures/ScaledAction/ResidualWrapper on the native VecEnv == the gym wrappers under DummyVecEnv."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from agents.config import Hyperparams
-    from agents.training import TrainConfig, make_vec_env
+    from agents.config import Hyperparams, TrainConfig
+    from agents.training import make_vec_env
 
     wrappers = [
         ("agents.residual.ResidualWrapper", {"base": "pid", "base_params": "hand", "beta": 0.2}),

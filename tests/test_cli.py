@@ -67,7 +67,7 @@ def _parser_of(script: str) -> argparse.ArgumentParser:
         spec.loader.exec_module(mod)
         return build_parser(mod.EvaluateArgs, mod.DESCRIPTION)
     from agents.cli import ResidualTrainConfig
-    from agents.training import TrainConfig
+    from agents.config import TrainConfig
 
     return build_parser(ResidualTrainConfig if script == "train_residual.py" else TrainConfig, "d")
 

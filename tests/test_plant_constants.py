@@ -31,8 +31,8 @@ def test_history_features_use_the_scenarios_rotor_lag_and_rate():
 @pytest.mark.parametrize("env_kwargs", [{"control_hz": 200.0}, {"scenario": "seed_ideal"}])
 def test_native_history_features_equal_the_gym_wrapper_at_any_rate(env_kwargs):
     """``--vec native`` builds the same features as the per-env wrapper, at 200 Hz and on seed_ideal (3 ms lag)."""
-    from agents.config import Hyperparams
-    from agents.training import TrainConfig, make_vec_env
+    from agents.config import Hyperparams, TrainConfig
+    from agents.training import make_vec_env
 
     hp = Hyperparams(env_wrapper=[("agents.wrappers.HistoryFeatures", {"integral_tau": 0.5})])
     envs = {}

@@ -11,8 +11,9 @@ import pytest
 
 import quad_attitude_env  # noqa: F401
 from agents import LearnedAgent, load_agent
+from agents.config import TrainConfig
 from agents.residual import ResidualPolicy, ResidualWrapper, ZeroInitMlpPolicy, make_base
-from agents.training import EnvFactory, TrainConfig, train
+from agents.training import EnvFactory, train
 
 # Bases that need no tuned-gains file (the shipped configuration uses the tuned PPN-PI).
 BASES = [("pid", "hand"), ("ppn_pi", "paper")]

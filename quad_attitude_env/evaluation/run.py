@@ -127,6 +127,35 @@ def _run_task(task: tuple) -> tuple[int, list[Trajectory]]:
         env.close()
 
 
+def _run_tasks(tasks: list[tuple], jobs: int, progress: str | None, total: int) -> list[Trajectory]:
+    """The trajectories of every task in task order, in ``jobs`` processes, with a tqdm bar titled ``progress``."""
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=total, desc=progress, unit="ep")
+    out: list[list[Trajectory]] = [[] for _ in tasks]
+
+    def collect(results) -> None:
+        for index, trajs in results:
+            out[index] = trajs
+            if bar is not None:
+                bar.update(len(trajs))
+
+    if jobs > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init) as pool:
+            collect(pool.map(_run_task, tasks, chunksize=max(1, len(tasks) // (4 * jobs))))
+    else:
+        collect(map(_run_task, tasks))
+    if bar is not None:
+        bar.close()
+    return [t for trajs in out for t in trajs]
+
+
 def evaluate(
     policies: Mapping[str, Any] | Sequence[str],
     scenario: str = "default",
@@ -182,32 +211,10 @@ def evaluate(
         for ks in chunks:
             task = (len(tasks), name, spec, scenario, dict(env_overrides), [seeds[k] for k in ks], ks, deterministic)
             tasks.append((*task, backend))
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=len(names) * len(seeds), desc=f"evaluate {scenario_name}", unit="ep")
-    out: list[list[Trajectory]] = [[] for _ in tasks]
-    if jobs > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init) as pool:
-            for index, trajs in pool.map(_run_task, tasks, chunksize=max(1, len(tasks) // (4 * jobs))):
-                out[index] = trajs
-                if bar is not None:
-                    bar.update(len(trajs))
-    else:
-        for task in tasks:
-            index, trajs = _run_task(task)
-            out[index] = trajs
-            if bar is not None:
-                bar.update(len(trajs))
-    if bar is not None:
-        bar.close()
+    label = f"evaluate {scenario_name}" if progress else None
+    out = _run_tasks(tasks, jobs, label, total=len(names) * len(seeds))
     rows, wall, kept = [], {n: [] for n in names}, {n: [] for n in names}
-    for traj in (t for trajs in out for t in trajs):
+    for traj in out:
         rows.append(M.episode_metrics(traj, settling_band))
         wall[traj.policy].append(traj.wall_time_s)
         if keep_trajectories:
