@@ -239,11 +239,10 @@ class ReferenceConfig:
             sines = body[: 3 * k * SINE_FIELDS].reshape(3, k, SINE_FIELDS)
             sines[..., 0], sines[..., 1], sines[..., 2], sines[..., 3] = amplitude, amplitude * omega, omega, phase
         elif c:
-            f0, f1 = self.chirp_hz
-            rate = math.log(f1 / f0) / episode_seconds
+            rate, scale = chirp_coefficients(*self.chirp_hz, episode_seconds)
             amp = np.deg2rad(self.amplitude_deg)
-            w0 = 2 * np.pi * f0
-            chirps = np.stack([amp, amp * w0, np.full(3, rate), np.full(3, w0 / rate)], axis=1)
+            w0 = 2 * np.pi * self.chirp_hz[0]
+            chirps = np.stack([amp, amp * w0, np.full(3, rate), np.full(3, scale)], axis=1)
             body[: 3 * CHIRP_FIELDS] = chirps.ravel()
         else:
             if self.kind == "custom":
@@ -278,6 +277,21 @@ class ReferenceConfig:
         n = max(len(tj) for tj in times)
         pad = [(tj + tj[-1:] * (n - len(tj)), yj + yj[-1:] * (n - len(yj))) for tj, yj in zip(times, levels)]
         return np.array([p[0] for p in pad]), np.array([p[1] for p in pad])
+
+
+def chirp_coefficients(f0: float, f1: float, duration: float) -> tuple[float, float]:
+    """``(k [1/s], c [rad])`` of the logarithmic sweep from ``f0`` to ``f1`` [Hz] over ``duration`` [s]: phase
+    ``c·(e^{kt} − 1)``, instantaneous frequency ``f0·e^{kt}`` [Hz]."""
+    k = math.log(f1 / f0) / duration
+    return k, 2.0 * math.pi * f0 / k
+
+
+def chirp_phase(t: np.ndarray | float, f0: float, f1: float, duration: float) -> tuple[np.ndarray, np.ndarray]:
+    """Phase [rad] and instantaneous frequency [Hz] at ``t`` [s] of the chirp kind's sweep (its angle is
+    ``amplitude · sin(phase)``)."""
+    k, c = chirp_coefficients(f0, f1, duration)
+    growth = np.exp(k * np.asarray(t, dtype=float))
+    return c * (growth - 1.0), f0 * growth
 
 
 def _pow2(n: int) -> int:

@@ -1,0 +1,277 @@
+"""References of every kind: known values, the packed-row formula under numpy and numba, validation."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from quad_attitude_env import references as refs
+from quad_attitude_env.references import KINDS, ReferenceConfig, evaluate_rows, reference_at
+from quad_attitude_env.scenarios import make_scenario
+
+T_EPISODE = 10.0
+CUSTOM = {"time": (0.5, 1.0, 2.5), "angles": ((0.0, 0.0, 0.0), (0.1, 0.2, -0.1), (0.1, 0.0, 0.3))}
+
+
+def _config(kind, **kw):
+    return ReferenceConfig(kind=kind, **(CUSTOM if kind == "custom" else {}), **kw)
+
+
+def _rows(cfg, n=4, seed=0, episode_seconds=T_EPISODE):
+    return np.stack([cfg.sample_row(np.random.default_rng(seed + s), episode_seconds) for s in range(n)])
+
+
+def _at(cfg, t, seed=0, episode_seconds=T_EPISODE):
+    """Angles and rates (len(t), 3) of one env's row at the times ``t``."""
+    row = cfg.sample_row(np.random.default_rng(seed), episode_seconds)
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    return evaluate_rows(np.repeat(row[None], t.size, axis=0), t)
+
+
+def test_paper_by_hand():
+    """φ = 5 sin(2t + 20°), θ = 5 cos(1.5t + 10°), ψ = 10 sin(4t + 40°) [deg] and their derivatives."""
+    angles, rates = _at(_config("paper"), [0.0, 1.0])
+    d = np.deg2rad
+    expected = [
+        [5 * np.sin(d(20)), 5 * np.cos(d(10)), 10 * np.sin(d(40))],
+        [5 * np.sin(2 + d(20)), 5 * np.cos(1.5 + d(10)), 10 * np.sin(4 + d(40))],
+    ]
+    expected_rates = [
+        [10 * np.cos(d(20)), -7.5 * np.sin(d(10)), 40 * np.cos(d(40))],
+        [10 * np.cos(2 + d(20)), -7.5 * np.sin(1.5 + d(10)), 40 * np.cos(4 + d(40))],
+    ]
+    np.testing.assert_allclose(angles, np.deg2rad(expected), rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(rates, np.deg2rad(expected_rates), rtol=1e-13, atol=1e-15)
+
+
+@pytest.mark.parametrize("kind", ["paper", "random"])
+def test_sine_rows_equal_the_old_interface(kind):
+    """sample_row draws as sample() and evaluate_rows equals evaluate() exactly (one distribution)."""
+    cfg = _config(kind)
+    old = [cfg.sample(np.random.default_rng(s)) for s in range(5)]
+    ref = refs.Reference(*(np.stack(parts) for parts in zip(*old)))
+    t = np.linspace(0.0, 9.0, 5)
+    new = evaluate_rows(_rows(cfg, n=5), t)
+    for a, b in zip(new, refs.evaluate(ref, t)):
+        np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)
+
+
+def test_custom_interpolates_holds_and_slopes():
+    cfg = _config("custom")
+    t = np.array([0.0, 0.5, 0.75, 1.0, 1.75, 2.5, 4.0])
+    angles, rates = _at(cfg, t)
+    expected = [
+        [0.0, 0.0, 0.0],  # before the table: the first value
+        [0.0, 0.0, 0.0],
+        [0.05, 0.1, -0.05],
+        [0.1, 0.2, -0.1],
+        [0.1, 0.1, 0.1],
+        [0.1, 0.0, 0.3],
+        [0.1, 0.0, 0.3],  # past the table: the last value
+    ]
+    slope1, slope2 = np.array([0.2, 0.4, -0.2]), np.array([0.0, -0.2 / 1.5, 0.4 / 1.5])
+    expected_rates = [np.zeros(3), slope1, slope1, slope2, slope2, np.zeros(3), np.zeros(3)]
+    np.testing.assert_allclose(angles, expected, atol=1e-15)
+    np.testing.assert_allclose(rates, expected_rates, atol=1e-15)
+
+
+def test_custom_from_arrays_through_make_scenario_is_hashable():
+    t = np.linspace(0.0, 5.0, 11)
+    a = np.stack([0.1 * np.sin(t), 0.05 * t, np.zeros_like(t)], axis=1)
+    sc = make_scenario("default", reference={"kind": "custom", "time": t, "angles": a})
+    cfg = sc.reference
+    assert cfg.time == tuple(t.tolist()) and np.array_equal(np.asarray(cfg.angles), a)
+    hash(cfg)
+    assert dataclasses.asdict(cfg)["angles"][3] == tuple(a[3])
+    assert cfg.packed_width(T_EPISODE) == refs.HEADER + 3 * 16 * refs.KNOT_FIELDS  # 11 knots padded to 16
+    angles, _ = _at(cfg, t)
+    np.testing.assert_allclose(angles, a, atol=1e-15)
+
+
+def test_steps_are_piecewise_constant_within_amplitude():
+    cfg = _config("steps", amplitude_deg=(10.0, 20.0, 5.0), hold_s=(0.3, 1.0), doublet_probability=0.5)
+    dt = 0.001
+    t = np.arange(0.0, T_EPISODE, dt)
+    amp = np.deg2rad(cfg.amplitude_deg)
+    saw_doublet = False
+    for seed in range(10):
+        angles, rates = _at(cfg, t, seed=seed)
+        assert np.all(rates == 0.0)
+        for j in range(3):
+            y = angles[:, j]
+            jumps = np.flatnonzero(np.diff(y) != 0) + 1
+            levels = y[np.concatenate([[0], jumps])]
+            assert levels[0] == 0.0
+            assert np.all(np.abs(levels) <= amp[j] + 1e-15)
+            assert np.all(np.abs(levels[1:]) >= 0.2 * amp[j] - 1e-15)
+            assert np.all(np.sign(levels[2:]) == -np.sign(levels[1:-1]))  # levels alternate in sign
+            holds = np.diff(t[jumps])
+            assert holds.size >= 5 and np.all(holds >= 0.3 - dt) and np.all(holds <= 1.0 + dt)
+            pairs = np.isclose(np.abs(levels[2:]), np.abs(levels[1:-1]), rtol=0, atol=1e-15)
+            saw_doublet |= bool(pairs.any())
+    assert saw_doublet
+
+
+def test_chirp_instantaneous_frequency_at_start_and_end():
+    """The log sweep's half-periods between zero crossings give f0 at the start and f1 at the end."""
+    f0, f1, duration = 1.0, 10.0, 20.0
+    cfg = _config("chirp", chirp_hz=(f0, f1), amplitude_deg=(5.0, 10.0, 20.0))
+    t = np.arange(0.0, duration, 1e-4)
+    angles, rates = _at(cfg, t, episode_seconds=duration)
+    np.testing.assert_allclose(np.abs(angles).max(axis=0), np.deg2rad(cfg.amplitude_deg), rtol=1e-6)
+    np.testing.assert_allclose(rates[0], np.deg2rad(cfg.amplitude_deg) * 2 * np.pi * f0, rtol=1e-12)
+    y = angles[:, 0]
+    crossings = t[np.flatnonzero(np.sign(y[1:]) != np.sign(y[:-1])) + 1]
+    crossings = np.concatenate([[0.0], crossings[crossings > 1e-3]])
+    first = 1.0 / (2.0 * (crossings[1] - crossings[0]))
+    last = 1.0 / (2.0 * (crossings[-1] - crossings[-2]))
+    assert first == pytest.approx(f0, rel=0.05)
+    assert last == pytest.approx(f1, rel=0.02)
+    phase, freq = refs.chirp_phase(t, f0, f1, duration)
+    np.testing.assert_allclose(freq[[0, -1]], [f0, f1 * np.exp(-np.log(f1 / f0) * 1e-4 / duration)], rtol=1e-12)
+    np.testing.assert_allclose(y, np.deg2rad(5.0) * np.sin(phase), atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["random", "chirp", "custom", "paper"])
+def test_rates_are_the_derivative_of_the_angles(kind):
+    cfg = _config(kind, chirp_hz=(0.2, 3.0))
+    h = 1e-6
+    t = np.linspace(0.1, 9.9, 37)  # avoid custom's knots
+    t = t[np.all(np.abs(t[:, None] - np.array(CUSTOM["time"])[None]) > 1e-3, axis=1)]
+    _, rates = _at(cfg, t)
+    up, _ = _at(cfg, t + h)
+    down, _ = _at(cfg, t - h)
+    np.testing.assert_allclose(rates, (up - down) / (2 * h), atol=1e-7)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_numpy_scalar_and_vector_forms_agree(kind):
+    cfg = _config(kind)
+    rows = np.concatenate([np.full((6, 3), 7.0), _rows(cfg, n=6)], axis=1)  # the reference at base 3
+    t = np.linspace(-0.5, 12.0, 6)
+    angles, rates = reference_at(np.arange(6), rows, 3, t)
+    for i in range(6):
+        a, r = reference_at(i, rows, 3, float(t[i]))
+        assert np.array_equal(np.array(a, dtype=float), np.array([x[i] for x in angles]))
+        assert np.array_equal(np.array(r, dtype=float), np.array([x[i] for x in rates]))
+
+
+@pytest.fixture(scope="module")
+def numba_driver():
+    pytest.importorskip("numba")
+    import numba
+
+    from quad_attitude_env import dynamics
+
+    dynamics.kernels("numba")  # registers select's scalar form and every jit.JITABLE helper
+
+    @numba.njit
+    def drive(rows, base, t, out_angles, out_rates):
+        for i in range(rows.shape[0]):
+            a, r = reference_at(i, rows, base, t[i])
+            for j in range(3):
+                out_angles[i, j] = a[j]
+                out_rates[i, j] = r[j]
+
+    return drive
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_numba_equals_numpy(kind, numba_driver):
+    cfg = _config(kind)
+    n = 200
+    rows = np.concatenate([np.zeros((n, 5)), _rows(cfg, n=n)], axis=1)
+    t = np.linspace(-1.0, 12.0, n)
+    angles, rates = np.empty((n, 3)), np.empty((n, 3))
+    numba_driver(rows, 5, t, angles, rates)
+    expected = evaluate_rows(rows[:, 5:], t)
+    np.testing.assert_allclose(angles, expected[0], rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(rates, expected[1], rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_sample_row_is_reproducible_and_sized(kind):
+    cfg = _config(kind)
+    a = cfg.sample_row(np.random.default_rng(42), T_EPISODE)
+    b = cfg.sample_row(np.random.default_rng(42), T_EPISODE)
+    assert a.dtype == np.float64 and a.shape == (cfg.packed_width(T_EPISODE),) and a[refs.H_WIDTH] == a.size
+    assert np.array_equal(a, b)
+    assert a[refs.H_KIND] == KINDS.index(kind)
+    if kind in ("random", "steps"):
+        assert not np.array_equal(a, cfg.sample_row(np.random.default_rng(43), T_EPISODE))
+
+
+def test_sample_row_draws_a_fixed_amount():
+    """A steps row draws the same number of variates whatever the values (the next draw is the same)."""
+    cfg = _config("steps")
+    follow = []
+    for seed in (1, 2):
+        rng = np.random.default_rng(seed)
+        cfg.sample_row(rng, T_EPISODE)
+        ref = np.random.default_rng(seed)
+        ref.random((3, cfg._counts(T_EPISODE)[2], 4))
+        follow.append(rng.random() == ref.random())
+    assert all(follow)
+
+
+def test_evaluate_rows_rejects_mixed_layouts():
+    rows_a = _rows(_config("random"), n=1)
+    rows_b = _rows(_config("random", components=2), n=1)
+    rows_b = np.pad(rows_b, ((0, 0), (0, rows_a.shape[1] - rows_b.shape[1])))
+    with pytest.raises(ValueError, match="layout"):
+        evaluate_rows(np.concatenate([rows_a, rows_b]), 0.0)
+
+
+def test_with_bandwidth_scales_the_upper_frequencies():
+    cfg = ReferenceConfig(frequency_hz=(0.1, 0.6), chirp_hz=(0.2, 4.0))
+    wide = cfg.with_bandwidth(2.0)
+    assert wide.frequency_hz == (0.1, 1.2) and wide.chirp_hz == (0.2, 8.0)
+    narrow = cfg.with_bandwidth(0.1)
+    assert narrow.frequency_hz == pytest.approx((0.06, 0.06)) and narrow.chirp_hz == pytest.approx((0.2, 0.4))
+    with pytest.raises(ValueError, match="scale"):
+        cfg.with_bandwidth(0.0)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "field"),
+    [
+        ({"kind": "sawtooth"}, "kind"),
+        ({"amplitude_deg": (10.0, 10.0)}, "amplitude_deg"),
+        ({"amplitude_deg": (10.0, 10.0, 95.0)}, "amplitude_deg"),
+        ({"frequency_hz": (0.0, 1.0)}, "frequency_hz"),
+        ({"frequency_hz": (2.0, 1.0)}, "frequency_hz"),
+        ({"frequency_hz": (0.1, np.inf)}, "frequency_hz"),
+        ({"components": 0}, "components"),
+        ({"kind": "chirp", "chirp_hz": (1.0, 1.0)}, "chirp_hz"),
+        ({"kind": "chirp", "chirp_hz": (-1.0, 1.0)}, "chirp_hz"),
+        ({"kind": "steps", "hold_s": (0.0, 1.0)}, "hold_s"),
+        ({"kind": "steps", "hold_s": (2.0, 1.0)}, "hold_s"),
+        ({"kind": "steps", "hold_s": (1.0,)}, "hold_s"),
+        ({"kind": "steps", "doublet_probability": 1.5}, "doublet_probability"),
+        ({"kind": "custom"}, "time"),
+        ({"kind": "custom", "time": [[0.0, 1.0]], "angles": [[0, 0, 0], [0, 0, 0]]}, "time"),
+        ({"kind": "custom", "time": [0.0, 1.0], "angles": [[0, 0], [0, 0]]}, "angles"),
+        ({"kind": "custom", "time": [0.0, 1.0], "angles": [[0, 0, 0]]}, "angles"),
+        ({"kind": "custom", "time": [0.0, 1.0, 1.0], "angles": np.zeros((3, 3))}, "strictly increasing"),
+        ({"kind": "custom", "time": [0.0, 2.0, 1.0], "angles": np.zeros((3, 3))}, "strictly increasing"),
+        ({"kind": "custom", "time": [0.0, np.nan], "angles": np.zeros((2, 3))}, "time must be finite"),
+        ({"kind": "custom", "time": [0.0, 1.0], "angles": [[0, 0, 0], [0, np.inf, 0]]}, "angles must be finite"),
+        ({"kind": "random", "time": [0.0, 1.0], "angles": np.zeros((2, 3))}, "custom"),
+    ],
+)
+def test_validation_names_the_field(overrides, field):
+    with pytest.raises(ValueError, match=field):
+        ReferenceConfig(**overrides)
+
+
+def test_unknown_kind_lists_the_valid_kinds():
+    with pytest.raises(ValueError) as err:
+        make_scenario("default", reference={"kind": "sawtooth"})
+    assert all(kind in str(err.value) for kind in KINDS)
+
+
+def test_steps_capacity_and_episode_seconds_validated():
+    with pytest.raises(ValueError, match="hold_s"):
+        _config("steps", hold_s=(0.001, 0.01)).packed_width(100.0)
+    with pytest.raises(ValueError, match="episode_seconds"):
+        _config("chirp").sample_row(np.random.default_rng(0), 0.0)
