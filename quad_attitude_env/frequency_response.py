@@ -5,7 +5,7 @@ is ``A·sin φ(t)`` with the known logarithmic sweep phase φ (:func:`quad_attit
 For each analysis frequency f (log-spaced over the swept band) the window is ``cycles / f`` seconds centred on
 the instant t_f the sweep passes f (symmetric in time is symmetric in log-frequency for a log sweep, so a
 response that varies smoothly with log f is averaged to its value at f). In that window the reference and the
-true angle of each axis are fitted by weighted least squares (Hann weights over the window, which halve the
+true angle of each axis are fitted by weighted least squares (Hann weights over the window, which reduce the
 bias from the response's variation across it) on ``[sin φ, cos φ, 1, t − t_f]`` (the constant and the trend
 absorb offsets and slow drift); a fit ``a·sin φ + b·cos φ`` has the phasor ``a + i·b``, and the estimate
 is ``H(f) = phasor(angle) / phasor(reference)``: gain ``20·log10|H|`` [dB], phase ``∠H`` [deg] (negative = lag),

@@ -146,6 +146,8 @@ class ReferenceConfig:
         if self.kind != "custom":
             if time.size or angles.size:
                 raise ValueError(f"reference time/angles are for kind 'custom' only, got kind {self.kind!r}")
+            object.__setattr__(self, "time", ())
+            object.__setattr__(self, "angles", ())
             return
         if time.ndim != 1 or time.size < 1:
             raise ValueError(f"reference time must have shape (n,) with n >= 1, got shape {time.shape}")

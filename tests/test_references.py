@@ -275,3 +275,14 @@ def test_steps_capacity_and_episode_seconds_validated():
         _config("steps", hold_s=(0.001, 0.01)).packed_width(100.0)
     with pytest.raises(ValueError, match="episode_seconds"):
         _config("chirp").sample_row(np.random.default_rng(0), 0.0)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_config_round_trips_through_json(kind):
+    """asdict → JSON → ReferenceConfig(**data) gives an equal, equally hashed config (lists become tuples)."""
+    import json
+
+    cfg = _config(kind)
+    data = json.loads(json.dumps(dataclasses.asdict(cfg)))
+    again = ReferenceConfig(**data)
+    assert again == cfg and hash(again) == hash(cfg)
