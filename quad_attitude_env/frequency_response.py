@@ -11,6 +11,12 @@ absorb offsets and slow drift); a fit ``a·sin φ + b·cos φ`` has the phasor `
 is ``H(f) = phasor(angle) / phasor(reference)``: gain ``20·log10|H|`` [dB], phase ``∠H`` [deg] (negative = lag),
 unwrapped along frequency.
 
+Sweep-rate correction: to first order in the sweep rate, a linear system driven by ``sin φ(t)`` responds with
+``Im{e^{iφ} [H(ω) − (i/2)·ω̇·H''(ω)]}`` (expand φ(t − s) to second order in the convolution), ``ω̇ = k·ω`` for
+the log sweep. The bias matters at a lightly damped resonance (≈ k/(2ζ²ω) relative) and falls as 1/T with the
+sweep duration T; with ``sweep_correction`` the second derivative is taken by finite differences of the estimates
+in ln ω and the term added back. It amplifies estimate noise most at low frequency, where the term is smallest.
+
 Why this and not Welch's ``S_yr/S_rr``: a log sweep spends equal time per decade, so its low frequencies get
 few, long periods; Welch's fixed segments give a linear frequency grid that cannot resolve them, while a window
 of a fixed number of periods adapts to the frequency (constant relative resolution, as a Bode plot wants)
@@ -47,15 +53,17 @@ def chirp_frequency_response(
     angles: np.ndarray,
     chirp_hz: tuple[float, float],
     episode_seconds: float,
-    points: int = 40,
+    points: int = 60,
     cycles: float = 4.0,
+    sweep_correction: bool = True,
 ) -> FrequencyResponse:
     """Closed-loop tracking gain and phase against frequency of a chirp episode (method in the module docstring).
 
     ``time`` (T,) [s] and ``reference``, true ``angles`` (T, 3) [rad] as recorded by the evaluation;
     ``chirp_hz`` = (f0, f1) [Hz] and ``episode_seconds`` [s] are the sweep's (the scenario's
     ``reference.chirp_hz`` and the episode's time limit, not the possibly shorter record); ``points`` analysis
-    frequencies log-spaced over [f0, f1]; each window lasts ``cycles`` periods of its frequency."""
+    frequencies log-spaced over [f0, f1]; each window lasts ``cycles`` periods of its frequency;
+    ``sweep_correction`` removes the first-order sweep-rate bias (module docstring)."""
     time = np.asarray(time, dtype=float)
     reference = np.asarray(reference, dtype=float)
     angles = np.asarray(angles, dtype=float)
@@ -92,6 +100,8 @@ def chirp_frequency_response(
         phasor = coef[0] + 1j * coef[1]
         with np.errstate(divide="ignore", invalid="ignore"):
             h[m] = phasor[3:] / phasor[:3]
+    if sweep_correction:
+        h = _sweep_rate_corrected(h, 2.0 * np.pi * freqs, k)
     with np.errstate(divide="ignore", invalid="ignore"):
         gain = 20.0 * np.log10(np.abs(h))
     phase_deg = np.full((points, 3), np.nan)
@@ -99,3 +109,23 @@ def chirp_frequency_response(
         ok = np.isfinite(h[:, j])
         phase_deg[ok, j] = np.rad2deg(np.unwrap(np.angle(h[ok, j])))
     return FrequencyResponse(freqs, gain, phase_deg)
+
+
+def _sweep_rate_corrected(h: np.ndarray, omega: np.ndarray, k: float) -> np.ndarray:
+    """``h + (i/2)·ω̇·∂²h/∂ω²`` with ``ω̇ = k·ω`` on the log-spaced grid ``omega`` [rad/s], per column of ``h``
+    (M, 3), over each run of at least three finite points: central differences in ln ω at the run's interior
+    points, the neighbouring interior point's term at its two ends."""
+    out = h.copy()
+    du = np.log(omega[1] / omega[0]) if omega.size > 1 else 1.0
+    for j in range(h.shape[1]):
+        finite = np.isfinite(h[:, j])
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], finite.astype(int), [0]])))
+        for start, stop in zip(edges[::2], edges[1::2]):
+            if stop - start < 3:
+                continue
+            run, w = h[start:stop, j], omega[start + 1 : stop - 1]
+            d1 = (run[2:] - run[:-2]) / (2.0 * du)
+            d2 = (run[2:] - 2.0 * run[1:-1] + run[:-2]) / du**2
+            term = 0.5j * k * w * (d2 - d1) / w**2
+            out[start:stop, j] = run + np.concatenate([term[:1], term, term[-1:]])
+    return out

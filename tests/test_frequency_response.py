@@ -68,3 +68,25 @@ def test_invalid_arguments():
         chirp_frequency_response(time, ref, out, (2.0, 1.0), 2.0)
     with pytest.raises(ValueError, match="reference"):
         chirp_frequency_response(time, ref[:, :2], out, cfg.chirp_hz, 2.0)
+
+
+def test_resonant_discrete_loop_at_the_control_rate():
+    """A second-order closed loop (ζ = 0.3, f_n = 3 Hz, 4.4 dB resonance) discretized at 100 Hz, as the env
+    samples: the estimate follows H(e^{iωΔt}) through the resonance."""
+    dt, duration, zeta, wn = 0.01, 60.0, 0.3, 2 * np.pi * 3.0
+    num, den, _ = signal.cont2discrete(([wn**2], [1.0, 2 * zeta * wn, wn**2]), dt, method="zoh")
+    cfg = ReferenceConfig(kind="chirp", chirp_hz=(0.3, 12.0), amplitude_deg=(5.0, 5.0, 10.0))
+    row = cfg.sample_row(np.random.default_rng(0), duration)
+    t = np.arange(int(round(duration / dt)) + 1) * dt
+    ref, _ = evaluate_rows(np.repeat(row[None], t.size, axis=0), t)
+    out = signal.lfilter(num.ravel(), den, ref, axis=0)
+    fr = chirp_frequency_response(t[1:], ref[1:], out[1:], cfg.chirp_hz, duration)
+    _, h = signal.freqz(num.ravel(), den, worN=fr.frequency_hz, fs=1.0 / dt)
+    ok = np.isfinite(fr.gain_db[:, 1])
+    gain, phase = 20 * np.log10(np.abs(h[ok])), np.rad2deg(np.unwrap(np.angle(h[ok])))
+    assert ok.sum() >= 0.75 * ok.size and np.nanmax(fr.gain_db[:, 1]) > 4.0
+    np.testing.assert_allclose(fr.gain_db[ok, 1], gain, atol=GAIN_TOL_DB)
+    np.testing.assert_allclose(fr.phase_deg[ok, 1], phase, atol=PHASE_TOL_DEG)
+    # without the sweep-rate correction the resonance is biased beyond the tolerance (≈ k/(2ζ²ω) relative)
+    raw = chirp_frequency_response(t[1:], ref[1:], out[1:], cfg.chirp_hz, duration, sweep_correction=False)
+    assert np.abs(raw.gain_db[ok, 1] - gain).max() > 2 * GAIN_TOL_DB
