@@ -12,7 +12,9 @@ Every kind is packed into one float64 row per env (:meth:`ReferenceConfig.sample
 scalar-style formula (:func:`reference_at`, numba- or numpy-run; :func:`evaluate_rows` is its numpy form). The
 row is a sum of three sections, each present with a count in the header:
 
-``[W, kind, K, C, NK, B | sines: 3·K·(A, A·ω, ω, φ) | chirps: 3·C·(A, A·2πf0, k, c) | tables: 3·NK·(t, y, s)]``
+``[W, kind, K, C, NK, B | sines: 3·(A, A·ω, ω, φ)·K | chirps: 3·C·(A, A·2πf0, k, c) | tables: 3·NK·(t, y, s)]``
+(sines: per axis the K amplitudes, then the K products A·ω, the K ω, the K φ; chirps and tables: per axis, per
+chirp or knot, its fields).
 
 - sines: ``y = Σ A sin(ω t + φ)``, ``ẏ = Σ (A·ω) cos(ω t + φ)``;
 - chirp (C ∈ {0, 1}): ``y = A sin(c (e^{kt} − 1))``, ``ẏ = (A·2πf0) e^{kt} cos(c (e^{kt} − 1))`` with
@@ -43,7 +45,7 @@ KINDS = ("paper", "random", "steps", "chirp", "custom")
 # Packed row layout: header fields (offsets from the row's base), then the sections.
 H_WIDTH, H_KIND, H_SINES, H_CHIRPS, H_KNOTS, H_BITS = 0, 1, 2, 3, 4, 5
 HEADER = 6
-SINE_FIELDS = 4  # A, A·ω, ω, φ
+SINE_FIELDS = 4  # per axis K values each of A, A·ω, ω, φ
 CHIRP_FIELDS = 4  # A, A·2πf0, k, c
 KNOT_FIELDS = 3  # t, y, slope
 MAX_KNOTS = 4096
@@ -96,8 +98,9 @@ class ReferenceConfig:
       is at least 0.2·amplitude and |level| ≤ amplitude; hold times are uniform in ``hold_s``. A step has no
       finite rate: the reference rates are 0 everywhere (the jump is not a rate).
     - ``chirp``: per axis, amplitude ``amplitude_deg``, a logarithmic sweep from ``chirp_hz[0]`` at t = 0 to
-      ``chirp_hz[1]`` at the episode's end (equal time per decade, so every decade of a Bode estimate gets as many
-      periods' worth of data per log-frequency bin); it starts at angle 0 and keeps sweeping past the end.
+      ``chirp_hz[1]`` at the episode's end (equal time per decade, so the low decades of a Bode estimate get as much
+      time as the high ones, where a linear sweep would spend most of it near f1); it starts at angle 0 and keeps
+      sweeping past the end.
     - ``custom``: ``time`` (n,) [s] strictly increasing and ``angles`` (n, 3) [rad], linearly interpolated; the
       rates are the interpolant's slope; before ``time[0]`` it holds ``angles[0]`` and after ``time[-1]`` it
       holds ``angles[-1]``, both at rate 0. Arrays given are stored as tuples (the config stays hashable).
@@ -131,6 +134,7 @@ class ReferenceConfig:
         object.__setattr__(self, "frequency_hz", _pair("frequency_hz", self.frequency_hz))
         if int(self.components) != self.components or self.components < 1:
             raise ValueError(f"reference components must be an integer >= 1, got {self.components!r}")
+        object.__setattr__(self, "components", int(self.components))
         object.__setattr__(self, "hold_s", _pair("hold_s", self.hold_s))
         if not 0.0 <= self.doublet_probability <= 1.0:
             raise ValueError(f"reference doublet_probability must be in [0, 1], got {self.doublet_probability!r}")
@@ -184,12 +188,7 @@ class ReferenceConfig:
     def sample(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One env's (amplitude, omega, phase), each (3, K) (sine kinds only)."""
         if self.kind == "paper":
-            shape = (3, 1)
-            return (
-                np.deg2rad(PAPER_AMPLITUDE_DEG).reshape(shape),
-                np.asarray(PAPER_OMEGA, dtype=float).reshape(shape),
-                np.deg2rad(PAPER_PHASE_DEG).reshape(shape),
-            )
+            return _paper_sines()
         if self.kind != "random":
             raise ValueError(f"ReferenceConfig.sample covers kinds 'paper' and 'random', got {self.kind!r}")
         k = self.components
@@ -227,32 +226,69 @@ class ReferenceConfig:
     def sample_row(self, rng: np.random.Generator, episode_seconds: float) -> np.ndarray:
         """One env's packed row (W,) float64, evaluated by :func:`reference_at`.
 
-        Draws from ``rng`` only, in this order: ``paper``, ``chirp`` and ``custom`` draw nothing; ``random``
-        draws exactly as :meth:`sample` (weights (3, K), peak (3, 1), frequencies (3, K), phases (3, K));
-        ``steps`` draws ``rng.random((3, E, 4))`` once, E = the row's knot capacity (columns: sign, doublet,
-        magnitude, hold; only axis j's own events use row j)."""
+        Draws from ``rng`` only, a fixed amount whatever the values: ``paper``, ``chirp`` and ``custom`` draw
+        nothing (their row is a copy of one built once per episode length); ``random`` draws
+        ``u = rng.random((3, 3K + 1))``, per axis K weights ``0.2 + 0.8·u``, the peak factor ``0.5 + 0.5·u``, K
+        frequencies uniform in ``frequency_hz`` and K phases uniform in [−π, π) (the distribution of
+        :meth:`sample`, not its draws); ``steps`` draws ``u = rng.random((3, E, 4))``, E = the row's knot
+        capacity: for axis j, ``u[j, 0, 0]`` gives the first level's sign and ``u[j, 0, 3]`` the first hold, and
+        event e ≥ 1 uses ``u[j, e, 1:4]`` (doublet or step, magnitude, hold); the unused entries are discarded."""
+        row = self._template(episode_seconds).copy()
+        k, nk = int(row[H_SINES]), int(row[H_KNOTS])
+        if self.kind == "random":
+            scale, offset = self._uniform_maps()
+            v = rng.random((3, 3 * k + 1)) * scale + offset  # weights, peak, ω, φ per axis
+            amplitude = v[:, :k] * (v[:, k] / v[:, :k].sum(axis=1))[:, None]
+            sines = row[HEADER : HEADER + 3 * k * SINE_FIELDS].reshape(3, SINE_FIELDS * k)
+            sines[:, :k], sines[:, k : 2 * k], sines[:, 2 * k :] = (
+                amplitude,
+                amplitude * v[:, k + 1 : 2 * k + 1],
+                v[:, k + 1 :],
+            )
+        elif self.kind == "steps":
+            table = _table(*self._draw_steps(rng, nk, episode_seconds), nk, interpolate=False)
+            row[HEADER : HEADER + 3 * nk * KNOT_FIELDS] = table.ravel()
+        return row
+
+    def _uniform_maps(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(scale, offset)`` (3, 3K + 1) mapping uniforms on [0, 1) to the random kind's weights in [0.2, 1],
+        peak amplitude in [0.5, 1]·amplitude [rad], ω [rad/s] and φ in [−π, π) (cached on the instance)."""
+        if "_maps" not in self.__dict__:
+            k, amp = self.components, np.deg2rad(self.amplitude_deg)[:, None]
+            lo, hi = self.frequency_hz
+            scale = np.concatenate([np.full((3, k), 0.8), 0.5 * amp, np.full((3, k), 2 * np.pi * (hi - lo))], axis=1)
+            offset = np.concatenate([np.full((3, k), 0.2), 0.5 * amp, np.full((3, k), 2 * np.pi * lo)], axis=1)
+            scale = np.concatenate([scale, np.full((3, k), 2 * np.pi)], axis=1)
+            offset = np.concatenate([offset, np.full((3, k), -np.pi)], axis=1)
+            self.__dict__["_maps"] = (scale, offset)
+        return self.__dict__["_maps"]
+
+    def _template(self, episode_seconds: float) -> np.ndarray:
+        """The row of this config and episode length with everything that is not drawn filled in (cached on the
+        instance: the config is frozen)."""
+        cache = self.__dict__.setdefault("_rows", {})
+        if episode_seconds in cache:
+            return cache[episode_seconds]
         k, c, nk = self._counts(episode_seconds)
         row = np.zeros(self.packed_width(episode_seconds))
         bits = int(nk).bit_length() - 1 if nk else 0
         row[[H_WIDTH, H_KIND, H_SINES, H_CHIRPS, H_KNOTS, H_BITS]] = row.size, KINDS.index(self.kind), k, c, nk, bits
         body = row[HEADER:]
-        if k:
-            amplitude, omega, phase = self.sample(rng)
-            sines = body[: 3 * k * SINE_FIELDS].reshape(3, k, SINE_FIELDS)
-            sines[..., 0], sines[..., 1], sines[..., 2], sines[..., 3] = amplitude, amplitude * omega, omega, phase
-        elif c:
+        if self.kind == "paper":
+            amplitude, omega, phase = _paper_sines()
+            sines = body[: 3 * SINE_FIELDS].reshape(3, SINE_FIELDS, 1)
+            sines[:, 0], sines[:, 1], sines[:, 2], sines[:, 3] = amplitude, amplitude * omega, omega, phase
+        elif self.kind == "chirp":
             rate, scale = chirp_coefficients(*self.chirp_hz, episode_seconds)
             amp = np.deg2rad(self.amplitude_deg)
             w0 = 2 * np.pi * self.chirp_hz[0]
             chirps = np.stack([amp, amp * w0, np.full(3, rate), np.full(3, scale)], axis=1)
             body[: 3 * CHIRP_FIELDS] = chirps.ravel()
-        else:
-            if self.kind == "custom":
-                t = np.broadcast_to(np.asarray(self.time)[None, :], (3, len(self.time)))
-                table = _table(t, np.asarray(self.angles).T, nk, interpolate=True)
-            else:
-                table = _table(*self._draw_steps(rng, nk, episode_seconds), nk, interpolate=False)
-            body[: 3 * nk * KNOT_FIELDS] = table.ravel()
+        elif self.kind == "custom":
+            t = np.broadcast_to(np.asarray(self.time)[None, :], (3, len(self.time)))
+            body[: 3 * nk * KNOT_FIELDS] = _table(t, np.asarray(self.angles).T, nk, interpolate=True).ravel()
+        row.flags.writeable = False
+        cache[episode_seconds] = row
         return row
 
     def _draw_steps(self, rng: np.random.Generator, capacity: int, episode_seconds: float):
@@ -279,6 +315,16 @@ class ReferenceConfig:
         n = max(len(tj) for tj in times)
         pad = [(tj + tj[-1:] * (n - len(tj)), yj + yj[-1:] * (n - len(yj))) for tj, yj in zip(times, levels)]
         return np.array([p[0] for p in pad]), np.array([p[1] for p in pad])
+
+
+def _paper_sines() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The paper's (amplitude [rad], omega [rad/s], phase [rad]), each (3, 1)."""
+    shape = (3, 1)
+    return (
+        np.deg2rad(PAPER_AMPLITUDE_DEG).reshape(shape),
+        np.asarray(PAPER_OMEGA, dtype=float).reshape(shape),
+        np.deg2rad(PAPER_PHASE_DEG).reshape(shape),
+    )
 
 
 def chirp_coefficients(f0: float, f1: float, duration: float) -> tuple[float, float]:
@@ -340,10 +386,10 @@ def _reference_axis(i, rows, base, t, j, nsin, nchirp, nknots, nbits):
     rate = 0.0 * t
     col = base + HEADER + j * nsin * SINE_FIELDS
     for m in range(nsin):
-        c = col + m * SINE_FIELDS
-        arg = rows[i, c + 2] * t + rows[i, c + 3]
+        c = col + m
+        arg = rows[i, c + 2 * nsin] * t + rows[i, c + 3 * nsin]
         val = val + rows[i, c] * np.sin(arg)
-        rate = rate + rows[i, c + 1] * np.cos(arg)
+        rate = rate + rows[i, c + nsin] * np.cos(arg)
     col = base + HEADER + 3 * nsin * SINE_FIELDS + j * nchirp * CHIRP_FIELDS
     for m in range(nchirp):
         c = col + m * CHIRP_FIELDS

@@ -44,16 +44,51 @@ def test_paper_by_hand():
     np.testing.assert_allclose(rates, np.deg2rad(expected_rates), rtol=1e-13, atol=1e-15)
 
 
+def _sines_of(rows):
+    """The (amplitude, omega, phase) (N, 3, K) stored in sine rows."""
+    k = int(rows[0, refs.H_SINES])
+    sines = rows[:, refs.HEADER : refs.HEADER + 3 * k * refs.SINE_FIELDS].reshape(-1, 3, refs.SINE_FIELDS, k)
+    np.testing.assert_array_equal(sines[:, :, 1], sines[:, :, 0] * sines[:, :, 2])  # the stored A·ω
+    return refs.Reference(sines[:, :, 0], sines[:, :, 2], sines[:, :, 3])
+
+
 @pytest.mark.parametrize("kind", ["paper", "random"])
-def test_sine_rows_equal_the_old_interface(kind):
-    """sample_row draws as sample() and evaluate_rows equals evaluate() exactly (one distribution)."""
+def test_sine_rows_evaluate_as_the_old_formula(kind):
+    """evaluate_rows equals the old evaluate() on the row's own sinusoids; paper rows hold sample()'s values."""
     cfg = _config(kind)
-    old = [cfg.sample(np.random.default_rng(s)) for s in range(5)]
-    ref = refs.Reference(*(np.stack(parts) for parts in zip(*old)))
+    rows = _rows(cfg, n=5)
     t = np.linspace(0.0, 9.0, 5)
-    new = evaluate_rows(_rows(cfg, n=5), t)
-    for a, b in zip(new, refs.evaluate(ref, t)):
+    for a, b in zip(evaluate_rows(rows, t), refs.evaluate(_sines_of(rows), t)):
         np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)
+    if kind == "paper":
+        for a, b in zip(_sines_of(rows[:1]), cfg.sample(np.random.default_rng(0))):
+            np.testing.assert_array_equal(a[0], b)
+
+
+def test_random_rows_have_the_distribution_of_sample():
+    """Two-sample KS tests: sample_row's component amplitudes, peak sums, frequencies and phases are distributed
+    as sample()'s (different draws, same distribution), and respect the documented bounds."""
+    from scipy.stats import ks_2samp
+
+    cfg = ReferenceConfig()
+    n = 2000
+    new = _sines_of(_rows(cfg, n=n, seed=10_000))
+    old = [cfg.sample(np.random.default_rng(s)) for s in range(n)]
+    old = refs.Reference(*(np.stack(parts) for parts in zip(*old)))
+    for name, a, b in (
+        ("amplitude", new.amplitude[:, 0, 1], old.amplitude[:, 0, 1]),
+        ("peak", new.amplitude[:, 2].sum(axis=1), old.amplitude[:, 2].sum(axis=1)),
+        ("omega", new.omega[:, 1, 0], old.omega[:, 1, 0]),
+        ("phase", new.phase[:, 0, 2], old.phase[:, 0, 2]),
+    ):
+        assert ks_2samp(a, b).pvalue > 1e-3, name
+    peak = new.amplitude.sum(axis=2) / np.deg2rad(cfg.amplitude_deg)
+    assert peak.min() >= 0.5 and peak.max() <= 1.0 + 1e-12
+    assert np.all((new.omega >= 2 * np.pi * 0.05) & (new.omega <= 2 * np.pi * 0.6))
+    assert np.all(np.abs(new.phase) <= np.pi)
+    # a wrong distribution fails: frequencies drawn over a band twice as wide
+    wide = _sines_of(_rows(ReferenceConfig(frequency_hz=(0.05, 1.2)), n=n))
+    assert ks_2samp(wide.omega[:, 1, 0], old.omega[:, 1, 0]).pvalue < 1e-6
 
 
 def test_custom_interpolates_holds_and_slopes():
