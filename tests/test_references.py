@@ -185,10 +185,13 @@ def test_numpy_scalar_and_vector_forms_agree(kind):
     rows = np.concatenate([np.full((6, 3), 7.0), _rows(cfg, n=6)], axis=1)  # the reference at base 3
     t = np.linspace(-0.5, 12.0, 6)
     angles, rates = reference_at(np.arange(6), rows, 3, t)
+    same_time = reference_at(np.arange(6), rows, 3, 1.5)  # index array with a scalar time
     for i in range(6):
         a, r = reference_at(i, rows, 3, float(t[i]))
         assert np.array_equal(np.array(a, dtype=float), np.array([x[i] for x in angles]))
         assert np.array_equal(np.array(r, dtype=float), np.array([x[i] for x in rates]))
+        a, r = reference_at(i, rows, 3, 1.5)
+        assert np.array_equal(np.array(a + r, dtype=float), np.array([x[i] for x in same_time[0] + same_time[1]]))
 
 
 @pytest.fixture(scope="module")
