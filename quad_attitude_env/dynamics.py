@@ -18,39 +18,24 @@ Integrated with classic fixed-step RK4; commands and disturbance torque are held
 
 How the code is laid out (speed without a second copy of the physics)
 ---------------------------------------------------------------------
-The physics and the whole per-control-step hot path of the task (mix → RK4 substeps → Euler angles →
-reference → errors → reward terms → observation, :func:`env_step`) are written once, as functions of
-*one env's scalars*, indexed by ``i``. The same source runs two ways (the *backend*):
-
-- ``"numpy"``: ``i`` is an integer index array of the rows to step, so every scalar expression is a
-  vectorized numpy operation over those rows (plain numpy, no compiler); for a few rows (the single env),
-  ``i`` is an int and the expressions are numpy scalar operations;
-- ``"numba"``: the helpers are registered with :func:`numba.extending.register_jitable` and a small driver
-  compiled with ``numba.njit(cache=True)`` loops over the rows calling them with a scalar ``i``.
-
-The public functions below (:func:`derivative`, :func:`rk4_step`, :func:`mix`, ...) are the numpy form of the
-same helpers. Choose the backend with the environment variable ``QUAD_ATTITUDE_BACKEND=numpy|numba``
-(default: numba when importable) or per task (``AttitudeTask(..., backend=...)``). Both backends agree to
-rounding (tests/test_dynamics_backends.py); within a backend results do not depend on the batch size or on
-which rows are stepped together, so a vector env reproduces the single env exactly.
+The physics is written once, as :func:`~quad_attitude_env.jit.jitable` helpers on *one env's scalars*
+(``_deriv``, ``_rk4_substep``, ``_mix_rotor``, ``_quat_to_euler``, ...). The task kernel
+(:mod:`quad_attitude_env.kernel`) calls them per env row, compiled by numba or as vectorized numpy; the public
+functions below (:func:`derivative`, :func:`rk4_step`, :func:`mix`, ...) are the numpy form of the same helpers.
 """
 
 from __future__ import annotations
 
-import importlib.util
-import os
 from typing import NamedTuple
 
 import numpy as np
 
-from .jit import JITABLE, clamp, jitable, select, wrap
+from .jit import clamp, default_backend, jitable, njit, wrap
 
 STATE_DIM = 11
 QUAT = slice(0, 4)
 RATES = slice(4, 7)
 ROTORS = slice(7, 11)
-
-BACKENDS = ("numpy", "numba")
 
 
 class Plant(NamedTuple):
@@ -276,291 +261,6 @@ def plant_from_params(params, n: int = 1) -> Plant:
     )
 
 
-# ======================================================================================================
-# The fused task step: one control step of the attitude task for the rows ``i`` of packed arrays
-# ======================================================================================================
-# Constants vector ``c`` (float64, built by AttitudeTask): offsets
-C_TSCALE = 0  # 3: torque [N·m] per unit action
-C_AINV = 3  # 16: allocation inverse B⁻¹, row-major
-C_THRUST = 19  # collective thrust [N]
-C_N2MIN = 20  # rpm_min² (mixer clip)
-C_N2MAX = 21  # rpm_max²
-C_PDT = 22  # RK4 step [s]
-C_SUBSTEPS = 23
-C_DT = 24  # control step [s]
-C_GEO = 25  # 12: rotor x (4), rotor y (4), spin (4)
-C_ALIVE, C_ANGLE_SCALE, C_RATE_W, C_EFFORT_W, C_SMOOTH_W, C_CRASH, C_TILT = 37, 38, 39, 40, 41, 42, 43
-C_OBS_LOW = 44  # 19
-C_OBS_HIGH = 63  # 19
-C_K = 82  # reference components per axis
-C_SIZE = 83
-OBS_N = 19
-
-# Per-env model row ``model[i]`` (float64): Jx, Jy, Jz, τ_m, c_T 1..4, c_M 1..4, then the reference's
-# amplitude, omega and phase, each (3, K) row-major.
-M_PLANT = 12
-
-# Output row ``out[i]`` (float64) of one step: name -> (start, stop)
-OUT_LAYOUT: dict[str, tuple[int, int]] = {
-    "euler": (0, 3),
-    "rates": (3, 6),
-    "quaternion": (6, 10),
-    "reference": (10, 13),
-    "reference_rates": (13, 16),
-    "angle_error": (16, 19),
-    "torque": (19, 22),
-    "torque_cmd": (22, 25),
-    "rotor_rpm": (25, 29),
-    "rotor_rpm_cmd": (29, 33),
-    "disturbance_torque": (33, 36),
-    "time": (36, 37),
-    "nonfinite": (37, 38),
-    "tilted": (38, 39),
-    "reward/alive": (39, 40),
-    "reward/tracking": (40, 41),
-    "reward/rate": (41, 42),
-    "reward/effort": (42, 43),
-    "reward/smoothness": (43, 44),
-    "reward/crash": (44, 45),
-    "reward": (45, 46),
-    "terminated": (46, 47),
-}
-OUT_SIZE = 47
-REWARD_TERMS = ("alive", "tracking", "rate", "effort", "smoothness", "crash")
-
-
-@jitable
-def _reference_axis(i, model, t, j, nk):
-    """Reference angle [rad] and Euler-angle rate [rad/s] of axis ``j`` at time ``t`` [s]."""
-    base = M_PLANT + j * nk
-    val = 0.0
-    rate = 0.0
-    for m in range(nk):
-        amp = model[i, base + m]
-        om = model[i, base + 3 * nk + m]
-        arg = om * t + model[i, base + 6 * nk + m]
-        val = val + amp * np.sin(arg)
-        rate = rate + amp * om * np.cos(arg)
-    return val, rate
-
-
-@jitable
-def _reference(i, model, t, c):
-    nk = int(c[C_K])
-    r0, d0 = _reference_axis(i, model, t, 0, nk)
-    r1, d1 = _reference_axis(i, model, t, 1, nk)
-    r2, d2 = _reference_axis(i, model, t, 2, nk)
-    return (r0, r1, r2), (d0, d1, d2)
-
-
-@jitable
-def _write_obs(i, obs, euler, rates, ref, ref_rate, prev, t, kk, sensor, c):
-    """Observation row ``i`` at step index ``kk`` (time ``t``) from true Euler angles and rates."""
-    a0 = wrap(euler[0] + np.float64(sensor[i, kk, 0]))
-    a1 = wrap(euler[1] + np.float64(sensor[i, kk, 1]))
-    a2 = wrap(euler[2] + np.float64(sensor[i, kk, 2]))
-    vals = (
-        a0, a1, a2,
-        rates[0] + np.float64(sensor[i, kk, 3]), rates[1] + np.float64(sensor[i, kk, 4]),
-        rates[2] + np.float64(sensor[i, kk, 5]),
-        wrap(ref[0]), wrap(ref[1]), wrap(ref[2]),
-        ref_rate[0], ref_rate[1], ref_rate[2],
-        wrap(ref[0] - a0), wrap(ref[1] - a1), wrap(ref[2] - a2),
-        prev[0], prev[1], prev[2],
-        t,
-    )  # fmt: skip
-    for j in range(OBS_N):
-        obs[i, j] = clamp(vals[j], c[C_OBS_LOW + j], c[C_OBS_HIGH + j])
-
-
-@jitable
-def env_observe(i, x, prev, k, model, sensor, c, obs):
-    """Observation of rows ``i`` after ``k[i]`` control steps, written to ``obs[i]`` (float32)."""
-    kk = k[i]
-    t = kk * c[C_DT]
-    euler = _quat_to_euler(x[i, 0], x[i, 1], x[i, 2], x[i, 3])
-    ref, ref_rate = _reference(i, model, t, c)
-    _write_obs(i, obs, euler, (x[i, 4], x[i, 5], x[i, 6]), ref, ref_rate, (prev[i, 0], prev[i, 1], prev[i, 2]),
-               t, kk, sensor, c)  # fmt: skip
-
-
-@jitable
-def env_step(i, x, prev, act, k, model, torque, sensor, c, out, obs):
-    """One control step of rows ``i``: updates ``x[i]``, ``prev[i]`` (the clipped action) and ``k[i]`` in
-    place, writes the step's outputs to ``out[i]`` (layout :data:`OUT_LAYOUT`) and the observation at
-    ``k + 1`` to ``obs[i]``. ``act`` is the raw (finite) normalized action, clipped here to [−1, 1]."""
-    kk = k[i]
-    a0, a1, a2 = clamp(act[i, 0], -1.0, 1.0), clamp(act[i, 1], -1.0, 1.0), clamp(act[i, 2], -1.0, 1.0)
-    p0, p1, p2 = prev[i, 0], prev[i, 1], prev[i, 2]
-    tc0, tc1, tc2 = a0 * c[C_TSCALE], a1 * c[C_TSCALE + 1], a2 * c[C_TSCALE + 2]
-
-    # mixer (nominal allocation, per-rotor saturation)
-    w0 = c[C_THRUST]
-    lo2, hi2 = c[C_N2MIN], c[C_N2MAX]
-    n1 = _mix_rotor(w0, tc0, tc1, tc2, c[C_AINV], c[C_AINV + 1], c[C_AINV + 2], c[C_AINV + 3], lo2, hi2)
-    n2 = _mix_rotor(w0, tc0, tc1, tc2, c[C_AINV + 4], c[C_AINV + 5], c[C_AINV + 6], c[C_AINV + 7], lo2, hi2)
-    n3 = _mix_rotor(w0, tc0, tc1, tc2, c[C_AINV + 8], c[C_AINV + 9], c[C_AINV + 10], c[C_AINV + 11], lo2, hi2)
-    n4 = _mix_rotor(w0, tc0, tc1, tc2, c[C_AINV + 12], c[C_AINV + 13], c[C_AINV + 14], c[C_AINV + 15], lo2, hi2)
-    td0 = np.float64(torque[i, kk, 0])
-    td1 = np.float64(torque[i, kk, 1])
-    td2 = np.float64(torque[i, kk, 2])
-
-    # physics
-    pl = (
-        model[i, 0], model[i, 1], model[i, 2], 1.0 / model[i, 0], 1.0 / model[i, 1], 1.0 / model[i, 2],
-        1.0 / model[i, 3], model[i, 4], model[i, 5], model[i, 6], model[i, 7],
-        model[i, 8], model[i, 9], model[i, 10], model[i, 11],
-    )  # fmt: skip
-    geo = (
-        c[C_GEO], c[C_GEO + 1], c[C_GEO + 2], c[C_GEO + 3], c[C_GEO + 4], c[C_GEO + 5],
-        c[C_GEO + 6], c[C_GEO + 7], c[C_GEO + 8], c[C_GEO + 9], c[C_GEO + 10], c[C_GEO + 11],
-    )  # fmt: skip
-    u = (n1, n2, n3, n4, td0, td1, td2)
-    s = (
-        x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5], x[i, 6], x[i, 7], x[i, 8], x[i, 9], x[i, 10],
-    )  # fmt: skip
-    h = c[C_PDT]
-    for _ in range(int(c[C_SUBSTEPS])):
-        s = _rk4_substep(s, u, pl, geo, h)
-    k1 = kk + 1
-    t = k1 * c[C_DT]
-
-    # task: errors, termination, reward (on the true state)
-    roll, pitch, yaw = _quat_to_euler(s[0], s[1], s[2], s[3])
-    ref, ref_rate = _reference(i, model, t, c)
-    e0, e1, e2 = wrap(ref[0] - roll), wrap(ref[1] - pitch), wrap(ref[2] - yaw)
-    b0, b1, b2 = _euler_rates_to_body(roll, pitch, ref_rate[0], ref_rate[1], ref_rate[2])
-    re0, re1, re2 = b0 - s[4], b1 - s[5], b2 - s[6]
-    finite = np.isfinite(s[0])
-    for j in range(1, 11):
-        finite = finite & np.isfinite(s[j])
-    tilt = c[C_TILT]
-    tilted = (np.abs(roll) > tilt) | (np.abs(pitch) > tilt)
-    terminated = np.logical_not(finite) | tilted
-    crash = c[C_CRASH]
-    r_alive = c[C_ALIVE] + 0.0 * t
-    r_track = -(np.abs(e0) + np.abs(e1) + np.abs(e2)) / c[C_ANGLE_SCALE]
-    r_rate = -c[C_RATE_W] * (np.abs(re0) + np.abs(re1) + np.abs(re2))
-    r_effort = -c[C_EFFORT_W] * (a0 * a0 + a1 * a1 + a2 * a2)
-    r_smooth = -c[C_SMOOTH_W] * ((a0 - p0) * (a0 - p0) + (a1 - p1) * (a1 - p1) + (a2 - p2) * (a2 - p2))
-    r_crash = select(terminated, -crash, 0.0)
-    reward = select(finite, r_alive + r_track + r_rate + r_effort + r_smooth + r_crash, -crash)
-
-    # keep the arrays finite for the observation; the episode is over anyway
-    s = (
-        select(finite, s[0], 1.0), select(finite, s[1], 0.0), select(finite, s[2], 0.0),
-        select(finite, s[3], 0.0), select(finite, s[4], 0.0), select(finite, s[5], 0.0),
-        select(finite, s[6], 0.0), select(finite, s[7], 0.0), select(finite, s[8], 0.0),
-        select(finite, s[9], 0.0), select(finite, s[10], 0.0),
-    )  # fmt: skip
-    roll, pitch, yaw = select(finite, roll, 0.0), select(finite, pitch, 0.0), select(finite, yaw, 0.0)
-    _, tq0, tq1, tq2 = _wrench(s[7], s[8], s[9], s[10], (pl[7], pl[8], pl[9], pl[10]), (pl[11], pl[12], pl[13], pl[14]),
-                               geo)  # fmt: skip
-
-    # write back
-    for j in range(11):
-        x[i, j] = s[j]
-    prev[i, 0], prev[i, 1], prev[i, 2] = a0, a1, a2
-    k[i] = k1
-    row = (
-        roll, pitch, yaw, s[4], s[5], s[6], s[0], s[1], s[2], s[3],
-        ref[0], ref[1], ref[2], ref_rate[0], ref_rate[1], ref_rate[2], e0, e1, e2,
-        tq0, tq1, tq2, tc0, tc1, tc2, s[7], s[8], s[9], s[10], n1, n2, n3, n4, td0, td1, td2,
-        t, select(finite, 0.0, 1.0), select(tilted, 1.0, 0.0),
-        r_alive, r_track, r_rate, r_effort, r_smooth, r_crash, reward, select(terminated, 1.0, 0.0),
-    )  # fmt: skip
-    for j in range(OUT_SIZE):
-        out[i, j] = row[j]
-    _write_obs(i, obs, (roll, pitch, yaw), (s[4], s[5], s[6]), ref, ref_rate, (a0, a1, a2), t, k1, sensor, c)
-
-
-# ---- drivers ---------------------------------------------------------------------------------------------
-SCALAR_ROWS = 4
-"""numpy backend: up to this many rows are stepped one at a time with a scalar index (numpy scalars are ~6×
-faster than 1-element arrays; same operations, bit-identical results), more as one vectorized call."""
-
-
-def _step_rows_numpy(rows, x, prev, act, k, model, torque, sensor, c, out, obs):
-    if not np.all(np.isfinite(act[rows])):
-        return False
-    with np.errstate(over="ignore", invalid="ignore"):  # a diverging state is detected and reported
-        if rows.shape[0] <= SCALAR_ROWS:
-            for i in rows.tolist():
-                env_step(i, x, prev, act, k, model, torque, sensor, c, out, obs)
-        else:
-            env_step(rows, x, prev, act, k, model, torque, sensor, c, out, obs)
-    return True
-
-
-def _observe_rows_numpy(rows, x, prev, k, model, sensor, c, obs):
-    if rows.shape[0] <= SCALAR_ROWS:
-        for i in rows.tolist():
-            env_observe(i, x, prev, k, model, sensor, c, obs)
-    else:
-        env_observe(rows, x, prev, k, model, sensor, c, obs)
-
-
-def _step_rows_loop(rows, x, prev, act, k, model, torque, sensor, c, out, obs):
-    for j in range(rows.shape[0]):
-        for m in range(3):
-            if not np.isfinite(act[rows[j], m]):
-                return False
-    for j in range(rows.shape[0]):
-        env_step(rows[j], x, prev, act, k, model, torque, sensor, c, out, obs)
-    return True
-
-
-def _observe_rows_loop(rows, x, prev, k, model, sensor, c, obs):
-    for j in range(rows.shape[0]):
-        env_observe(rows[j], x, prev, k, model, sensor, c, obs)
-
-
-_KERNELS: dict[str, tuple] = {"numpy": (_step_rows_numpy, _observe_rows_numpy)}
-
-
-def numba_available() -> bool:
-    return importlib.util.find_spec("numba") is not None
-
-
-def default_backend() -> str:
-    """``$QUAD_ATTITUDE_BACKEND`` if set, else ``"numba"`` when numba is importable, else ``"numpy"``."""
-    name = os.environ.get("QUAD_ATTITUDE_BACKEND", "").strip().lower()
-    if name:
-        if name not in BACKENDS:
-            raise ValueError(f"QUAD_ATTITUDE_BACKEND must be one of {BACKENDS}, got {name!r}")
-        return name
-    return "numba" if numba_available() else "numpy"
-
-
-def kernels(backend: str) -> tuple:
-    """``(step_rows, observe_rows)`` drivers of ``backend`` (compiling/loading the numba ones on first use).
-
-    ``step_rows(rows, x, prev, act, k, model, torque, sensor, c, out, obs) -> bool`` steps the env rows
-    ``rows`` (int64) in place and returns False, touching nothing, if an action of those rows is not finite.
-    ``observe_rows(rows, x, prev, k, model, sensor, c, obs)`` writes observations.
-    """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if backend not in _KERNELS:
-        import numba
-        from numba.extending import overload, register_jitable
-
-        @overload(select)
-        def _select_scalar(cond, a, b):
-            def impl(cond, a, b):
-                return a if cond else b
-
-            return impl
-
-        for fn in JITABLE:
-            register_jitable(fn)
-        _KERNELS[backend] = (
-            numba.njit(cache=True)(_step_rows_loop),
-            numba.njit(cache=True)(_observe_rows_loop),
-        )
-    return _KERNELS[backend]
-
-
 # ---- the gust filter (reset-time hot spot) ---------------------------------------------------------------
 def _gauss_markov_loop(white, a, b, out):
     for i in range(white.shape[0]):
@@ -587,8 +287,6 @@ def gauss_markov(white: np.ndarray, a: float, b: float, backend: str | None = No
             out[:, k] = a * out[:, k - 1] + b * white[:, k]
         return out
     if "numba" not in _GM:
-        import numba
-
-        _GM["numba"] = numba.njit(cache=True)(_gauss_markov_loop)
+        _GM["numba"] = njit(_gauss_markov_loop)
     _GM["numba"](white, float(a), float(b), out)
     return out

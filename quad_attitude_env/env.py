@@ -9,13 +9,13 @@ import numpy as np
 from gymnasium import spaces
 
 from .disturbances import fingerprint
-from .dynamics import OUT_LAYOUT, OUT_SIZE, REWARD_TERMS
+from .kernel import OUT, REWARD_TERMS
 from .scenarios import Scenario, make_scenario
 from .task import INFO_KEYS, OBS_DIM, OBS_SLICES, AttitudeTask, validate_action
 
-_INFO_SLICES = tuple((key, slice(*OUT_LAYOUT[key])) for key in INFO_KEYS)
-_TIME = OUT_LAYOUT["time"][0]
-_TERMS = OUT_LAYOUT[f"reward/{REWARD_TERMS[0]}"][0]
+_INFO_SLICES = tuple((key, OUT.slice(key)) for key in INFO_KEYS)
+_TERMS = tuple((f"reward/{term}", getattr(OUT.at, f"reward_{term}")) for term in REWARD_TERMS)
+_AT = OUT.at
 
 
 class QuadAttitudeEnv(gym.Env):
@@ -101,7 +101,7 @@ class QuadAttitudeEnv(gym.Env):
         if self._k[0] >= task.n_steps:
             validate_action(action, (3,))
             raise RuntimeError("episode is over (time limit reached); call reset()")
-        out = np.empty((1, OUT_SIZE))
+        out = np.empty((1, OUT.width))
         obs = np.empty((1, OBS_DIM), dtype=np.float32)
         ep = self._episode
         if not task.step_packed(
@@ -110,20 +110,20 @@ class QuadAttitudeEnv(gym.Env):
         ):  # fmt: skip
             validate_action(action, (3,))  # raises, naming the non-finite action
         o = out[0]
+        vals = o.tolist()
         info: dict[str, Any] = {key: o[sl] for key, sl in _INFO_SLICES}
-        info["time"] = o[_TIME]
-        info["nonfinite"] = nonfinite = o[_TIME + 1] != 0.0
-        info["tilted"] = o[_TIME + 2] != 0.0
-        vals = o[_TERMS:].tolist()
-        info["reward/alive"], info["reward/tracking"], info["reward/rate"] = vals[0], vals[1], vals[2]
-        info["reward/effort"], info["reward/smoothness"], info["reward/crash"] = vals[3], vals[4], vals[5]
-        terminated = vals[7] != 0.0
+        info["time"] = o[_AT.time]
+        info["nonfinite"] = nonfinite = o[_AT.nonfinite] != 0.0
+        info["tilted"] = o[_AT.tilted] != 0.0
+        for key, j in _TERMS:
+            info[key] = vals[j]
+        terminated = vals[_AT.terminated] != 0.0
         if terminated:
             info["termination"] = "nonfinite" if nonfinite else "tilt"
         truncated = not terminated and int(self._k[0]) >= task.n_steps
         if self.render_mode == "human":
             self.render()
-        return obs[0], vals[6], terminated, truncated, info
+        return obs[0], vals[_AT.reward], terminated, truncated, info
 
     def render(self):
         if self.render_mode is None:

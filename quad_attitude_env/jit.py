@@ -1,17 +1,26 @@
-"""The scalar-style helper registry shared by every kernel module (physics, references, task kernel).
+"""The scalar-style helper registry and the backend choice shared by every kernel module.
 
 A helper marked :func:`jitable` is written once on scalars-or-columns: under the ``"numpy"`` backend it runs
 as plain numpy on index arrays (or scalars), under ``"numba"`` it is registered with
-:func:`numba.extending.register_jitable` when the compiled drivers are first built. Only elementwise
-operations, no Python branches on values (use :func:`select`).
+:func:`numba.extending.register_jitable` when the compiled drivers are first built (:func:`njit`). Only
+elementwise operations, no Python branches on values (use :func:`select`).
+
+Choose the backend with the environment variable ``QUAD_ATTITUDE_BACKEND=numpy|numba`` (default: numba when
+importable) or per task (``AttitudeTask(..., backend=...)``).
 """
 
 from __future__ import annotations
 
+import importlib.util
+import os
+
 import numpy as np
+
+BACKENDS = ("numpy", "numba")
 
 JITABLE: list = []
 """Every helper marked :func:`jitable`, in definition order (registered with numba on first numba use)."""
+_REGISTERED: set = set()
 
 
 def jitable(fn):
@@ -35,3 +44,39 @@ def clamp(v, lo, hi):
 def wrap(angle):
     """Wrap an angle [rad] to (−π, π]."""
     return np.pi - np.mod(np.pi - angle, 2.0 * np.pi)
+
+
+def numba_available() -> bool:
+    return importlib.util.find_spec("numba") is not None
+
+
+def default_backend() -> str:
+    """``$QUAD_ATTITUDE_BACKEND`` if set, else ``"numba"`` when numba is importable, else ``"numpy"``."""
+    name = os.environ.get("QUAD_ATTITUDE_BACKEND", "").strip().lower()
+    if name:
+        if name not in BACKENDS:
+            raise ValueError(f"QUAD_ATTITUDE_BACKEND must be one of {BACKENDS}, got {name!r}")
+        return name
+    return "numba" if numba_available() else "numpy"
+
+
+def njit(fn):
+    """``numba.njit(cache=True)(fn)`` after registering every :func:`jitable` helper defined so far."""
+    import numba
+    from numba.extending import overload, register_jitable
+
+    if not _REGISTERED:
+
+        @overload(select)
+        def _select_scalar(cond, a, b):
+            def impl(cond, a, b):
+                return a if cond else b
+
+            return impl
+
+        _REGISTERED.add(select)
+    for helper in JITABLE:
+        if helper not in _REGISTERED:
+            register_jitable(helper)
+            _REGISTERED.add(helper)
+    return numba.njit(cache=True)(fn)

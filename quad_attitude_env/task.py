@@ -13,7 +13,9 @@ from typing import NamedTuple
 import numpy as np
 
 from . import dynamics as dyn
+from . import kernel as kern
 from .disturbances import Episode, sample_episodes
+from .jit import BACKENDS, default_backend
 from .scenarios import Scenario
 
 RATE_BOUND = 30.0
@@ -71,19 +73,18 @@ INFO_KEYS = (
     "rotor_rpm_cmd",
     "disturbance_torque",
 )
-"""Array-valued step-info keys, in :data:`~quad_attitude_env.dynamics.OUT_LAYOUT` order."""
-FLAG_KEYS = ("nonfinite", "tilted")
+"""Array-valued step-info keys (fields of the kernel's output layout :data:`~quad_attitude_env.kernel.OUT`)."""
 
 
 def split_outputs(out: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """``(reward, terminated, terms, info)`` views of a batch of kernel output rows ``out`` (N, OUT_SIZE)."""
-    lay = dyn.OUT_LAYOUT
-    info: dict[str, np.ndarray] = {key: out[:, lay[key][0] : lay[key][1]] for key in INFO_KEYS}
-    info["time"] = out[:, lay["time"][0]]
-    info["nonfinite"] = out[:, lay["nonfinite"][0]] != 0.0
-    info["tilted"] = out[:, lay["tilted"][0]] != 0.0
-    terms = {key: out[:, lay[f"reward/{key}"][0]] for key in dyn.REWARD_TERMS}
-    return out[:, lay["reward"][0]], out[:, lay["terminated"][0]] != 0.0, terms, info
+    """``(reward, terminated, terms, info)`` views of a batch of kernel output rows ``out`` (N, OUT.width)."""
+    v = kern.OUT.views(out)
+    info: dict[str, np.ndarray] = {key: v[key] for key in INFO_KEYS}
+    info["time"] = v["time"]
+    info["nonfinite"] = v["nonfinite"] != 0.0
+    info["tilted"] = v["tilted"] != 0.0
+    terms = {key: v[f"reward_{key}"] for key in kern.REWARD_TERMS}
+    return v["reward"], v["terminated"] != 0.0, terms, info
 
 
 def _check_steps(k: np.ndarray, last: int) -> None:
@@ -95,10 +96,10 @@ def _check_steps(k: np.ndarray, last: int) -> None:
 class AttitudeTask:
     """Scenario constants plus the batched task functions.
 
-    The per-step work runs in one fused kernel (:func:`quad_attitude_env.dynamics.env_step`) on packed arrays;
+    The per-step work runs in one fused kernel (:func:`quad_attitude_env.kernel.env_step`) on packed arrays;
     :meth:`step` and :meth:`observe` take the :class:`Episode` form, the envs keep the packed form between
     resets (:meth:`model`, :meth:`step_packed`, :meth:`observe_packed`). ``backend`` is ``"numpy"`` or
-    ``"numba"`` (default :func:`quad_attitude_env.dynamics.default_backend`); it may be reassigned.
+    ``"numba"`` (default :func:`quad_attitude_env.jit.default_backend`); it may be reassigned.
     """
 
     def __init__(self, scenario: Scenario, backend: str | None = None):
@@ -112,8 +113,8 @@ class AttitudeTask:
         self._tilt = np.deg2rad(scenario.max_tilt_deg)
         self.n_components = scenario.reference.n_components
         self.constants = self._constants()
-        """Scenario constants of the kernel (layout ``dynamics.C_*``)."""
-        self.backend = dyn.default_backend() if backend is None else backend
+        """Scenario constants of the kernel (layout :data:`~quad_attitude_env.kernel.CONST`)."""
+        self.backend = default_backend() if backend is None else backend
         self._rows_cache = np.arange(1, dtype=np.int64)
 
     @property
@@ -122,8 +123,8 @@ class AttitudeTask:
 
     @backend.setter
     def backend(self, name: str) -> None:
-        if name not in dyn.BACKENDS:
-            raise ValueError(f"backend must be one of {dyn.BACKENDS}, got {name!r}")
+        if name not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
         self._backend = name
         self._kernels: tuple | None = None
 
@@ -131,24 +132,33 @@ class AttitudeTask:
     def kernels(self) -> tuple:
         """``(step_rows, observe_rows)`` of the backend (numba compiles or loads its cache on first use)."""
         if self._kernels is None:
-            self._kernels = dyn.kernels(self._backend)
+            self._kernels = kern.kernels(self._backend)
         return self._kernels
 
     def _constants(self) -> np.ndarray:
         s, p, r = self.scenario, self.scenario.params, self.scenario.reward
-        c = np.zeros(dyn.C_SIZE)
-        c[dyn.C_TSCALE : dyn.C_TSCALE + 3] = self.torque_scale
-        c[dyn.C_AINV : dyn.C_AINV + 16] = np.asarray(p.allocation_inverse, dtype=float).ravel()
-        c[dyn.C_THRUST] = p.hover_thrust
-        c[dyn.C_N2MIN], c[dyn.C_N2MAX] = p.rpm_min**2, p.rpm_max**2
-        c[dyn.C_PDT], c[dyn.C_SUBSTEPS], c[dyn.C_DT] = s.physics_dt, s.substeps, s.dt
-        c[dyn.C_GEO : dyn.C_GEO + 12] = np.concatenate(p.rotor_geometry)
-        c[dyn.C_ALIVE], c[dyn.C_ANGLE_SCALE], c[dyn.C_RATE_W] = r.alive, r.angle_scale, r.rate_weight
-        c[dyn.C_EFFORT_W], c[dyn.C_SMOOTH_W], c[dyn.C_CRASH] = r.effort_weight, r.smoothness_weight, r.crash_penalty
-        c[dyn.C_TILT] = self._tilt
-        c[dyn.C_OBS_LOW : dyn.C_OBS_LOW + OBS_DIM] = self.obs_low
-        c[dyn.C_OBS_HIGH : dyn.C_OBS_HIGH + OBS_DIM] = self.obs_high
-        c[dyn.C_K] = self.n_components
+        c = kern.CONST.pack(
+            1,
+            torque_scale=self.torque_scale,
+            allocation_inverse=np.asarray(p.allocation_inverse, dtype=float).ravel(),
+            thrust=p.hover_thrust,
+            n2_min=p.rpm_min**2,
+            n2_max=p.rpm_max**2,
+            physics_dt=s.physics_dt,
+            substeps=s.substeps,
+            dt=s.dt,
+            rotor_geometry=np.concatenate(p.rotor_geometry),
+            alive=r.alive,
+            angle_scale=r.angle_scale,
+            rate_weight=r.rate_weight,
+            effort_weight=r.effort_weight,
+            smoothness_weight=r.smoothness_weight,
+            crash_penalty=r.crash_penalty,
+            max_tilt=self._tilt,
+            obs_low=self.obs_low,
+            obs_high=self.obs_high,
+            ref_components=self.n_components,
+        )[0]
         return c
 
     def rows(self, n: int) -> np.ndarray:
@@ -181,26 +191,17 @@ class AttitudeTask:
         return x, episode
 
     def model(self, episode: Episode) -> np.ndarray:
-        """Packed per-env plant and reference (N, 12 + 9K) float64 (layout ``dynamics.M_PLANT``)."""
+        """Packed per-env plant and reference (N, REFERENCE + 9K) float64 (layout
+        :data:`~quad_attitude_env.kernel.MODEL`)."""
         pl, ref = episode.plant, episode.reference
         n = pl.inertia.shape[0]
         if ref.amplitude.shape[2] != self.n_components:
             raise ValueError(f"episode has {ref.amplitude.shape[2]} reference components, task {self.n_components}")
-        return np.ascontiguousarray(
-            np.concatenate(
-                (
-                    pl.inertia,
-                    np.reshape(pl.motor_tau, (n, 1)),
-                    pl.thrust_coef,
-                    pl.drag_coef,
-                    ref.amplitude.reshape(n, -1),
-                    ref.omega.reshape(n, -1),
-                    ref.phase.reshape(n, -1),
-                ),
-                axis=1,
-                dtype=np.float64,
-            )
+        plant = kern.MODEL.pack(
+            n, inertia=pl.inertia, motor_tau=pl.motor_tau, thrust_coef=pl.thrust_coef, drag_coef=pl.drag_coef
         )
+        coefficients = (ref.amplitude.reshape(n, -1), ref.omega.reshape(n, -1), ref.phase.reshape(n, -1))
+        return np.ascontiguousarray(np.concatenate((plant, *coefficients), axis=1, dtype=np.float64))
 
     # ---- observation ------------------------------------------------------------------------------------
     def observe(self, x: np.ndarray, episode: Episode, k: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
@@ -236,7 +237,7 @@ class AttitudeTask:
         prev = np.array(np.broadcast_to(prev_action, (n, 3)), dtype=np.float64, order="C")
         k = np.array(np.broadcast_to(k, (n,)), dtype=np.int64)
         _check_steps(k, episode.sensor.shape[1] - 2)
-        out = np.empty((n, dyn.OUT_SIZE))
+        out = np.empty((n, kern.OUT.width))
         obs = np.empty((n, OBS_DIM), dtype=np.float32)
         act = np.ascontiguousarray(action, dtype=np.float64)
         torque = np.ascontiguousarray(episode.torque, dtype=np.float32)
@@ -248,7 +249,7 @@ class AttitudeTask:
 
     def step_packed(self, rows, x, prev_action, action, k, model, torque, sensor, out, obs) -> bool:
         """Step env rows ``rows`` (int64) in place on packed arrays: ``x`` (N, 11), ``prev_action`` (N, 3)
-        and ``k`` (N,) are updated, ``out[rows]`` (N, OUT_SIZE) gets the outputs (:func:`split_outputs`) and
+        and ``k`` (N,) are updated, ``out[rows]`` (N, OUT.width) gets the outputs (:func:`split_outputs`) and
         ``obs[rows]`` the new observations. ``action`` (N, 3) float64 is clipped to [−1, 1] here. Returns
         False, changing nothing, if an action of those rows is not finite."""
         return self.kernels[0](rows, x, prev_action, action, k, model, torque, sensor, self.constants, out, obs)

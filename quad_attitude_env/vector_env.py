@@ -37,6 +37,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import dynamics as dyn
+from . import kernel as kern
 from .disturbances import fingerprint
 from .scenarios import Scenario, make_scenario
 from .task import OBS_DIM, OBS_SLICES, AttitudeTask, split_outputs
@@ -114,7 +115,7 @@ class QuadAttitudeVectorEnv(VectorEnv):
         self._x = np.zeros((n, dyn.STATE_DIM))
         self._prev = np.zeros((n, 3))
         self._k = np.zeros(n, dtype=np.int64)
-        self._model = np.zeros((n, dyn.M_PLANT + 9 * self.task.n_components))
+        self._model = np.zeros((n, kern.REFERENCE + 9 * self.task.n_components))
         self._torque = np.zeros((n, t, 3), dtype=np.float32)
         self._sensor = np.zeros((n, t, 6), dtype=np.float32)
         self._rngs: list[np.random.Generator] | None = None
@@ -225,7 +226,7 @@ class QuadAttitudeVectorEnv(VectorEnv):
             )
         next_step = any_done and mode is AutoresetMode.NEXT_STEP
         rows = np.flatnonzero(~done) if next_step else task.rows(n)
-        out = np.empty((n, dyn.OUT_SIZE))
+        out = np.empty((n, kern.OUT.width))
         obs = np.empty((n, OBS_DIM), dtype=np.float32)
         if not task.step_packed(
             rows, self._x, self._prev, a, self._k, self._model, self._torque, self._sensor, out, obs

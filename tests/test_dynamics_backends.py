@@ -6,10 +6,11 @@ import pytest
 
 import quad_attitude_env  # noqa: F401
 from quad_attitude_env import dynamics as dyn
+from quad_attitude_env import jit
 from quad_attitude_env.task import AttitudeTask
 from quad_attitude_env.vector_env import QuadAttitudeVectorEnv
 
-pytestmark = pytest.mark.skipif(not dyn.numba_available(), reason="numba not installed")
+pytestmark = pytest.mark.skipif(not jit.numba_available(), reason="numba not installed")
 KEYS = ("euler", "rates", "quaternion", "reference", "angle_error", "torque", "rotor_rpm", "rotor_rpm_cmd")
 
 
@@ -45,7 +46,7 @@ def test_single_env_backends_agree(scenario):
 
 def test_vector_env_backends_agree():
     outs = []
-    for backend in dyn.BACKENDS:
+    for backend in jit.BACKENDS:
         venv = QuadAttitudeVectorEnv(16, scenario="hard", backend=backend)
         rng = np.random.default_rng(0)
         obs, _ = venv.reset(seed=0)
@@ -63,7 +64,7 @@ def test_vector_env_backends_agree():
         np.testing.assert_allclose(n1, n2, rtol=1e-11)
 
 
-@pytest.mark.parametrize("backend", dyn.BACKENDS)
+@pytest.mark.parametrize("backend", jit.BACKENDS)
 def test_fused_kernel_equals_the_public_dynamics_functions(backend):
     """AttitudeTask.step (the fused kernel) = mix → rk4_step → quat_to_euler of the public batched functions."""
     env = gym.make("QuadAttitude-v0", scenario="hard")
@@ -86,7 +87,7 @@ def test_fused_kernel_equals_the_public_dynamics_functions(backend):
         x, prev, k = res.state, a, k + 1
 
 
-@pytest.mark.parametrize("backend", dyn.BACKENDS)
+@pytest.mark.parametrize("backend", jit.BACKENDS)
 def test_nonfinite_state_terminates_with_a_finite_observation(backend):
     env = gym.make("QuadAttitude-v0")
     env.unwrapped.task.backend = backend
@@ -101,18 +102,18 @@ def test_nonfinite_state_terminates_with_a_finite_observation(backend):
 
 def test_backend_selection(monkeypatch):
     monkeypatch.setenv("QUAD_ATTITUDE_BACKEND", "numpy")
-    assert dyn.default_backend() == "numpy"
+    assert jit.default_backend() == "numpy"
     assert gym.make("QuadAttitude-v0").unwrapped.task.backend == "numpy"
     monkeypatch.setenv("QUAD_ATTITUDE_BACKEND", "fortran")
     with pytest.raises(ValueError, match="QUAD_ATTITUDE_BACKEND"):
-        dyn.default_backend()
+        jit.default_backend()
     monkeypatch.delenv("QUAD_ATTITUDE_BACKEND")
-    assert dyn.default_backend() == "numba"
+    assert jit.default_backend() == "numba"
     with pytest.raises(ValueError, match="backend"):
         QuadAttitudeVectorEnv(2, backend="fortran")
 
 
-@pytest.mark.parametrize("backend", dyn.BACKENDS)
+@pytest.mark.parametrize("backend", jit.BACKENDS)
 def test_gauss_markov_is_bit_identical_to_the_numpy_recursion(backend):
     white = np.random.default_rng(0).standard_normal((3, 1001, 3)) * 0.01
     a = np.exp(-0.01 / 0.5)

@@ -234,11 +234,11 @@ def test_gymnasium_vector_wrappers_and_fresh_returned_arrays():
 
 
 def test_numpy_backend_vectorized_rows_equal_the_single_env_exactly():
-    """With the numpy backend a batch of more than dynamics.SCALAR_ROWS rows runs as array operations and
+    """With the numpy backend a batch of more than kernel.SCALAR_ROWS rows runs as array operations and
     the single env as scalar ones: still the same numbers."""
-    from quad_attitude_env import dynamics as dyn
+    from quad_attitude_env import kernel
 
-    n = dyn.SCALAR_ROWS + 4
+    n = kernel.SCALAR_ROWS + 4
     venv = QuadAttitudeVectorEnv(n, scenario="hard", backend="numpy")
     obs, _ = venv.reset(seed=0)
     rng = np.random.default_rng(2)
