@@ -1,10 +1,12 @@
 """Disturbance models and the per-episode draw of every exogenous input.
 
-Everything random about an episode — reference, initial state, plant parameters, disturbance torque
-sequence, sensor noise sequence — is drawn once, at reset, from the env's ``np_random`` by
-:func:`sample_episodes`. Steps only index the drawn arrays, so a policy can never change the random
-stream, and two policies reset with the same seed see exactly the same exogenous inputs (see
-:func:`fingerprint`).
+At reset, :func:`sample_episodes` draws from the env's ``np_random`` only the *per-episode constants* —
+reference coefficients, initial state, plant parameters, sinusoid amplitudes/frequencies/phases, sensor
+biases — and the 64-bit *episode key*. The per-step noise (disturbance white noise, gust drive, sensor noise)
+is a pure function of (key, step, channel), computed inside the kernel by the counter-based generator of
+:mod:`quad_attitude_env.noise`; the gust's Gauss–Markov state advances in the kernel. So a policy can never
+change the random stream, and two policies reset with the same seed see exactly the same exogenous inputs
+(see :func:`fingerprint`).
 
 Each model has an ``enabled`` switch and strength parameters; ``DisturbanceConfig`` groups them.
 """
@@ -18,7 +20,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .dynamics import Plant, gauss_markov, plant_from_params
+from .dynamics import Plant, plant_from_params
 from .params import QuadParams, replace_validated
 from .references import Reference, ReferenceConfig
 from .references import evaluate as evaluate_reference
@@ -33,7 +35,7 @@ def _check_nonneg(name: str, values: Any) -> None:
 @dataclass(frozen=True)
 class SinusoidNoiseTorque:
     """The paper's "sinusoidal signals and random noise": ``τ_d,j = A_j·sin(ω_j·t + φ_j) + w_j``,
-    ``w_j ~ N(0, noise_std_j²)`` drawn per control step.
+    ``w_j ~ N(0, noise_std_j²)`` white, one value per control step.
 
     With ``randomize=False`` amplitude, frequency and phase are exactly ``amplitude``, ``frequency`` and
     ``phase``; with ``randomize=True`` the amplitude is uniform in [0, amplitude], the frequency uniform in
@@ -203,7 +205,7 @@ class InitialStateConfig:
 
 
 class Episode(NamedTuple):
-    """Everything exogenous about a batch of N episodes of ``T`` control steps."""
+    """The per-episode constants of a batch of N episodes (the per-step noise follows from ``key``)."""
 
     reference: Reference
     initial_euler: np.ndarray
@@ -211,69 +213,21 @@ class Episode(NamedTuple):
     initial_rates: np.ndarray
     """(N, 3) [rad/s]."""
     plant: Plant
-    torque: np.ndarray
-    """(N, T, 3) disturbance torque held over each control step [N·m] (float32)."""
-    sensor: np.ndarray
-    """(N, T, 6) additive error on measured (φ, θ, ψ) [rad] and (p, q, r) [rad/s] (float32)."""
+    key: np.ndarray
+    """(N,) uint64 episode key of the counter-based noise streams (:mod:`quad_attitude_env.noise`)."""
+    sinusoid: np.ndarray
+    """(N, 9) sinusoid torque amplitude [N·m] (3), angular frequency [rad/s] (3), phase [rad] (3); zero
+    amplitude when the model is off."""
+    sensor_bias: np.ndarray
+    """(N, 6) constant error on measured (φ, θ, ψ) [rad] and (p, q, r) [rad/s]."""
 
 
-def _draw_one(
-    rng: np.random.Generator,
-    ref_cfg: ReferenceConfig,
-    init_cfg: InitialStateConfig,
-    dist: DisturbanceConfig,
-    params: QuadParams,
-    n_steps: int,
-    dt: float,
-) -> dict[str, np.ndarray]:
-    """One env's draws, in a fixed order (the order is part of the reproducibility contract)."""
-    amplitude, omega, phase = ref_cfg.sample(rng)
-    t = np.arange(n_steps) * dt
-    out: dict[str, np.ndarray] = {"amplitude": amplitude, "omega": omega, "phase": phase}
-
-    if init_cfg.kind == "fixed":
-        out["euler0"] = np.deg2rad(init_cfg.angles_deg)
-        out["rates0"] = np.asarray(init_cfg.rates, dtype=float)
-    else:
-        ref0 = evaluate_reference(Reference(amplitude[None], omega[None], phase[None]), 0.0)[0][0]
-        out["euler0"] = ref0 + np.deg2rad(init_cfg.angle_offset_deg) * rng.uniform(-1, 1, 3)
-        out["rates0"] = init_cfg.rate_range * rng.uniform(-1, 1, 3)
-
-    torque = np.zeros((n_steps, 3))
-    sn = dist.sinusoid_noise
-    if sn.enabled:
-        amp, freq, ph = np.asarray(sn.amplitude), np.asarray(sn.frequency), np.asarray(sn.phase)
-        if sn.randomize:
-            amp = amp * rng.uniform(0, 1, 3)
-            freq = freq * rng.uniform(0.5, 1.5, 3)
-            ph = rng.uniform(-np.pi, np.pi, 3)
-        torque += amp * np.sin(np.outer(t, freq) + ph) + np.asarray(sn.noise_std) * rng.standard_normal((n_steps, 3))
-    gust = dist.gust
-    out["gust_white"] = rng.standard_normal((n_steps, 3)) * np.asarray(gust.std) if gust.enabled else None
-
-    pr = dist.parameter_randomization
-    scale = rng.uniform(-1, 1, 6) if pr.enabled else np.zeros(6)
-    spreads = np.array([pr.inertia] * 3 + [pr.thrust_coef, pr.drag_coef, pr.motor_tau])
-    factors = 1.0 + spreads * scale
-    out["inertia"] = np.asarray(params.inertia) * factors[:3]
-    effectiveness = np.ones(4)
-    rf = dist.rotor_failure
-    if rf.enabled:
-        hit, rotor, eff = rng.uniform(), rng.integers(4), rng.uniform(*rf.effectiveness)
-        if hit < rf.probability:
-            effectiveness[rotor] = eff
-    out["thrust_coef"] = params.thrust_coef * factors[3] * effectiveness
-    out["drag_coef"] = params.drag_coef * factors[4] * effectiveness
-    out["motor_tau"] = np.asarray(params.motor_tau * factors[5])
-
-    sensor = np.zeros((n_steps, 6))
-    sns = dist.sensor_noise
-    if sns.enabled:
-        bias = np.concatenate((sns.angle_bias * rng.uniform(-1, 1, 3), sns.rate_bias * rng.uniform(-1, 1, 3)))
-        std = np.array([sns.angle_std] * 3 + [sns.rate_std] * 3)
-        sensor = bias + std * rng.standard_normal((n_steps, 6))
-    out["torque"], out["sensor"] = torque, sensor
-    return out
+EPISODE_UNIFORMS = 24
+"""Uniforms each env draws in one call after its reference (the same count whatever is enabled, so switching
+a model on or off never shifts another model's draws): initial offset (6), sinusoid amplitude, frequency and
+phase (9), parameter factors (6: Jx, Jy, Jz, c_T, c_M, τ_m), rotor failure (3: hit, rotor, effectiveness)."""
+SENSOR_UNIFORMS = 6
+"""Sensor-bias uniforms, drawn in a second call (kept apart so the list above can grow without moving them)."""
 
 
 def sample_episodes(
@@ -282,38 +236,90 @@ def sample_episodes(
     init_cfg: InitialStateConfig,
     dist: DisturbanceConfig,
     params: QuadParams,
-    n_steps: int,
-    dt: float,
 ) -> Episode:
-    """Draw the exogenous inputs of one episode per generator (env i draws only from ``rngs[i]``)."""
-    draws = [_draw_one(rng, ref_cfg, init_cfg, dist, params, n_steps, dt) for rng in rngs]
-    stack = lambda key: np.stack([d[key] for d in draws])  # noqa: E731
-    torque = stack("torque")
-    if dist.gust.enabled:
-        a = np.exp(-dt / dist.gust.tau)  # first-order Gauss–Markov, stationary std = the white input's std
-        torque = torque + gauss_markov(stack("gust_white"), a, np.sqrt(1.0 - a * a))
-    nominal = plant_from_params(params, len(draws))
+    """Draw the per-episode constants of one episode per generator (env i draws only from ``rngs[i]``).
+
+    Env i's draws, in order (the order is part of the reproducibility contract): its reference
+    (:meth:`ReferenceConfig.sample`), the episode key (one uint64), :data:`EPISODE_UNIFORMS` uniforms, then
+    :data:`SENSOR_UNIFORMS` uniforms. Everything after the draws is vectorized over the N rows."""
+    n = len(rngs)
+    refs, keys = [], np.empty(n, dtype=np.uint64)
+    u = np.empty((n, EPISODE_UNIFORMS + SENSOR_UNIFORMS))
+    for j, rng in enumerate(rngs):
+        refs.append(ref_cfg.sample(rng))
+        keys[j] = rng.integers(0, 2**64, dtype=np.uint64)
+        u[j, :EPISODE_UNIFORMS] = rng.random(EPISODE_UNIFORMS)
+        u[j, EPISODE_UNIFORMS:] = rng.random(SENSOR_UNIFORMS)
+    reference = Reference(*(np.stack(parts) for parts in zip(*refs)))
+    signed = 2.0 * u - 1.0  # uniform in (-1, 1)
+
+    if init_cfg.kind == "fixed":
+        euler0 = np.broadcast_to(np.deg2rad(init_cfg.angles_deg), (n, 3)).copy()
+        rates0 = np.broadcast_to(np.asarray(init_cfg.rates, dtype=float), (n, 3)).copy()
+    else:
+        ref0 = evaluate_reference(reference, 0.0)[0]
+        euler0 = ref0 + np.deg2rad(init_cfg.angle_offset_deg) * signed[:, 0:3]
+        rates0 = init_cfg.rate_range * signed[:, 3:6]
+
+    sn = dist.sinusoid_noise
+    amp = np.broadcast_to(np.asarray(sn.amplitude, dtype=float), (n, 3))
+    freq = np.broadcast_to(np.asarray(sn.frequency, dtype=float), (n, 3))
+    phase = np.broadcast_to(np.asarray(sn.phase, dtype=float), (n, 3))
+    if sn.randomize:
+        amp, freq, phase = amp * u[:, 6:9], freq * (0.5 + u[:, 9:12]), np.pi * signed[:, 12:15]
+    sinusoid = np.concatenate((amp * float(sn.enabled), freq, phase), axis=1)
+
+    pr = dist.parameter_randomization
+    spreads = np.array([pr.inertia] * 3 + [pr.thrust_coef, pr.drag_coef, pr.motor_tau]) * float(pr.enabled)
+    factors = 1.0 + spreads * signed[:, 15:21]
+    effectiveness = np.ones((n, 4))
+    rf = dist.rotor_failure
+    if rf.enabled:
+        lo, hi = rf.effectiveness
+        hit = u[:, 21] < rf.probability
+        rotor = np.minimum((u[:, 22] * 4).astype(np.int64), 3)
+        effectiveness[hit, rotor[hit]] = lo + (hi - lo) * u[hit, 23]
+    nominal = plant_from_params(params, n)
     plant = nominal._replace(
-        inertia=stack("inertia"),
-        motor_tau=stack("motor_tau"),
-        thrust_coef=stack("thrust_coef"),
-        drag_coef=stack("drag_coef"),
+        inertia=np.asarray(params.inertia, dtype=float) * factors[:, 0:3],
+        motor_tau=params.motor_tau * factors[:, 5],
+        thrust_coef=params.thrust_coef * factors[:, 3:4] * effectiveness,
+        drag_coef=params.drag_coef * factors[:, 4:5] * effectiveness,
     )
-    return Episode(
-        reference=Reference(stack("amplitude"), stack("omega"), stack("phase")),
-        initial_euler=stack("euler0"),
-        initial_rates=stack("rates0"),
-        plant=plant,
-        torque=torque.astype(np.float32),
-        sensor=stack("sensor").astype(np.float32),
-    )
+
+    sns = dist.sensor_noise
+    bias_scale = np.array([sns.angle_bias] * 3 + [sns.rate_bias] * 3) * float(sns.enabled)
+    sensor_bias = bias_scale * signed[:, EPISODE_UNIFORMS:]
+    return Episode(reference, euler0, rates0, plant, keys, sinusoid, sensor_bias)
+
+
+def noise_constants(dist: DisturbanceConfig, dt: float) -> dict[str, Any]:
+    """The scenario's per-step noise strengths, for the kernel: white torque noise std [N·m] (3), gust
+    stationary std [N·m] (3), the gust's one-step decay ``a = exp(−dt/τ)`` and drive gain ``√(1 − a²)``,
+    sensor noise std (3 angles [rad], 3 rates [rad/s])."""
+    sn, gust, sns = dist.sinusoid_noise, dist.gust, dist.sensor_noise
+    a = float(np.exp(-dt / gust.tau))
+    return {
+        "torque_noise_std": np.asarray(sn.noise_std, dtype=float) * float(sn.enabled),
+        "gust_std": np.asarray(gust.std, dtype=float) * float(gust.enabled),
+        "gust_decay": a,
+        "gust_drive": float(np.sqrt(1.0 - a * a)),
+        "sensor_std": np.array([sns.angle_std] * 3 + [sns.rate_std] * 3) * float(sns.enabled),
+    }
 
 
 def fingerprint(episode: Episode, index: int = 0) -> str:
-    """Short SHA-256 of env ``index``'s exogenous inputs; equal fingerprints mean identical episodes."""
+    """Short SHA-256 of env ``index``'s exogenous inputs; equal fingerprints mean identical episodes.
+
+    It hashes the episode key (which fixes every per-step noise value, :mod:`quad_attitude_env.noise`) and
+    every per-episode constant: reference coefficients, initial state, plant draw, sinusoid torque and sensor
+    biases. The scenario's noise strengths are not hashed: compare fingerprints within one scenario."""
     h = hashlib.sha256()
-    arrays = [*episode.reference, episode.initial_euler, episode.initial_rates, episode.torque, episode.sensor]
-    arrays += [episode.plant.inertia, episode.plant.motor_tau, episode.plant.thrust_coef, episode.plant.drag_coef]
+    pl = episode.plant
+    arrays = (
+        episode.key, *episode.reference, episode.initial_euler, episode.initial_rates, pl.inertia, pl.motor_tau,
+        pl.thrust_coef, pl.drag_coef, episode.sinusoid, episode.sensor_bias,
+    )  # fmt: skip
     for arr in arrays:
         h.update(np.ascontiguousarray(arr[index]).tobytes())
     return h.hexdigest()[:16]

@@ -30,7 +30,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .jit import clamp, default_backend, jitable, njit, wrap
+from .jit import clamp, jitable, wrap
 
 STATE_DIM = 11
 QUAT = slice(0, 4)
@@ -259,34 +259,3 @@ def plant_from_params(params, n: int = 1) -> Plant:
         rotor_y=y,
         rotor_spin=spin,
     )
-
-
-# ---- the gust filter (reset-time hot spot) ---------------------------------------------------------------
-def _gauss_markov_loop(white, a, b, out):
-    for i in range(white.shape[0]):
-        for j in range(white.shape[2]):
-            out[i, 0, j] = white[i, 0, j]
-        for k in range(1, white.shape[1]):
-            for j in range(white.shape[2]):
-                out[i, k, j] = a * out[i, k - 1, j] + b * white[i, k, j]
-
-
-_GM: dict[str, object] = {}
-
-
-def gauss_markov(white: np.ndarray, a: float, b: float, backend: str | None = None) -> np.ndarray:
-    """``out[:, 0] = white[:, 0]``, ``out[:, k] = a·out[:, k−1] + b·white[:, k]`` along axis 1 of ``white``
-    (N, T, M) float64: bit-identical to the numpy recursion, compiled under the numba backend (the numpy
-    loop over T costs ~1 ms per reset)."""
-    backend = default_backend() if backend is None else backend
-    white = np.ascontiguousarray(white, dtype=np.float64)
-    out = np.empty_like(white)
-    if backend == "numpy":
-        out[:, 0] = white[:, 0]
-        for k in range(1, white.shape[1]):
-            out[:, k] = a * out[:, k - 1] + b * white[:, k]
-        return out
-    if "numba" not in _GM:
-        _GM["numba"] = njit(_gauss_markov_loop)
-    _GM["numba"](white, float(a), float(b), out)
-    return out

@@ -75,24 +75,27 @@ class QuadAttitudeEnv(gym.Env):
         self.render_mode = render_mode
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self.observation_space = spaces.Box(self.task.obs_low, self.task.obs_high, shape=(OBS_DIM,), dtype=np.float32)
-        self._x: np.ndarray | None = None
+        self._arrays = self.task.arrays(1)
+        self._x = self._arrays.x
+        self._k = self._arrays.k
+        self._started = False
         self._renderer = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         task = self.task
-        self._x, self._episode = task.sample([self.np_random], options)
-        self._model = task.model(self._episode)
-        self._k = np.zeros(1, dtype=np.int64)
-        self._prev_action = np.zeros((1, 3))
+        x, self._episode = task.sample([self.np_random], options)
+        rows = task.rows(1)
+        task.load(self._arrays, rows, x, self._episode)
+        self._started = True
         obs = np.empty((1, OBS_DIM), dtype=np.float32)
-        task.observe_packed(task.rows(1), self._x, self._prev_action, self._k, self._model, self._episode.sensor, obs)
+        task.observe_packed(rows, self._arrays, obs)
         info = {"fingerprint": fingerprint(self._episode), "torque_scale": self.torque_scale.copy(), "time": 0.0}
         return obs[0], info
 
     def step(self, action):
         # The hot path: one fused kernel call (AttitudeTask.step_packed) and cheap views for the info.
-        if self._x is None:
+        if not self._started:
             raise RuntimeError("call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (3,):
@@ -103,11 +106,7 @@ class QuadAttitudeEnv(gym.Env):
             raise RuntimeError("episode is over (time limit reached); call reset()")
         out = np.empty((1, OUT.width))
         obs = np.empty((1, OBS_DIM), dtype=np.float32)
-        ep = self._episode
-        if not task.step_packed(
-            task.rows(1), self._x, self._prev_action, a.reshape(1, 3), self._k, self._model, ep.torque, ep.sensor,
-            out, obs,
-        ):  # fmt: skip
+        if not task.step_packed(task.rows(1), self._arrays, a.reshape(1, 3), out, obs):
             validate_action(action, (3,))  # raises, naming the non-finite action
         o = out[0]
         vals = o.tolist()
@@ -133,7 +132,7 @@ class QuadAttitudeEnv(gym.Env):
             from .rendering import AttitudeRenderer
 
             self._renderer = AttitudeRenderer(self.scenario.params, self.render_mode)
-        if self._x is None:
+        if not self._started:
             raise RuntimeError("call reset() before render()")
         from .dynamics import QUAT
         from .references import evaluate

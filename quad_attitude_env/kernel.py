@@ -15,7 +15,10 @@ the batch size or on which rows are stepped together, so a vector env reproduces
 Packed arrays and their layouts (:class:`~quad_attitude_env.layout.Layout`, one declaration each):
 
 - ``c`` (:data:`CONST`): the scenario's constants, built by :class:`~quad_attitude_env.task.AttitudeTask`;
-- ``model[i]`` (:data:`MODEL`): env ``i``'s plant draw, then its reference from :data:`REFERENCE` on;
+- ``model[i]`` (:data:`MODEL`): env ``i``'s per-episode constants, then its reference from :data:`REFERENCE` on;
+- ``z[i]`` (:data:`FILTER`): env ``i``'s filter state (the gust), advanced by the kernel;
+- ``key[i]`` (uint64): env ``i``'s episode key; every per-step noise value is
+  :func:`~quad_attitude_env.noise.normal_pair` of (key, step, pair), nothing per-step is stored;
 - ``out[i]`` (:data:`OUT`): the outputs of one step (decoded by name, :meth:`Layout.views`);
 - ``obs[i]`` (:data:`OBS`): the observation (float32).
 """
@@ -27,6 +30,7 @@ import numpy as np
 from .dynamics import _euler_rates_to_body, _mix_rotor, _quat_to_euler, _rk4_substep, _wrench
 from .jit import BACKENDS, clamp, jitable, njit, select, wrap
 from .layout import Layout
+from .noise import PAIR_SENSOR, PAIR_TORQUE, normal_pair
 
 OBS = Layout(
     "Obs",
@@ -57,13 +61,33 @@ CONST = Layout(
         ("obs_low", OBS.width),
         ("obs_high", OBS.width),
         ("ref_components", 1),  # sinusoid components per axis
+        ("torque_noise_std", 3),  # white disturbance torque [N·m]
+        ("gust_std", 3),  # stationary gust torque std [N·m]
+        ("gust_decay", 1),  # exp(−dt/τ)
+        ("gust_drive", 1),  # √(1 − decay²)
+        ("sensor_std", 6),  # angles [rad], rates [rad/s]
+        ("sensor_noise_on", 1),  # 0: skip the sensor-noise hashes
     ],
 )
 """Scenario constants ``c``."""
 
-MODEL = Layout("Model", [("inertia", 3), ("motor_tau", 1), ("thrust_coef", 4), ("drag_coef", 4)])
-"""Per-env model row: the plant draw [kg·m², s, N/rpm², N·m/rpm²], followed (from :data:`REFERENCE`) by the
-reference's packed coefficients (amplitude, omega and phase, each (3, K) row-major: 9K values)."""
+MODEL = Layout(
+    "Model",
+    [
+        ("inertia", 3),  # [kg·m²]
+        ("inv_inertia", 3),  # [1/(kg·m²)]
+        ("inv_motor_tau", 1),  # [1/s]
+        ("thrust_coef", 4),  # [N/rpm²]
+        ("drag_coef", 4),  # [N·m/rpm²]
+        ("sinusoid_amplitude", 3),  # [N·m]
+        ("sinusoid_omega", 3),  # [rad/s]
+        ("sinusoid_phase", 3),  # [rad]
+        ("sensor_bias", 6),  # angles [rad], rates [rad/s]
+    ],
+)
+"""Per-env model row: the episode's constants (plant draw, sinusoid torque, sensor biases), followed (from
+:data:`REFERENCE`) by the reference's packed coefficients (amplitude, omega and phase, each (3, K) row-major:
+9K values)."""
 REFERENCE = MODEL.width
 """Offset of the reference coefficients in a model row."""
 
@@ -92,7 +116,48 @@ OUT = Layout(
 )
 """Outputs of one step."""
 
-_C, _M, _O, _B = CONST.at, MODEL.at, OUT.at, OBS.at
+FILTER = Layout("Filter", [("gust", 3)])
+"""Per-env filter state ``z[i]``: the gust torque of the last step [N·m]."""
+
+_C, _M, _O, _B, _Z = CONST.at, MODEL.at, OUT.at, OBS.at, FILTER.at
+
+
+@jitable
+def _sensor_error(i, key, kk, model, c):
+    """Measurement error (φ, θ, ψ [rad], p, q, r [rad/s]) at step ``kk``: bias + std · N(0, 1)."""
+    b, sd = _M.sensor_bias, _C.sensor_std
+    e0, e1, e2 = model[i, b], model[i, b + 1], model[i, b + 2]
+    e3, e4, e5 = model[i, b + 3], model[i, b + 4], model[i, b + 5]
+    if c[_C.sensor_noise_on] != 0.0:
+        z0, z1 = normal_pair(key[i], kk, PAIR_SENSOR)
+        z2, z3 = normal_pair(key[i], kk, PAIR_SENSOR + 1)
+        z4, z5 = normal_pair(key[i], kk, PAIR_SENSOR + 2)
+        e0, e1, e2 = e0 + c[sd] * z0, e1 + c[sd + 1] * z1, e2 + c[sd + 2] * z2
+        e3, e4, e5 = e3 + c[sd + 3] * z3, e4 + c[sd + 4] * z4, e5 + c[sd + 5] * z5
+    return e0, e1, e2, e3, e4, e5
+
+
+@jitable
+def _disturbance_torque(i, key, kk, z, model, c):
+    """Disturbance torque [N·m] held over step ``kk``: sinusoid + white noise + gust; advances the gust state
+    ``z[i]`` (first-order Gauss–Markov, started from its stationary distribution at ``kk = 0``)."""
+    t = kk * c[_C.dt]
+    ma, mw, mp = _M.sinusoid_amplitude, _M.sinusoid_omega, _M.sinusoid_phase
+    w0, w1 = normal_pair(key[i], kk, PAIR_TORQUE)
+    w2, g0 = normal_pair(key[i], kk, PAIR_TORQUE + 1)
+    g1, g2 = normal_pair(key[i], kk, PAIR_TORQUE + 2)
+    sd, gs, zg = _C.torque_noise_std, _C.gust_std, _Z.gust
+    first = kk == 0
+    a, b = c[_C.gust_decay], c[_C.gust_drive]
+    gust0 = select(first, c[gs] * g0, a * z[i, zg] + b * c[gs] * g0)
+    gust1 = select(first, c[gs + 1] * g1, a * z[i, zg + 1] + b * c[gs + 1] * g1)
+    gust2 = select(first, c[gs + 2] * g2, a * z[i, zg + 2] + b * c[gs + 2] * g2)
+    z[i, zg], z[i, zg + 1], z[i, zg + 2] = gust0, gust1, gust2
+    return (
+        model[i, ma] * np.sin(model[i, mw] * t + model[i, mp]) + c[sd] * w0 + gust0,
+        model[i, ma + 1] * np.sin(model[i, mw + 1] * t + model[i, mp + 1]) + c[sd + 1] * w1 + gust1,
+        model[i, ma + 2] * np.sin(model[i, mw + 2] * t + model[i, mp + 2]) + c[sd + 2] * w2 + gust2,
+    )
 
 
 @jitable
@@ -120,18 +185,18 @@ def _reference(i, model, t, c):
 
 
 @jitable
-def _write_obs(i, obs, euler, rates, ref, ref_rate, prev, t, kk, sensor, c):
-    """Observation row ``i`` at step index ``kk`` (time ``t``) from true Euler angles and rates."""
-    a0 = wrap(euler[0] + np.float64(sensor[i, kk, 0]))
-    a1 = wrap(euler[1] + np.float64(sensor[i, kk, 1]))
-    a2 = wrap(euler[2] + np.float64(sensor[i, kk, 2]))
+def _write_obs(i, obs, euler, rates, ref, ref_rate, prev, t, err, c):
+    """Observation row ``i`` at time ``t`` from true Euler angles and rates and the measurement error ``err``."""
+    a0 = wrap(euler[0] + err[0])
+    a1 = wrap(euler[1] + err[1])
+    a2 = wrap(euler[2] + err[2])
     lo, hi = _C.obs_low, _C.obs_high
     _put(obs, i, _B.angles, a0, lo, hi, c)
     _put(obs, i, _B.angles + 1, a1, lo, hi, c)
     _put(obs, i, _B.angles + 2, a2, lo, hi, c)
-    _put(obs, i, _B.rates, rates[0] + np.float64(sensor[i, kk, 3]), lo, hi, c)
-    _put(obs, i, _B.rates + 1, rates[1] + np.float64(sensor[i, kk, 4]), lo, hi, c)
-    _put(obs, i, _B.rates + 2, rates[2] + np.float64(sensor[i, kk, 5]), lo, hi, c)
+    _put(obs, i, _B.rates, rates[0] + err[3], lo, hi, c)
+    _put(obs, i, _B.rates + 1, rates[1] + err[4], lo, hi, c)
+    _put(obs, i, _B.rates + 2, rates[2] + err[5], lo, hi, c)
     _put(obs, i, _B.ref_angles, wrap(ref[0]), lo, hi, c)
     _put(obs, i, _B.ref_angles + 1, wrap(ref[1]), lo, hi, c)
     _put(obs, i, _B.ref_angles + 2, wrap(ref[2]), lo, hi, c)
@@ -154,21 +219,22 @@ def _put(obs, i, j, value, lo, hi, c):
 
 
 @jitable
-def env_observe(i, x, prev, k, model, sensor, c, obs):
+def env_observe(i, x, prev, k, key, model, c, obs):
     """Observation of rows ``i`` after ``k[i]`` control steps, written to ``obs[i]`` (float32)."""
     kk = k[i]
     t = kk * c[_C.dt]
     euler = _quat_to_euler(x[i, 0], x[i, 1], x[i, 2], x[i, 3])
     ref, ref_rate = _reference(i, model, t, c)
+    err = _sensor_error(i, key, kk, model, c)
     _write_obs(i, obs, euler, (x[i, 4], x[i, 5], x[i, 6]), ref, ref_rate, (prev[i, 0], prev[i, 1], prev[i, 2]),
-               t, kk, sensor, c)  # fmt: skip
+               t, err, c)  # fmt: skip
 
 
 @jitable
-def env_step(i, x, prev, act, k, model, torque, sensor, c, out, obs):
-    """One control step of rows ``i``: updates ``x[i]``, ``prev[i]`` (the clipped action) and ``k[i]`` in
-    place, writes the step's outputs to ``out[i]`` (layout :data:`OUT`) and the observation at ``k + 1`` to
-    ``obs[i]``. ``act`` is the raw (finite) normalized action, clipped here to [−1, 1]."""
+def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
+    """One control step of rows ``i``: updates ``x[i]``, ``z[i]`` (filter state), ``prev[i]`` (the clipped
+    action) and ``k[i]`` in place, writes the step's outputs to ``out[i]`` (layout :data:`OUT`) and the
+    observation at ``k + 1`` to ``obs[i]``. ``act`` is the raw (finite) normalized action, clipped here to [−1, 1]."""
     kk = k[i]
     a0, a1, a2 = clamp(act[i, 0], -1.0, 1.0), clamp(act[i, 1], -1.0, 1.0), clamp(act[i, 2], -1.0, 1.0)
     p0, p1, p2 = prev[i, 0], prev[i, 1], prev[i, 2]
@@ -183,15 +249,13 @@ def env_step(i, x, prev, act, k, model, torque, sensor, c, out, obs):
     n2 = _mix_rotor(w0, tc0, tc1, tc2, c[ai + 4], c[ai + 5], c[ai + 6], c[ai + 7], lo2, hi2)
     n3 = _mix_rotor(w0, tc0, tc1, tc2, c[ai + 8], c[ai + 9], c[ai + 10], c[ai + 11], lo2, hi2)
     n4 = _mix_rotor(w0, tc0, tc1, tc2, c[ai + 12], c[ai + 13], c[ai + 14], c[ai + 15], lo2, hi2)
-    td0 = np.float64(torque[i, kk, 0])
-    td1 = np.float64(torque[i, kk, 1])
-    td2 = np.float64(torque[i, kk, 2])
+    td0, td1, td2 = _disturbance_torque(i, key, kk, z, model, c)
 
     # physics
-    mj, mct, mcm = _M.inertia, _M.thrust_coef, _M.drag_coef
+    mj, mi, mct, mcm = _M.inertia, _M.inv_inertia, _M.thrust_coef, _M.drag_coef
     pl = (
         model[i, mj], model[i, mj + 1], model[i, mj + 2],
-        1.0 / model[i, mj], 1.0 / model[i, mj + 1], 1.0 / model[i, mj + 2], 1.0 / model[i, _M.motor_tau],
+        model[i, mi], model[i, mi + 1], model[i, mi + 2], model[i, _M.inv_motor_tau],
         model[i, mct], model[i, mct + 1], model[i, mct + 2], model[i, mct + 3],
         model[i, mcm], model[i, mcm + 1], model[i, mcm + 2], model[i, mcm + 3],
     )  # fmt: skip
@@ -272,7 +336,8 @@ def env_step(i, x, prev, act, k, model, torque, sensor, c, out, obs):
     out[i, _O.reward_crash] = r_crash
     out[i, _O.reward] = reward
     out[i, _O.terminated] = select(terminated, 1.0, 0.0)
-    _write_obs(i, obs, (roll, pitch, yaw), (s[4], s[5], s[6]), ref, ref_rate, (a0, a1, a2), t, k1, sensor, c)
+    err = _sensor_error(i, key, k1, model, c)
+    _write_obs(i, obs, (roll, pitch, yaw), (s[4], s[5], s[6]), ref, ref_rate, (a0, a1, a2), t, err, c)
 
 
 @jitable
@@ -288,39 +353,41 @@ SCALAR_ROWS = 4
 faster than 1-element arrays; same operations, bit-identical results), more as one vectorized call."""
 
 
-def _step_rows_numpy(rows, x, prev, act, k, model, torque, sensor, c, out, obs):
+def _step_rows_numpy(rows, x, z, prev, act, k, key, model, c, out, obs):
     if not np.all(np.isfinite(act[rows])):
         return False
-    with np.errstate(over="ignore", invalid="ignore"):  # a diverging state is detected and reported
+    # a diverging state is detected and reported; the noise hash wraps around uint64 on purpose
+    with np.errstate(over="ignore", invalid="ignore"):
         if rows.shape[0] <= SCALAR_ROWS:
             for i in rows.tolist():
-                env_step(i, x, prev, act, k, model, torque, sensor, c, out, obs)
+                env_step(i, x, z, prev, act, k, key, model, c, out, obs)
         else:
-            env_step(rows, x, prev, act, k, model, torque, sensor, c, out, obs)
+            env_step(rows, x, z, prev, act, k, key, model, c, out, obs)
     return True
 
 
-def _observe_rows_numpy(rows, x, prev, k, model, sensor, c, obs):
-    if rows.shape[0] <= SCALAR_ROWS:
-        for i in rows.tolist():
-            env_observe(i, x, prev, k, model, sensor, c, obs)
-    else:
-        env_observe(rows, x, prev, k, model, sensor, c, obs)
+def _observe_rows_numpy(rows, x, prev, k, key, model, c, obs):
+    with np.errstate(over="ignore"):  # the noise hash wraps around uint64 on purpose
+        if rows.shape[0] <= SCALAR_ROWS:
+            for i in rows.tolist():
+                env_observe(i, x, prev, k, key, model, c, obs)
+        else:
+            env_observe(rows, x, prev, k, key, model, c, obs)
 
 
-def _step_rows_loop(rows, x, prev, act, k, model, torque, sensor, c, out, obs):
+def _step_rows_loop(rows, x, z, prev, act, k, key, model, c, out, obs):
     for j in range(rows.shape[0]):
         for m in range(3):
             if not np.isfinite(act[rows[j], m]):
                 return False
     for j in range(rows.shape[0]):
-        env_step(rows[j], x, prev, act, k, model, torque, sensor, c, out, obs)
+        env_step(rows[j], x, z, prev, act, k, key, model, c, out, obs)
     return True
 
 
-def _observe_rows_loop(rows, x, prev, k, model, sensor, c, obs):
+def _observe_rows_loop(rows, x, prev, k, key, model, c, obs):
     for j in range(rows.shape[0]):
-        env_observe(rows[j], x, prev, k, model, sensor, c, obs)
+        env_observe(rows[j], x, prev, k, key, model, c, obs)
 
 
 _KERNELS: dict[str, tuple] = {"numpy": (_step_rows_numpy, _observe_rows_numpy)}
@@ -329,9 +396,9 @@ _KERNELS: dict[str, tuple] = {"numpy": (_step_rows_numpy, _observe_rows_numpy)}
 def kernels(backend: str) -> tuple:
     """``(step_rows, observe_rows)`` drivers of ``backend`` (compiling/loading the numba ones on first use).
 
-    ``step_rows(rows, x, prev, act, k, model, torque, sensor, c, out, obs) -> bool`` steps the env rows
+    ``step_rows(rows, x, z, prev, act, k, key, model, c, out, obs) -> bool`` steps the env rows
     ``rows`` (int64) in place and returns False, touching nothing, if an action of those rows is not finite.
-    ``observe_rows(rows, x, prev, k, model, sensor, c, obs)`` writes observations.
+    ``observe_rows(rows, x, prev, k, key, model, c, obs)`` writes observations.
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")

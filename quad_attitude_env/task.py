@@ -8,13 +8,14 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import numpy as np
 
 from . import dynamics as dyn
 from . import kernel as kern
-from .disturbances import Episode, sample_episodes
+from .disturbances import Episode, noise_constants, sample_episodes
 from .jit import BACKENDS, default_backend
 from .scenarios import Scenario
 
@@ -51,8 +52,33 @@ def observation_bounds(episode_seconds: float) -> tuple[np.ndarray, np.ndarray]:
     return low, high
 
 
+@dataclass
+class EnvArrays:
+    """The per-env arrays of N envs: what the kernel reads and advances in place (row ``i`` is env ``i``)."""
+
+    x: np.ndarray
+    """(N, 11) physical state (quaternion, body rates [rad/s], rotor speeds [rpm])."""
+    z: np.ndarray
+    """(N, FILTER.width) filter state of the exogenous inputs (layout :data:`~quad_attitude_env.kernel.FILTER`)."""
+    prev: np.ndarray
+    """(N, 3) previous (clipped) normalized action."""
+    k: np.ndarray
+    """(N,) int64 control steps taken in the episode."""
+    key: np.ndarray
+    """(N,) uint64 episode keys of the noise streams."""
+    model: np.ndarray
+    """(N, MODEL.width + reference width) per-episode constants (layout :data:`~quad_attitude_env.kernel.MODEL`)."""
+
+    def copy(self) -> EnvArrays:
+        return EnvArrays(*(np.array(getattr(self, f.name), order="C") for f in fields(self)))
+
+    @property
+    def nbytes(self) -> int:
+        return sum(getattr(self, f.name).nbytes for f in fields(self))
+
+
 class StepResult(NamedTuple):
-    state: np.ndarray
+    state: EnvArrays
     obs: np.ndarray
     reward: np.ndarray
     terminated: np.ndarray
@@ -87,19 +113,14 @@ def split_outputs(out: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, np
     return v["reward"], v["terminated"] != 0.0, terms, info
 
 
-def _check_steps(k: np.ndarray, last: int) -> None:
-    """The compiled kernel does not bounds-check: refuse step indices outside the episode's draws."""
-    if k.size and (k.min() < 0 or k.max() > last):
-        raise ValueError(f"step index k must be in [0, {last}] for this episode, got [{k.min()}, {k.max()}]")
-
-
 class AttitudeTask:
     """Scenario constants plus the batched task functions.
 
-    The per-step work runs in one fused kernel (:func:`quad_attitude_env.kernel.env_step`) on packed arrays;
-    :meth:`step` and :meth:`observe` take the :class:`Episode` form, the envs keep the packed form between
-    resets (:meth:`model`, :meth:`step_packed`, :meth:`observe_packed`). ``backend`` is ``"numpy"`` or
-    ``"numba"`` (default :func:`quad_attitude_env.jit.default_backend`); it may be reassigned.
+    The per-step work runs in one fused kernel (:func:`quad_attitude_env.kernel.env_step`) on the envs'
+    :class:`EnvArrays`: :meth:`arrays` allocates them, :meth:`sample` draws episodes, :meth:`load` writes them
+    into rows, :meth:`step_packed` and :meth:`observe_packed` run the kernel on rows in place; :meth:`step` is
+    the same on a copy. ``backend`` is ``"numpy"`` or ``"numba"`` (default
+    :func:`quad_attitude_env.jit.default_backend`); it may be reassigned.
     """
 
     def __init__(self, scenario: Scenario, backend: str | None = None):
@@ -137,6 +158,7 @@ class AttitudeTask:
 
     def _constants(self) -> np.ndarray:
         s, p, r = self.scenario, self.scenario.params, self.scenario.reward
+        noise = noise_constants(s.disturbances, s.dt)
         c = kern.CONST.pack(
             1,
             torque_scale=self.torque_scale,
@@ -158,6 +180,8 @@ class AttitudeTask:
             obs_low=self.obs_low,
             obs_high=self.obs_high,
             ref_components=self.n_components,
+            sensor_noise_on=float(np.any(noise["sensor_std"] != 0.0)),
+            **noise,
         )[0]
         return c
 
@@ -167,12 +191,28 @@ class AttitudeTask:
             self._rows_cache = np.arange(n, dtype=np.int64)
         return self._rows_cache
 
-    # ---- reset ------------------------------------------------------------------------------------------
+    # ---- per-env arrays and reset -----------------------------------------------------------------------
+    @property
+    def model_width(self) -> int:
+        """Length of a model row (per-episode constants and the reference)."""
+        return kern.REFERENCE + 9 * self.n_components
+
+    def arrays(self, n: int) -> EnvArrays:
+        """Zeroed :class:`EnvArrays` for ``n`` envs (load episodes before stepping)."""
+        return EnvArrays(
+            x=np.zeros((n, dyn.STATE_DIM)),
+            z=np.zeros((n, kern.FILTER.width)),
+            prev=np.zeros((n, 3)),
+            k=np.zeros(n, dtype=np.int64),
+            key=np.zeros(n, dtype=np.uint64),
+            model=np.zeros((n, self.model_width)),
+        )
+
     def sample(self, rngs: Sequence[np.random.Generator], overrides: dict | None = None) -> tuple[np.ndarray, Episode]:
         """Draw episodes and their initial states. ``overrides`` may set ``initial_angles`` [rad] and
         ``initial_rates`` [rad/s] (each broadcast to (N, 3)) after the draw (the random stream is unchanged)."""
         s = self.scenario
-        episode = sample_episodes(rngs, s.reference, s.initial, s.disturbances, s.params, self.n_steps + 1, self.dt)
+        episode = sample_episodes(rngs, s.reference, s.initial, s.disturbances, s.params)
         n = len(rngs)
         if overrides:
             unknown = set(overrides) - {"initial_angles", "initial_rates"}
@@ -191,68 +231,69 @@ class AttitudeTask:
         return x, episode
 
     def model(self, episode: Episode) -> np.ndarray:
-        """Packed per-env plant and reference (N, REFERENCE + 9K) float64 (layout
-        :data:`~quad_attitude_env.kernel.MODEL`)."""
+        """Packed per-episode constants and reference (N, :attr:`model_width`) float64: layout
+        :data:`~quad_attitude_env.kernel.MODEL`, then the reference from
+        :data:`~quad_attitude_env.kernel.REFERENCE` on."""
         pl, ref = episode.plant, episode.reference
         n = pl.inertia.shape[0]
         if ref.amplitude.shape[2] != self.n_components:
             raise ValueError(f"episode has {ref.amplitude.shape[2]} reference components, task {self.n_components}")
-        plant = kern.MODEL.pack(
-            n, inertia=pl.inertia, motor_tau=pl.motor_tau, thrust_coef=pl.thrust_coef, drag_coef=pl.drag_coef
-        )
-        coefficients = (ref.amplitude.reshape(n, -1), ref.omega.reshape(n, -1), ref.phase.reshape(n, -1))
-        return np.ascontiguousarray(np.concatenate((plant, *coefficients), axis=1, dtype=np.float64))
+        row = np.empty((n, self.model_width))
+        m = kern.MODEL
+        row[:, m.slice("inertia")] = pl.inertia
+        row[:, m.slice("inv_inertia")] = 1.0 / pl.inertia
+        row[:, m.at.inv_motor_tau] = 1.0 / pl.motor_tau
+        row[:, m.slice("thrust_coef")] = pl.thrust_coef
+        row[:, m.slice("drag_coef")] = pl.drag_coef
+        row[:, m.slice("sinusoid_amplitude")] = episode.sinusoid[:, 0:3]
+        row[:, m.slice("sinusoid_omega")] = episode.sinusoid[:, 3:6]
+        row[:, m.slice("sinusoid_phase")] = episode.sinusoid[:, 6:9]
+        row[:, m.slice("sensor_bias")] = episode.sensor_bias
+        nk = 3 * self.n_components
+        r = kern.REFERENCE
+        row[:, r : r + nk] = ref.amplitude.reshape(n, -1)
+        row[:, r + nk : r + 2 * nk] = ref.omega.reshape(n, -1)
+        row[:, r + 2 * nk : r + 3 * nk] = ref.phase.reshape(n, -1)
+        return row
 
-    # ---- observation ------------------------------------------------------------------------------------
-    def observe(self, x: np.ndarray, episode: Episode, k: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
-        """Observation (N, OBS_DIM) float32 after ``k`` (N,) control steps."""
-        n = x.shape[0]
-        k = np.ascontiguousarray(np.broadcast_to(k, (n,)), dtype=np.int64)
-        _check_steps(k, episode.sensor.shape[1] - 1)
-        obs = np.empty((n, OBS_DIM), dtype=np.float32)
-        self.observe_packed(
-            self.rows(n),
-            np.ascontiguousarray(x, dtype=np.float64),
-            np.ascontiguousarray(np.broadcast_to(prev_action, (n, 3)), dtype=np.float64),
-            k,
-            self.model(episode),
-            np.ascontiguousarray(episode.sensor, dtype=np.float32),
-            obs,
-        )
+    def load(self, arrays: EnvArrays, rows: np.ndarray, x: np.ndarray, episode: Episode) -> None:
+        """Start the episodes ``episode`` (with initial states ``x``) in env rows ``rows`` of ``arrays``."""
+        arrays.x[rows] = x
+        arrays.z[rows] = 0.0
+        arrays.prev[rows] = 0.0
+        arrays.k[rows] = 0
+        arrays.key[rows] = episode.key
+        arrays.model[rows] = self.model(episode)
+
+    # ---- kernel calls -----------------------------------------------------------------------------------
+    def observe_packed(self, rows: np.ndarray, a: EnvArrays, obs: np.ndarray) -> None:
+        """Write the observations of env rows ``rows`` (int64) into ``obs[rows]`` (float32)."""
+        self.kernels[1](rows, a.x, a.prev, a.k, a.key, a.model, self.constants, obs)
+
+    def step_packed(self, rows: np.ndarray, a: EnvArrays, action: np.ndarray, out: np.ndarray, obs: np.ndarray) -> bool:
+        """Step env rows ``rows`` (int64) of ``a`` in place: ``out[rows]`` (N, OUT.width) gets the outputs
+        (:func:`split_outputs`) and ``obs[rows]`` the new observations. ``action`` (N, 3) float64 is clipped
+        to [−1, 1] here. Returns False, changing nothing, if an action of those rows is not finite."""
+        return self.kernels[0](rows, a.x, a.z, a.prev, action, a.k, a.key, a.model, self.constants, out, obs)
+
+    def observe(self, a: EnvArrays) -> np.ndarray:
+        """Observation (N, OBS_DIM) float32 of every env of ``a``."""
+        obs = np.empty((a.x.shape[0], OBS_DIM), dtype=np.float32)
+        self.observe_packed(self.rows(a.x.shape[0]), a, obs)
         return obs
 
-    def observe_packed(self, rows, x, prev_action, k, model, sensor, obs) -> None:
-        """Write the observations of env rows ``rows`` into ``obs[rows]`` (packed arrays, see :meth:`model`)."""
-        self.kernels[1](rows, x, prev_action, k, model, sensor, self.constants, obs)
-
-    # ---- step -------------------------------------------------------------------------------------------
-    def step(
-        self, x: np.ndarray, action: np.ndarray, prev_action: np.ndarray, episode: Episode, k: np.ndarray
-    ) -> StepResult:
-        """Apply normalized ``action`` (N, 3), already validated and clipped, for one control step from
-        step index ``k`` (N,). Returns the new state, the observation at ``k + 1`` and reward terms.
-        The inputs are not modified."""
-        n = x.shape[0]
-        x = np.array(x, dtype=np.float64, order="C")
-        prev = np.array(np.broadcast_to(prev_action, (n, 3)), dtype=np.float64, order="C")
-        k = np.array(np.broadcast_to(k, (n,)), dtype=np.int64)
-        _check_steps(k, episode.sensor.shape[1] - 2)
+    def step(self, a: EnvArrays, action: np.ndarray) -> StepResult:
+        """One control step of every env of ``a`` under normalized ``action`` (N, 3); ``a`` is not modified
+        (the new arrays are ``StepResult.state``)."""
+        a = a.copy()
+        n = a.x.shape[0]
         out = np.empty((n, kern.OUT.width))
         obs = np.empty((n, OBS_DIM), dtype=np.float32)
         act = np.ascontiguousarray(action, dtype=np.float64)
-        torque = np.ascontiguousarray(episode.torque, dtype=np.float32)
-        sensor = np.ascontiguousarray(episode.sensor, dtype=np.float32)
-        if not self.step_packed(self.rows(n), x, prev, act, k, self.model(episode), torque, sensor, out, obs):
+        if not self.step_packed(self.rows(n), a, act, out, obs):
             raise ValueError(f"action must be finite, got {action!r}")
         reward, terminated, terms, info = split_outputs(out)
-        return StepResult(x, obs, reward, terminated, terms, info)
-
-    def step_packed(self, rows, x, prev_action, action, k, model, torque, sensor, out, obs) -> bool:
-        """Step env rows ``rows`` (int64) in place on packed arrays: ``x`` (N, 11), ``prev_action`` (N, 3)
-        and ``k`` (N,) are updated, ``out[rows]`` (N, OUT.width) gets the outputs (:func:`split_outputs`) and
-        ``obs[rows]`` the new observations. ``action`` (N, 3) float64 is clipped to [−1, 1] here. Returns
-        False, changing nothing, if an action of those rows is not finite."""
-        return self.kernels[0](rows, x, prev_action, action, k, model, torque, sensor, self.constants, out, obs)
+        return StepResult(a, obs, reward, terminated, terms, info)
 
 
 def validate_action(action, shape: tuple[int, ...]) -> np.ndarray:

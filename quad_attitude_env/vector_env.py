@@ -1,7 +1,8 @@
 """``QuadAttitudeVectorEnv``: N quadrotor attitude envs in batched arrays, stepped by one kernel call.
 
-The vector env holds every per-env array batched (state, previous action, step counter, the packed plant and
-reference, the disturbance and sensor-noise sequences) and calls the same :class:`AttitudeTask` code as the
+The vector env holds every per-env array batched (:class:`~quad_attitude_env.task.EnvArrays`: state, filter
+state, previous action, step counter, episode key, the packed per-episode constants and reference; a few
+hundred bytes per env, nothing per step) and calls the same :class:`AttitudeTask` code as the
 single env, so env ``i`` seeded with ``s`` reproduces ``gym.make("QuadAttitude-v0").reset(seed=s)`` and its
 trajectory under the same actions exactly. Each env has its own ``np.random.Generator``, used only when that
 env resets; its later episodes continue that generator, as the single env's do across ``reset()`` calls.
@@ -36,7 +37,6 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from . import dynamics as dyn
 from . import kernel as kern
 from .disturbances import fingerprint
 from .scenarios import Scenario, make_scenario
@@ -111,13 +111,8 @@ class QuadAttitudeVectorEnv(VectorEnv):
         )
         self.observation_space = batch_space(self.single_observation_space, n)
 
-        t = self.task.n_steps + 1
-        self._x = np.zeros((n, dyn.STATE_DIM))
-        self._prev = np.zeros((n, 3))
-        self._k = np.zeros(n, dtype=np.int64)
-        self._model = np.zeros((n, kern.REFERENCE + 9 * self.task.n_components))
-        self._torque = np.zeros((n, t, 3), dtype=np.float32)
-        self._sensor = np.zeros((n, t, 6), dtype=np.float32)
+        self._arrays = self.task.arrays(n)
+        self._k = self._arrays.k
         self._rngs: list[np.random.Generator] | None = None
         self._fingerprints = np.full(n, "", dtype=object)
         self._done = np.zeros(n, dtype=bool)
@@ -154,16 +149,11 @@ class QuadAttitudeVectorEnv(VectorEnv):
         task = self.task
         rngs = self.np_randoms
         x, ep = task.sample([rngs[i] for i in idx], options)
-        self._x[idx] = x
-        self._model[idx] = task.model(ep)
-        self._torque[idx] = ep.torque
-        self._sensor[idx] = ep.sensor
-        self._k[idx] = 0
-        self._prev[idx] = 0.0
+        task.load(self._arrays, idx, x, ep)
         if self.fingerprints:
             for j, i in enumerate(idx):
                 self._fingerprints[i] = fingerprint(ep, j)
-        task.observe_packed(idx, self._x, self._prev, self._k, self._model, self._sensor, obs)
+        task.observe_packed(idx, self._arrays, obs)
 
     def reset(
         self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
@@ -188,7 +178,7 @@ class QuadAttitudeVectorEnv(VectorEnv):
         if self._has_reset and idx.size < n:
             task = self.task
             keep = np.flatnonzero(~mask)
-            task.observe_packed(keep, self._x, self._prev, self._k, self._model, self._sensor, obs)
+            task.observe_packed(keep, self._arrays, obs)
         self._reset_rows(idx, obs, opts)
         self._done[idx] = False
         self._has_reset = True
@@ -228,9 +218,7 @@ class QuadAttitudeVectorEnv(VectorEnv):
         rows = np.flatnonzero(~done) if next_step else task.rows(n)
         out = np.empty((n, kern.OUT.width))
         obs = np.empty((n, OBS_DIM), dtype=np.float32)
-        if not task.step_packed(
-            rows, self._x, self._prev, a, self._k, self._model, self._torque, self._sensor, out, obs
-        ):
+        if not task.step_packed(rows, self._arrays, a, out, obs):
             bad = np.flatnonzero(~np.isfinite(a[rows]).all(axis=1))
             raise ValueError(f"actions must be finite; envs {rows[bad].tolist()} got {a[rows[bad]].tolist()}")
         if next_step:

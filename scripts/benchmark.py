@@ -5,6 +5,11 @@
 
 Sections:
 
+0. issue-11 targets, side by side (one core, ``default``, zero actions, autoresets counted): single-env
+   ``step`` and ``reset(seed=...)`` ÷ Pendulum-v1's (same wrappers from ``gym.make``, interleaved rounds);
+   ``QuadAttitudeVectorEnv(1024)`` env-steps/s with zero actions, every ``step`` call timed including the
+   autoresets it performs (the headline); the per-env rate at N = 16384 ÷ that of N = 1024; bytes per env
+   (``tracemalloc`` peak of building, resetting and stepping N = 16384, ÷ N).
 1. single env: ``gym.make("QuadAttitude-v0").step`` time ÷ ``gym.make("Pendulum-v1").step`` time, timed per
    ``step`` call (resets and the policy excluded), interleaved rounds; the quad flies a PD law on its observation
    (full-length episodes), Pendulum takes random actions. Also reset cost and the numpy backend.
@@ -66,6 +71,99 @@ def timed_steps(env, policy: Callable, n: int, seed: int = 0) -> float:
         if term or trunc:
             obs, _ = env.reset()
     return total / n
+
+
+# ---- 0. issue-11 targets ---------------------------------------------------------------------------------------
+def _zero_rate(n: int, steps: int, **kwargs) -> float:
+    """env-steps/s of ``QuadAttitudeVectorEnv(n)`` under zero actions, autoresets inside the timed steps."""
+    venv = QuadAttitudeVectorEnv(n, **kwargs)
+    zeros = np.zeros((n, 3), dtype=np.float32)
+    venv.reset(seed=0)
+    for _ in range(300):  # into the steady state of staggered episodes (zero actions crash in ~1-2 s)
+        venv.step(zeros)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        venv.step(zeros)
+    return n * steps / (time.perf_counter() - t0)
+
+
+def _bytes_per_env(n: int) -> float:
+    import tracemalloc
+
+    tracemalloc.start()
+    venv = QuadAttitudeVectorEnv(n)
+    venv.reset(seed=0)
+    zeros = np.zeros((n, 3), dtype=np.float32)
+    for _ in range(3):
+        venv.step(zeros)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    del venv
+    return peak / n
+
+
+def targets(repeats: int, quick: bool) -> None:
+    print("\n== 0. issue-11 targets (default scenario, zero actions, autoresets counted) ==")
+    pend, quad = gym.make("Pendulum-v1"), gym.make("QuadAttitude-v0")
+    zero_q, zero_p = np.zeros(3, dtype=np.float32), np.zeros(1, dtype=np.float32)
+    n = 1000 if quick else 4000
+
+    def step_time(env, action) -> float:
+        env.reset(seed=0)
+        pc = time.perf_counter
+        total = 0.0
+        for _ in range(n):
+            t0 = pc()
+            _, _, term, trunc, _ = env.step(action)
+            total += pc() - t0
+            if term or trunc:
+                env.reset()
+        return total / n
+
+    def reset_time(env, seeded: bool) -> float:
+        pc = time.perf_counter
+        t0 = pc()
+        for i in range(200):
+            env.reset(seed=i) if seeded else env.reset()
+        return (pc() - t0) / 200
+
+    step_time(pend, zero_p), step_time(quad, zero_q)  # warm-up
+    rows = []
+    for _ in range(repeats):
+        rows.append(
+            (
+                step_time(quad, zero_q) / step_time(pend, zero_p),
+                reset_time(quad, True) / reset_time(pend, True),
+                reset_time(quad, False) / reset_time(pend, False),
+            )
+        )
+    step_r, reset_r, reset_u = np.median(np.array(rows), axis=0)
+    record("target_single_step_ratio", step_r, f"single-env step ÷ Pendulum-v1 step          {step_r:6.2f}  (≤ 0.6)")
+    record("target_single_reset_ratio", reset_r, f"single-env reset(seed=i) ÷ Pendulum-v1's    {reset_r:6.2f}  (≤ 0.5)")
+    record(
+        "target_single_reset_unseeded_ratio", reset_u, f"single-env reset() ÷ Pendulum-v1's (no seed) {reset_u:4.2f}"
+    )
+    steps = 300 if quick else 1000
+    r1024 = float(np.median([_zero_rate(1024, steps) for _ in range(repeats)]))
+    record(
+        "target_vector_N1024_zero",
+        r1024,
+        f"vector N=1024, zero actions, autoresets: {r1024 / 1e6:6.3f} M env-steps/s  (≥ 1.5)",
+    )
+    r_nofp = float(np.median([_zero_rate(1024, steps, fingerprints=False) for _ in range(repeats)]))
+    record(
+        "target_vector_N1024_zero_nofp",
+        r_nofp,
+        f"  same, fingerprints=False:               {r_nofp / 1e6:6.3f} M env-steps/s",
+    )
+    r16k = float(np.median([_zero_rate(16384, max(20, steps // 16)) for _ in range(max(1, repeats // 2))]))
+    ratio = r16k / r1024
+    record(
+        "target_vector_N16384_zero", r16k, f"vector N=16384, zero actions, autoresets: {r16k / 1e6:6.3f} M env-steps/s"
+    )
+    record("target_vector_N16384_ratio", ratio, f"per-env rate N=16384 ÷ N=1024             {ratio:6.2f}  (≥ 0.9)")
+    b = _bytes_per_env(16384)
+    record("target_bytes_per_env", b, f"memory per env at N=16384 (tracemalloc peak) {b:8,.0f} B  (≤ 4096)")
 
 
 # ---- 1. single env ---------------------------------------------------------------------------------------------
@@ -320,14 +418,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quick", action="store_true", help="short run (fewer repeats and steps)")
     parser.add_argument("--repeats", type=int, default=None, help="rounds per measurement (default 7, quick 3)")
     parser.add_argument("--json", default=None, help="also write the numbers to this JSON file")
-    parser.add_argument("--skip", nargs="*", default=[], choices=["single", "vector", "controllers", "ppo", "startup"])
+    parser.add_argument(
+        "--skip", nargs="*", default=[], choices=["targets", "single", "vector", "controllers", "ppo", "startup"]
+    )
     args = parser.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 7)
     import numba
 
     versions = f"python {sys.version.split()[0]}  numpy {np.__version__}  gymnasium {gym.__version__}"
     print(f"quad-attitude benchmark  {versions}  numba {numba.__version__}")
-    print(f"backend {quad_attitude_env.dynamics.default_backend()}, {os.cpu_count()} CPUs, repeats {repeats}")
+    backend = QuadAttitudeVectorEnv(1).task.backend
+    print(f"backend {backend}, {os.cpu_count()} CPUs, repeats {repeats}")
+    if "targets" not in args.skip:
+        targets(repeats, args.quick)
     if "single" not in args.skip:
         single_env(repeats, 1500 if args.quick else 5000)
     if "vector" not in args.skip:

@@ -73,18 +73,18 @@ def test_fused_kernel_equals_the_public_dynamics_functions(backend):
     task = AttitudeTask(u.scenario, backend=backend)
     p, ep = u.scenario.params, u._episode
     rng = np.random.default_rng(3)
-    x, prev, k = u._x.copy(), np.zeros((1, 3)), np.zeros(1, dtype=np.int64)
+    arrays = u._arrays.copy()
     for _ in range(30):
         a = rng.uniform(-1, 1, (1, 3))
-        res = task.step(x, a, prev, ep, k)
+        res = task.step(arrays, a)
         n_cmd = dyn.mix(a * task.torque_scale, p.hover_thrust, p.allocation_inverse, p.rpm_min, p.rpm_max)
-        tau_d = ep.torque[0, k[0]][None].astype(float)
-        x_ref = dyn.rk4_step(x, n_cmd, tau_d, ep.plant, u.scenario.physics_dt, u.scenario.substeps)
-        np.testing.assert_allclose(res.state, x_ref, rtol=1e-11, atol=1e-12)
+        tau_d = res.info["disturbance_torque"]
+        x_ref = dyn.rk4_step(arrays.x, n_cmd, tau_d, ep.plant, u.scenario.physics_dt, u.scenario.substeps)
+        np.testing.assert_allclose(res.state.x, x_ref, rtol=1e-11, atol=1e-12)
         np.testing.assert_allclose(res.info["rotor_rpm_cmd"], n_cmd, rtol=1e-13)
         np.testing.assert_allclose(res.info["euler"], dyn.quat_to_euler(x_ref[:, dyn.QUAT]), atol=1e-11)
         np.testing.assert_allclose(res.info["torque"], dyn.rotor_wrench(x_ref[:, dyn.ROTORS], ep.plant)[1], atol=1e-12)
-        x, prev, k = res.state, a, k + 1
+        arrays = res.state
 
 
 @pytest.mark.parametrize("backend", jit.BACKENDS)
@@ -113,25 +113,12 @@ def test_backend_selection(monkeypatch):
         QuadAttitudeVectorEnv(2, backend="fortran")
 
 
-@pytest.mark.parametrize("backend", jit.BACKENDS)
-def test_gauss_markov_is_bit_identical_to_the_numpy_recursion(backend):
-    white = np.random.default_rng(0).standard_normal((3, 1001, 3)) * 0.01
-    a = np.exp(-0.01 / 0.5)
-    b = np.sqrt(1.0 - a * a)
-    expected = np.empty_like(white)
-    expected[:, 0] = white[:, 0]
-    for k in range(1, white.shape[1]):
-        expected[:, k] = a * expected[:, k - 1] + b * white[:, k]
-    np.testing.assert_array_equal(dyn.gauss_markov(white, a, b, backend=backend), expected)
-
-
-def test_generic_task_calls_refuse_steps_past_the_episode():
-    env = gym.make("QuadAttitude-v0", episode_seconds=0.05)
+def test_generic_task_step_leaves_its_input_alone():
+    env = gym.make("QuadAttitude-v0")
     env.reset(seed=0)
     u = env.unwrapped
-    k_last = np.array([u.task.n_steps - 1])
-    u.task.step(u._x, np.zeros((1, 3)), np.zeros((1, 3)), u._episode, k_last)  # the last step is fine
-    with pytest.raises(ValueError, match="step index"):
-        u.task.step(u._x, np.zeros((1, 3)), np.zeros((1, 3)), u._episode, k_last + 1)
-    with pytest.raises(ValueError, match="step index"):
-        u.task.observe(u._x, u._episode, k_last + 2, np.zeros((1, 3)))
+    before = u._arrays.copy()
+    res = u.task.step(u._arrays, np.full((1, 3), 0.5))
+    for name in ("x", "z", "prev", "k", "key", "model"):
+        np.testing.assert_array_equal(getattr(u._arrays, name), getattr(before, name))
+    assert res.state.k[0] == 1 and not np.array_equal(res.state.x, before.x)

@@ -1,0 +1,98 @@
+"""Counter-based random streams: exogenous noise as a pure function of (episode key, step, channel).
+
+Nothing per-step is drawn at reset or stored: the kernel computes the noise of step ``k`` when it needs it,
+
+    bits   = splitmix64(key + (k·PAIRS + pair + 1) · γ)                       (one 64-bit hash per pair)
+    u1, u2 = ((bits >> 32) + ½) · 2⁻³², ((bits & (2³² − 1)) + ½) · 2⁻³²       (two uniforms in (0, 1))
+    z1, z2 = √(−2 ln u1) · cos(2π u2), √(−2 ln u1) · sin(2π u2)            (Box–Muller: two N(0, 1))
+
+with ``γ = 0x9E3779B97F4A7C15`` and SplitMix64's finalizer (Steele, Lea & Flood, "Fast splittable
+pseudorandom number generators", OOPSLA 2014; the mixer is Stafford's "Mix13"). ``splitmix64(key + n·γ)`` is
+exactly the n-th output of a SplitMix64 generator seeded with ``key``, a generator that passes BigCrush, so
+one episode's normals are that well-tested sequence read at random positions; two episodes' keys are
+independent 64-bit draws from ``env.np_random``, so their streams overlap only if two keys land within a few
+thousand γ-steps of each other (probability ~1e-15 per pair of episodes).
+
+Why Box–Muller: it is exact (no approximation error in the tails, unlike rational inverse-CDF
+approximations), branch-free (the scalar-style kernel has no value branches) and gives two normals per hash.
+The 32-bit uniforms bound |z| below √(2·33·ln 2) ≈ 6.8 (a tail of probability ~1e-11, never reached in
+practice). Every helper here is :func:`~quad_attitude_env.jit.jitable`: the numpy backend runs it on uint64
+arrays or scalars, numba compiles it, and the two agree to the last bit on the integers and to rounding on
+``log``/``cos``/``sin``.
+
+Channels: :data:`PAIRS` pairs of normals per control step, named in :data:`CHANNELS`. Adding a channel
+appends a name (the existing streams do not move).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .jit import jitable
+
+CHANNELS = (
+    "torque_white_x",
+    "torque_white_y",
+    "torque_white_z",
+    "gust_x",
+    "gust_y",
+    "gust_z",
+    "sensor_roll",
+    "sensor_pitch",
+    "sensor_yaw",
+    "sensor_p",
+    "sensor_q",
+    "sensor_r",
+)
+"""Standard-normal channels per control step, in stream order (channel ``c`` is pair ``c // 2``, half ``c % 2``)."""
+PAIRS = (len(CHANNELS) + 1) // 2
+"""Hashes per control step."""
+PAIR_TORQUE = CHANNELS.index("torque_white_x") // 2
+"""First of the three pairs (white torque x, y, z; gust x, y, z) of the disturbance torque."""
+PAIR_SENSOR = CHANNELS.index("sensor_roll") // 2
+"""First of the three pairs (roll, pitch, yaw, p, q, r) of the sensor noise."""
+
+_GAMMA = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S32 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(32)
+_LOW32 = np.uint64(0xFFFFFFFF)
+_ONE = np.uint64(1)
+_PAIRS = np.uint64(PAIRS)
+_TWO_M32 = 2.0**-32
+_TWO_PI = 2.0 * np.pi
+
+
+@jitable
+def splitmix64(z):
+    """SplitMix64's output function (a bijection of uint64; wrapping arithmetic)."""
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+@jitable
+def normal_pair(key, k, pair):
+    """Two independent standard normals of stream ``pair`` at control step ``k`` of the episode ``key``
+    (uint64). ``k`` and ``pair`` are non-negative ints (or int arrays under numpy)."""
+    n = np.uint64(k) * _PAIRS + np.uint64(pair) + _ONE
+    bits = splitmix64(key + n * _GAMMA)
+    u1 = (np.float64(bits >> _S32) + 0.5) * _TWO_M32
+    u2 = (np.float64(bits & _LOW32) + 0.5) * _TWO_M32
+    r = np.sqrt(-2.0 * np.log(u1))
+    a = _TWO_PI * u2
+    return r * np.cos(a), r * np.sin(a)
+
+
+def normals(keys: np.ndarray, steps: np.ndarray | int) -> np.ndarray:
+    """Every channel's normal, ``(len(keys), len(steps), len(CHANNELS))`` float64: the numpy form of what the
+    kernel computes (for tests and analysis)."""
+    keys = np.asarray(keys, dtype=np.uint64).reshape(-1, 1)
+    steps = np.arange(steps) if np.isscalar(steps) else np.asarray(steps)
+    ks = steps.astype(np.uint64).reshape(1, -1)
+    out = np.empty((keys.shape[0], ks.shape[1], 2 * PAIRS))
+    with np.errstate(over="ignore"):
+        for p in range(PAIRS):
+            z1, z2 = normal_pair(keys, ks, p)
+            out[:, :, 2 * p], out[:, :, 2 * p + 1] = z1, z2
+    return out[:, :, : len(CHANNELS)]
