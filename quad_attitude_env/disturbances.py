@@ -1,29 +1,25 @@
 """Disturbance models and the per-episode draw of every exogenous input.
 
-At reset, :func:`sample_episodes` draws from the env's ``np_random`` only the *per-episode constants* —
-reference coefficients, initial state, plant parameters, sinusoid amplitudes/frequencies/phases, sensor
-biases — and the 64-bit *episode key*. The per-step noise (disturbance white noise, gust drive, sensor noise)
-is a pure function of (key, step, channel), computed inside the kernel by the counter-based generator of
-:mod:`quad_attitude_env.noise`; the gust's Gauss–Markov state advances in the kernel. So a policy can never
-change the random stream, and two policies reset with the same seed see exactly the same exogenous inputs
-(see :func:`fingerprint`).
+At reset, each env draws from its ``np_random`` only its reference coefficients, the 64-bit *episode key* and a
+fixed number of uniforms (:data:`quad_attitude_env.kernel.UNIFORMS`), which the kernel maps through the
+scenario's ranges (:func:`episode_ranges`) to the *per-episode constants*: initial state, plant parameters,
+sinusoid amplitudes/frequencies/phases, sensor biases, latencies. The per-step noise (disturbance white
+noise, gust drive, sensor noise) is a pure function of (key, step, channel), computed inside the kernel by
+the counter-based generator of :mod:`quad_attitude_env.noise`; the gust's Gauss–Markov state advances in the
+kernel. So a policy can never change the random stream, and two policies reset with the same seed see
+exactly the same exogenous inputs (see :func:`quad_attitude_env.task.fingerprint`).
 
 Each model has an ``enabled`` switch and strength parameters; ``DisturbanceConfig`` groups them.
 """
 
 from __future__ import annotations
 
-import hashlib
-from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
-from .dynamics import Plant, plant_from_params
 from .params import QuadParams, replace_validated
-from .references import Reference, ReferenceConfig
-from .references import evaluate as evaluate_reference
 
 
 def _check_nonneg(name: str, values: Any) -> None:
@@ -136,12 +132,62 @@ class RotorFailure:
             )
 
 
+def _latency_range(name: str, value: Any) -> tuple[float, float]:
+    """``(low, high)`` [s] of a latency given as a number or a range; raises naming the field."""
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        arr = np.array([np.nan])
+    if arr.size == 1:
+        arr = np.array([arr[0], arr[0]])
+    if arr.size != 2 or not np.all(np.isfinite(arr)) or arr[0] < 0 or arr[1] < arr[0]:
+        raise ValueError(f"latency.{name} must be a number >= 0 or a range (low, high) with 0 <= low <= high [s], "
+                         f"got {value!r}")  # fmt: skip
+    return float(arr[0]), float(arr[1])
+
+
+@dataclass(frozen=True)
+class Latency:
+    """Transport delays of the loop, drawn per episode (uniform in the range, rounded to the physics substep).
+
+    - ``actuation_s`` delays the rotor-speed command between the mixer and the rotors (the rotor lag acts on
+      the delayed command): flight-controller output scheduling, the ESC protocol and the ESC's processing.
+      Typical values: one PWM frame at 400 Hz is 2.5 ms, OneShot125 ≤ 0.25 ms, DShot600 ~27 µs per frame
+      (PX4 user guide, "ESC protocols"); ESC firmware and the motor's electrical response add about 1 ms.
+    - ``sensing_s`` delays the measurement (angles and rates, noise included) before the observation: the
+      gyro's on-chip and software low-pass filters and the attitude estimator. The group delay of PX4's
+      default 2nd-order 30 Hz gyro filter for medium/large airframes (``IMU_GYRO_CUTOFF``, PX4 PR #11950) is
+      √2/(2π·30 Hz) ≈ 7.5 ms at low frequency; an MPU-9250's on-chip DLPF adds 1-6 ms (3.9 ms at 92 Hz,
+      InvenSense register map); PX4's guide "MC Filter Tuning & Control Latency" lists these contributions.
+
+    Each is a number [s] or a ``(low, high)`` range [s]. Resolution: the physics substep (2.5 ms at 100 Hz and
+    4 substeps); see :func:`quad_attitude_env.kernel.env_step` for the exact semantics."""
+
+    enabled: bool = True
+    actuation_s: float | tuple[float, float] = (0.001, 0.005)
+    """Actuation delay [s] (default: 1-5 ms, PWM/OneShot-class ESC links and ESC processing)."""
+    sensing_s: float | tuple[float, float] = (0.002, 0.006)
+    """Sensing delay [s] (default: 2-6 ms, on-chip plus software gyro filtering and estimation; a total of
+    3-11 ms with the actuation delay)."""
+
+    def __post_init__(self) -> None:
+        _latency_range("actuation_s", self.actuation_s)
+        _latency_range("sensing_s", self.sensing_s)
+
+    def ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """``((low, high) actuation, (low, high) sensing)`` [s]; zeros when disabled."""
+        if not self.enabled:
+            return (0.0, 0.0), (0.0, 0.0)
+        return _latency_range("actuation_s", self.actuation_s), _latency_range("sensing_s", self.sensing_s)
+
+
 _MODELS = {
     "sinusoid_noise": SinusoidNoiseTorque,
     "gust": GustTorque,
     "parameter_randomization": ParameterRandomization,
     "sensor_noise": SensorNoise,
     "rotor_failure": RotorFailure,
+    "latency": Latency,
 }
 
 
@@ -154,6 +200,7 @@ class DisturbanceConfig:
     parameter_randomization: ParameterRandomization = field(default_factory=ParameterRandomization)
     sensor_noise: SensorNoise = field(default_factory=SensorNoise)
     rotor_failure: RotorFailure = field(default_factory=RotorFailure)
+    latency: Latency = field(default_factory=Latency)
 
     def __post_init__(self) -> None:
         for name, cls in _MODELS.items():
@@ -204,95 +251,6 @@ class InitialStateConfig:
         _check_nonneg("initial.rate_range", self.rate_range)
 
 
-class Episode(NamedTuple):
-    """The per-episode constants of a batch of N episodes (the per-step noise follows from ``key``)."""
-
-    reference: Reference
-    initial_euler: np.ndarray
-    """(N, 3) [rad]."""
-    initial_rates: np.ndarray
-    """(N, 3) [rad/s]."""
-    plant: Plant
-    key: np.ndarray
-    """(N,) uint64 episode key of the counter-based noise streams (:mod:`quad_attitude_env.noise`)."""
-    sinusoid: np.ndarray
-    """(N, 9) sinusoid torque amplitude [N·m] (3), angular frequency [rad/s] (3), phase [rad] (3); zero
-    amplitude when the model is off."""
-    sensor_bias: np.ndarray
-    """(N, 6) constant error on measured (φ, θ, ψ) [rad] and (p, q, r) [rad/s]."""
-
-
-EPISODE_UNIFORMS = 24
-"""Uniforms each env draws in one call after its reference (the same count whatever is enabled, so switching
-a model on or off never shifts another model's draws): initial offset (6), sinusoid amplitude, frequency and
-phase (9), parameter factors (6: Jx, Jy, Jz, c_T, c_M, τ_m), rotor failure (3: hit, rotor, effectiveness)."""
-SENSOR_UNIFORMS = 6
-"""Sensor-bias uniforms, drawn in a second call (kept apart so the list above can grow without moving them)."""
-
-
-def sample_episodes(
-    rngs: Sequence[np.random.Generator],
-    ref_cfg: ReferenceConfig,
-    init_cfg: InitialStateConfig,
-    dist: DisturbanceConfig,
-    params: QuadParams,
-) -> Episode:
-    """Draw the per-episode constants of one episode per generator (env i draws only from ``rngs[i]``).
-
-    Env i's draws, in order (the order is part of the reproducibility contract): its reference
-    (:meth:`ReferenceConfig.sample`), the episode key (one uint64), :data:`EPISODE_UNIFORMS` uniforms, then
-    :data:`SENSOR_UNIFORMS` uniforms. Everything after the draws is vectorized over the N rows."""
-    n = len(rngs)
-    refs, keys = [], np.empty(n, dtype=np.uint64)
-    u = np.empty((n, EPISODE_UNIFORMS + SENSOR_UNIFORMS))
-    for j, rng in enumerate(rngs):
-        refs.append(ref_cfg.sample(rng))
-        keys[j] = rng.integers(0, 2**64, dtype=np.uint64)
-        u[j, :EPISODE_UNIFORMS] = rng.random(EPISODE_UNIFORMS)
-        u[j, EPISODE_UNIFORMS:] = rng.random(SENSOR_UNIFORMS)
-    reference = Reference(*(np.stack(parts) for parts in zip(*refs)))
-    signed = 2.0 * u - 1.0  # uniform in (-1, 1)
-
-    if init_cfg.kind == "fixed":
-        euler0 = np.broadcast_to(np.deg2rad(init_cfg.angles_deg), (n, 3)).copy()
-        rates0 = np.broadcast_to(np.asarray(init_cfg.rates, dtype=float), (n, 3)).copy()
-    else:
-        ref0 = evaluate_reference(reference, 0.0)[0]
-        euler0 = ref0 + np.deg2rad(init_cfg.angle_offset_deg) * signed[:, 0:3]
-        rates0 = init_cfg.rate_range * signed[:, 3:6]
-
-    sn = dist.sinusoid_noise
-    amp = np.broadcast_to(np.asarray(sn.amplitude, dtype=float), (n, 3))
-    freq = np.broadcast_to(np.asarray(sn.frequency, dtype=float), (n, 3))
-    phase = np.broadcast_to(np.asarray(sn.phase, dtype=float), (n, 3))
-    if sn.randomize:
-        amp, freq, phase = amp * u[:, 6:9], freq * (0.5 + u[:, 9:12]), np.pi * signed[:, 12:15]
-    sinusoid = np.concatenate((amp * float(sn.enabled), freq, phase), axis=1)
-
-    pr = dist.parameter_randomization
-    spreads = np.array([pr.inertia] * 3 + [pr.thrust_coef, pr.drag_coef, pr.motor_tau]) * float(pr.enabled)
-    factors = 1.0 + spreads * signed[:, 15:21]
-    effectiveness = np.ones((n, 4))
-    rf = dist.rotor_failure
-    if rf.enabled:
-        lo, hi = rf.effectiveness
-        hit = u[:, 21] < rf.probability
-        rotor = np.minimum((u[:, 22] * 4).astype(np.int64), 3)
-        effectiveness[hit, rotor[hit]] = lo + (hi - lo) * u[hit, 23]
-    nominal = plant_from_params(params, n)
-    plant = nominal._replace(
-        inertia=np.asarray(params.inertia, dtype=float) * factors[:, 0:3],
-        motor_tau=params.motor_tau * factors[:, 5],
-        thrust_coef=params.thrust_coef * factors[:, 3:4] * effectiveness,
-        drag_coef=params.drag_coef * factors[:, 4:5] * effectiveness,
-    )
-
-    sns = dist.sensor_noise
-    bias_scale = np.array([sns.angle_bias] * 3 + [sns.rate_bias] * 3) * float(sns.enabled)
-    sensor_bias = bias_scale * signed[:, EPISODE_UNIFORMS:]
-    return Episode(reference, euler0, rates0, plant, keys, sinusoid, sensor_bias)
-
-
 def noise_constants(dist: DisturbanceConfig, dt: float) -> dict[str, Any]:
     """The scenario's per-step noise strengths, for the kernel: white torque noise std [N·m] (3), gust
     stationary std [N·m] (3), the gust's one-step decay ``a = exp(−dt/τ)`` and drive gain ``√(1 − a²)``,
@@ -308,18 +266,30 @@ def noise_constants(dist: DisturbanceConfig, dt: float) -> dict[str, Any]:
     }
 
 
-def fingerprint(episode: Episode, index: int = 0) -> str:
-    """Short SHA-256 of env ``index``'s exogenous inputs; equal fingerprints mean identical episodes.
-
-    It hashes the episode key (which fixes every per-step noise value, :mod:`quad_attitude_env.noise`) and
-    every per-episode constant: reference coefficients, initial state, plant draw, sinusoid torque and sensor
-    biases. The scenario's noise strengths are not hashed: compare fingerprints within one scenario."""
-    h = hashlib.sha256()
-    pl = episode.plant
-    arrays = (
-        episode.key, *episode.reference, episode.initial_euler, episode.initial_rates, pl.inertia, pl.motor_tau,
-        pl.thrust_coef, pl.drag_coef, episode.sinusoid, episode.sensor_bias,
-    )  # fmt: skip
-    for arr in arrays:
-        h.update(np.ascontiguousarray(arr[index]).tobytes())
-    return h.hexdigest()[:16]
+def episode_ranges(dist: DisturbanceConfig, init: InitialStateConfig, params: QuadParams, substep_s: float) -> dict:
+    """The scenario's per-episode draw ranges, for the kernel's episode start
+    (:func:`quad_attitude_env.kernel.start_episode`, which maps each env's uniforms through them)."""
+    pr, rf, sn, sns = dist.parameter_randomization, dist.rotor_failure, dist.sinusoid_noise, dist.sensor_noise
+    (a_lo, a_hi), (s_lo, s_hi) = dist.latency.ranges()
+    return {
+        "nominal_inertia": np.asarray(params.inertia, dtype=float),
+        "nominal_motor_tau": params.motor_tau,
+        "nominal_thrust_coef": params.thrust_coef,
+        "nominal_drag_coef": params.drag_coef,
+        "parameter_spread": np.array([pr.inertia] * 3 + [pr.thrust_coef, pr.drag_coef, pr.motor_tau]) * pr.enabled,
+        "failure_probability": rf.probability if rf.enabled else 0.0,
+        "failure_effectiveness": np.asarray(rf.effectiveness, dtype=float),
+        "sinusoid_amplitude": np.asarray(sn.amplitude, dtype=float) * sn.enabled,
+        "sinusoid_frequency": np.asarray(sn.frequency, dtype=float),
+        "sinusoid_phase": np.asarray(sn.phase, dtype=float),
+        "sinusoid_randomize": float(sn.randomize),
+        "sensor_bias_scale": np.array([sns.angle_bias] * 3 + [sns.rate_bias] * 3) * sns.enabled,
+        "initial_random": float(init.kind == "random"),
+        "initial_angles": np.deg2rad(init.angles_deg),
+        "initial_rates": np.asarray(init.rates, dtype=float),
+        "initial_angle_offset": np.deg2rad(init.angle_offset_deg),
+        "initial_rate_range": init.rate_range,
+        "hover_rpm": params.hover_rpm,
+        "actuation_latency": np.array([a_lo, a_hi]) / substep_s,
+        "sensing_latency": np.array([s_lo, s_hi]) / substep_s,
+    }

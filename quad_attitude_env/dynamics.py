@@ -150,6 +150,19 @@ def _quat_to_euler(qw, qx, qy, qz):
 
 
 @jitable
+def _euler_to_quat(roll, pitch, yaw):
+    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
+    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
+    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+@jitable
 def _euler_rates_to_body(roll, pitch, droll, dpitch, dyaw):
     sr, cr, sp, cp = np.sin(roll), np.cos(roll), np.sin(pitch), np.cos(pitch)
     return droll - sp * dyaw, cr * dpitch + sr * cp * dyaw, -sr * dpitch + cr * cp * dyaw
@@ -221,19 +234,8 @@ def quat_to_euler(quat: np.ndarray) -> np.ndarray:
 
 def euler_to_quat(euler: np.ndarray) -> np.ndarray:
     """Unit quaternions (N, 4) of ZYX Euler angles (φ, θ, ψ) [rad] (N, 3)."""
-    half = 0.5 * np.asarray(euler, dtype=float)
-    cr, sr = np.cos(half[:, 0]), np.sin(half[:, 0])
-    cp, sp = np.cos(half[:, 1]), np.sin(half[:, 1])
-    cy, sy = np.cos(half[:, 2]), np.sin(half[:, 2])
-    return np.stack(
-        (
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        ),
-        axis=1,
-    )
+    e = np.asarray(euler, dtype=float)
+    return np.stack(_euler_to_quat(e[:, 0], e[:, 1], e[:, 2]), axis=1)
 
 
 def euler_rates_to_body_rates(euler: np.ndarray, euler_rates: np.ndarray) -> np.ndarray:

@@ -8,10 +8,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .disturbances import fingerprint
-from .kernel import OUT, REWARD_TERMS
+from .kernel import OUT, REWARD_TERMS, UNIFORMS
 from .scenarios import Scenario, make_scenario
-from .task import INFO_KEYS, OBS_DIM, OBS_SLICES, AttitudeTask, validate_action
+from .task import INFO_KEYS, OBS_DIM, OBS_SLICES, AttitudeTask, fingerprint, validate_action
 
 _INFO_SLICES = tuple((key, OUT.slice(key)) for key in INFO_KEYS)
 _TERMS = tuple((f"reward/{term}", getattr(OUT.at, f"reward_{term}")) for term in REWARD_TERMS)
@@ -76,6 +75,7 @@ class QuadAttitudeEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self.observation_space = spaces.Box(self.task.obs_low, self.task.obs_high, shape=(OBS_DIM,), dtype=np.float32)
         self._arrays = self.task.arrays(1)
+        self._uniforms = np.empty((1, UNIFORMS))
         self._x = self._arrays.x
         self._k = self._arrays.k
         self._started = False
@@ -84,13 +84,12 @@ class QuadAttitudeEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         task = self.task
-        x, self._episode = task.sample([self.np_random], options)
         rows = task.rows(1)
-        task.load(self._arrays, rows, x, self._episode)
+        task.start(self._arrays, rows, [self.np_random], self._uniforms, options)
         self._started = True
         obs = np.empty((1, OBS_DIM), dtype=np.float32)
         task.observe_packed(rows, self._arrays, obs)
-        info = {"fingerprint": fingerprint(self._episode), "torque_scale": self.torque_scale.copy(), "time": 0.0}
+        info = {"fingerprint": fingerprint(self._arrays, 0), "torque_scale": self.torque_scale.copy(), "time": 0.0}
         return obs[0], info
 
     def step(self, action):
@@ -123,6 +122,11 @@ class QuadAttitudeEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return obs[0], vals[_AT.reward], terminated, truncated, info
+
+    @property
+    def _episode(self):
+        """The current episode's constants (:class:`~quad_attitude_env.task.Episode`)."""
+        return self.task.episode(self._arrays, 0)
 
     def render(self):
         if self.render_mode is None:

@@ -34,6 +34,12 @@ def select(cond, a, b):
     return np.where(cond, a, b)
 
 
+def any_(cond) -> bool:
+    """Whether ``cond`` holds for any row (``np.any``; the scalar itself under numba). Guards work that only
+    some rows need: the numpy form computes it for all rows and keeps it with :func:`select`."""
+    return bool(np.any(cond))
+
+
 @jitable
 def clamp(v, lo, hi):
     """``v`` limited to [lo, hi] (``np.clip``)."""
@@ -71,6 +77,13 @@ def njit(fn):
         def _select_scalar(cond, a, b):
             def impl(cond, a, b):
                 return a if cond else b
+
+            return impl
+
+        @overload(any_)
+        def _any_scalar(cond):
+            def impl(cond):
+                return cond
 
             return impl
 

@@ -1,5 +1,6 @@
-"""The task kernel: one control step of the attitude task (mix → RK4 substeps → Euler angles → reference →
-errors → reward terms → termination → observation) for the rows ``i`` of packed per-env arrays.
+"""The task kernel: the start of an episode (per-episode constants from uniforms) and one control step of the
+attitude task (mix → actuation delay → RK4 substeps → Euler angles → reference → errors → reward terms →
+termination → sensing delay → observation) for the rows ``i`` of packed per-env arrays.
 
 Written once as :func:`~quad_attitude_env.jit.jitable` functions of one env's scalars, indexed by ``i``; the
 same source runs two ways (the *backend*, :func:`kernels`):
@@ -16,7 +17,7 @@ Packed arrays and their layouts (:class:`~quad_attitude_env.layout.Layout`, one 
 
 - ``c`` (:data:`CONST`): the scenario's constants, built by :class:`~quad_attitude_env.task.AttitudeTask`;
 - ``model[i]`` (:data:`MODEL`): env ``i``'s per-episode constants, then its reference from :data:`REFERENCE` on;
-- ``z[i]`` (:data:`FILTER`): env ``i``'s filter state (the gust), advanced by the kernel;
+- ``z[i]`` (:data:`FILTER`): env ``i``'s filter state (the gust, the latency ring buffers), advanced by the kernel;
 - ``key[i]`` (uint64): env ``i``'s episode key; every per-step noise value is
   :func:`~quad_attitude_env.noise.normal_pair` of (key, step, pair), nothing per-step is stored;
 - ``out[i]`` (:data:`OUT`): the outputs of one step (decoded by name, :meth:`Layout.views`);
@@ -25,10 +26,13 @@ Packed arrays and their layouts (:class:`~quad_attitude_env.layout.Layout`, one 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import NamedTuple
+
 import numpy as np
 
-from .dynamics import _euler_rates_to_body, _mix_rotor, _quat_to_euler, _rk4_substep, _wrench
-from .jit import BACKENDS, clamp, jitable, njit, select, wrap
+from .dynamics import _euler_rates_to_body, _euler_to_quat, _mix_rotor, _quat_to_euler, _rk4_substep, _wrench
+from .jit import BACKENDS, any_, clamp, jitable, njit, select, wrap
 from .layout import Layout
 from .noise import PAIR_SENSOR, PAIR_TORQUE, normal_pair
 
@@ -67,6 +71,32 @@ CONST = Layout(
         ("gust_drive", 1),  # √(1 − decay²)
         ("sensor_std", 6),  # angles [rad], rates [rad/s]
         ("sensor_noise_on", 1),  # 0: skip the sensor-noise hashes
+        # latency ring buffers in the filter state z (sizes from the scenario's largest latency)
+        ("command_ring", 1),  # offset of the rotor-command ring, command_slots × 4 [rpm]
+        ("command_slots", 1),
+        ("measurement_ring", 1),  # offset of the measurement ring, measurement_slots × 6
+        ("measurement_slots", 1),
+        # episode start: the scenario's draw ranges (per-episode constants from uniforms, start_episode)
+        ("nominal_inertia", 3),  # [kg·m²]
+        ("nominal_motor_tau", 1),  # [s]
+        ("nominal_thrust_coef", 1),  # [N/rpm²]
+        ("nominal_drag_coef", 1),  # [N·m/rpm²]
+        ("parameter_spread", 6),  # Jx, Jy, Jz, c_T, c_M, τ_m relative spreads (0 when off)
+        ("failure_probability", 1),  # 0 when off
+        ("failure_effectiveness", 2),  # low, high
+        ("sinusoid_amplitude", 3),  # [N·m] (0 when off)
+        ("sinusoid_frequency", 3),  # [rad/s]
+        ("sinusoid_phase", 3),  # [rad]
+        ("sinusoid_randomize", 1),
+        ("sensor_bias_scale", 6),  # angles [rad], rates [rad/s] (0 when off)
+        ("initial_random", 1),  # 1: reference + offset, 0: fixed
+        ("initial_angles", 3),  # fixed [rad]
+        ("initial_rates", 3),  # fixed [rad/s]
+        ("initial_angle_offset", 1),  # [rad]
+        ("initial_rate_range", 1),  # [rad/s]
+        ("hover_rpm", 1),
+        ("actuation_latency", 2),  # range [substeps]
+        ("sensing_latency", 2),  # range [substeps]
     ],
 )
 """Scenario constants ``c``."""
@@ -83,9 +113,11 @@ MODEL = Layout(
         ("sinusoid_omega", 3),  # [rad/s]
         ("sinusoid_phase", 3),  # [rad]
         ("sensor_bias", 6),  # angles [rad], rates [rad/s]
+        ("actuation_delay", 1),  # [physics substeps]
+        ("sensing_delay", 1),  # [physics substeps]
     ],
 )
-"""Per-env model row: the episode's constants (plant draw, sinusoid torque, sensor biases), followed (from
+"""Per-env model row: the episode's constants (plant draw, sinusoid torque, sensor biases, latencies), followed (from
 :data:`REFERENCE`) by the reference's packed coefficients (amplitude, omega and phase, each (3, K) row-major:
 9K values)."""
 REFERENCE = MODEL.width
@@ -117,21 +149,31 @@ OUT = Layout(
 """Outputs of one step."""
 
 FILTER = Layout("Filter", [("gust", 3)])
-"""Per-env filter state ``z[i]``: the gust torque of the last step [N·m]."""
+"""Per-env filter state ``z[i]``: the gust torque of the last step [N·m], then (from ``FILTER.width``) the
+latency rings: the rotor commands of the last ``command_slots`` control steps [rpm] and the measurements
+(φ, θ, ψ [rad], p, q, r [rad/s], noise included) of the last ``measurement_slots`` steps."""
+
+UNIFORMS = 32
+"""Uniforms each env draws at reset (after its reference and key), at fixed positions, the same count whatever
+is enabled, so switching a model on or off or changing a range never shifts another draw (new draws are
+appended): initial offset (0-5), sinusoid amplitude, frequency and phase (6-14), parameter factors (15-20:
+Jx, Jy, Jz, c_T, c_M, τ_m), rotor failure (21-23: hit, rotor, effectiveness), sensor biases (24-29),
+latencies (30-31: actuation, sensing)."""
 
 _C, _M, _O, _B, _Z = CONST.at, MODEL.at, OUT.at, OBS.at, FILTER.at
 
 
 @jitable
-def _sensor_error(i, key, kk, model, c):
-    """Measurement error (φ, θ, ψ [rad], p, q, r [rad/s]) at step ``kk``: bias + std · N(0, 1)."""
+def _sensor_error(i, key, m, model, c):
+    """Measurement error (φ, θ, ψ [rad], p, q, r [rad/s]) at physics substep ``m`` of the episode:
+    bias + std · N(0, 1)."""
     b, sd = _M.sensor_bias, _C.sensor_std
     e0, e1, e2 = model[i, b], model[i, b + 1], model[i, b + 2]
     e3, e4, e5 = model[i, b + 3], model[i, b + 4], model[i, b + 5]
     if c[_C.sensor_noise_on] != 0.0:
-        z0, z1 = normal_pair(key[i], kk, PAIR_SENSOR)
-        z2, z3 = normal_pair(key[i], kk, PAIR_SENSOR + 1)
-        z4, z5 = normal_pair(key[i], kk, PAIR_SENSOR + 2)
+        z0, z1 = normal_pair(key[i], m, PAIR_SENSOR)
+        z2, z3 = normal_pair(key[i], m, PAIR_SENSOR + 1)
+        z4, z5 = normal_pair(key[i], m, PAIR_SENSOR + 2)
         e0, e1, e2 = e0 + c[sd] * z0, e1 + c[sd + 1] * z1, e2 + c[sd + 2] * z2
         e3, e4, e5 = e3 + c[sd + 3] * z3, e4 + c[sd + 4] * z4, e5 + c[sd + 5] * z5
     return e0, e1, e2, e3, e4, e5
@@ -185,18 +227,48 @@ def _reference(i, model, t, c):
 
 
 @jitable
-def _write_obs(i, obs, euler, rates, ref, ref_rate, prev, t, err, c):
-    """Observation row ``i`` at time ``t`` from true Euler angles and rates and the measurement error ``err``."""
-    a0 = wrap(euler[0] + err[0])
-    a1 = wrap(euler[1] + err[1])
-    a2 = wrap(euler[2] + err[2])
+def _measure(i, key, m, euler, rates, model, c):
+    """The measurement (φ, θ, ψ wrapped [rad], p, q, r [rad/s]) of true Euler angles and body rates at physics
+    substep ``m``: truth + bias + noise; non-finite truth reads as 0 (the episode terminates anyway)."""
+    e = _sensor_error(i, key, m, model, c)
+    return (
+        wrap(select(np.isfinite(euler[0]), euler[0], 0.0) + e[0]),
+        wrap(select(np.isfinite(euler[1]), euler[1], 0.0) + e[1]),
+        wrap(select(np.isfinite(euler[2]), euler[2], 0.0) + e[2]),
+        select(np.isfinite(rates[0]), rates[0], 0.0) + e[3],
+        select(np.isfinite(rates[1]), rates[1], 0.0) + e[4],
+        select(np.isfinite(rates[2]), rates[2], 0.0) + e[5],
+    )
+
+
+@jitable
+def _store_measurement(i, z, slot, meas, c):
+    base = np.int64(c[_C.measurement_ring]) + 6 * slot
+    for j in range(6):
+        z[i, base + j] = meas[j]
+
+
+@jitable
+def _observed_measurement(i, z, kk, model, c):
+    """The measurement the observation at step ``kk`` shows: the one taken ``sensing_delay`` substeps before
+    ``kk``'s time (see :func:`env_step`), the initial measurement when that is before the episode start."""
+    slots = np.int64(c[_C.measurement_slots])
+    lag = np.int64(model[i, _M.sensing_delay]) // np.int64(c[_C.substeps])
+    base = np.int64(c[_C.measurement_ring]) + 6 * ((kk - 1 - lag) % slots)
+    return z[i, base], z[i, base + 1], z[i, base + 2], z[i, base + 3], z[i, base + 4], z[i, base + 5]
+
+
+@jitable
+def _write_obs(i, obs, meas, ref, ref_rate, prev, t, c):
+    """Observation row ``i`` at time ``t`` [s] from the measurement ``meas`` (φ, θ, ψ, p, q, r)."""
+    a0, a1, a2 = meas[0], meas[1], meas[2]
     lo, hi = _C.obs_low, _C.obs_high
     _put(obs, i, _B.angles, a0, lo, hi, c)
     _put(obs, i, _B.angles + 1, a1, lo, hi, c)
     _put(obs, i, _B.angles + 2, a2, lo, hi, c)
-    _put(obs, i, _B.rates, rates[0] + err[3], lo, hi, c)
-    _put(obs, i, _B.rates + 1, rates[1] + err[4], lo, hi, c)
-    _put(obs, i, _B.rates + 2, rates[2] + err[5], lo, hi, c)
+    _put(obs, i, _B.rates, meas[3], lo, hi, c)
+    _put(obs, i, _B.rates + 1, meas[4], lo, hi, c)
+    _put(obs, i, _B.rates + 2, meas[5], lo, hi, c)
     _put(obs, i, _B.ref_angles, wrap(ref[0]), lo, hi, c)
     _put(obs, i, _B.ref_angles + 1, wrap(ref[1]), lo, hi, c)
     _put(obs, i, _B.ref_angles + 2, wrap(ref[2]), lo, hi, c)
@@ -219,29 +291,118 @@ def _put(obs, i, j, value, lo, hi, c):
 
 
 @jitable
-def env_observe(i, x, prev, k, key, model, c, obs):
-    """Observation of rows ``i`` after ``k[i]`` control steps, written to ``obs[i]`` (float32)."""
+def env_observe(i, x, z, prev, k, model, c, obs):
+    """Observation of rows ``i`` after ``k[i]`` control steps (the one the last step or reset returned),
+    written to ``obs[i]`` (float32)."""
     kk = k[i]
     t = kk * c[_C.dt]
-    euler = _quat_to_euler(x[i, 0], x[i, 1], x[i, 2], x[i, 3])
     ref, ref_rate = _reference(i, model, t, c)
-    err = _sensor_error(i, key, kk, model, c)
-    _write_obs(i, obs, euler, (x[i, 4], x[i, 5], x[i, 6]), ref, ref_rate, (prev[i, 0], prev[i, 1], prev[i, 2]),
-               t, err, c)  # fmt: skip
+    meas = _observed_measurement(i, z, kk, model, c)
+    _write_obs(i, obs, meas, ref, ref_rate, (prev[i, 0], prev[i, 1], prev[i, 2]), t, c)
+
+
+@jitable
+def start_episode(i, u, key, c, x, z, prev, k, model):
+    """Start an episode in rows ``i``: the per-episode constants from the uniforms ``u[i]`` (positions
+    :data:`UNIFORMS`) and the scenario's ranges in ``c`` into ``model[i]`` (whose reference part is already
+    written), the initial state into ``x[i]``; zero gust, step 0, previous action 0. The latency rings are
+    filled by :func:`prime_episode` once the initial state is final."""
+    mj, mi, mct, mcm = _M.inertia, _M.inv_inertia, _M.thrust_coef, _M.drag_coef
+    ps = _C.parameter_spread
+    for j in range(3):
+        inertia = c[_C.nominal_inertia + j] * (1.0 + c[ps + j] * (2.0 * u[i, 15 + j] - 1.0))
+        model[i, mj + j] = inertia
+        model[i, mi + j] = 1.0 / inertia
+    ct = c[_C.nominal_thrust_coef] * (1.0 + c[ps + 3] * (2.0 * u[i, 18] - 1.0))
+    cm = c[_C.nominal_drag_coef] * (1.0 + c[ps + 4] * (2.0 * u[i, 19] - 1.0))
+    model[i, _M.inv_motor_tau] = 1.0 / (c[_C.nominal_motor_tau] * (1.0 + c[ps + 5] * (2.0 * u[i, 20] - 1.0)))
+    hit = u[i, 21] < c[_C.failure_probability]
+    rotor = np.minimum(np.int64(u[i, 22] * 4.0), 3)
+    lo, hi = c[_C.failure_effectiveness], c[_C.failure_effectiveness + 1]
+    eff = lo + (hi - lo) * u[i, 23]
+    for r in range(4):
+        e = select(hit & (rotor == r), eff, 1.0)
+        model[i, mct + r] = ct * e
+        model[i, mcm + r] = cm * e
+
+    rnd = c[_C.sinusoid_randomize]
+    for j in range(3):
+        amp, freq, ph = c[_C.sinusoid_amplitude + j], c[_C.sinusoid_frequency + j], c[_C.sinusoid_phase + j]
+        model[i, _M.sinusoid_amplitude + j] = select(rnd != 0.0, amp * u[i, 6 + j], amp)
+        model[i, _M.sinusoid_omega + j] = select(rnd != 0.0, freq * (0.5 + u[i, 9 + j]), freq)
+        model[i, _M.sinusoid_phase + j] = select(rnd != 0.0, np.pi * (2.0 * u[i, 12 + j] - 1.0), ph)
+    for j in range(6):
+        model[i, _M.sensor_bias + j] = c[_C.sensor_bias_scale + j] * (2.0 * u[i, 24 + j] - 1.0)
+    la, ls = _C.actuation_latency, _C.sensing_latency
+    model[i, _M.actuation_delay] = np.floor(c[la] + (c[la + 1] - c[la]) * u[i, 30] + 0.5)
+    model[i, _M.sensing_delay] = np.floor(c[ls] + (c[ls + 1] - c[ls]) * u[i, 31] + 0.5)
+
+    ref, _ = _reference(i, model, 0.0, c)
+    rand = c[_C.initial_random] != 0.0
+    off, rr = c[_C.initial_angle_offset], c[_C.initial_rate_range]
+    ia, ir = _C.initial_angles, _C.initial_rates
+    roll = select(rand, ref[0] + off * (2.0 * u[i, 0] - 1.0), c[ia])
+    pitch = select(rand, ref[1] + off * (2.0 * u[i, 1] - 1.0), c[ia + 1])
+    yaw = select(rand, ref[2] + off * (2.0 * u[i, 2] - 1.0), c[ia + 2])
+    q = _euler_to_quat(roll, pitch, yaw)
+    x[i, 0], x[i, 1], x[i, 2], x[i, 3] = q[0], q[1], q[2], q[3]
+    x[i, 4] = select(rand, rr * (2.0 * u[i, 3] - 1.0), c[ir])
+    x[i, 5] = select(rand, rr * (2.0 * u[i, 4] - 1.0), c[ir + 1])
+    x[i, 6] = select(rand, rr * (2.0 * u[i, 5] - 1.0), c[ir + 2])
+    for r in range(4):
+        x[i, 7 + r] = c[_C.hover_rpm]
+    for j in range(3):
+        z[i, _Z.gust + j] = 0.0
+        prev[i, j] = 0.0
+    k[i] = 0
+
+
+@jitable
+def prime_episode(i, x, z, k, key, model, c):
+    """Fill the latency rings of rows ``i`` at the start of an episode: every command slot with the reset
+    command (the mixer's output for zero torque: hover), every measurement slot with the initial measurement
+    (substep 0), which is what the observation shows until the first delayed measurement arrives."""
+    w0 = c[_C.thrust]
+    lo2, hi2 = c[_C.n2_min], c[_C.n2_max]
+    ai = _C.allocation_inverse
+    base = np.int64(c[_C.command_ring])
+    for slot in range(np.int64(c[_C.command_slots])):
+        for r in range(4):
+            a = ai + 4 * r
+            z[i, base + 4 * slot + r] = _mix_rotor(w0, 0.0, 0.0, 0.0, c[a], c[a + 1], c[a + 2], c[a + 3], lo2, hi2)
+    euler = _quat_to_euler(x[i, 0], x[i, 1], x[i, 2], x[i, 3])
+    meas = _measure(i, key, 0 * k[i], euler, (x[i, 4], x[i, 5], x[i, 6]), model, c)
+    for slot in range(np.int64(c[_C.measurement_slots])):
+        _store_measurement(i, z, slot, meas, c)
 
 
 @jitable
 def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
     """One control step of rows ``i``: updates ``x[i]``, ``z[i]`` (filter state), ``prev[i]`` (the clipped
     action) and ``k[i]`` in place, writes the step's outputs to ``out[i]`` (layout :data:`OUT`) and the
-    observation at ``k + 1`` to ``obs[i]``. ``act`` is the raw (finite) normalized action, clipped here to [−1, 1]."""
+    observation at ``k + 1`` to ``obs[i]``. ``act`` is the raw (finite) normalized action, clipped here to
+    [−1, 1].
+
+    Latency, at the resolution of the physics substep h (S substeps per control step, delays in substeps):
+
+    - actuation ``d_a``: the mixer's command of step ``k`` enters the command ring; RK4 substep ``j`` (time
+      ``(kS + j)·h``) integrates with the command issued at step ``⌊(kS + j − d_a)/S⌋``, or the reset command
+      (hover, zero torque) before the first command arrives. The rotor lag acts on that delayed command.
+    - sensing ``d_s = aS + b`` (0 ≤ b < S): the measurement (truth + bias + noise of that substep) is taken
+      once per step, after substep ``S − b``, into the measurement ring; the observation at step ``k`` shows
+      the one taken at substep ``kS − d_s``, i.e. ``a`` ring slots back, or the initial measurement when that
+      time is before the episode start.
+
+    Zero latency is the same code with ``d_a = d_s = 0``: commands act at once, the measurement is taken at
+    the end of the step.
+    """
     kk = k[i]
     a0, a1, a2 = clamp(act[i, 0], -1.0, 1.0), clamp(act[i, 1], -1.0, 1.0), clamp(act[i, 2], -1.0, 1.0)
     p0, p1, p2 = prev[i, 0], prev[i, 1], prev[i, 2]
     ts = _C.torque_scale
     tc0, tc1, tc2 = a0 * c[ts], a1 * c[ts + 1], a2 * c[ts + 2]
 
-    # mixer (nominal allocation, per-rotor saturation)
+    # mixer (nominal allocation, per-rotor saturation); the command enters the actuation ring
     w0 = c[_C.thrust]
     lo2, hi2 = c[_C.n2_min], c[_C.n2_max]
     ai = _C.allocation_inverse
@@ -249,6 +410,9 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
     n2 = _mix_rotor(w0, tc0, tc1, tc2, c[ai + 4], c[ai + 5], c[ai + 6], c[ai + 7], lo2, hi2)
     n3 = _mix_rotor(w0, tc0, tc1, tc2, c[ai + 8], c[ai + 9], c[ai + 10], c[ai + 11], lo2, hi2)
     n4 = _mix_rotor(w0, tc0, tc1, tc2, c[ai + 12], c[ai + 13], c[ai + 14], c[ai + 15], lo2, hi2)
+    ring, slots = np.int64(c[_C.command_ring]), np.int64(c[_C.command_slots])
+    here = ring + 4 * (kk % slots)
+    z[i, here], z[i, here + 1], z[i, here + 2], z[i, here + 3] = n1, n2, n3, n4
     td0, td1, td2 = _disturbance_torque(i, key, kk, z, model, c)
 
     # physics
@@ -264,13 +428,29 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
         c[g], c[g + 1], c[g + 2], c[g + 3], c[g + 4], c[g + 5],
         c[g + 6], c[g + 7], c[g + 8], c[g + 9], c[g + 10], c[g + 11],
     )  # fmt: skip
-    u = (n1, n2, n3, n4, td0, td1, td2)
     s = (
         x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5], x[i, 6], x[i, 7], x[i, 8], x[i, 9], x[i, 10],
     )  # fmt: skip
     h = c[_C.physics_dt]
-    for _ in range(int(c[_C.substeps])):
-        s = _rk4_substep(s, u, pl, geo, h)
+    nsub = np.int64(c[_C.substeps])
+    d_act = np.int64(model[i, _M.actuation_delay])
+    d_sense = np.int64(model[i, _M.sensing_delay])
+    take = nsub - d_sense % nsub  # substep after which this step's measurement is taken (1..S)
+    m0 = kk * nsub
+    meas = (0.0 * h, 0.0 * h, 0.0 * h, 0.0 * h, 0.0 * h, 0.0 * h)
+    c1, c2, c3, c4 = n1, n2, n3, n4
+    for j in range(nsub):
+        src = ring + 4 * (((m0 + j - d_act) // nsub) % slots)
+        c1, c2, c3, c4 = z[i, src], z[i, src + 1], z[i, src + 2], z[i, src + 3]
+        s = _rk4_substep(s, (c1, c2, c3, c4, td0, td1, td2), pl, geo, h)
+        now = (j + 1 == take) & (take < nsub)
+        if any_(now):
+            e = _quat_to_euler(s[0], s[1], s[2], s[3])
+            mid = _measure(i, key, m0 + j + 1, e, (s[4], s[5], s[6]), model, c)
+            meas = (
+                select(now, mid[0], meas[0]), select(now, mid[1], meas[1]), select(now, mid[2], meas[2]),
+                select(now, mid[3], meas[3]), select(now, mid[4], meas[4]), select(now, mid[5], meas[5]),
+            )  # fmt: skip
     k1 = kk + 1
     t = k1 * c[_C.dt]
 
@@ -306,6 +486,16 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
     _, tq0, tq1, tq2 = _wrench(s[7], s[8], s[9], s[10], (pl[7], pl[8], pl[9], pl[10]), (pl[11], pl[12], pl[13], pl[14]),
                                geo)  # fmt: skip
 
+    # sensing: this step's measurement (at the end unless taken mid-step) enters the ring; observe
+    end = take == nsub
+    if any_(end):
+        last = _measure(i, key, m0 + nsub, (roll, pitch, yaw), (s[4], s[5], s[6]), model, c)
+        meas = (
+            select(end, last[0], meas[0]), select(end, last[1], meas[1]), select(end, last[2], meas[2]),
+            select(end, last[3], meas[3]), select(end, last[4], meas[4]), select(end, last[5], meas[5]),
+        )  # fmt: skip
+    _store_measurement(i, z, kk % np.int64(c[_C.measurement_slots]), meas, c)
+
     # write back
     for j in range(11):
         x[i, j] = s[j]
@@ -322,8 +512,8 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
     _put3(out, i, _O.torque_cmd, tc0, tc1, tc2)
     _put3(out, i, _O.rotor_rpm, s[7], s[8], s[9])
     out[i, _O.rotor_rpm + 3] = s[10]
-    _put3(out, i, _O.rotor_rpm_cmd, n1, n2, n3)
-    out[i, _O.rotor_rpm_cmd + 3] = n4
+    _put3(out, i, _O.rotor_rpm_cmd, c1, c2, c3)
+    out[i, _O.rotor_rpm_cmd + 3] = c4
     _put3(out, i, _O.disturbance_torque, td0, td1, td2)
     out[i, _O.time] = t
     out[i, _O.nonfinite] = select(finite, 0.0, 1.0)
@@ -336,8 +526,7 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
     out[i, _O.reward_crash] = r_crash
     out[i, _O.reward] = reward
     out[i, _O.terminated] = select(terminated, 1.0, 0.0)
-    err = _sensor_error(i, key, k1, model, c)
-    _write_obs(i, obs, (roll, pitch, yaw), (s[4], s[5], s[6]), ref, ref_rate, (a0, a1, a2), t, err, c)
+    _write_obs(i, obs, _observed_measurement(i, z, k1, model, c), ref, ref_rate, (a0, a1, a2), t, c)
 
 
 @jitable
@@ -353,26 +542,32 @@ SCALAR_ROWS = 4
 faster than 1-element arrays; same operations, bit-identical results), more as one vectorized call."""
 
 
+def _numpy_driver(fn):
+    """The numpy driver of the row function ``fn(i, *args)``: scalar rows for a few, one vectorized call for
+    more. Overflow and invalid values are silenced: the noise hash wraps around uint64 on purpose, and a
+    diverging state is detected and reported by the kernel."""
+
+    def driver(rows, *args):
+        with np.errstate(over="ignore", invalid="ignore"):
+            if rows.shape[0] <= SCALAR_ROWS:
+                for i in rows.tolist():
+                    fn(i, *args)
+            else:
+                fn(rows, *args)
+
+    return driver
+
+
+_observe_numpy, _start_numpy, _prime_numpy, _step_numpy = (
+    _numpy_driver(f) for f in (env_observe, start_episode, prime_episode, env_step)
+)
+
+
 def _step_rows_numpy(rows, x, z, prev, act, k, key, model, c, out, obs):
     if not np.all(np.isfinite(act[rows])):
         return False
-    # a diverging state is detected and reported; the noise hash wraps around uint64 on purpose
-    with np.errstate(over="ignore", invalid="ignore"):
-        if rows.shape[0] <= SCALAR_ROWS:
-            for i in rows.tolist():
-                env_step(i, x, z, prev, act, k, key, model, c, out, obs)
-        else:
-            env_step(rows, x, z, prev, act, k, key, model, c, out, obs)
+    _step_numpy(rows, x, z, prev, act, k, key, model, c, out, obs)
     return True
-
-
-def _observe_rows_numpy(rows, x, prev, k, key, model, c, obs):
-    with np.errstate(over="ignore"):  # the noise hash wraps around uint64 on purpose
-        if rows.shape[0] <= SCALAR_ROWS:
-            for i in rows.tolist():
-                env_observe(i, x, prev, k, key, model, c, obs)
-        else:
-            env_observe(rows, x, prev, k, key, model, c, obs)
 
 
 def _step_rows_loop(rows, x, z, prev, act, k, key, model, c, out, obs):
@@ -385,23 +580,46 @@ def _step_rows_loop(rows, x, z, prev, act, k, key, model, c, out, obs):
     return True
 
 
-def _observe_rows_loop(rows, x, prev, k, key, model, c, obs):
+def _observe_rows_loop(rows, x, z, prev, k, model, c, obs):
     for j in range(rows.shape[0]):
-        env_observe(rows[j], x, prev, k, key, model, c, obs)
+        env_observe(rows[j], x, z, prev, k, model, c, obs)
 
 
-_KERNELS: dict[str, tuple] = {"numpy": (_step_rows_numpy, _observe_rows_numpy)}
+def _start_rows_loop(rows, u, key, c, x, z, prev, k, model):
+    for j in range(rows.shape[0]):
+        start_episode(rows[j], u, key, c, x, z, prev, k, model)
 
 
-def kernels(backend: str) -> tuple:
-    """``(step_rows, observe_rows)`` drivers of ``backend`` (compiling/loading the numba ones on first use).
+def _prime_rows_loop(rows, x, z, k, key, model, c):
+    for j in range(rows.shape[0]):
+        prime_episode(rows[j], x, z, k, key, model, c)
 
-    ``step_rows(rows, x, z, prev, act, k, key, model, c, out, obs) -> bool`` steps the env rows
-    ``rows`` (int64) in place and returns False, touching nothing, if an action of those rows is not finite.
-    ``observe_rows(rows, x, prev, k, key, model, c, obs)`` writes observations.
+
+class Drivers(NamedTuple):
+    """The row drivers of one backend; each takes ``rows`` (int64) first and works in place.
+
+    - ``step(rows, x, z, prev, act, k, key, model, c, out, obs) -> bool``: :func:`env_step`; returns False,
+      touching nothing, if an action of those rows is not finite;
+    - ``observe(rows, x, z, prev, k, model, c, obs)``: :func:`env_observe`;
+    - ``start(rows, u, key, c, x, z, prev, k, model)``: :func:`start_episode` (``u`` (N, UNIFORMS) indexed
+      by env row like the other arrays; only the rows started are read);
+    - ``prime(rows, x, z, k, key, model, c)``: :func:`prime_episode`.
     """
+
+    step: Callable
+    observe: Callable
+    start: Callable
+    prime: Callable
+
+
+_KERNELS: dict[str, Drivers] = {"numpy": Drivers(_step_rows_numpy, _observe_numpy, _start_numpy, _prime_numpy)}
+
+
+def kernels(backend: str) -> Drivers:
+    """The :class:`Drivers` of ``backend`` (compiling/loading the numba ones on first use)."""
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend not in _KERNELS:
-        _KERNELS[backend] = (njit(_step_rows_loop), njit(_observe_rows_loop))
+        loops = (_step_rows_loop, _observe_rows_loop, _start_rows_loop, _prime_rows_loop)
+        _KERNELS[backend] = Drivers(*(njit(f) for f in loops))
     return _KERNELS[backend]

@@ -12,6 +12,7 @@ from .disturbances import (
     DisturbanceConfig,
     GustTorque,
     InitialStateConfig,
+    Latency,
     ParameterRandomization,
     RotorFailure,
     SensorNoise,
@@ -114,6 +115,7 @@ def _seed() -> Scenario:
             parameter_randomization=ParameterRandomization(enabled=False),
             sensor_noise=SensorNoise(enabled=False),
             rotor_failure=RotorFailure(enabled=False),
+            latency=Latency(enabled=False),
         ),
     )
 
@@ -128,12 +130,14 @@ def _seed_ideal() -> Scenario:
 
 
 def _default() -> Scenario:
-    """Randomized smooth references and initial state, every disturbance at moderate strength."""
+    """Randomized smooth references and initial state, every disturbance at moderate strength, 3-11 ms of
+    total latency (:class:`~quad_attitude_env.disturbances.Latency`)."""
     return Scenario(name="default")
 
 
 def _hard() -> Scenario:
-    """Strong gusts, ±30 % inertia, a rotor at 60–80 % effectiveness, doubled sensor noise."""
+    """Strong gusts, ±30 % inertia, a rotor at 60–80 % effectiveness, doubled sensor noise, 6-25 ms of total
+    latency (a slow ESC link and heavy gyro filtering: actuation 2-10 ms, sensing 4-15 ms)."""
     return Scenario(
         name="hard",
         initial=InitialStateConfig(angle_offset_deg=5.0, rate_range=0.3),
@@ -143,6 +147,7 @@ def _hard() -> Scenario:
             parameter_randomization=ParameterRandomization(inertia=0.3, thrust_coef=0.1, drag_coef=0.2, motor_tau=0.3),
             sensor_noise=SensorNoise(angle_std=0.006, rate_std=0.02, angle_bias=0.01, rate_bias=0.01),
             rotor_failure=RotorFailure(enabled=True, probability=1.0, effectiveness=(0.6, 0.8)),
+            latency=Latency(actuation_s=(0.002, 0.010), sensing_s=(0.004, 0.015)),
         ),
     )
 

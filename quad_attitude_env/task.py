@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import NamedTuple
@@ -15,8 +16,10 @@ import numpy as np
 
 from . import dynamics as dyn
 from . import kernel as kern
-from .disturbances import Episode, noise_constants, sample_episodes
+from .disturbances import episode_ranges, noise_constants
+from .dynamics import Plant
 from .jit import BACKENDS, default_backend
+from .references import Reference
 from .scenarios import Scenario
 
 RATE_BOUND = 30.0
@@ -59,7 +62,8 @@ class EnvArrays:
     x: np.ndarray
     """(N, 11) physical state (quaternion, body rates [rad/s], rotor speeds [rpm])."""
     z: np.ndarray
-    """(N, FILTER.width) filter state of the exogenous inputs (layout :data:`~quad_attitude_env.kernel.FILTER`)."""
+    """(N, :attr:`AttitudeTask.filter_width`) filter state: gust and latency rings (layout
+    :data:`~quad_attitude_env.kernel.FILTER`)."""
     prev: np.ndarray
     """(N, 3) previous (clipped) normalized action."""
     k: np.ndarray
@@ -75,6 +79,21 @@ class EnvArrays:
     @property
     def nbytes(self) -> int:
         return sum(getattr(self, f.name).nbytes for f in fields(self))
+
+
+class Episode(NamedTuple):
+    """The per-episode constants of N episodes, decoded from their model rows (:meth:`AttitudeTask.episode`)."""
+
+    reference: Reference
+    plant: Plant
+    key: np.ndarray
+    """(N,) uint64 episode key of the counter-based noise streams (:mod:`quad_attitude_env.noise`)."""
+    sinusoid: np.ndarray
+    """(N, 9) sinusoid torque amplitude [N·m] (3), angular frequency [rad/s] (3), phase [rad] (3)."""
+    sensor_bias: np.ndarray
+    """(N, 6) constant error on measured (φ, θ, ψ) [rad] and (p, q, r) [rad/s]."""
+    latency: np.ndarray
+    """(N, 2) actuation and sensing delay [s] (whole physics substeps)."""
 
 
 class StepResult(NamedTuple):
@@ -117,8 +136,8 @@ class AttitudeTask:
     """Scenario constants plus the batched task functions.
 
     The per-step work runs in one fused kernel (:func:`quad_attitude_env.kernel.env_step`) on the envs'
-    :class:`EnvArrays`: :meth:`arrays` allocates them, :meth:`sample` draws episodes, :meth:`load` writes them
-    into rows, :meth:`step_packed` and :meth:`observe_packed` run the kernel on rows in place; :meth:`step` is
+    :class:`EnvArrays`: :meth:`arrays` allocates them, :meth:`start` draws episodes into rows,
+    :meth:`step_packed` and :meth:`observe_packed` run the kernel on rows in place; :meth:`step` is
     the same on a copy. ``backend`` is ``"numpy"`` or ``"numba"`` (default
     :func:`quad_attitude_env.jit.default_backend`); it may be reassigned.
     """
@@ -147,11 +166,11 @@ class AttitudeTask:
         if name not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
         self._backend = name
-        self._kernels: tuple | None = None
+        self._kernels: kern.Drivers | None = None
 
     @property
-    def kernels(self) -> tuple:
-        """``(step_rows, observe_rows)`` of the backend (numba compiles or loads its cache on first use)."""
+    def kernels(self) -> kern.Drivers:
+        """The backend's row drivers (numba compiles or loads its cache on first use)."""
         if self._kernels is None:
             self._kernels = kern.kernels(self._backend)
         return self._kernels
@@ -159,6 +178,15 @@ class AttitudeTask:
     def _constants(self) -> np.ndarray:
         s, p, r = self.scenario, self.scenario.params, self.scenario.reward
         noise = noise_constants(s.disturbances, s.dt)
+        ranges = episode_ranges(s.disturbances, s.initial, p, s.physics_dt)
+        max_act = int(np.floor(ranges["actuation_latency"][1] + 0.5))
+        max_sense = int(np.floor(ranges["sensing_latency"][1] + 0.5))
+        self.command_slots = max_act // s.substeps + 2
+        """Actuation ring length [control steps]: enough for the scenario's largest actuation latency."""
+        self.measurement_slots = max_sense // s.substeps + 1
+        """Measurement ring length [control steps]: enough for the scenario's largest sensing latency."""
+        self.filter_width = kern.FILTER.width + 4 * self.command_slots + 6 * self.measurement_slots
+        """Length of a filter-state row (gust, then the two rings)."""
         c = kern.CONST.pack(
             1,
             torque_scale=self.torque_scale,
@@ -181,7 +209,12 @@ class AttitudeTask:
             obs_high=self.obs_high,
             ref_components=self.n_components,
             sensor_noise_on=float(np.any(noise["sensor_std"] != 0.0)),
+            command_ring=kern.FILTER.width,
+            command_slots=self.command_slots,
+            measurement_ring=kern.FILTER.width + 4 * self.command_slots,
+            measurement_slots=self.measurement_slots,
             **noise,
+            **ranges,
         )[0]
         return c
 
@@ -198,83 +231,77 @@ class AttitudeTask:
         return kern.REFERENCE + 9 * self.n_components
 
     def arrays(self, n: int) -> EnvArrays:
-        """Zeroed :class:`EnvArrays` for ``n`` envs (load episodes before stepping)."""
+        """Zeroed :class:`EnvArrays` for ``n`` envs (start episodes before stepping)."""
         return EnvArrays(
             x=np.zeros((n, dyn.STATE_DIM)),
-            z=np.zeros((n, kern.FILTER.width)),
+            z=np.zeros((n, self.filter_width)),
             prev=np.zeros((n, 3)),
             k=np.zeros(n, dtype=np.int64),
             key=np.zeros(n, dtype=np.uint64),
             model=np.zeros((n, self.model_width)),
         )
 
-    def sample(self, rngs: Sequence[np.random.Generator], overrides: dict | None = None) -> tuple[np.ndarray, Episode]:
-        """Draw episodes and their initial states. ``overrides`` may set ``initial_angles`` [rad] and
-        ``initial_rates`` [rad/s] (each broadcast to (N, 3)) after the draw (the random stream is unchanged)."""
-        s = self.scenario
-        episode = sample_episodes(rngs, s.reference, s.initial, s.disturbances, s.params)
-        n = len(rngs)
+    def start(
+        self,
+        a: EnvArrays,
+        rows: np.ndarray,
+        rngs: Sequence[np.random.Generator],
+        uniforms: np.ndarray,
+        overrides: dict | None = None,
+    ) -> None:
+        """Start new episodes in env rows ``rows`` (int64) of ``a``, env ``rows[j]`` drawing only from
+        ``rngs[j]``: its reference (:meth:`ReferenceConfig.sample`), its episode key (64 raw bits of the bit
+        generator) and :data:`~quad_attitude_env.kernel.UNIFORMS` uniforms (into ``uniforms[rows[j]]``, a
+        scratch (N, UNIFORMS) array), in that order (the order is part of the reproducibility contract). The
+        kernel maps them to the per-episode constants. ``overrides`` may set ``initial_angles`` [rad] and
+        ``initial_rates`` [rad/s] (each broadcast to (len(rows), 3)) after the draw (the stream is unchanged)."""
+        cfg = self.scenario.reference
+        r, nk = kern.REFERENCE, 3 * self.n_components
+        model, key = a.model, a.key
+        for i, rng in zip(rows.tolist(), rngs):
+            amplitude, omega, phase = cfg.sample(rng)
+            row = model[i]
+            row[r : r + nk], row[r + nk : r + 2 * nk], row[r + 2 * nk :] = amplitude.flat, omega.flat, phase.flat
+            key[i] = rng.bit_generator.random_raw()
+            uniforms[i] = rng.random(kern.UNIFORMS)
+        d = self.kernels
+        d.start(rows, uniforms, key, self.constants, a.x, a.z, a.prev, a.k, model)
         if overrides:
             unknown = set(overrides) - {"initial_angles", "initial_rates"}
             if unknown:
                 raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: initial_angles, initial_rates")
+            n = rows.shape[0]
             if "initial_angles" in overrides:
-                angles = np.broadcast_to(np.asarray(overrides["initial_angles"], dtype=float), (n, 3)).copy()
-                episode = episode._replace(initial_euler=angles)
+                angles = np.broadcast_to(np.asarray(overrides["initial_angles"], dtype=float), (n, 3))
+                a.x[rows, dyn.QUAT] = dyn.euler_to_quat(angles)
             if "initial_rates" in overrides:
-                rates = np.broadcast_to(np.asarray(overrides["initial_rates"], dtype=float), (n, 3)).copy()
-                episode = episode._replace(initial_rates=rates)
-        x = np.empty((n, dyn.STATE_DIM))
-        x[:, dyn.QUAT] = dyn.euler_to_quat(episode.initial_euler)
-        x[:, dyn.RATES] = episode.initial_rates
-        x[:, dyn.ROTORS] = s.params.hover_rpm
-        return x, episode
+                a.x[rows, dyn.RATES] = np.broadcast_to(np.asarray(overrides["initial_rates"], dtype=float), (n, 3))
+        d.prime(rows, a.x, a.z, a.k, key, model, self.constants)
 
-    def model(self, episode: Episode) -> np.ndarray:
-        """Packed per-episode constants and reference (N, :attr:`model_width`) float64: layout
-        :data:`~quad_attitude_env.kernel.MODEL`, then the reference from
-        :data:`~quad_attitude_env.kernel.REFERENCE` on."""
-        pl, ref = episode.plant, episode.reference
-        n = pl.inertia.shape[0]
-        if ref.amplitude.shape[2] != self.n_components:
-            raise ValueError(f"episode has {ref.amplitude.shape[2]} reference components, task {self.n_components}")
-        row = np.empty((n, self.model_width))
-        m = kern.MODEL
-        row[:, m.slice("inertia")] = pl.inertia
-        row[:, m.slice("inv_inertia")] = 1.0 / pl.inertia
-        row[:, m.at.inv_motor_tau] = 1.0 / pl.motor_tau
-        row[:, m.slice("thrust_coef")] = pl.thrust_coef
-        row[:, m.slice("drag_coef")] = pl.drag_coef
-        row[:, m.slice("sinusoid_amplitude")] = episode.sinusoid[:, 0:3]
-        row[:, m.slice("sinusoid_omega")] = episode.sinusoid[:, 3:6]
-        row[:, m.slice("sinusoid_phase")] = episode.sinusoid[:, 6:9]
-        row[:, m.slice("sensor_bias")] = episode.sensor_bias
-        nk = 3 * self.n_components
-        r = kern.REFERENCE
-        row[:, r : r + nk] = ref.amplitude.reshape(n, -1)
-        row[:, r + nk : r + 2 * nk] = ref.omega.reshape(n, -1)
-        row[:, r + 2 * nk : r + 3 * nk] = ref.phase.reshape(n, -1)
-        return row
-
-    def load(self, arrays: EnvArrays, rows: np.ndarray, x: np.ndarray, episode: Episode) -> None:
-        """Start the episodes ``episode`` (with initial states ``x``) in env rows ``rows`` of ``arrays``."""
-        arrays.x[rows] = x
-        arrays.z[rows] = 0.0
-        arrays.prev[rows] = 0.0
-        arrays.k[rows] = 0
-        arrays.key[rows] = episode.key
-        arrays.model[rows] = self.model(episode)
+    def episode(self, a: EnvArrays, rows: np.ndarray | int) -> Episode:
+        """The per-episode constants of env rows ``rows`` of ``a``, decoded from the model rows."""
+        rows = np.atleast_1d(np.asarray(rows, dtype=np.int64))
+        v = kern.MODEL.views(a.model[rows])
+        n, nk, r = rows.shape[0], self.n_components, kern.REFERENCE
+        coef = a.model[rows, r:].reshape(n, 3, 3, nk)
+        p = self.scenario.params
+        x, y, spin = p.rotor_geometry
+        plant = Plant(v["inertia"], 1.0 / v["inv_motor_tau"], v["thrust_coef"], v["drag_coef"], x, y, spin)
+        sinusoid = np.concatenate((v["sinusoid_amplitude"], v["sinusoid_omega"], v["sinusoid_phase"]), axis=1)
+        delays = np.stack((v["actuation_delay"], v["sensing_delay"]), axis=1) * self.scenario.physics_dt
+        reference = Reference(coef[:, 0], coef[:, 1], coef[:, 2])
+        return Episode(reference, plant, a.key[rows].copy(), sinusoid, v["sensor_bias"], delays)
 
     # ---- kernel calls -----------------------------------------------------------------------------------
     def observe_packed(self, rows: np.ndarray, a: EnvArrays, obs: np.ndarray) -> None:
         """Write the observations of env rows ``rows`` (int64) into ``obs[rows]`` (float32)."""
-        self.kernels[1](rows, a.x, a.prev, a.k, a.key, a.model, self.constants, obs)
+        self.kernels.observe(rows, a.x, a.z, a.prev, a.k, a.model, self.constants, obs)
 
     def step_packed(self, rows: np.ndarray, a: EnvArrays, action: np.ndarray, out: np.ndarray, obs: np.ndarray) -> bool:
         """Step env rows ``rows`` (int64) of ``a`` in place: ``out[rows]`` (N, OUT.width) gets the outputs
         (:func:`split_outputs`) and ``obs[rows]`` the new observations. ``action`` (N, 3) float64 is clipped
         to [−1, 1] here. Returns False, changing nothing, if an action of those rows is not finite."""
-        return self.kernels[0](rows, a.x, a.z, a.prev, action, a.k, a.key, a.model, self.constants, out, obs)
+        return self.kernels.step(rows, a.x, a.z, a.prev, action, a.k, a.key, a.model, self.constants, out, obs)
 
     def observe(self, a: EnvArrays) -> np.ndarray:
         """Observation (N, OBS_DIM) float32 of every env of ``a``."""
@@ -294,6 +321,22 @@ class AttitudeTask:
             raise ValueError(f"action must be finite, got {action!r}")
         reward, terminated, terms, info = split_outputs(out)
         return StepResult(a, obs, reward, terminated, terms, info)
+
+
+def fingerprint(a: EnvArrays, i: int) -> str:
+    """Short SHA-256 of the exogenous inputs of the episode in row ``i`` of ``a``, taken when it starts
+    (``a.k[i] == 0``); equal fingerprints mean identical episodes.
+
+    It hashes the episode key (which fixes every per-step noise value, :mod:`quad_attitude_env.noise`), the
+    model row (every per-episode constant: plant draw, sinusoid torque, sensor biases, reference
+    coefficients) and the initial state. The scenario's constants (noise strengths, timing) are not hashed:
+    compare fingerprints within one scenario."""
+    if a.k[i] != 0:
+        raise ValueError(f"fingerprint of row {i} must be taken at the start of its episode, k = {a.k[i]}")
+    h = hashlib.sha256(a.key[i : i + 1].tobytes())
+    h.update(a.model[i].tobytes())
+    h.update(a.x[i].tobytes())
+    return h.hexdigest()[:16]
 
 
 def validate_action(action, shape: tuple[int, ...]) -> np.ndarray:

@@ -38,9 +38,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import kernel as kern
-from .disturbances import fingerprint
+from .kernel import UNIFORMS
 from .scenarios import Scenario, make_scenario
-from .task import OBS_DIM, OBS_SLICES, AttitudeTask, split_outputs
+from .task import OBS_DIM, OBS_SLICES, AttitudeTask, fingerprint, split_outputs
 
 
 def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
@@ -67,8 +67,8 @@ class QuadAttitudeVectorEnv(VectorEnv):
             ``episode_seconds``.
         autoreset_mode: :class:`gymnasium.vector.AutoresetMode` (or its name/value).
         backend: ``"numpy"`` or ``"numba"`` (default: ``$QUAD_ATTITUDE_BACKEND``, else numba if installed).
-        fingerprints: put each new episode's :func:`fingerprint` in the reset infos (hashing costs ~0.1 ms
-            per reset; switch off for throughput).
+        fingerprints: put each new episode's :func:`fingerprint` in the reset infos (a SHA-256 of a few
+            hundred bytes per reset).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -112,6 +112,7 @@ class QuadAttitudeVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, n)
 
         self._arrays = self.task.arrays(n)
+        self._uniforms = np.empty((n, UNIFORMS))
         self._k = self._arrays.k
         self._rngs: list[np.random.Generator] | None = None
         self._fingerprints = np.full(n, "", dtype=object)
@@ -148,11 +149,10 @@ class QuadAttitudeVectorEnv(VectorEnv):
         """Draw new episodes for env rows ``idx`` (int64) and write their first observations into ``obs``."""
         task = self.task
         rngs = self.np_randoms
-        x, ep = task.sample([rngs[i] for i in idx], options)
-        task.load(self._arrays, idx, x, ep)
+        task.start(self._arrays, idx, [rngs[i] for i in idx.tolist()], self._uniforms, options)
         if self.fingerprints:
-            for j, i in enumerate(idx):
-                self._fingerprints[i] = fingerprint(ep, j)
+            for i in idx.tolist():
+                self._fingerprints[i] = fingerprint(self._arrays, i)
         task.observe_packed(idx, self._arrays, obs)
 
     def reset(

@@ -66,8 +66,9 @@ def test_vector_env_backends_agree():
 
 @pytest.mark.parametrize("backend", jit.BACKENDS)
 def test_fused_kernel_equals_the_public_dynamics_functions(backend):
-    """AttitudeTask.step (the fused kernel) = mix → rk4_step → quat_to_euler of the public batched functions."""
-    env = gym.make("QuadAttitude-v0", scenario="hard")
+    """AttitudeTask.step (the fused kernel) = mix → rk4_step → quat_to_euler of the public batched functions
+    (without latency; tests/test_latency.py checks the delayed command against the same functions)."""
+    env = gym.make("QuadAttitude-v0", scenario="hard", disturbances={"latency": False})
     env.reset(seed=2)
     u = env.unwrapped
     task = AttitudeTask(u.scenario, backend=backend)

@@ -189,7 +189,13 @@ def test_unknown_reset_option_raises():
 def test_overrides_switch_models_off():
     env = gym.make(
         ENV_ID,
-        disturbances={"sinusoid_noise": False, "gust": False, "sensor_noise": False, "parameter_randomization": False},
+        disturbances={
+            "sinusoid_noise": False,
+            "gust": False,
+            "sensor_noise": False,
+            "parameter_randomization": False,
+            "latency": False,
+        },
     )
     out = rollout(env, seed=0, n=20)
     torques = np.array([s[4]["disturbance_torque"] for s in out[1:]])

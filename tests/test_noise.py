@@ -117,14 +117,15 @@ def test_kernel_disturbance_torque_is_sinusoid_plus_white_plus_gauss_markov_gust
 
 
 def test_kernel_sensor_error_is_bias_plus_white_noise():
+    """Without latency the observation at step k shows truth + bias + the sensor stream at substep k·S."""
     from quad_attitude_env.task import OBS_SLICES
 
-    env = gym.make("QuadAttitude-v0", disturbances={"gust": False, "sinusoid_noise": False})
+    env = gym.make("QuadAttitude-v0", disturbances={"gust": False, "sinusoid_noise": False, "latency": False})
     obs, _ = env.reset(seed=4)
     u = env.unwrapped
     sns = u.scenario.disturbances.sensor_noise
     std = np.array([sns.angle_std] * 3 + [sns.rate_std] * 3)
-    w = noise.normals(u._episode.key, 30)[0][:, 6:12]
+    w = noise.normals(u._episode.key, np.arange(30) * u.scenario.substeps)[0][:, 6:12]  # indexed by substep
     for k in range(1, 30):
         obs, *_, info = env.step(np.zeros(3))
         measured = np.concatenate((obs[OBS_SLICES["angles"]], obs[OBS_SLICES["rates"]]))
@@ -132,8 +133,9 @@ def test_kernel_sensor_error_is_bias_plus_white_noise():
         np.testing.assert_allclose(measured - truth, u._episode.sensor_bias[0] + std * w[k], atol=2e-6)
 
 
-def test_per_env_memory_is_a_few_hundred_bytes():
-    venv = QuadAttitudeVectorEnv(64)
+@pytest.mark.parametrize("scenario", ["default", "hard"])
+def test_per_env_memory_is_a_few_hundred_bytes(scenario):
+    venv = QuadAttitudeVectorEnv(64, scenario=scenario)
     venv.reset(seed=0)
-    per_env = venv._arrays.nbytes / 64
-    assert per_env < 1024, per_env
+    per_env = (venv._arrays.nbytes + venv._uniforms.nbytes) / 64
+    assert per_env < 1536, per_env
