@@ -18,30 +18,13 @@ from agents import BUILTIN, PRETRAINED_DIR, load_agent
 from agents.config import LinearSchedule, read_hyperparams
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = [
-    "--n-envs",
-    "2",
-    "--env-kwargs",
-    '{"episode_seconds": 1}',
-    "--eval-freq",
-    "1024",
-    "--eval-episodes",
-    "1",
-    "--checkpoint-freq",
-    "1024",
-    "--no-progress",
-]
+TINY = ["--n-envs", "2", "--env-kwargs", '{"episode_seconds": 1}', "--eval-freq", "1024", "--eval-episodes", "1",
+        "--checkpoint-freq", "1024", "--no-progress"]
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "train_ppo.py"), *args],
-        cwd=ROOT,
-        check=True,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "train_ppo.py"), *args], cwd=ROOT, check=True,
+                          capture_output=True, text=True, timeout=300)
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +73,8 @@ def test_save_load_round_trip(tiny_run: Path):
     wrappers = dict(agent.meta["env_wrapper"])
     scale = np.asarray(wrappers["agents.wrappers.ScaledAction"]["scale"])
     assert "agents.wrappers.HistoryFeatures" in wrappers
-    env = HistoryFeatures(gym.make("QuadAttitude-v0", episode_seconds=1), **wrappers["agents.wrappers.HistoryFeatures"])
+    env = HistoryFeatures(gym.make("QuadAttitude-v0", episode_seconds=1),
+                          **wrappers["agents.wrappers.HistoryFeatures"])
     feat, _ = env.reset(seed=0)
     state, start, batch = None, np.array([True]), []
     for _ in range(20):
@@ -140,32 +124,10 @@ def test_shipped_model_keeps_upright():
 
 @pytest.mark.slow
 def test_rl_zoo3_trains_with_our_file(tmp_path: Path):
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "rl_zoo3.train",
-            "--algo",
-            "ppo",
-            "--env",
-            "QuadAttitude-v0",
-            "--gym-packages",
-            "quad_attitude_env",
-            "-conf",
-            str(ROOT / "agents/hyperparams/ppo.yml"),
-            "-n",
-            "4096",
-            "--log-folder",
-            str(tmp_path),
-            "--eval-freq",
-            "-1",
-            "--seed",
-            "0",
-        ],
-        cwd=ROOT,
-        check=True,
-        timeout=600,
-    )
+    subprocess.run([sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "QuadAttitude-v0",
+                    "--gym-packages", "quad_attitude_env", "-conf", str(ROOT / "agents/hyperparams/ppo.yml"),
+                    "-n", "4096", "--log-folder", str(tmp_path), "--eval-freq", "-1", "--seed", "0"],
+                   cwd=ROOT, check=True, timeout=600)
     assert list(tmp_path.rglob("QuadAttitude-v0.zip"))
 
 
@@ -177,15 +139,11 @@ def test_native_vec_wrappers_match_per_env_wrappers(integral_tau, fine_scale, de
     from agents.config import Hyperparams
     from agents.training import TrainConfig, make_vec_env
 
-    wrappers = [
-        ("agents.residual.ResidualWrapper", {"base": "pid", "base_params": "hand", "beta": 0.2}),
-        (
-            "agents.wrappers.HistoryFeatures",
-            {"motor_tau": 0.03, "integral_tau": integral_tau, "fine_scale": fine_scale, "delta_rates": delta_rates},
-        ),
-        ("agents.wrappers.ScaledAction", {"scale": 0.5}),
-        ("agents.wrappers.PrecisionReward", {"sigma": 0.02, "weight": 1.0}),
-    ]
+    wrappers = [("agents.residual.ResidualWrapper", {"base": "pid", "base_params": "hand", "beta": 0.2}),
+                ("agents.wrappers.HistoryFeatures", {"motor_tau": 0.03, "integral_tau": integral_tau,
+                                                     "fine_scale": fine_scale, "delta_rates": delta_rates}),
+                ("agents.wrappers.ScaledAction", {"scale": 0.5}),
+                ("agents.wrappers.PrecisionReward", {"sigma": 0.02, "weight": 1.0})]
     hp = Hyperparams(env_wrapper=wrappers)
     envs = {}
     for vec in ("dummy", "native"):
@@ -204,9 +162,8 @@ def test_native_vec_wrappers_match_per_env_wrappers(integral_tau, fine_scale, de
         np.testing.assert_allclose(out["dummy"][1], out["native"][1], rtol=1e-5, atol=1e-5)
         np.testing.assert_array_equal(out["dummy"][2], out["native"][2])
         for i in np.flatnonzero(out["dummy"][2]):
-            np.testing.assert_allclose(
-                out["dummy"][3][i]["terminal_observation"], out["native"][3][i]["terminal_observation"], atol=1e-5
-            )
+            np.testing.assert_allclose(out["dummy"][3][i]["terminal_observation"],
+                                       out["native"][3][i]["terminal_observation"], atol=1e-5)
     for v in envs.values():
         v.close()
 

@@ -22,9 +22,8 @@ EP = {"episode_seconds": 1.0}
 def _untrained(env: gym.Env):
     from stable_baselines3 import PPO
 
-    return PPO(
-        ZeroInitMlpPolicy, env, n_steps=64, batch_size=64, seed=0, device="cpu", policy_kwargs={"log_std_init": -3.0}
-    )
+    return PPO(ZeroInitMlpPolicy, env, n_steps=64, batch_size=64, seed=0, device="cpu",
+               policy_kwargs={"log_std_init": -3.0})
 
 
 def _episode(policy, env, seed):
@@ -73,13 +72,12 @@ def test_applied_action_in_bounds_and_observation():
         obs, _, term, trunc, info = env.step(rng.uniform(-3, 3, size=3))
         assert np.all(np.abs(info["applied_action"]) <= 1.0)
         np.testing.assert_allclose(
-            info["applied_action"], np.clip(info["base_action"] + 0.5 * np.clip(info["residual"], -1, 1), -1, 1)
-        )
+            info["applied_action"],
+            np.clip(info["base_action"] + 0.5 * np.clip(info["residual"], -1, 1), -1, 1))
         if term or trunc:
             obs, _ = env.reset()
-    plain = ResidualWrapper(
-        gym.make("QuadAttitude-v0", **EP), base="pid", base_params="hand", include_base_action=False
-    )
+    plain = ResidualWrapper(gym.make("QuadAttitude-v0", **EP), base="pid", base_params="hand",
+                            include_base_action=False)
     assert plain.observation_space.shape == (19,)
 
 
@@ -119,12 +117,11 @@ def test_train_save_load_round_trip(tmp_path: Path):
         "    - agents.residual.ResidualWrapper: {base: pid, base_params: hand, beta: 0.1}\n"
         "  n_envs: 2\n  n_timesteps: 512\n  policy: 'agents.residual.ZeroInitMlpPolicy'\n"
         "  normalize: true\n  n_steps: 256\n  batch_size: 128\n  n_epochs: 2\n"
-        '  policy_kwargs: "dict(log_std_init=-2.0, net_arch=[32, 32])"\n'
+        "  policy_kwargs: \"dict(log_std_init=-2.0, net_arch=[32, 32])\"\n"
     )
     out = tmp_path / "run"
-    train(
-        TrainConfig(hyperparams=str(hp), out=str(out), env_overrides=EP, eval_freq=0, progress=False, checkpoint_freq=0)
-    )
+    train(TrainConfig(hyperparams=str(hp), out=str(out), env_overrides=EP, eval_freq=0, progress=False,
+                      checkpoint_freq=0))
     meta = json.loads((out / "meta.json").read_text())
     assert meta["kind"] == "residual" and meta["num_timesteps"] == 512
     assert meta["residual"]["base"] == "pid" and meta["residual"]["beta"] == 0.1
