@@ -438,10 +438,17 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
     take = nsub - d_sense % nsub  # substep after which this step's measurement is taken (1..S)
     m0 = kk * nsub
     meas = (0.0 * h, 0.0 * h, 0.0 * h, 0.0 * h, 0.0 * h, 0.0 * h)
-    c1, c2, c3, c4 = n1, n2, n3, n4
+    # substep j integrates the command of step ⌊(kS + j − d_a)/S⌋: step k − ⌊d_a/S⌋ − 1 while j < d_a mod S,
+    # then step k − ⌊d_a/S⌋
+    late = d_act % nsub
+    new = ring + 4 * ((kk - d_act // nsub) % slots)
+    old = ring + 4 * ((kk - d_act // nsub - 1) % slots)
+    o1, o2, o3, o4 = z[i, old], z[i, old + 1], z[i, old + 2], z[i, old + 3]
+    q1, q2, q3, q4 = z[i, new], z[i, new + 1], z[i, new + 2], z[i, new + 3]
+    c1, c2, c3, c4 = q1, q2, q3, q4
     for j in range(nsub):
-        src = ring + 4 * (((m0 + j - d_act) // nsub) % slots)
-        c1, c2, c3, c4 = z[i, src], z[i, src + 1], z[i, src + 2], z[i, src + 3]
+        early = j < late
+        c1, c2, c3, c4 = select(early, o1, q1), select(early, o2, q2), select(early, o3, q3), select(early, o4, q4)
         s = _rk4_substep(s, (c1, c2, c3, c4, td0, td1, td2), pl, geo, h)
         now = (j + 1 == take) & (take < nsub)
         if any_(now):
