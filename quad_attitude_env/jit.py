@@ -66,8 +66,11 @@ def default_backend() -> str:
     return "numba" if numba_available() else "numpy"
 
 
-def njit(fn):
-    """``numba.njit(cache=True)(fn)`` after registering every :func:`jitable` helper defined so far."""
+def njit(fn, cache: bool = True):
+    """``numba.njit(cache=cache)(fn)`` after registering every :func:`jitable` helper defined so far.
+
+    numba's on-disk cache is invalidated by changes to ``fn``'s own source file only, not to the helpers it
+    calls in other modules: after editing a helper, touch the driver's module or clear ``__pycache__``."""
     import numba
     from numba.extending import overload, register_jitable
 
@@ -92,4 +95,4 @@ def njit(fn):
         if helper not in _REGISTERED:
             register_jitable(helper)
             _REGISTERED.add(helper)
-    return numba.njit(cache=True)(fn)
+    return numba.njit(cache=cache)(fn)

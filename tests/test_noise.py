@@ -81,7 +81,6 @@ def test_numba_and_numpy_generators_agree():
     pytest.importorskip("numba")
     from quad_attitude_env import jit
 
-    @jit.njit
     def draw(keys, steps):
         out = np.empty((keys.shape[0], steps, 2 * noise.PAIRS))
         for i in range(keys.shape[0]):
@@ -89,6 +88,8 @@ def test_numba_and_numpy_generators_agree():
                 for p in range(noise.PAIRS):
                     out[i, k, 2 * p], out[i, k, 2 * p + 1] = noise.normal_pair(keys[i], k, p)
         return out
+
+    draw = jit.njit(draw, cache=False)  # a cache would not see edits of noise.py
 
     keys = np.random.default_rng(5).integers(0, 2**64, size=20, dtype=np.uint64)
     np.testing.assert_allclose(draw(keys, 200)[:, :, : len(noise.CHANNELS)], noise.normals(keys, 200), rtol=1e-14)
