@@ -24,7 +24,8 @@ class QuadAttitudeEnv(gym.Env):
     A rigid-body quadrotor (the seed paper's Table 1) must track a reference attitude (φ_d, θ_d, ψ_d).
     Rotational dynamics only: ``J·ω̇ = −ω×(J·ω) + τ + τ_d``; attitude is a unit quaternion integrated
     with RK4; four rotors with first-order speed lag, thrust ``c_T·n²`` and drag ``c_M·n²``; a mixer maps
-    the commanded torques at hover collective thrust to rotor speeds and saturates at the rpm limits.
+    the commanded torques at hover collective thrust to rotor speeds and saturates at the rpm limits; the
+    scenario's actuation latency delays those commands before they reach the rotors.
     Euler angles are ZYX, FRD body frame (see :mod:`quad_attitude_env.params`).
 
     ## Action Space
@@ -37,7 +38,8 @@ class QuadAttitudeEnv(gym.Env):
     ``Box(low, high, (19,), float32)``, layout in :data:`OBS_SLICES` (also ``env.obs_slices``): measured
     angles [rad] (3), measured body rates [rad/s] (3), reference angles [rad] (3), reference Euler-angle
     rates [rad/s] (3), wrapped angle error ref − measured [rad] (3), previous action (3), elapsed time
-    [s] (1). Measurements include the scenario's sensor noise and bias. Values are clipped to the bounds.
+    [s] (1). Measurements include the scenario's sensor noise, bias and sensing latency (the angle error is
+    formed from the delayed measured angles and the current reference). Values are clipped to the bounds.
 
     ## Rewards
     ``alive − ‖z1‖₁/angle_scale − rate − effort − smoothness − crash`` on the *true* state; each term is

@@ -25,20 +25,13 @@ from .scenarios import Scenario
 RATE_BOUND = 30.0
 """Bound of observed body and reference rates [rad/s]; observations are clipped to it."""
 
-OBS_SLICES: dict[str, slice] = {
-    "angles": slice(0, 3),
-    "rates": slice(3, 6),
-    "ref_angles": slice(6, 9),
-    "ref_rates": slice(9, 12),
-    "angle_error": slice(12, 15),
-    "prev_action": slice(15, 18),
-    "time": slice(18, 19),
-}
+OBS_SLICES: dict[str, slice] = {name: kern.OBS.slice(name) for name in kern.OBS.names}
 """Named slices of the observation vector. ``angles`` measured (φ, θ, ψ) [rad]; ``rates`` measured
 (p, q, r) [rad/s]; ``ref_angles`` reference Euler angles [rad]; ``ref_rates`` reference Euler-angle rates
 [rad/s]; ``angle_error`` = ref − measured, wrapped to (−π, π] [rad]; ``prev_action`` the last applied
-(clipped) normalized action; ``time`` elapsed time in the episode [s]."""
-OBS_DIM = 19
+(clipped) normalized action; ``time`` elapsed time in the episode [s]. Declared once, as the kernel's
+layout :data:`quad_attitude_env.kernel.OBS`."""
+OBS_DIM = kern.OBS.width
 
 
 def observation_bounds(episode_seconds: float) -> tuple[np.ndarray, np.ndarray]:
