@@ -1,27 +1,25 @@
 """Disturbance models and the per-episode draw of every exogenous input.
 
-Everything random about an episode — reference, initial state, plant parameters, disturbance torque
-sequence, sensor noise sequence — is drawn once, at reset, from the env's ``np_random`` by
-:func:`sample_episodes`. Steps only index the drawn arrays, so a policy can never change the random
-stream, and two policies reset with the same seed see exactly the same exogenous inputs (see
-:func:`fingerprint`).
+At reset, each env draws from its ``np_random`` only its reference coefficients, the 64-bit *episode key* and a
+fixed number of uniforms (:data:`quad_attitude_env.kernel.UNIFORMS`), which the kernel maps through the
+scenario's ranges (:func:`episode_ranges`) to the *per-episode constants*: initial state, plant parameters,
+sinusoid amplitudes/frequencies/phases, sensor biases, latencies. The per-step noise (disturbance white
+noise, gust drive, sensor noise) is a pure function of (key, step, channel), computed inside the kernel by
+the counter-based generator of :mod:`quad_attitude_env.noise`; the gust's Gauss–Markov state advances in the
+kernel. So a policy can never change the random stream, and two policies reset with the same seed see
+exactly the same exogenous inputs (see :func:`quad_attitude_env.task.fingerprint`).
 
 Each model has an ``enabled`` switch and strength parameters; ``DisturbanceConfig`` groups them.
 """
 
 from __future__ import annotations
 
-import hashlib
-from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
-from .dynamics import Plant, gauss_markov, plant_from_params
 from .params import QuadParams, replace_validated
-from .references import Reference, ReferenceConfig
-from .references import evaluate as evaluate_reference
 
 
 def _check_nonneg(name: str, values: Any) -> None:
@@ -33,7 +31,7 @@ def _check_nonneg(name: str, values: Any) -> None:
 @dataclass(frozen=True)
 class SinusoidNoiseTorque:
     """The paper's "sinusoidal signals and random noise": ``τ_d,j = A_j·sin(ω_j·t + φ_j) + w_j``,
-    ``w_j ~ N(0, noise_std_j²)`` drawn per control step.
+    ``w_j ~ N(0, noise_std_j²)`` white, one value per control step.
 
     With ``randomize=False`` amplitude, frequency and phase are exactly ``amplitude``, ``frequency`` and
     ``phase``; with ``randomize=True`` the amplitude is uniform in [0, amplitude], the frequency uniform in
@@ -134,12 +132,62 @@ class RotorFailure:
             )
 
 
+def _latency_range(name: str, value: Any) -> tuple[float, float]:
+    """``(low, high)`` [s] of a latency given as a number or a range; raises naming the field."""
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        arr = np.array([np.nan])
+    if arr.size == 1:
+        arr = np.array([arr[0], arr[0]])
+    if arr.size != 2 or not np.all(np.isfinite(arr)) or arr[0] < 0 or arr[1] < arr[0]:
+        raise ValueError(f"latency.{name} must be a number >= 0 or a range (low, high) with 0 <= low <= high [s], "
+                         f"got {value!r}")  # fmt: skip
+    return float(arr[0]), float(arr[1])
+
+
+@dataclass(frozen=True)
+class Latency:
+    """Transport delays of the loop, drawn per episode (uniform in the range, rounded to the physics substep).
+
+    - ``actuation_s`` delays the rotor-speed command between the mixer and the rotors (the rotor lag acts on
+      the delayed command): flight-controller output scheduling, the ESC protocol and the ESC's processing.
+      Typical values: one PWM frame at 400 Hz is 2.5 ms, OneShot125 ≤ 0.25 ms, DShot600 ~27 µs per frame
+      (PX4 user guide, "ESC protocols"); ESC firmware and the motor's electrical response add about 1 ms.
+    - ``sensing_s`` delays the measurement (angles and rates, noise included) before the observation: the
+      gyro's on-chip and software low-pass filters and the attitude estimator. The group delay of PX4's
+      default 2nd-order 30 Hz gyro filter for medium/large airframes (``IMU_GYRO_CUTOFF``, PX4 PR #11950) is
+      √2/(2π·30 Hz) ≈ 7.5 ms at low frequency; an MPU-9250's on-chip DLPF adds 1-6 ms (3.9 ms at 92 Hz,
+      InvenSense register map); PX4's guide "MC Filter Tuning & Control Latency" lists these contributions.
+
+    Each is a number [s] or a ``(low, high)`` range [s]. Resolution: the physics substep (2.5 ms at 100 Hz and
+    4 substeps); see :func:`quad_attitude_env.kernel.env_step` for the exact semantics."""
+
+    enabled: bool = True
+    actuation_s: float | tuple[float, float] = (0.001, 0.005)
+    """Actuation delay [s] (default: 1-5 ms, PWM/OneShot-class ESC links and ESC processing)."""
+    sensing_s: float | tuple[float, float] = (0.002, 0.006)
+    """Sensing delay [s] (default: 2-6 ms, on-chip plus software gyro filtering and estimation; a total of
+    3-11 ms with the actuation delay)."""
+
+    def __post_init__(self) -> None:
+        _latency_range("actuation_s", self.actuation_s)
+        _latency_range("sensing_s", self.sensing_s)
+
+    def ranges(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """``((low, high) actuation, (low, high) sensing)`` [s]; zeros when disabled."""
+        if not self.enabled:
+            return (0.0, 0.0), (0.0, 0.0)
+        return _latency_range("actuation_s", self.actuation_s), _latency_range("sensing_s", self.sensing_s)
+
+
 _MODELS = {
     "sinusoid_noise": SinusoidNoiseTorque,
     "gust": GustTorque,
     "parameter_randomization": ParameterRandomization,
     "sensor_noise": SensorNoise,
     "rotor_failure": RotorFailure,
+    "latency": Latency,
 }
 
 
@@ -152,6 +200,7 @@ class DisturbanceConfig:
     parameter_randomization: ParameterRandomization = field(default_factory=ParameterRandomization)
     sensor_noise: SensorNoise = field(default_factory=SensorNoise)
     rotor_failure: RotorFailure = field(default_factory=RotorFailure)
+    latency: Latency = field(default_factory=Latency)
 
     def __post_init__(self) -> None:
         for name, cls in _MODELS.items():
@@ -202,118 +251,45 @@ class InitialStateConfig:
         _check_nonneg("initial.rate_range", self.rate_range)
 
 
-class Episode(NamedTuple):
-    """Everything exogenous about a batch of N episodes of ``T`` control steps."""
-
-    reference: Reference
-    initial_euler: np.ndarray
-    """(N, 3) [rad]."""
-    initial_rates: np.ndarray
-    """(N, 3) [rad/s]."""
-    plant: Plant
-    torque: np.ndarray
-    """(N, T, 3) disturbance torque held over each control step [N·m] (float32)."""
-    sensor: np.ndarray
-    """(N, T, 6) additive error on measured (φ, θ, ψ) [rad] and (p, q, r) [rad/s] (float32)."""
-
-
-def _draw_one(
-    rng: np.random.Generator,
-    ref_cfg: ReferenceConfig,
-    init_cfg: InitialStateConfig,
-    dist: DisturbanceConfig,
-    params: QuadParams,
-    n_steps: int,
-    dt: float,
-) -> dict[str, np.ndarray]:
-    """One env's draws, in a fixed order (the order is part of the reproducibility contract)."""
-    amplitude, omega, phase = ref_cfg.sample(rng)
-    t = np.arange(n_steps) * dt
-    out: dict[str, np.ndarray] = {"amplitude": amplitude, "omega": omega, "phase": phase}
-
-    if init_cfg.kind == "fixed":
-        out["euler0"] = np.deg2rad(init_cfg.angles_deg)
-        out["rates0"] = np.asarray(init_cfg.rates, dtype=float)
-    else:
-        ref0 = evaluate_reference(Reference(amplitude[None], omega[None], phase[None]), 0.0)[0][0]
-        out["euler0"] = ref0 + np.deg2rad(init_cfg.angle_offset_deg) * rng.uniform(-1, 1, 3)
-        out["rates0"] = init_cfg.rate_range * rng.uniform(-1, 1, 3)
-
-    torque = np.zeros((n_steps, 3))
-    sn = dist.sinusoid_noise
-    if sn.enabled:
-        amp, freq, ph = np.asarray(sn.amplitude), np.asarray(sn.frequency), np.asarray(sn.phase)
-        if sn.randomize:
-            amp = amp * rng.uniform(0, 1, 3)
-            freq = freq * rng.uniform(0.5, 1.5, 3)
-            ph = rng.uniform(-np.pi, np.pi, 3)
-        torque += amp * np.sin(np.outer(t, freq) + ph) + np.asarray(sn.noise_std) * rng.standard_normal((n_steps, 3))
-    gust = dist.gust
-    out["gust_white"] = rng.standard_normal((n_steps, 3)) * np.asarray(gust.std) if gust.enabled else None
-
-    pr = dist.parameter_randomization
-    scale = rng.uniform(-1, 1, 6) if pr.enabled else np.zeros(6)
-    spreads = np.array([pr.inertia] * 3 + [pr.thrust_coef, pr.drag_coef, pr.motor_tau])
-    factors = 1.0 + spreads * scale
-    out["inertia"] = np.asarray(params.inertia) * factors[:3]
-    effectiveness = np.ones(4)
-    rf = dist.rotor_failure
-    if rf.enabled:
-        hit, rotor, eff = rng.uniform(), rng.integers(4), rng.uniform(*rf.effectiveness)
-        if hit < rf.probability:
-            effectiveness[rotor] = eff
-    out["thrust_coef"] = params.thrust_coef * factors[3] * effectiveness
-    out["drag_coef"] = params.drag_coef * factors[4] * effectiveness
-    out["motor_tau"] = np.asarray(params.motor_tau * factors[5])
-
-    sensor = np.zeros((n_steps, 6))
-    sns = dist.sensor_noise
-    if sns.enabled:
-        bias = np.concatenate((sns.angle_bias * rng.uniform(-1, 1, 3), sns.rate_bias * rng.uniform(-1, 1, 3)))
-        std = np.array([sns.angle_std] * 3 + [sns.rate_std] * 3)
-        sensor = bias + std * rng.standard_normal((n_steps, 6))
-    out["torque"], out["sensor"] = torque, sensor
-    return out
+def noise_constants(dist: DisturbanceConfig, dt: float) -> dict[str, Any]:
+    """The scenario's per-step noise strengths, for the kernel: white torque noise std [N·m] (3), gust
+    stationary std [N·m] (3), the gust's one-step decay ``a = exp(−dt/τ)`` and drive gain ``√(1 − a²)``,
+    sensor noise std (3 angles [rad], 3 rates [rad/s])."""
+    sn, gust, sns = dist.sinusoid_noise, dist.gust, dist.sensor_noise
+    a = float(np.exp(-dt / gust.tau))
+    return {
+        "torque_noise_std": np.asarray(sn.noise_std, dtype=float) * float(sn.enabled),
+        "gust_std": np.asarray(gust.std, dtype=float) * float(gust.enabled),
+        "gust_decay": a,
+        "gust_drive": float(np.sqrt(1.0 - a * a)),
+        "sensor_std": np.array([sns.angle_std] * 3 + [sns.rate_std] * 3) * float(sns.enabled),
+    }
 
 
-def sample_episodes(
-    rngs: Sequence[np.random.Generator],
-    ref_cfg: ReferenceConfig,
-    init_cfg: InitialStateConfig,
-    dist: DisturbanceConfig,
-    params: QuadParams,
-    n_steps: int,
-    dt: float,
-) -> Episode:
-    """Draw the exogenous inputs of one episode per generator (env i draws only from ``rngs[i]``)."""
-    draws = [_draw_one(rng, ref_cfg, init_cfg, dist, params, n_steps, dt) for rng in rngs]
-    stack = lambda key: np.stack([d[key] for d in draws])  # noqa: E731
-    torque = stack("torque")
-    if dist.gust.enabled:
-        a = np.exp(-dt / dist.gust.tau)  # first-order Gauss–Markov, stationary std = the white input's std
-        torque = torque + gauss_markov(stack("gust_white"), a, np.sqrt(1.0 - a * a))
-    nominal = plant_from_params(params, len(draws))
-    plant = nominal._replace(
-        inertia=stack("inertia"),
-        motor_tau=stack("motor_tau"),
-        thrust_coef=stack("thrust_coef"),
-        drag_coef=stack("drag_coef"),
-    )
-    return Episode(
-        reference=Reference(stack("amplitude"), stack("omega"), stack("phase")),
-        initial_euler=stack("euler0"),
-        initial_rates=stack("rates0"),
-        plant=plant,
-        torque=torque.astype(np.float32),
-        sensor=stack("sensor").astype(np.float32),
-    )
-
-
-def fingerprint(episode: Episode, index: int = 0) -> str:
-    """Short SHA-256 of env ``index``'s exogenous inputs; equal fingerprints mean identical episodes."""
-    h = hashlib.sha256()
-    arrays = [*episode.reference, episode.initial_euler, episode.initial_rates, episode.torque, episode.sensor]
-    arrays += [episode.plant.inertia, episode.plant.motor_tau, episode.plant.thrust_coef, episode.plant.drag_coef]
-    for arr in arrays:
-        h.update(np.ascontiguousarray(arr[index]).tobytes())
-    return h.hexdigest()[:16]
+def episode_ranges(dist: DisturbanceConfig, init: InitialStateConfig, params: QuadParams, substep_s: float) -> dict:
+    """The scenario's per-episode draw ranges, for the kernel's episode start
+    (:func:`quad_attitude_env.kernel.start_episode`, which maps each env's uniforms through them)."""
+    pr, rf, sn, sns = dist.parameter_randomization, dist.rotor_failure, dist.sinusoid_noise, dist.sensor_noise
+    (a_lo, a_hi), (s_lo, s_hi) = dist.latency.ranges()
+    return {
+        "nominal_inertia": np.asarray(params.inertia, dtype=float),
+        "nominal_motor_tau": params.motor_tau,
+        "nominal_thrust_coef": params.thrust_coef,
+        "nominal_drag_coef": params.drag_coef,
+        "parameter_spread": np.array([pr.inertia] * 3 + [pr.thrust_coef, pr.drag_coef, pr.motor_tau]) * pr.enabled,
+        "failure_probability": rf.probability if rf.enabled else 0.0,
+        "failure_effectiveness": np.asarray(rf.effectiveness, dtype=float),
+        "sinusoid_amplitude": np.asarray(sn.amplitude, dtype=float) * sn.enabled,
+        "sinusoid_frequency": np.asarray(sn.frequency, dtype=float),
+        "sinusoid_phase": np.asarray(sn.phase, dtype=float),
+        "sinusoid_randomize": float(sn.randomize),
+        "sensor_bias_scale": np.array([sns.angle_bias] * 3 + [sns.rate_bias] * 3) * sns.enabled,
+        "initial_random": float(init.kind == "random"),
+        "initial_angles": np.deg2rad(init.angles_deg),
+        "initial_rates": np.asarray(init.rates, dtype=float),
+        "initial_angle_offset": np.deg2rad(init.angle_offset_deg),
+        "initial_rate_range": init.rate_range,
+        "hover_rpm": params.hover_rpm,
+        "actuation_latency": np.array([a_lo, a_hi]) / substep_s,
+        "sensing_latency": np.array([s_lo, s_hi]) / substep_s,
+    }

@@ -8,14 +8,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .disturbances import fingerprint
-from .dynamics import OUT_LAYOUT, OUT_SIZE, REWARD_TERMS
+from .kernel import OUT, REWARD_TERMS, UNIFORMS
 from .scenarios import Scenario, make_scenario
-from .task import INFO_KEYS, OBS_DIM, OBS_SLICES, AttitudeTask, validate_action
+from .task import INFO_KEYS, OBS_DIM, OBS_SLICES, AttitudeTask, fingerprint, validate_action
 
-_INFO_SLICES = tuple((key, slice(*OUT_LAYOUT[key])) for key in INFO_KEYS)
-_TIME = OUT_LAYOUT["time"][0]
-_TERMS = OUT_LAYOUT[f"reward/{REWARD_TERMS[0]}"][0]
+_INFO_SLICES = tuple((key, OUT.slice(key)) for key in INFO_KEYS)
+_TERMS = tuple((f"reward/{term}", getattr(OUT.at, f"reward_{term}")) for term in REWARD_TERMS)
+_AT = OUT.at
 
 
 class QuadAttitudeEnv(gym.Env):
@@ -25,7 +24,8 @@ class QuadAttitudeEnv(gym.Env):
     A rigid-body quadrotor (the seed paper's Table 1) must track a reference attitude (φ_d, θ_d, ψ_d).
     Rotational dynamics only: ``J·ω̇ = −ω×(J·ω) + τ + τ_d``; attitude is a unit quaternion integrated
     with RK4; four rotors with first-order speed lag, thrust ``c_T·n²`` and drag ``c_M·n²``; a mixer maps
-    the commanded torques at hover collective thrust to rotor speeds and saturates at the rpm limits.
+    the commanded torques at hover collective thrust to rotor speeds and saturates at the rpm limits; the
+    scenario's actuation latency delays those commands before they reach the rotors.
     Euler angles are ZYX, FRD body frame (see :mod:`quad_attitude_env.params`).
 
     ## Action Space
@@ -38,7 +38,8 @@ class QuadAttitudeEnv(gym.Env):
     ``Box(low, high, (19,), float32)``, layout in :data:`OBS_SLICES` (also ``env.obs_slices``): measured
     angles [rad] (3), measured body rates [rad/s] (3), reference angles [rad] (3), reference Euler-angle
     rates [rad/s] (3), wrapped angle error ref − measured [rad] (3), previous action (3), elapsed time
-    [s] (1). Measurements include the scenario's sensor noise and bias. Values are clipped to the bounds.
+    [s] (1). Measurements include the scenario's sensor noise, bias and sensing latency (the angle error is
+    formed from the delayed measured angles and the current reference). Values are clipped to the bounds.
 
     ## Rewards
     ``alive − ‖z1‖₁/angle_scale − rate − effort − smoothness − crash`` on the *true* state; each term is
@@ -75,24 +76,27 @@ class QuadAttitudeEnv(gym.Env):
         self.render_mode = render_mode
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self.observation_space = spaces.Box(self.task.obs_low, self.task.obs_high, shape=(OBS_DIM,), dtype=np.float32)
-        self._x: np.ndarray | None = None
+        self._arrays = self.task.arrays(1)
+        self._uniforms = np.empty((1, UNIFORMS))
+        self._x = self._arrays.x
+        self._k = self._arrays.k
+        self._started = False
         self._renderer = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         task = self.task
-        self._x, self._episode = task.sample([self.np_random], options)
-        self._model = task.model(self._episode)
-        self._k = np.zeros(1, dtype=np.int64)
-        self._prev_action = np.zeros((1, 3))
+        rows = task.rows(1)
+        task.start(self._arrays, rows, [self.np_random], self._uniforms, options)
+        self._started = True
         obs = np.empty((1, OBS_DIM), dtype=np.float32)
-        task.observe_packed(task.rows(1), self._x, self._prev_action, self._k, self._model, self._episode.sensor, obs)
-        info = {"fingerprint": fingerprint(self._episode), "torque_scale": self.torque_scale.copy(), "time": 0.0}
+        task.observe_packed(rows, self._arrays, obs)
+        info = {"fingerprint": fingerprint(self._arrays, 0), "torque_scale": self.torque_scale.copy(), "time": 0.0}
         return obs[0], info
 
     def step(self, action):
         # The hot path: one fused kernel call (AttitudeTask.step_packed) and cheap views for the info.
-        if self._x is None:
+        if not self._started:
             raise RuntimeError("call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (3,):
@@ -101,29 +105,30 @@ class QuadAttitudeEnv(gym.Env):
         if self._k[0] >= task.n_steps:
             validate_action(action, (3,))
             raise RuntimeError("episode is over (time limit reached); call reset()")
-        out = np.empty((1, OUT_SIZE))
+        out = np.empty((1, OUT.width))
         obs = np.empty((1, OBS_DIM), dtype=np.float32)
-        ep = self._episode
-        if not task.step_packed(
-            task.rows(1), self._x, self._prev_action, a.reshape(1, 3), self._k, self._model, ep.torque, ep.sensor,
-            out, obs,
-        ):  # fmt: skip
+        if not task.step_packed(task.rows(1), self._arrays, a.reshape(1, 3), out, obs):
             validate_action(action, (3,))  # raises, naming the non-finite action
         o = out[0]
+        vals = o.tolist()
         info: dict[str, Any] = {key: o[sl] for key, sl in _INFO_SLICES}
-        info["time"] = o[_TIME]
-        info["nonfinite"] = nonfinite = o[_TIME + 1] != 0.0
-        info["tilted"] = o[_TIME + 2] != 0.0
-        vals = o[_TERMS:].tolist()
-        info["reward/alive"], info["reward/tracking"], info["reward/rate"] = vals[0], vals[1], vals[2]
-        info["reward/effort"], info["reward/smoothness"], info["reward/crash"] = vals[3], vals[4], vals[5]
-        terminated = vals[7] != 0.0
+        info["time"] = o[_AT.time]
+        info["nonfinite"] = nonfinite = o[_AT.nonfinite] != 0.0
+        info["tilted"] = o[_AT.tilted] != 0.0
+        for key, j in _TERMS:
+            info[key] = vals[j]
+        terminated = vals[_AT.terminated] != 0.0
         if terminated:
             info["termination"] = "nonfinite" if nonfinite else "tilt"
         truncated = not terminated and int(self._k[0]) >= task.n_steps
         if self.render_mode == "human":
             self.render()
-        return obs[0], vals[6], terminated, truncated, info
+        return obs[0], vals[_AT.reward], terminated, truncated, info
+
+    @property
+    def _episode(self):
+        """The current episode's constants (:class:`~quad_attitude_env.task.Episode`)."""
+        return self.task.episode(self._arrays, 0)
 
     def render(self):
         if self.render_mode is None:
@@ -133,7 +138,7 @@ class QuadAttitudeEnv(gym.Env):
             from .rendering import AttitudeRenderer
 
             self._renderer = AttitudeRenderer(self.scenario.params, self.render_mode)
-        if self._x is None:
+        if not self._started:
             raise RuntimeError("call reset() before render()")
         from .dynamics import QUAT
         from .references import evaluate

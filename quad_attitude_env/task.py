@@ -7,32 +7,31 @@
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
+from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import numpy as np
 
 from . import dynamics as dyn
-from .disturbances import Episode, sample_episodes
+from . import kernel as kern
+from .disturbances import episode_ranges, noise_constants
+from .dynamics import Plant
+from .jit import BACKENDS, default_backend
+from .references import Reference
 from .scenarios import Scenario
 
 RATE_BOUND = 30.0
 """Bound of observed body and reference rates [rad/s]; observations are clipped to it."""
 
-OBS_SLICES: dict[str, slice] = {
-    "angles": slice(0, 3),
-    "rates": slice(3, 6),
-    "ref_angles": slice(6, 9),
-    "ref_rates": slice(9, 12),
-    "angle_error": slice(12, 15),
-    "prev_action": slice(15, 18),
-    "time": slice(18, 19),
-}
+OBS_SLICES: dict[str, slice] = {name: kern.OBS.slice(name) for name in kern.OBS.names}
 """Named slices of the observation vector. ``angles`` measured (φ, θ, ψ) [rad]; ``rates`` measured
 (p, q, r) [rad/s]; ``ref_angles`` reference Euler angles [rad]; ``ref_rates`` reference Euler-angle rates
 [rad/s]; ``angle_error`` = ref − measured, wrapped to (−π, π] [rad]; ``prev_action`` the last applied
-(clipped) normalized action; ``time`` elapsed time in the episode [s]."""
-OBS_DIM = 19
+(clipped) normalized action; ``time`` elapsed time in the episode [s]. Declared once, as the kernel's
+layout :data:`quad_attitude_env.kernel.OBS`."""
+OBS_DIM = kern.OBS.width
 
 
 def observation_bounds(episode_seconds: float) -> tuple[np.ndarray, np.ndarray]:
@@ -49,8 +48,49 @@ def observation_bounds(episode_seconds: float) -> tuple[np.ndarray, np.ndarray]:
     return low, high
 
 
+@dataclass
+class EnvArrays:
+    """The per-env arrays of N envs: what the kernel reads and advances in place (row ``i`` is env ``i``)."""
+
+    x: np.ndarray
+    """(N, 11) physical state (quaternion, body rates [rad/s], rotor speeds [rpm])."""
+    z: np.ndarray
+    """(N, :attr:`AttitudeTask.filter_width`) filter state: gust and latency rings (layout
+    :data:`~quad_attitude_env.kernel.FILTER`)."""
+    prev: np.ndarray
+    """(N, 3) previous (clipped) normalized action."""
+    k: np.ndarray
+    """(N,) int64 control steps taken in the episode."""
+    key: np.ndarray
+    """(N,) uint64 episode keys of the noise streams."""
+    model: np.ndarray
+    """(N, MODEL.width + reference width) per-episode constants (layout :data:`~quad_attitude_env.kernel.MODEL`)."""
+
+    def copy(self) -> EnvArrays:
+        return EnvArrays(*(np.array(getattr(self, f.name), order="C") for f in fields(self)))
+
+    @property
+    def nbytes(self) -> int:
+        return sum(getattr(self, f.name).nbytes for f in fields(self))
+
+
+class Episode(NamedTuple):
+    """The per-episode constants of N episodes, decoded from their model rows (:meth:`AttitudeTask.episode`)."""
+
+    reference: Reference
+    plant: Plant
+    key: np.ndarray
+    """(N,) uint64 episode key of the counter-based noise streams (:mod:`quad_attitude_env.noise`)."""
+    sinusoid: np.ndarray
+    """(N, 9) sinusoid torque amplitude [N·m] (3), angular frequency [rad/s] (3), phase [rad] (3)."""
+    sensor_bias: np.ndarray
+    """(N, 6) constant error on measured (φ, θ, ψ) [rad] and (p, q, r) [rad/s]."""
+    latency: np.ndarray
+    """(N, 2) actuation and sensing delay [s] (whole physics substeps)."""
+
+
 class StepResult(NamedTuple):
-    state: np.ndarray
+    state: EnvArrays
     obs: np.ndarray
     reward: np.ndarray
     terminated: np.ndarray
@@ -71,34 +111,28 @@ INFO_KEYS = (
     "rotor_rpm_cmd",
     "disturbance_torque",
 )
-"""Array-valued step-info keys, in :data:`~quad_attitude_env.dynamics.OUT_LAYOUT` order."""
-FLAG_KEYS = ("nonfinite", "tilted")
+"""Array-valued step-info keys (fields of the kernel's output layout :data:`~quad_attitude_env.kernel.OUT`)."""
 
 
 def split_outputs(out: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """``(reward, terminated, terms, info)`` views of a batch of kernel output rows ``out`` (N, OUT_SIZE)."""
-    lay = dyn.OUT_LAYOUT
-    info: dict[str, np.ndarray] = {key: out[:, lay[key][0] : lay[key][1]] for key in INFO_KEYS}
-    info["time"] = out[:, lay["time"][0]]
-    info["nonfinite"] = out[:, lay["nonfinite"][0]] != 0.0
-    info["tilted"] = out[:, lay["tilted"][0]] != 0.0
-    terms = {key: out[:, lay[f"reward/{key}"][0]] for key in dyn.REWARD_TERMS}
-    return out[:, lay["reward"][0]], out[:, lay["terminated"][0]] != 0.0, terms, info
-
-
-def _check_steps(k: np.ndarray, last: int) -> None:
-    """The compiled kernel does not bounds-check: refuse step indices outside the episode's draws."""
-    if k.size and (k.min() < 0 or k.max() > last):
-        raise ValueError(f"step index k must be in [0, {last}] for this episode, got [{k.min()}, {k.max()}]")
+    """``(reward, terminated, terms, info)`` views of a batch of kernel output rows ``out`` (N, OUT.width)."""
+    v = kern.OUT.views(out)
+    info: dict[str, np.ndarray] = {key: v[key] for key in INFO_KEYS}
+    info["time"] = v["time"]
+    info["nonfinite"] = v["nonfinite"] != 0.0
+    info["tilted"] = v["tilted"] != 0.0
+    terms = {key: v[f"reward_{key}"] for key in kern.REWARD_TERMS}
+    return v["reward"], v["terminated"] != 0.0, terms, info
 
 
 class AttitudeTask:
     """Scenario constants plus the batched task functions.
 
-    The per-step work runs in one fused kernel (:func:`quad_attitude_env.dynamics.env_step`) on packed arrays;
-    :meth:`step` and :meth:`observe` take the :class:`Episode` form, the envs keep the packed form between
-    resets (:meth:`model`, :meth:`step_packed`, :meth:`observe_packed`). ``backend`` is ``"numpy"`` or
-    ``"numba"`` (default :func:`quad_attitude_env.dynamics.default_backend`); it may be reassigned.
+    The per-step work runs in one fused kernel (:func:`quad_attitude_env.kernel.env_step`) on the envs'
+    :class:`EnvArrays`: :meth:`arrays` allocates them, :meth:`start` draws episodes into rows,
+    :meth:`step_packed` and :meth:`observe_packed` run the kernel on rows in place; :meth:`step` is
+    the same on a copy. ``backend`` is ``"numpy"`` or ``"numba"`` (default
+    :func:`quad_attitude_env.jit.default_backend`); it may be reassigned.
     """
 
     def __init__(self, scenario: Scenario, backend: str | None = None):
@@ -112,8 +146,8 @@ class AttitudeTask:
         self._tilt = np.deg2rad(scenario.max_tilt_deg)
         self.n_components = scenario.reference.n_components
         self.constants = self._constants()
-        """Scenario constants of the kernel (layout ``dynamics.C_*``)."""
-        self.backend = dyn.default_backend() if backend is None else backend
+        """Scenario constants of the kernel (layout :data:`~quad_attitude_env.kernel.CONST`)."""
+        self.backend = default_backend() if backend is None else backend
         self._rows_cache = np.arange(1, dtype=np.int64)
 
     @property
@@ -122,33 +156,59 @@ class AttitudeTask:
 
     @backend.setter
     def backend(self, name: str) -> None:
-        if name not in dyn.BACKENDS:
-            raise ValueError(f"backend must be one of {dyn.BACKENDS}, got {name!r}")
+        if name not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
         self._backend = name
-        self._kernels: tuple | None = None
+        self._kernels: kern.Drivers | None = None
 
     @property
-    def kernels(self) -> tuple:
-        """``(step_rows, observe_rows)`` of the backend (numba compiles or loads its cache on first use)."""
+    def kernels(self) -> kern.Drivers:
+        """The backend's row drivers (numba compiles or loads its cache on first use)."""
         if self._kernels is None:
-            self._kernels = dyn.kernels(self._backend)
+            self._kernels = kern.kernels(self._backend)
         return self._kernels
 
     def _constants(self) -> np.ndarray:
         s, p, r = self.scenario, self.scenario.params, self.scenario.reward
-        c = np.zeros(dyn.C_SIZE)
-        c[dyn.C_TSCALE : dyn.C_TSCALE + 3] = self.torque_scale
-        c[dyn.C_AINV : dyn.C_AINV + 16] = np.asarray(p.allocation_inverse, dtype=float).ravel()
-        c[dyn.C_THRUST] = p.hover_thrust
-        c[dyn.C_N2MIN], c[dyn.C_N2MAX] = p.rpm_min**2, p.rpm_max**2
-        c[dyn.C_PDT], c[dyn.C_SUBSTEPS], c[dyn.C_DT] = s.physics_dt, s.substeps, s.dt
-        c[dyn.C_GEO : dyn.C_GEO + 12] = np.concatenate(p.rotor_geometry)
-        c[dyn.C_ALIVE], c[dyn.C_ANGLE_SCALE], c[dyn.C_RATE_W] = r.alive, r.angle_scale, r.rate_weight
-        c[dyn.C_EFFORT_W], c[dyn.C_SMOOTH_W], c[dyn.C_CRASH] = r.effort_weight, r.smoothness_weight, r.crash_penalty
-        c[dyn.C_TILT] = self._tilt
-        c[dyn.C_OBS_LOW : dyn.C_OBS_LOW + OBS_DIM] = self.obs_low
-        c[dyn.C_OBS_HIGH : dyn.C_OBS_HIGH + OBS_DIM] = self.obs_high
-        c[dyn.C_K] = self.n_components
+        noise = noise_constants(s.disturbances, s.dt)
+        ranges = episode_ranges(s.disturbances, s.initial, p, s.physics_dt)
+        max_act = int(np.floor(ranges["actuation_latency"][1] + 0.5))
+        max_sense = int(np.floor(ranges["sensing_latency"][1] + 0.5))
+        self.command_slots = max_act // s.substeps + 2
+        """Actuation ring length [control steps]: enough for the scenario's largest actuation latency."""
+        self.measurement_slots = max_sense // s.substeps + 1
+        """Measurement ring length [control steps]: enough for the scenario's largest sensing latency."""
+        self.filter_width = kern.FILTER.width + 4 * self.command_slots + 6 * self.measurement_slots
+        """Length of a filter-state row (gust, then the two rings)."""
+        c = kern.CONST.pack(
+            1,
+            torque_scale=self.torque_scale,
+            allocation_inverse=np.asarray(p.allocation_inverse, dtype=float).ravel(),
+            thrust=p.hover_thrust,
+            n2_min=p.rpm_min**2,
+            n2_max=p.rpm_max**2,
+            physics_dt=s.physics_dt,
+            substeps=s.substeps,
+            dt=s.dt,
+            rotor_geometry=np.concatenate(p.rotor_geometry),
+            alive=r.alive,
+            angle_scale=r.angle_scale,
+            rate_weight=r.rate_weight,
+            effort_weight=r.effort_weight,
+            smoothness_weight=r.smoothness_weight,
+            crash_penalty=r.crash_penalty,
+            max_tilt=self._tilt,
+            obs_low=self.obs_low,
+            obs_high=self.obs_high,
+            ref_components=self.n_components,
+            sensor_noise_on=float(np.any(noise["sensor_std"] != 0.0)),
+            command_ring=kern.FILTER.width,
+            command_slots=self.command_slots,
+            measurement_ring=kern.FILTER.width + 4 * self.command_slots,
+            measurement_slots=self.measurement_slots,
+            **noise,
+            **ranges,
+        )[0]
         return c
 
     def rows(self, n: int) -> np.ndarray:
@@ -157,101 +217,119 @@ class AttitudeTask:
             self._rows_cache = np.arange(n, dtype=np.int64)
         return self._rows_cache
 
-    # ---- reset ------------------------------------------------------------------------------------------
-    def sample(self, rngs: Sequence[np.random.Generator], overrides: dict | None = None) -> tuple[np.ndarray, Episode]:
-        """Draw episodes and their initial states. ``overrides`` may set ``initial_angles`` [rad] and
-        ``initial_rates`` [rad/s] (each broadcast to (N, 3)) after the draw (the random stream is unchanged)."""
-        s = self.scenario
-        episode = sample_episodes(rngs, s.reference, s.initial, s.disturbances, s.params, self.n_steps + 1, self.dt)
-        n = len(rngs)
+    # ---- per-env arrays and reset -----------------------------------------------------------------------
+    @property
+    def model_width(self) -> int:
+        """Length of a model row (per-episode constants and the reference)."""
+        return kern.REFERENCE + 9 * self.n_components
+
+    def arrays(self, n: int) -> EnvArrays:
+        """Zeroed :class:`EnvArrays` for ``n`` envs (start episodes before stepping)."""
+        return EnvArrays(
+            x=np.zeros((n, dyn.STATE_DIM)),
+            z=np.zeros((n, self.filter_width)),
+            prev=np.zeros((n, 3)),
+            k=np.zeros(n, dtype=np.int64),
+            key=np.zeros(n, dtype=np.uint64),
+            model=np.zeros((n, self.model_width)),
+        )
+
+    def start(
+        self,
+        a: EnvArrays,
+        rows: np.ndarray,
+        rngs: Sequence[np.random.Generator],
+        uniforms: np.ndarray,
+        overrides: dict | None = None,
+    ) -> None:
+        """Start new episodes in env rows ``rows`` (int64) of ``a``, env ``rows[j]`` drawing only from
+        ``rngs[j]``: its reference (:meth:`ReferenceConfig.sample`), its episode key (64 raw bits of the bit
+        generator) and :data:`~quad_attitude_env.kernel.UNIFORMS` uniforms (into ``uniforms[rows[j]]``, a
+        scratch (N, UNIFORMS) array), in that order (the order is part of the reproducibility contract). The
+        kernel maps them to the per-episode constants. ``overrides`` may set ``initial_angles`` [rad] and
+        ``initial_rates`` [rad/s] (each broadcast to (len(rows), 3)) after the draw (the stream is unchanged)."""
+        cfg = self.scenario.reference
+        r, nk = kern.REFERENCE, 3 * self.n_components
+        model, key = a.model, a.key
+        for i, rng in zip(rows.tolist(), rngs):
+            amplitude, omega, phase = cfg.sample(rng)
+            row = model[i]
+            row[r : r + nk], row[r + nk : r + 2 * nk], row[r + 2 * nk :] = amplitude.flat, omega.flat, phase.flat
+            key[i] = rng.bit_generator.random_raw()
+            uniforms[i] = rng.random(kern.UNIFORMS)
+        d = self.kernels
+        d.start(rows, uniforms, key, self.constants, a.x, a.z, a.prev, a.k, model)
         if overrides:
             unknown = set(overrides) - {"initial_angles", "initial_rates"}
             if unknown:
                 raise ValueError(f"unknown reset option(s) {sorted(unknown)}; valid: initial_angles, initial_rates")
+            n = rows.shape[0]
             if "initial_angles" in overrides:
-                angles = np.broadcast_to(np.asarray(overrides["initial_angles"], dtype=float), (n, 3)).copy()
-                episode = episode._replace(initial_euler=angles)
+                angles = np.broadcast_to(np.asarray(overrides["initial_angles"], dtype=float), (n, 3))
+                a.x[rows, dyn.QUAT] = dyn.euler_to_quat(angles)
             if "initial_rates" in overrides:
-                rates = np.broadcast_to(np.asarray(overrides["initial_rates"], dtype=float), (n, 3)).copy()
-                episode = episode._replace(initial_rates=rates)
-        x = np.empty((n, dyn.STATE_DIM))
-        x[:, dyn.QUAT] = dyn.euler_to_quat(episode.initial_euler)
-        x[:, dyn.RATES] = episode.initial_rates
-        x[:, dyn.ROTORS] = s.params.hover_rpm
-        return x, episode
+                a.x[rows, dyn.RATES] = np.broadcast_to(np.asarray(overrides["initial_rates"], dtype=float), (n, 3))
+        d.prime(rows, a.x, a.z, a.k, key, model, self.constants)
 
-    def model(self, episode: Episode) -> np.ndarray:
-        """Packed per-env plant and reference (N, 12 + 9K) float64 (layout ``dynamics.M_PLANT``)."""
-        pl, ref = episode.plant, episode.reference
-        n = pl.inertia.shape[0]
-        if ref.amplitude.shape[2] != self.n_components:
-            raise ValueError(f"episode has {ref.amplitude.shape[2]} reference components, task {self.n_components}")
-        return np.ascontiguousarray(
-            np.concatenate(
-                (
-                    pl.inertia,
-                    np.reshape(pl.motor_tau, (n, 1)),
-                    pl.thrust_coef,
-                    pl.drag_coef,
-                    ref.amplitude.reshape(n, -1),
-                    ref.omega.reshape(n, -1),
-                    ref.phase.reshape(n, -1),
-                ),
-                axis=1,
-                dtype=np.float64,
-            )
-        )
+    def episode(self, a: EnvArrays, rows: np.ndarray | int) -> Episode:
+        """The per-episode constants of env rows ``rows`` of ``a``, decoded from the model rows."""
+        rows = np.atleast_1d(np.asarray(rows, dtype=np.int64))
+        v = kern.MODEL.views(a.model[rows])
+        n, nk, r = rows.shape[0], self.n_components, kern.REFERENCE
+        coef = a.model[rows, r:].reshape(n, 3, 3, nk)
+        p = self.scenario.params
+        x, y, spin = p.rotor_geometry
+        plant = Plant(v["inertia"], 1.0 / v["inv_motor_tau"], v["thrust_coef"], v["drag_coef"], x, y, spin)
+        sinusoid = np.concatenate((v["sinusoid_amplitude"], v["sinusoid_omega"], v["sinusoid_phase"]), axis=1)
+        delays = np.stack((v["actuation_delay"], v["sensing_delay"]), axis=1) * self.scenario.physics_dt
+        reference = Reference(coef[:, 0], coef[:, 1], coef[:, 2])
+        return Episode(reference, plant, a.key[rows].copy(), sinusoid, v["sensor_bias"], delays)
 
-    # ---- observation ------------------------------------------------------------------------------------
-    def observe(self, x: np.ndarray, episode: Episode, k: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
-        """Observation (N, OBS_DIM) float32 after ``k`` (N,) control steps."""
-        n = x.shape[0]
-        k = np.ascontiguousarray(np.broadcast_to(k, (n,)), dtype=np.int64)
-        _check_steps(k, episode.sensor.shape[1] - 1)
-        obs = np.empty((n, OBS_DIM), dtype=np.float32)
-        self.observe_packed(
-            self.rows(n),
-            np.ascontiguousarray(x, dtype=np.float64),
-            np.ascontiguousarray(np.broadcast_to(prev_action, (n, 3)), dtype=np.float64),
-            k,
-            self.model(episode),
-            np.ascontiguousarray(episode.sensor, dtype=np.float32),
-            obs,
-        )
+    # ---- kernel calls -----------------------------------------------------------------------------------
+    def observe_packed(self, rows: np.ndarray, a: EnvArrays, obs: np.ndarray) -> None:
+        """Write the observations of env rows ``rows`` (int64) into ``obs[rows]`` (float32)."""
+        self.kernels.observe(rows, a.x, a.z, a.prev, a.k, a.model, self.constants, obs)
+
+    def step_packed(self, rows: np.ndarray, a: EnvArrays, action: np.ndarray, out: np.ndarray, obs: np.ndarray) -> bool:
+        """Step env rows ``rows`` (int64) of ``a`` in place: ``out[rows]`` (N, OUT.width) gets the outputs
+        (:func:`split_outputs`) and ``obs[rows]`` the new observations. ``action`` (N, 3) float64 is clipped
+        to [−1, 1] here. Returns False, changing nothing, if an action of those rows is not finite."""
+        return self.kernels.step(rows, a.x, a.z, a.prev, action, a.k, a.key, a.model, self.constants, out, obs)
+
+    def observe(self, a: EnvArrays) -> np.ndarray:
+        """Observation (N, OBS_DIM) float32 of every env of ``a``."""
+        obs = np.empty((a.x.shape[0], OBS_DIM), dtype=np.float32)
+        self.observe_packed(self.rows(a.x.shape[0]), a, obs)
         return obs
 
-    def observe_packed(self, rows, x, prev_action, k, model, sensor, obs) -> None:
-        """Write the observations of env rows ``rows`` into ``obs[rows]`` (packed arrays, see :meth:`model`)."""
-        self.kernels[1](rows, x, prev_action, k, model, sensor, self.constants, obs)
-
-    # ---- step -------------------------------------------------------------------------------------------
-    def step(
-        self, x: np.ndarray, action: np.ndarray, prev_action: np.ndarray, episode: Episode, k: np.ndarray
-    ) -> StepResult:
-        """Apply normalized ``action`` (N, 3), already validated and clipped, for one control step from
-        step index ``k`` (N,). Returns the new state, the observation at ``k + 1`` and reward terms.
-        The inputs are not modified."""
-        n = x.shape[0]
-        x = np.array(x, dtype=np.float64, order="C")
-        prev = np.array(np.broadcast_to(prev_action, (n, 3)), dtype=np.float64, order="C")
-        k = np.array(np.broadcast_to(k, (n,)), dtype=np.int64)
-        _check_steps(k, episode.sensor.shape[1] - 2)
-        out = np.empty((n, dyn.OUT_SIZE))
+    def step(self, a: EnvArrays, action: np.ndarray) -> StepResult:
+        """One control step of every env of ``a`` under normalized ``action`` (N, 3); ``a`` is not modified
+        (the new arrays are ``StepResult.state``)."""
+        a = a.copy()
+        n = a.x.shape[0]
+        out = np.empty((n, kern.OUT.width))
         obs = np.empty((n, OBS_DIM), dtype=np.float32)
         act = np.ascontiguousarray(action, dtype=np.float64)
-        torque = np.ascontiguousarray(episode.torque, dtype=np.float32)
-        sensor = np.ascontiguousarray(episode.sensor, dtype=np.float32)
-        if not self.step_packed(self.rows(n), x, prev, act, k, self.model(episode), torque, sensor, out, obs):
+        if not self.step_packed(self.rows(n), a, act, out, obs):
             raise ValueError(f"action must be finite, got {action!r}")
         reward, terminated, terms, info = split_outputs(out)
-        return StepResult(x, obs, reward, terminated, terms, info)
+        return StepResult(a, obs, reward, terminated, terms, info)
 
-    def step_packed(self, rows, x, prev_action, action, k, model, torque, sensor, out, obs) -> bool:
-        """Step env rows ``rows`` (int64) in place on packed arrays: ``x`` (N, 11), ``prev_action`` (N, 3)
-        and ``k`` (N,) are updated, ``out[rows]`` (N, OUT_SIZE) gets the outputs (:func:`split_outputs`) and
-        ``obs[rows]`` the new observations. ``action`` (N, 3) float64 is clipped to [−1, 1] here. Returns
-        False, changing nothing, if an action of those rows is not finite."""
-        return self.kernels[0](rows, x, prev_action, action, k, model, torque, sensor, self.constants, out, obs)
+
+def fingerprint(a: EnvArrays, i: int) -> str:
+    """Short SHA-256 of the exogenous inputs of the episode in row ``i`` of ``a``, taken when it starts
+    (``a.k[i] == 0``); equal fingerprints mean identical episodes.
+
+    It hashes the episode key (which fixes every per-step noise value, :mod:`quad_attitude_env.noise`), the
+    model row (every per-episode constant: plant draw, sinusoid torque, sensor biases, reference
+    coefficients) and the initial state. The scenario's constants (noise strengths, timing) are not hashed:
+    compare fingerprints within one scenario."""
+    if a.k[i] != 0:
+        raise ValueError(f"fingerprint of row {i} must be taken at the start of its episode, k = {a.k[i]}")
+    h = hashlib.sha256(a.key[i : i + 1].tobytes())
+    h.update(a.model[i].tobytes())
+    h.update(a.x[i].tobytes())
+    return h.hexdigest()[:16]
 
 
 def validate_action(action, shape: tuple[int, ...]) -> np.ndarray:

@@ -6,10 +6,11 @@ import pytest
 
 import quad_attitude_env  # noqa: F401
 from quad_attitude_env import dynamics as dyn
+from quad_attitude_env import jit
 from quad_attitude_env.task import AttitudeTask
 from quad_attitude_env.vector_env import QuadAttitudeVectorEnv
 
-pytestmark = pytest.mark.skipif(not dyn.numba_available(), reason="numba not installed")
+pytestmark = pytest.mark.skipif(not jit.numba_available(), reason="numba not installed")
 KEYS = ("euler", "rates", "quaternion", "reference", "angle_error", "torque", "rotor_rpm", "rotor_rpm_cmd")
 
 
@@ -45,7 +46,7 @@ def test_single_env_backends_agree(scenario):
 
 def test_vector_env_backends_agree():
     outs = []
-    for backend in dyn.BACKENDS:
+    for backend in jit.BACKENDS:
         venv = QuadAttitudeVectorEnv(16, scenario="hard", backend=backend)
         rng = np.random.default_rng(0)
         obs, _ = venv.reset(seed=0)
@@ -63,30 +64,31 @@ def test_vector_env_backends_agree():
         np.testing.assert_allclose(n1, n2, rtol=1e-11)
 
 
-@pytest.mark.parametrize("backend", dyn.BACKENDS)
+@pytest.mark.parametrize("backend", jit.BACKENDS)
 def test_fused_kernel_equals_the_public_dynamics_functions(backend):
-    """AttitudeTask.step (the fused kernel) = mix → rk4_step → quat_to_euler of the public batched functions."""
-    env = gym.make("QuadAttitude-v0", scenario="hard")
+    """AttitudeTask.step (the fused kernel) = mix → rk4_step → quat_to_euler of the public batched functions
+    (without latency; tests/test_latency.py checks the delayed command against the same functions)."""
+    env = gym.make("QuadAttitude-v0", scenario="hard", disturbances={"latency": False})
     env.reset(seed=2)
     u = env.unwrapped
     task = AttitudeTask(u.scenario, backend=backend)
     p, ep = u.scenario.params, u._episode
     rng = np.random.default_rng(3)
-    x, prev, k = u._x.copy(), np.zeros((1, 3)), np.zeros(1, dtype=np.int64)
+    arrays = u._arrays.copy()
     for _ in range(30):
         a = rng.uniform(-1, 1, (1, 3))
-        res = task.step(x, a, prev, ep, k)
+        res = task.step(arrays, a)
         n_cmd = dyn.mix(a * task.torque_scale, p.hover_thrust, p.allocation_inverse, p.rpm_min, p.rpm_max)
-        tau_d = ep.torque[0, k[0]][None].astype(float)
-        x_ref = dyn.rk4_step(x, n_cmd, tau_d, ep.plant, u.scenario.physics_dt, u.scenario.substeps)
-        np.testing.assert_allclose(res.state, x_ref, rtol=1e-11, atol=1e-12)
+        tau_d = res.info["disturbance_torque"]
+        x_ref = dyn.rk4_step(arrays.x, n_cmd, tau_d, ep.plant, u.scenario.physics_dt, u.scenario.substeps)
+        np.testing.assert_allclose(res.state.x, x_ref, rtol=1e-11, atol=1e-12)
         np.testing.assert_allclose(res.info["rotor_rpm_cmd"], n_cmd, rtol=1e-13)
         np.testing.assert_allclose(res.info["euler"], dyn.quat_to_euler(x_ref[:, dyn.QUAT]), atol=1e-11)
         np.testing.assert_allclose(res.info["torque"], dyn.rotor_wrench(x_ref[:, dyn.ROTORS], ep.plant)[1], atol=1e-12)
-        x, prev, k = res.state, a, k + 1
+        arrays = res.state
 
 
-@pytest.mark.parametrize("backend", dyn.BACKENDS)
+@pytest.mark.parametrize("backend", jit.BACKENDS)
 def test_nonfinite_state_terminates_with_a_finite_observation(backend):
     env = gym.make("QuadAttitude-v0")
     env.unwrapped.task.backend = backend
@@ -101,36 +103,23 @@ def test_nonfinite_state_terminates_with_a_finite_observation(backend):
 
 def test_backend_selection(monkeypatch):
     monkeypatch.setenv("QUAD_ATTITUDE_BACKEND", "numpy")
-    assert dyn.default_backend() == "numpy"
+    assert jit.default_backend() == "numpy"
     assert gym.make("QuadAttitude-v0").unwrapped.task.backend == "numpy"
     monkeypatch.setenv("QUAD_ATTITUDE_BACKEND", "fortran")
     with pytest.raises(ValueError, match="QUAD_ATTITUDE_BACKEND"):
-        dyn.default_backend()
+        jit.default_backend()
     monkeypatch.delenv("QUAD_ATTITUDE_BACKEND")
-    assert dyn.default_backend() == "numba"
+    assert jit.default_backend() == "numba"
     with pytest.raises(ValueError, match="backend"):
         QuadAttitudeVectorEnv(2, backend="fortran")
 
 
-@pytest.mark.parametrize("backend", dyn.BACKENDS)
-def test_gauss_markov_is_bit_identical_to_the_numpy_recursion(backend):
-    white = np.random.default_rng(0).standard_normal((3, 1001, 3)) * 0.01
-    a = np.exp(-0.01 / 0.5)
-    b = np.sqrt(1.0 - a * a)
-    expected = np.empty_like(white)
-    expected[:, 0] = white[:, 0]
-    for k in range(1, white.shape[1]):
-        expected[:, k] = a * expected[:, k - 1] + b * white[:, k]
-    np.testing.assert_array_equal(dyn.gauss_markov(white, a, b, backend=backend), expected)
-
-
-def test_generic_task_calls_refuse_steps_past_the_episode():
-    env = gym.make("QuadAttitude-v0", episode_seconds=0.05)
+def test_generic_task_step_leaves_its_input_alone():
+    env = gym.make("QuadAttitude-v0")
     env.reset(seed=0)
     u = env.unwrapped
-    k_last = np.array([u.task.n_steps - 1])
-    u.task.step(u._x, np.zeros((1, 3)), np.zeros((1, 3)), u._episode, k_last)  # the last step is fine
-    with pytest.raises(ValueError, match="step index"):
-        u.task.step(u._x, np.zeros((1, 3)), np.zeros((1, 3)), u._episode, k_last + 1)
-    with pytest.raises(ValueError, match="step index"):
-        u.task.observe(u._x, u._episode, k_last + 2, np.zeros((1, 3)))
+    before = u._arrays.copy()
+    res = u.task.step(u._arrays, np.full((1, 3), 0.5))
+    for name in ("x", "z", "prev", "k", "key", "model"):
+        np.testing.assert_array_equal(getattr(u._arrays, name), getattr(before, name))
+    assert res.state.k[0] == 1 and not np.array_equal(res.state.x, before.x)
