@@ -141,9 +141,9 @@ class QuadAttitudeEnv(gym.Env):
         if not self._started:
             raise RuntimeError("call reset() before render()")
         from .dynamics import QUAT
-        from .references import evaluate
+        from .references import evaluate_rows
 
-        ref, _ = evaluate(self._episode.reference, self._k * self.dt)
+        ref, _ = evaluate_rows(self._episode.reference, self._k * self.dt)
         return self._renderer.draw(self._x[0, QUAT], ref[0], float(self._k[0] * self.dt))
 
     def close(self):

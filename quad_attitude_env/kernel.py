@@ -35,6 +35,7 @@ from .dynamics import _euler_rates_to_body, _euler_to_quat, _mix_rotor, _quat_to
 from .jit import BACKENDS, any_, clamp, jitable, njit, select, wrap
 from .layout import Layout
 from .noise import PAIR_SENSOR, PAIR_TORQUE, normal_pair
+from .references import reference_at
 
 OBS = Layout(
     "Obs",
@@ -64,7 +65,6 @@ CONST = Layout(
         ("max_tilt", 1),  # [rad]
         ("obs_low", OBS.width),
         ("obs_high", OBS.width),
-        ("ref_components", 1),  # sinusoid components per axis
         ("torque_noise_std", 3),  # white disturbance torque [N·m]
         ("gust_std", 3),  # stationary gust torque std [N·m]
         ("gust_decay", 1),  # exp(−dt/τ)
@@ -118,10 +118,10 @@ MODEL = Layout(
     ],
 )
 """Per-env model row: the episode's constants (plant draw, sinusoid torque, sensor biases, latencies), followed (from
-:data:`REFERENCE`) by the reference's packed coefficients (amplitude, omega and phase, each (3, K) row-major:
-9K values)."""
+:data:`REFERENCE`) by the reference's packed row (:meth:`~quad_attitude_env.references.ReferenceConfig.sample_row`,
+evaluated by :func:`~quad_attitude_env.references.reference_at`)."""
 REFERENCE = MODEL.width
-"""Offset of the reference coefficients in a model row."""
+"""Offset of the reference's packed row in a model row."""
 
 REWARD_TERMS = ("alive", "tracking", "rate", "effort", "smoothness", "crash")
 OUT = Layout(
@@ -203,30 +203,6 @@ def _disturbance_torque(i, key, kk, z, model, c):
 
 
 @jitable
-def _reference_axis(i, model, t, j, nk):
-    """Reference angle [rad] and Euler-angle rate [rad/s] of axis ``j`` at time ``t`` [s]."""
-    base = REFERENCE + j * nk
-    val = 0.0
-    rate = 0.0
-    for m in range(nk):
-        amp = model[i, base + m]
-        om = model[i, base + 3 * nk + m]
-        arg = om * t + model[i, base + 6 * nk + m]
-        val = val + amp * np.sin(arg)
-        rate = rate + amp * om * np.cos(arg)
-    return val, rate
-
-
-@jitable
-def _reference(i, model, t, c):
-    nk = int(c[_C.ref_components])
-    r0, d0 = _reference_axis(i, model, t, 0, nk)
-    r1, d1 = _reference_axis(i, model, t, 1, nk)
-    r2, d2 = _reference_axis(i, model, t, 2, nk)
-    return (r0, r1, r2), (d0, d1, d2)
-
-
-@jitable
 def _measure(i, key, m, euler, rates, model, c):
     """The measurement (φ, θ, ψ wrapped [rad], p, q, r [rad/s]) of true Euler angles and body rates at physics
     substep ``m``: truth + bias + noise; non-finite truth reads as 0 (the episode terminates anyway)."""
@@ -296,7 +272,7 @@ def env_observe(i, x, z, prev, k, model, c, obs):
     written to ``obs[i]`` (float32)."""
     kk = k[i]
     t = kk * c[_C.dt]
-    ref, ref_rate = _reference(i, model, t, c)
+    ref, ref_rate = reference_at(i, model, REFERENCE, t)
     meas = _observed_measurement(i, z, kk, model, c)
     _write_obs(i, obs, meas, ref, ref_rate, (prev[i, 0], prev[i, 1], prev[i, 2]), t, c)
 
@@ -337,7 +313,7 @@ def start_episode(i, u, key, c, x, z, prev, k, model):
     model[i, _M.actuation_delay] = np.floor(c[la] + (c[la + 1] - c[la]) * u[i, 30] + 0.5)
     model[i, _M.sensing_delay] = np.floor(c[ls] + (c[ls + 1] - c[ls]) * u[i, 31] + 0.5)
 
-    ref, _ = _reference(i, model, 0.0, c)
+    ref, _ = reference_at(i, model, REFERENCE, 0.0)
     rand = c[_C.initial_random] != 0.0
     off, rr = c[_C.initial_angle_offset], c[_C.initial_rate_range]
     ia, ir = _C.initial_angles, _C.initial_rates
@@ -463,7 +439,7 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
 
     # task: errors, termination, reward (on the true state)
     roll, pitch, yaw = _quat_to_euler(s[0], s[1], s[2], s[3])
-    ref, ref_rate = _reference(i, model, t, c)
+    ref, ref_rate = reference_at(i, model, REFERENCE, t)
     e0, e1, e2 = wrap(ref[0] - roll), wrap(ref[1] - pitch), wrap(ref[2] - yaw)
     b0, b1, b2 = _euler_rates_to_body(roll, pitch, ref_rate[0], ref_rate[1], ref_rate[2])
     re0, re1, re2 = b0 - s[4], b1 - s[5], b2 - s[6]

@@ -23,9 +23,6 @@ chirp or knot, its fields).
   ``ẏ = s_m`` if ``t ≥ t_m`` else 0, at the last knot m with ``t_m ≤ t`` (the first knot before the table), found
   by a branch-free binary search of B probes. ``s`` is precomputed at sample time (0 at the last knot: the
   table holds its last value).
-
-The old interface (:class:`Reference`, :func:`evaluate`, :meth:`ReferenceConfig.sample`,
-:attr:`ReferenceConfig.n_components`) covers the sine kinds only.
 """
 
 from __future__ import annotations
@@ -33,7 +30,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
@@ -50,22 +46,6 @@ CHIRP_FIELDS = 4  # A, A·2πf0, k, c
 KNOT_FIELDS = 3  # t, y, slope
 MAX_KNOTS = 4096
 """Largest table (knots per axis, after padding to a power of two) a row may hold."""
-
-
-class Reference(NamedTuple):
-    amplitude: np.ndarray
-    """(N, 3, K) [rad]."""
-    omega: np.ndarray
-    """(N, 3, K) [rad/s]."""
-    phase: np.ndarray
-    """(N, 3, K) [rad]."""
-
-
-def evaluate(ref: Reference, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
-    """Reference angles [rad] and Euler-angle rates [rad/s], each (N, 3), at times ``t`` [s] (scalar or (N,))."""
-    t = np.reshape(np.asarray(t, dtype=float), (-1, 1, 1))
-    arg = ref.omega * t + ref.phase
-    return (ref.amplitude * np.sin(arg)).sum(axis=2), (ref.amplitude * ref.omega * np.cos(arg)).sum(axis=2)
 
 
 # The paper: φ_d = 5 sin(2t + 20°), θ_d = 5 cos(1.5t + 10°) = 5 sin(1.5t + 100°), ψ_d = 10 sin(4t + 40°) [deg].
@@ -168,11 +148,6 @@ class ReferenceConfig:
         object.__setattr__(self, "time", tuple(time.tolist()))
         object.__setattr__(self, "angles", tuple(tuple(row) for row in angles.tolist()))
 
-    @property
-    def n_components(self) -> int:
-        """Sinusoids per axis of the sine kinds (old interface)."""
-        return 1 if self.kind == "paper" else self.components
-
     def with_bandwidth(self, scale: float) -> ReferenceConfig:
         """This config with its frequency content scaled by ``scale`` > 0: the upper bound of ``frequency_hz``
         (random sines) and f1 of ``chirp_hz`` (chirp); a lower bound above the new upper one is lowered to it (the
@@ -184,28 +159,13 @@ class ReferenceConfig:
         hi, f1 = hi * scale, f1 * scale
         return dataclasses.replace(self, frequency_hz=(min(lo, hi), hi), chirp_hz=(min(f0, 0.5 * f1), f1))
 
-    # ---- old interface (sine kinds) ------------------------------------------------------------------
-    def sample(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One env's (amplitude, omega, phase), each (3, K) (sine kinds only)."""
-        if self.kind == "paper":
-            return _paper_sines()
-        if self.kind != "random":
-            raise ValueError(f"ReferenceConfig.sample covers kinds 'paper' and 'random', got {self.kind!r}")
-        k = self.components
-        weights = rng.uniform(0.2, 1.0, size=(3, k))
-        peak = np.deg2rad(self.amplitude_deg)[:, None] * rng.uniform(0.5, 1.0, size=(3, 1))
-        amplitude = peak * weights / weights.sum(axis=1, keepdims=True)
-        omega = 2.0 * np.pi * rng.uniform(*self.frequency_hz, size=(3, k))
-        phase = rng.uniform(-np.pi, np.pi, size=(3, k))
-        return amplitude, omega, phase
-
     # ---- packed rows (every kind) ----------------------------------------------------------------------
     def _counts(self, episode_seconds: float) -> tuple[int, int, int]:
         """(sines K, chirps C, table knots NK) per axis of a row."""
         if not (math.isfinite(episode_seconds) and episode_seconds > 0):
             raise ValueError(f"episode_seconds must be a finite number > 0, got {episode_seconds!r}")
         if self.kind in ("paper", "random"):
-            return self.n_components, 0, 0
+            return (1 if self.kind == "paper" else self.components), 0, 0
         if self.kind == "chirp":
             return 0, 1, 0
         if self.kind == "custom":
@@ -229,10 +189,10 @@ class ReferenceConfig:
         Draws from ``rng`` only, a fixed amount whatever the values: ``paper``, ``chirp`` and ``custom`` draw
         nothing (their row is a copy of one built once per episode length); ``random`` draws
         ``u = rng.random((3, 3K + 1))``, per axis K weights ``0.2 + 0.8·u``, the peak factor ``0.5 + 0.5·u``, K
-        frequencies uniform in ``frequency_hz`` and K phases uniform in [−π, π) (the distribution of
-        :meth:`sample`, not its draws); ``steps`` draws ``u = rng.random((3, E, 4))``, E = the row's knot
-        capacity: for axis j, ``u[j, 0, 0]`` gives the first level's sign and ``u[j, 0, 3]`` the first hold, and
-        event e ≥ 1 uses ``u[j, e, 1:4]`` (doublet or step, magnitude, hold); the unused entries are discarded."""
+        frequencies uniform in ``frequency_hz`` and K phases uniform in [−π, π); ``steps`` draws
+        ``u = rng.random((3, E, 4))``, E = the row's knot capacity: for axis j, ``u[j, 0, 0]`` gives the first
+        level's sign and ``u[j, 0, 3]`` the first hold, and event e ≥ 1 uses ``u[j, e, 1:4]`` (doublet or step,
+        magnitude, hold); the unused entries are discarded."""
         row = self._template(episode_seconds).copy()
         k, nk = int(row[H_SINES]), int(row[H_KNOTS])
         if self.kind == "random":

@@ -19,7 +19,6 @@ from . import kernel as kern
 from .disturbances import episode_ranges, noise_constants
 from .dynamics import Plant
 from .jit import BACKENDS, default_backend
-from .references import Reference
 from .scenarios import Scenario
 
 RATE_BOUND = 30.0
@@ -77,7 +76,8 @@ class EnvArrays:
 class Episode(NamedTuple):
     """The per-episode constants of N episodes, decoded from their model rows (:meth:`AttitudeTask.episode`)."""
 
-    reference: Reference
+    reference: np.ndarray
+    """(N, W) the reference's packed rows (:func:`~quad_attitude_env.references.evaluate_rows`)."""
     plant: Plant
     key: np.ndarray
     """(N,) uint64 episode key of the counter-based noise streams (:mod:`quad_attitude_env.noise`)."""
@@ -144,7 +144,8 @@ class AttitudeTask:
         self.dt = scenario.dt
         self.obs_low, self.obs_high = observation_bounds(scenario.episode_seconds)
         self._tilt = np.deg2rad(scenario.max_tilt_deg)
-        self.n_components = scenario.reference.n_components
+        self.reference_width = scenario.reference.packed_width(scenario.episode_seconds)
+        """Width of the reference's packed row."""
         self.constants = self._constants()
         """Scenario constants of the kernel (layout :data:`~quad_attitude_env.kernel.CONST`)."""
         self.backend = default_backend() if backend is None else backend
@@ -200,7 +201,6 @@ class AttitudeTask:
             max_tilt=self._tilt,
             obs_low=self.obs_low,
             obs_high=self.obs_high,
-            ref_components=self.n_components,
             sensor_noise_on=float(np.any(noise["sensor_std"] != 0.0)),
             command_ring=kern.FILTER.width,
             command_slots=self.command_slots,
@@ -221,7 +221,7 @@ class AttitudeTask:
     @property
     def model_width(self) -> int:
         """Length of a model row (per-episode constants and the reference)."""
-        return kern.REFERENCE + 9 * self.n_components
+        return kern.REFERENCE + self.reference_width
 
     def arrays(self, n: int) -> EnvArrays:
         """Zeroed :class:`EnvArrays` for ``n`` envs (start episodes before stepping)."""
@@ -243,18 +243,16 @@ class AttitudeTask:
         overrides: dict | None = None,
     ) -> None:
         """Start new episodes in env rows ``rows`` (int64) of ``a``, env ``rows[j]`` drawing only from
-        ``rngs[j]``: its reference (:meth:`ReferenceConfig.sample`), its episode key (64 raw bits of the bit
+        ``rngs[j]``: its reference (:meth:`ReferenceConfig.sample_row`), its episode key (64 raw bits of the bit
         generator) and :data:`~quad_attitude_env.kernel.UNIFORMS` uniforms (into ``uniforms[rows[j]]``, a
         scratch (N, UNIFORMS) array), in that order (the order is part of the reproducibility contract). The
         kernel maps them to the per-episode constants. ``overrides`` may set ``initial_angles`` [rad] and
         ``initial_rates`` [rad/s] (each broadcast to (len(rows), 3)) after the draw (the stream is unchanged)."""
         cfg = self.scenario.reference
-        r, nk = kern.REFERENCE, 3 * self.n_components
+        r, seconds = kern.REFERENCE, self.scenario.episode_seconds
         model, key = a.model, a.key
         for i, rng in zip(rows.tolist(), rngs):
-            amplitude, omega, phase = cfg.sample(rng)
-            row = model[i]
-            row[r : r + nk], row[r + nk : r + 2 * nk], row[r + 2 * nk :] = amplitude.flat, omega.flat, phase.flat
+            model[i, r:] = cfg.sample_row(rng, seconds)
             key[i] = rng.bit_generator.random_raw()
             uniforms[i] = rng.random(kern.UNIFORMS)
         d = self.kernels
@@ -275,14 +273,12 @@ class AttitudeTask:
         """The per-episode constants of env rows ``rows`` of ``a``, decoded from the model rows."""
         rows = np.atleast_1d(np.asarray(rows, dtype=np.int64))
         v = kern.MODEL.views(a.model[rows])
-        n, nk, r = rows.shape[0], self.n_components, kern.REFERENCE
-        coef = a.model[rows, r:].reshape(n, 3, 3, nk)
         p = self.scenario.params
         x, y, spin = p.rotor_geometry
         plant = Plant(v["inertia"], 1.0 / v["inv_motor_tau"], v["thrust_coef"], v["drag_coef"], x, y, spin)
         sinusoid = np.concatenate((v["sinusoid_amplitude"], v["sinusoid_omega"], v["sinusoid_phase"]), axis=1)
         delays = np.stack((v["actuation_delay"], v["sensing_delay"]), axis=1) * self.scenario.physics_dt
-        reference = Reference(coef[:, 0], coef[:, 1], coef[:, 2])
+        reference = a.model[rows, kern.REFERENCE :].copy()
         return Episode(reference, plant, a.key[rows].copy(), sinusoid, v["sensor_bias"], delays)
 
     # ---- kernel calls -----------------------------------------------------------------------------------

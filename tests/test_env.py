@@ -245,14 +245,14 @@ def test_render_rgb_array():
 
 
 def test_observed_reference_matches_the_reference_definition():
-    """The kernel's reference (observation) equals references.evaluate on the episode's drawn sinusoids."""
+    """The kernel's reference (observation) equals references.evaluate_rows on the episode's packed row."""
     from quad_attitude_env.dynamics import wrap_angle
-    from quad_attitude_env.references import evaluate
+    from quad_attitude_env.references import evaluate_rows
 
     env = gym.make(ENV_ID).unwrapped
     obs, _ = env.reset(seed=5)
     for k in range(50):
-        ref, ref_rate = evaluate(env._episode.reference, k * env.dt)
+        ref, ref_rate = evaluate_rows(env._episode.reference, k * env.dt)
         np.testing.assert_allclose(obs[OBS_SLICES["ref_angles"]], wrap_angle(ref[0]), atol=1e-6)
         np.testing.assert_allclose(obs[OBS_SLICES["ref_rates"]], ref_rate[0], atol=1e-6)
         obs, *_ = env.step(np.zeros(3, dtype=np.float32))

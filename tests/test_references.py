@@ -1,6 +1,7 @@
 """References of every kind: known values, the packed-row formula under numpy and numba, validation."""
 
 import dataclasses
+from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -11,6 +12,32 @@ from quad_attitude_env.scenarios import make_scenario
 
 T_EPISODE = 10.0
 CUSTOM = {"time": (0.5, 1.0, 2.5), "angles": ((0.0, 0.0, 0.0), (0.1, 0.2, -0.1), (0.1, 0.0, 0.3))}
+
+
+class _Sines(NamedTuple):
+    """(N, 3, K) amplitude [rad], omega [rad/s], phase [rad] of sine rows (the test's oracle form)."""
+
+    amplitude: np.ndarray
+    omega: np.ndarray
+    phase: np.ndarray
+
+
+def _sines_formula(s: _Sines, t):
+    """The sum-of-sines formula written out directly: angles and rates (N, 3) at times t (N,)."""
+    t = np.reshape(np.asarray(t, dtype=float), (-1, 1, 1))
+    arg = s.omega * t + s.phase
+    return (s.amplitude * np.sin(arg)).sum(axis=2), (s.amplitude * s.omega * np.cos(arg)).sum(axis=2)
+
+
+def _sample_v0(cfg: ReferenceConfig, rng: np.random.Generator):
+    """Version 0.1's draw of the random kind (the distribution sample_row documents), as an independent oracle."""
+    k = cfg.components
+    weights = rng.uniform(0.2, 1.0, size=(3, k))
+    peak = np.deg2rad(cfg.amplitude_deg)[:, None] * rng.uniform(0.5, 1.0, size=(3, 1))
+    amplitude = peak * weights / weights.sum(axis=1, keepdims=True)
+    omega = 2.0 * np.pi * rng.uniform(*cfg.frequency_hz, size=(3, k))
+    phase = rng.uniform(-np.pi, np.pi, size=(3, k))
+    return amplitude, omega, phase
 
 
 def _config(kind, **kw):
@@ -49,32 +76,33 @@ def _sines_of(rows):
     k = int(rows[0, refs.H_SINES])
     sines = rows[:, refs.HEADER : refs.HEADER + 3 * k * refs.SINE_FIELDS].reshape(-1, 3, refs.SINE_FIELDS, k)
     np.testing.assert_array_equal(sines[:, :, 1], sines[:, :, 0] * sines[:, :, 2])  # the stored A·ω
-    return refs.Reference(sines[:, :, 0], sines[:, :, 2], sines[:, :, 3])
+    return _Sines(sines[:, :, 0], sines[:, :, 2], sines[:, :, 3])
 
 
 @pytest.mark.parametrize("kind", ["paper", "random"])
 def test_sine_rows_evaluate_as_the_old_formula(kind):
-    """evaluate_rows equals the old evaluate() on the row's own sinusoids; paper rows hold sample()'s values."""
+    """evaluate_rows equals the sum-of-sines formula on the row's own sinusoids; paper rows hold the paper's values."""
     cfg = _config(kind)
     rows = _rows(cfg, n=5)
     t = np.linspace(0.0, 9.0, 5)
-    for a, b in zip(evaluate_rows(rows, t), refs.evaluate(_sines_of(rows), t)):
+    for a, b in zip(evaluate_rows(rows, t), _sines_formula(_sines_of(rows), t)):
         np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)
     if kind == "paper":
-        for a, b in zip(_sines_of(rows[:1]), cfg.sample(np.random.default_rng(0))):
-            np.testing.assert_array_equal(a[0], b)
+        paper = (np.deg2rad(refs.PAPER_AMPLITUDE_DEG), np.asarray(refs.PAPER_OMEGA), np.deg2rad(refs.PAPER_PHASE_DEG))
+        for a, b in zip(_sines_of(rows[:1]), paper):
+            np.testing.assert_array_equal(a[0, :, 0], b)
 
 
 def test_random_rows_have_the_distribution_of_sample():
     """Two-sample KS tests: sample_row's component amplitudes, peak sums, frequencies and phases are distributed
-    as sample()'s (different draws, same distribution), and respect the documented bounds."""
+    as version 0.1's sampler (different draws, same distribution), and respect the documented bounds."""
     from scipy.stats import ks_2samp
 
     cfg = ReferenceConfig()
     n = 2000
     new = _sines_of(_rows(cfg, n=n, seed=10_000))
-    old = [cfg.sample(np.random.default_rng(s)) for s in range(n)]
-    old = refs.Reference(*(np.stack(parts) for parts in zip(*old)))
+    old = [_sample_v0(cfg, np.random.default_rng(s)) for s in range(n)]
+    old = _Sines(*(np.stack(parts) for parts in zip(*old)))
     for name, a, b in (
         ("amplitude", new.amplitude[:, 0, 1], old.amplitude[:, 0, 1]),
         ("peak", new.amplitude[:, 2].sum(axis=1), old.amplitude[:, 2].sum(axis=1)),
@@ -199,9 +227,9 @@ def numba_driver():
     pytest.importorskip("numba")
     import numba
 
-    from quad_attitude_env import dynamics
+    from quad_attitude_env import kernel
 
-    dynamics.kernels("numba")  # registers select's scalar form and every jit.JITABLE helper
+    kernel.kernels("numba")  # registers select's scalar form and every jit.JITABLE helper
 
     @numba.njit
     def drive(rows, base, t, out_angles, out_rates):
