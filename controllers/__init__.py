@@ -5,11 +5,14 @@
   (``PPNPIParams.tuned()``); see :mod:`controllers.ppn_pi` for what the paper's gains do on our plant.
 - :class:`CascadePID` / :class:`PIDParams` — PX4-style cascade PID, gains tuned on ``default``.
 
-Both take one observation or a batch and keep per-env memory in the returned ``state``
+- :func:`stability_margins` — gain, phase and delay margins of each axis's loop linearized at zero error.
+
+Both controllers take one observation or a batch and keep per-env memory in the returned ``state``
 (:mod:`controllers.base`), so ``stable_baselines3.common.evaluation.evaluate_policy`` runs them like a PPO model.
 """
 
 from .base import TUNED_GAINS_PATH, BatchController
+from .margins import stability_margins
 from .pid import CascadePID, PIDParams
 from .ppn_pi import PPNPICascade, PPNPIParams, gamma, rho
 
@@ -22,4 +25,5 @@ __all__ = [
     "PPNPIParams",
     "gamma",
     "rho",
+    "stability_margins",
 ]

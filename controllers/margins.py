@@ -1,0 +1,222 @@
+"""Stability margins of the classical controllers' attitude loops, linearized at zero error.
+
+Per axis (roll, pitch, yaw) the loop is broken at the actuator (the plant input, the standard place for a
+cascade) and its discrete loop transfer function ``L(z) = C_θ(z)·P_θ(z) + C_ω(z)·P_ω(z)`` is formed:
+
+- **Controller** ``u = −C_θ(z)·θ − C_ω(z)·ω`` (reference and feedforward set to zero: they do not enter the
+  loop), the exact difference equations of the code at the control step ``dt``:
+
+  - :class:`~controllers.pid.CascadePID`: ``C_ω = K_p + K_i·dt/(z − 1) + K_d·a·(z − 1)/(dt·(z − (1 − a)))``
+    (left-rectangle integrator; D on the measurement through the first-order low-pass ``a``), and
+    ``C_θ = K_att·(K_p + K_i·dt/(z − 1))``. Rate limit, integrator clamp and anti-windup are inactive.
+  - :class:`~controllers.ppn_pi.PPNPICascade`: Γ'(0) = 1 and ρ = ρ∞ (t → ∞), so each loop is a PI on the
+    normalized error: ``C_ω = (K_P + K_I·dt/(z − 1))/ρ2∞``, ``C_θ = C_ω·(Λ_P + Λ_I·dt/(z − 1))/ρ1∞``. The Υ clip
+    and anti-windup are inactive.
+
+- **Plant** per axis, from the law's output u to the measured angle θ and rate ω: the torque J·u (or u for
+  "torque" units; exactly ``action scale × env torque_scale``) passes the rotor lag ``1/(τ_m·s + 1)``, then the
+  rigid body ``1/(J·s)`` and ``1/s``. The rotor lag is first order in rotor speed n, and torque is linear in
+  n² (``τ = B·n²``); linearized around hover (``δ(n²) = 2·n_h·δn``) the mixer's n² → n map and the rotor map
+  cancel, so the small-signal torque-command → torque path is the lag itself (tested against the kernel's
+  mixer and derivative). Gyroscopic coupling ``(J_y − J_z)·q·r`` vanishes at zero rate. Nominal τ_m and J
+  come from the scenario's :class:`~quad_attitude_env.params.QuadParams`.
+- **Zero-order hold and latency**: the plant is discretized exactly (ZOH at ``dt``) with the loop's pure delay
+  ``τ_d`` (the scenario's nominal actuation + sensing latency, if its disturbances have a ``latency`` model;
+  a ``(low, high)`` range counts as its midpoint) folded in exactly, fractional part included
+  (Åström & Wittenmark, *Computer-Controlled Systems*, §2.3): ``x⁺ = Φ·x + Γ0·u[k − m] + Γ1·u[k − m − 1]``
+  with ``τ_d = m·dt + τ'``.
+
+**Margins** (``control.stability_margins`` on L, all crossings):
+
+- ``gain_margin_db``: the factor closest to 1, up or down (crossings of the negative real axis, the Nyquist
+  frequency z = −1 included), by which the loop gain can change before the closed
+  loop goes unstable, as |20·log10| [dB] (a cascade with integrators is conditionally stable: too little gain
+  destabilizes it too).
+- ``phase_margin_deg``: the smallest phase margin over the gain crossings [deg].
+- ``delay_margin_s``: the extra loop delay that destabilizes: min over the gain crossings ω_i of
+  ``PM_i/ω_i`` [s] (PM_i in [0, 2π); frequencies in rad/s on ``z = exp(jω·dt)``, so an extra delay of
+  k control steps multiplies L by ``z^−k = exp(−jω·k·dt)`` exactly, and the loop goes unstable at the first
+  k·dt above this value).
+- ``crossover_rad_s``: the gain crossover frequency of the smallest phase margin [rad/s].
+- ``closed_loop_stable``: whether ``1/(1 + L)`` has all poles inside the unit circle. If not, the margins are
+  meaningless and reported as ``gain_margin_db = −|…|``, the raw phase margin, ``delay_margin_s = 0``.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any
+
+import control
+import numpy as np
+import scipy.linalg
+
+from quad_attitude_env.scenarios import Scenario
+from quad_attitude_env.task import AttitudeTask
+
+from .pid import CascadePID
+from .ppn_pi import PPNPICascade
+
+AXES = ("roll", "pitch", "yaw")
+MARGIN_KEYS = ("gain_margin_db", "phase_margin_deg", "delay_margin_s", "crossover_rad_s")
+
+
+# ---- plant ------------------------------------------------------------------------------------------------
+def zoh_with_delay(a: np.ndarray, b: np.ndarray, c: np.ndarray, dt: float, delay_s: float = 0.0) -> control.StateSpace:
+    """Exact zero-order-hold discretization at ``dt`` [s] of ``ẋ = A·x + B·u(t − delay_s)``, ``y = C·x`` (SISO
+    input). With ``delay_s = m·dt + τ'`` (0 ≤ τ' < dt) the input history ``u[k−1] … u[k−m−1]`` joins the state:
+    ``x⁺ = Φ·x + Γ0·u[k − m] + Γ1·u[k − m − 1]``, Φ = e^{A·dt}, Γ0 = ∫_0^{dt−τ'} e^{A·s} ds·B,
+    Γ1 = e^{A·(dt−τ')}·∫_0^{τ'} e^{A·s} ds·B."""
+    if not math.isfinite(delay_s) or delay_s < 0:
+        raise ValueError(f"delay_s must be a finite number >= 0, got {delay_s!r}")
+    a, b, c = np.atleast_2d(a).astype(float), np.reshape(b, (-1, 1)).astype(float), np.atleast_2d(c).astype(float)
+    n = a.shape[0]
+    m = int(math.floor(delay_s / dt + 1e-12))
+    frac = max(delay_s - m * dt, 0.0)
+
+    def phi_gamma(h: float) -> tuple[np.ndarray, np.ndarray]:
+        blk = np.zeros((n + 1, n + 1))
+        blk[:n, :n], blk[:n, n:] = a * h, b * h
+        e = scipy.linalg.expm(blk)
+        return e[:n, :n], e[:n, n:]
+
+    phi, _ = phi_gamma(dt)
+    phi_rest, gamma0 = phi_gamma(dt - frac)
+    _, gamma_frac = phi_gamma(frac)
+    gamma1 = phi_rest @ gamma_frac
+    # state: x (n), then the input history u[k-1], ..., u[k-m-1] (m + 1 values)
+    h = m + 1
+    ad = np.zeros((n + h, n + h))
+    bd = np.zeros((n + h, 1))
+    ad[:n, :n] = phi
+    taps = {m: gamma0, m + 1: gamma1}  # input delayed by j steps enters through taps[j]
+    for j, g in taps.items():
+        if j == 0:
+            bd[:n] += g
+        else:
+            ad[:n, n + j - 1 : n + j] += g
+    bd[n, 0] = 1.0
+    for j in range(1, h):
+        ad[n + j, n + j - 1] = 1.0
+    cd = np.hstack((c, np.zeros((c.shape[0], h))))
+    return control.ss(ad, bd, cd, np.zeros((c.shape[0], 1)), dt)
+
+
+def attitude_plant(
+    inertia: float, motor_tau: float, torque_per_u: float, dt: float, delay_s: float = 0.0
+) -> control.StateSpace:
+    """One axis's discrete plant from the law's output u to (θ [rad], ω [rad/s]): torque ``torque_per_u·u``
+    [N·m] through the rotor lag ``1/(τ_m·s + 1)``, the body ``1/(J·s)`` and ``1/s``, ZOH at ``dt`` with the
+    loop delay ``delay_s`` [s] (:func:`zoh_with_delay`). States (τ, ω, θ)."""
+    a = np.array([[-1.0 / motor_tau, 0.0, 0.0], [1.0 / inertia, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    b = np.array([torque_per_u / motor_tau, 0.0, 0.0])
+    c = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    return zoh_with_delay(a, b, c, dt, delay_s)
+
+
+def nominal_latency_s(scenario: Scenario) -> float:
+    """The scenario's nominal loop latency [s]: actuation + sensing of its ``latency`` disturbance model if it
+    has one and it is enabled (a ``(low, high)`` range counts as its midpoint), else 0."""
+    latency = getattr(scenario.disturbances, "latency", None)
+    if latency is None or not getattr(latency, "enabled", True):
+        return 0.0
+    total = 0.0
+    for name in ("actuation_s", "sensing_s"):
+        v = getattr(latency, name, 0.0)
+        total += float(np.mean(v)) if np.ndim(v) else float(v)
+    return total
+
+
+# ---- controllers ------------------------------------------------------------------------------------------
+def _pi(kp: float, ki: float, dt: float) -> control.StateSpace:
+    """``kp + ki·dt/(z − 1)``: a PI with the controllers' left-rectangle integrator (state: the integral)."""
+    return control.ss([[1.0]], [[dt]], [[ki]], [[kp]], dt)
+
+
+def _on(system: control.StateSpace, weights: tuple[float, float]) -> control.StateSpace:
+    """``system`` fed by ``weights[0]·θ + weights[1]·ω``: a 1×2 system on (θ, ω) with ``system``'s states."""
+    w = np.array([weights], dtype=float)
+    return control.ss(system.A, system.B @ w, system.C, system.D @ w, system.dt)
+
+
+def controller_row(controller, axis: int) -> control.StateSpace:
+    """The law of one axis linearized at zero error as a 1×2 discrete system K with ``u = −K·(θ, ω)`` (see the
+    module docstring), realized with the law's own states (no duplicated integrator). Supports
+    :class:`CascadePID` and :class:`PPNPICascade`."""
+    dt = controller.dt
+    p = controller.params
+    if isinstance(controller, CascadePID):
+        a, kd = controller._lpf, p.rate_d[axis]
+        # D on the filtered measurement: wf⁺ = wf + a·(ω − wf); D = kd·(wf_k − wf_{k−1})/dt, state wf_{k−1}
+        d_term = control.ss([[1.0 - a]], [[a]], [[-kd * a / dt]], [[kd * a / dt]], dt)
+        pi = _pi(p.rate_p[axis], p.rate_i[axis], dt)
+        return control.parallel(_on(pi, (p.att_p[axis], 1.0)), _on(d_term, (0.0, 1.0)))
+    if isinstance(controller, PPNPICascade):
+        inner = _pi(p.k_p[axis] / p.rho2_inf[axis], p.k_i[axis] / p.rho2_inf[axis], dt)
+        outer = _pi(p.lambda_p[axis] / p.rho1_inf[axis], p.lambda_i[axis] / p.rho1_inf[axis], dt)
+        # α − ω with α = −outer·θ (zero reference); u = inner·(α − ω) = −inner·(outer·θ + ω)
+        rate_error = control.parallel(_on(outer, (1.0, 0.0)), control.ss([], [], [], [[0.0, 1.0]], dt))
+        return control.series(rate_error, inner)
+    raise TypeError(f"stability_margins supports CascadePID and PPNPICascade, got {type(controller).__name__}")
+
+
+# ---- margins ----------------------------------------------------------------------------------------------
+def loop_margins(loop: control.LTI) -> dict[str, Any]:
+    """Margins of a discrete SISO loop transfer function ``loop`` (negative feedback ``1/(1 + L)``); keys
+    :data:`MARGIN_KEYS` plus ``closed_loop_stable`` (definitions in the module docstring)."""
+    loop_tf = control.tf(loop)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        gm, pm, _, _, wgc, _ = control.stability_margins(loop_tf, returnall=True)
+    closed = control.feedback(control.ss(loop), 1)
+    stable = bool(np.all(np.abs(closed.poles()) < 1.0))
+    gm, pm, wgc = np.atleast_1d(gm), np.atleast_1d(pm), np.atleast_1d(wgc)
+    at_nyquist = complex(loop_tf(-1.0)).real  # L(−1) is real; python-control misses a crossing exactly there
+    if at_nyquist < 0:
+        gm = np.append(gm, -1.0 / at_nyquist)
+    gm_db = np.abs(20.0 * np.log10(gm[np.isfinite(gm) & (gm > 0)])) if gm.size else np.array([])
+    gain_margin = float(gm_db.min()) if gm_db.size else math.inf
+    if pm.size:
+        i = int(np.argmin(pm))
+        phase_margin, crossover = float(pm[i]), float(wgc[i])
+        delay_margin = float(np.min(np.deg2rad(np.mod(pm, 360.0)) / wgc))
+    else:
+        phase_margin, crossover, delay_margin = math.inf, math.nan, math.inf
+    if not stable:
+        gain_margin, delay_margin = -gain_margin, 0.0
+    return {
+        "gain_margin_db": gain_margin,
+        "phase_margin_deg": phase_margin,
+        "delay_margin_s": delay_margin,
+        "crossover_rad_s": crossover,
+        "closed_loop_stable": stable,
+    }
+
+
+def _plant_of(env) -> tuple[Scenario, np.ndarray]:
+    """(scenario, env torque scale [N·m per unit action]) of a gym env, a vector env or a :class:`Scenario`."""
+    if isinstance(env, Scenario):
+        return env, np.asarray(AttitudeTask(env).torque_scale, dtype=float)
+    base = getattr(env, "unwrapped", env)
+    return base.scenario, np.asarray(base.torque_scale, dtype=float)
+
+
+def loop_transfer(controller, env, axis: int, extra_delay_s: float = 0.0) -> control.StateSpace:
+    """The discrete loop transfer function L(z) of ``axis`` (0 roll, 1 pitch, 2 yaw), broken at the actuator,
+    with the scenario's nominal latency plus ``extra_delay_s`` [s] in the loop."""
+    scenario, torque_scale = _plant_of(env)
+    if abs(scenario.dt - controller.dt) > 1e-12:
+        raise ValueError(f"controller dt {controller.dt} differs from the env's control step {scenario.dt}")
+    params = scenario.params
+    torque_per_u = float(controller._out_scale[axis] * torque_scale[axis])
+    delay = nominal_latency_s(scenario) + extra_delay_s
+    plant = attitude_plant(params.inertia[axis], params.motor_tau, torque_per_u, scenario.dt, delay)
+    return control.series(plant, controller_row(controller, axis))
+
+
+def stability_margins(controller, env) -> dict[str, dict[str, Any]]:
+    """Per axis ("roll", "pitch", "yaw"): ``{gain_margin_db, phase_margin_deg, delay_margin_s, crossover_rad_s,
+    closed_loop_stable}`` of ``controller`` (a :class:`CascadePID` or :class:`PPNPICascade`) on ``env`` (a gym
+    env, vector env or :class:`Scenario`: nominal plant, control rate and latency). See the module docstring."""
+    return {name: loop_margins(loop_transfer(controller, env, j)) for j, name in enumerate(AXES)}

@@ -1,0 +1,127 @@
+"""Tests of controllers.margins: margins of loops solved by hand, the plant's small-signal path, and the
+predicted delay margin against the closed loop (linear and the env)."""
+
+from __future__ import annotations
+
+import math
+
+import control
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import quad_attitude_env  # noqa: F401  (registers QuadAttitude-v0)
+from controllers import CascadePID, PIDParams, PPNPICascade, stability_margins
+from controllers.margins import AXES, MARGIN_KEYS, loop_margins, loop_transfer, zoh_with_delay
+from quad_attitude_env.dynamics import derivative, mix, plant_from_params, rotor_wrench
+from quad_attitude_env.params import QuadParams
+
+DT = 0.01
+
+
+def integrator_loop(gain: float, delay_steps: int) -> control.StateSpace:
+    """L(z) = ZOH of gain/s with a delay of ``delay_steps`` control steps: gain·dt/(z − 1)·z^−d."""
+    return zoh_with_delay(np.zeros((1, 1)), [gain], np.ones((1, 1)), DT, delay_steps * DT)
+
+
+@pytest.mark.parametrize("gain, d", [(10.0, 0), (10.0, 2), (30.0, 1), (5.0, 4)])
+def test_integrator_loop_margins_match_the_hand_solution(gain, d):
+    # |L(e^{jθ})| = gain·dt/(2 sin(θ/2)), ∠L = −π/2 − θ/2 − d·θ  (θ = ω·dt)
+    theta_c = 2.0 * math.asin(gain * DT / 2.0)
+    pm = math.pi / 2.0 - theta_c / 2.0 - d * theta_c
+    theta_180 = math.pi / (1.0 + 2.0 * d)
+    gm_db = 20.0 * math.log10(2.0 * math.sin(theta_180 / 2.0) / (gain * DT))
+    m = loop_margins(integrator_loop(gain, d))
+    assert m["closed_loop_stable"]
+    assert m["crossover_rad_s"] == pytest.approx(theta_c / DT, rel=1e-9)
+    assert m["phase_margin_deg"] == pytest.approx(math.degrees(pm), abs=1e-7)
+    assert m["delay_margin_s"] == pytest.approx(pm / (theta_c / DT), rel=1e-9)
+    assert m["gain_margin_db"] == pytest.approx(gm_db, abs=1e-7)
+
+
+def test_an_unstable_loop_is_flagged():
+    m = loop_margins(integrator_loop(250.0, 0))  # pole at 1 − gain·dt = −1.5
+    assert not m["closed_loop_stable"] and m["delay_margin_s"] == 0.0 and m["gain_margin_db"] < 0
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.0037, 0.01, 0.0234])
+def test_zoh_with_fractional_delay_is_exact_for_an_integrator(delay):
+    # x⁺ = x + K·(h − τ')·u[k − m] + K·τ'·u[k − m − 1]  =>  L(z) = K·((h − τ')·z + τ') / (z^{m+1}·(z − 1))
+    k = 7.0
+    m, frac = int(delay // DT + 1e-12), delay - int(delay // DT + 1e-12) * DT
+    sys = zoh_with_delay(np.zeros((1, 1)), [k], np.ones((1, 1)), DT, delay)
+    for w in (0.3, 5.0, 60.0, 250.0):
+        z = np.exp(1j * w * DT)
+        expected = k * ((DT - frac) * z + frac) / (z ** (m + 1) * (z - 1.0))
+        assert complex(sys(z)) == pytest.approx(expected, rel=1e-10)
+
+
+def test_torque_command_to_torque_is_the_rotor_lag_around_hover():
+    # d(τ)/dt = ∂τ/∂n · (n_cmd − n)/τ_m at n = n_hover must be (τ_cmd − τ)/τ_m to first order in τ_cmd
+    p = QuadParams()
+    plant = plant_from_params(p)
+    x = np.zeros((1, 11))
+    x[0, 0] = 1.0
+    x[0, 7:11] = p.hover_rpm
+    for axis in range(3):
+        tau_cmd = np.zeros((1, 3))
+        tau_cmd[0, axis] = 1e-3 * p.torque_limits[axis]
+        n_cmd = mix(tau_cmd, p.hover_thrust, p.allocation_inverse, p.rpm_min, p.rpm_max)
+        dn = derivative(x, n_cmd, np.zeros((1, 3)), plant)[:, 7:11]
+        eps = 1e-3  # torque rate by a finite difference of the rotor map along dn
+        torque_rate = (rotor_wrench(x[:, 7:11] + eps * dn, plant)[1] - rotor_wrench(x[:, 7:11], plant)[1]) / eps
+        expected = tau_cmd[0] / p.motor_tau
+        assert torque_rate[0] == pytest.approx(expected, rel=2e-3, abs=2e-3 * expected[axis])
+
+
+def test_shipped_controllers_give_every_key_on_every_axis():
+    env = gym.make("QuadAttitude-v0", scenario="default")
+    for ctrl in (CascadePID.from_env(env), PPNPICascade.from_env(env, "tuned")):
+        m = stability_margins(ctrl, env)
+        assert set(m) == set(AXES)
+        assert all(set(MARGIN_KEYS) <= set(v) for v in m.values())
+        assert m["roll"] == m["pitch"]  # the symmetric airframe and shared gains
+
+
+# A PID whose every axis has a delay margin between 2 and 4 control steps (roll 2.65, yaw 3.45 steps).
+ROBUST_PID = PIDParams(rate_p=(37.0, 37.0, 25.0), rate_i=(50.0, 50.0, 20.0), rate_d=(0.7, 0.7, 0.0))
+
+
+def noiseless_seed_env():
+    return gym.make("QuadAttitude-v0", scenario="seed", disturbances={"sinusoid_noise": False})
+
+
+def test_linear_loop_goes_unstable_at_its_delay_margin():
+    env = noiseless_seed_env()
+    ctrl = CascadePID.from_env(env, ROBUST_PID)
+    for j, axis in enumerate(AXES):
+        steps = stability_margins(ctrl, env)[axis]["delay_margin_s"] / DT
+        assert 0.2 < steps % 1.0 < 0.8, "the test needs a margin away from a whole number of steps"
+        for extra in (math.floor(steps), math.ceil(steps)):
+            closed = control.feedback(loop_transfer(ctrl, env, j, extra_delay_s=extra * DT), 1)
+            assert (np.abs(closed.poles()).max() < 1.0) == (extra < steps), (axis, extra, steps)
+
+
+def _max_error_window(env, ctrl, delay_steps: int) -> tuple[float, float, bool]:
+    """Roll |error| max over the first and the last 3 s of the `seed` episode with the actions delayed by
+    ``delay_steps`` control steps outside the env (zero torque before the first command arrives)."""
+    obs, _ = env.reset(seed=0)
+    state, queue, errors = None, [np.zeros(3, dtype=np.float32)] * delay_steps, []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        action, state = ctrl.predict(obs, state)
+        queue.append(action)
+        obs, _, terminated, truncated, info = env.step(queue.pop(0))
+        errors.append(abs(float(info["angle_error"][0])))
+    return max(errors[:300]), max(errors[-300:]), terminated
+
+
+def test_env_goes_unstable_beyond_the_predicted_delay_margin():
+    env = noiseless_seed_env()
+    ctrl = CascadePID.from_env(env, ROBUST_PID)
+    steps = stability_margins(ctrl, env)["roll"]["delay_margin_s"] / DT
+    below, above = math.floor(steps), math.ceil(steps)
+    first, last, crashed = _max_error_window(env, ctrl, below)
+    assert not crashed and last < 0.01  # rad: tracks to the tens of mrad with no noise
+    first_u, last_u, _ = _max_error_window(env, ctrl, above)
+    assert last_u > 20.0 * last and last_u > first_u  # diverged from a small error into a large oscillation
