@@ -1,0 +1,437 @@
+"""Robust gain tuning on Optuna: ONE method and ONE budget for the cascade PID and the PPN-PI cascade.
+
+- **Search space** (:data:`SPACES`): log-scaled gains, roll and pitch sharing one value (the airframe is
+  symmetric), yaw its own. PID (8): attitude P, rate P, rate I, rate D. PPN-PI (13): Λ_P, Λ_I, K_P, K_I, a
+  scale on each loop's envelope (ρ0 and ρ∞ together; ρ0/ρ∞ and l stay the paper's) and the Υ clip
+  ``upsilon_max``, with anti-windup and feedforward on, accel units (the paper's 4 gains alone, on the paper's
+  envelopes, find nothing that survives ``default``; see ``scripts/tune_controllers.py``). Each dimension
+  spans a factor :data:`SPAN` either side of the start gains (PX4-derived hand gains; the paper's gains with
+  the Υ clip at 2), so the start is the centre of the box; CMA-ES's default σ0 (a sixth of the log range,
+  ln(SPAN²)/6 ≈ ln 3.1) is then the spread the former CEM tuner started with.
+- **Samplers** (seeded): ``"cmaes"`` (:class:`optuna.samplers.CmaEsSampler`) or ``"tpe"``
+  (:class:`optuna.samplers.TPESampler`, multivariate). The start gains are the study's first trial.
+- **Constraints**, every axis (:func:`margin_violations`): phase margin ≥ 45°, gain margin ≥ 6 dB, delay
+  margin ≥ 15 ms (the margins of :func:`controllers.margins.stability_margins`, whose loop already holds the
+  scenario's nominal latency, so the 15 ms come on top of it), closed loop stable. TPE takes them as
+  Optuna trial constraints (``Trial.set_constraint``); CMA-ES cannot, so for both samplers an infeasible
+  trial's objective is the documented penalty ``INFEASIBLE_COST + Σ normalized violations`` (above any
+  feasible or crashing value, and decreasing toward the feasible set). Infeasible trials are not rolled out.
+- **Objective** of a feasible trial: mean over ``episodes`` episodes of the tuning scenario (seeds
+  ``seed_base …``, the same for every trial: common random numbers, disjoint from the evaluation seeds 0..19)
+  of the per-episode mean over the axes of the RMSE of the true angle error [deg]; a terminated episode costs
+  ``crash_penalty · (2 − survived fraction)`` instead (any crash costs more than any survivor).
+- **Storage** by URL: an SQLite file (embedded) or ``postgresql://…``, where processes on many machines join
+  one study (``load_if_exists``). Batches of trials are asked together and rolled out as one batch.
+
+Layers: this module uses the env core and the controllers only. The rollout is one swappable function,
+:func:`rollout_costs`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import socket
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import optuna
+
+from quad_attitude_env.provenance import atomic_write, git_state
+from quad_attitude_env.scenarios import Scenario, make_scenario
+from quad_attitude_env.task import OBS_SLICES, AttitudeTask
+from quad_attitude_env.vector_env import QuadAttitudeVectorEnv
+
+from .base import TUNED_GAINS_PATH
+from .margins import AXES, stability_margins
+from .pid import CascadePID, PIDParams
+from .ppn_pi import PPNPICascade, PPNPIParams
+
+SPAN = 30.0
+"""Each log-gain ranges over [start/SPAN, start·SPAN]."""
+INFEASIBLE_COST = 1000.0
+"""Objective floor of a trial that violates a margin constraint (a crash costs at most 2·crash_penalty)."""
+SAMPLERS = ("cmaes", "tpe")
+
+
+# ---- constraints ------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MarginConstraints:
+    """Lower bounds on every axis's margins (``stability_margins``; the delay margin is on top of the nominal
+    latency already in the loop)."""
+
+    phase_margin_deg: float = 45.0
+    gain_margin_db: float = 6.0
+    delay_margin_s: float = 0.015
+
+
+def margin_violations(margins: dict[str, dict[str, Any]], bounds: MarginConstraints) -> list[float]:
+    """Normalized constraint values, Optuna's convention (≤ 0 feasible): per axis and bound,
+    ``(bound − margin)/bound`` clipped to [−1, 1]; an unstable closed loop counts 1 on each."""
+    out = []
+    for axis in AXES:
+        m = margins[axis]
+        for key in ("phase_margin_deg", "gain_margin_db", "delay_margin_s"):
+            bound = getattr(bounds, key)
+            value = (bound - m[key]) / bound if m["closed_loop_stable"] else 1.0
+            out.append(float(np.clip(value, -1.0, 1.0)))  # an infinite margin gives -1
+    return out
+
+
+CONSTRAINT_NAMES = tuple(
+    f"{axis}.{key}" for axis in AXES for key in ("phase_margin_deg", "gain_margin_db", "delay_margin_s")
+)
+"""Names of the values of :func:`margin_violations`, in order."""
+
+
+# ---- search spaces ----------------------------------------------------------------------------------------
+RP, YAW = (0, 1), (2,)
+SCALES = {"rho1_scale": ("rho1_0", "rho1_inf"), "rho2_scale": ("rho2_0", "rho2_inf")}
+"""Pseudo-fields: a factor on both ρ0 and ρ∞ of a PPN-PI loop."""
+
+
+@dataclass(frozen=True)
+class SearchSpace:
+    """What is tuned for one controller: log-gains ``dims`` (field, axes; axes None for a scalar field) around
+    ``start``, with ``fixed`` fields set on every candidate."""
+
+    controller: type
+    start: Any
+    dims: tuple[tuple[str, tuple[int, ...] | None], ...]
+    fixed: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @staticmethod
+    def param_name(field: str, axes: tuple[int, ...] | None) -> str:
+        return field if axes is None else f"{field}_{'rp' if axes == RP else 'yaw'}"
+
+    def start_value(self, field: str, axes: tuple[int, ...] | None) -> float:
+        if field in SCALES:
+            return 1.0
+        value = getattr(self.start, field)
+        return float(value if axes is None else value[axes[0]])
+
+    def distributions(self) -> dict[str, optuna.distributions.FloatDistribution]:
+        """Optuna distributions: log-uniform over a factor :data:`SPAN` either side of the start."""
+        return {
+            self.param_name(f, ax): optuna.distributions.FloatDistribution(
+                self.start_value(f, ax) / SPAN, self.start_value(f, ax) * SPAN, log=True
+            )
+            for f, ax in self.dims
+        }
+
+    def start_values(self) -> dict[str, float]:
+        return {self.param_name(f, ax): self.start_value(f, ax) for f, ax in self.dims}
+
+    def params_of(self, values: dict[str, float]):
+        """The controller's params for Optuna's ``values`` (a dict of :meth:`param_name` → value)."""
+        changes: dict[str, Any] = {}
+        for f, ax in self.dims:
+            value = float(values[self.param_name(f, ax)])
+            if ax is None:
+                changes[f] = value
+                continue
+            for name in SCALES.get(f, (f,)):
+                vec = changes.setdefault(name, list(getattr(self.start, name)))
+                for a in ax:
+                    vec[a] = value * vec[a] if f in SCALES else value
+        return self.start.replace(**changes, **self.fixed)
+
+    def describe(self) -> list[dict[str, Any]]:
+        return [
+            {"param": self.param_name(f, ax), "field": f, "axes": "all" if ax is None else [AXES[a] for a in ax]}
+            for f, ax in self.dims
+        ]
+
+
+SPACES: dict[str, SearchSpace] = {
+    "pid": SearchSpace(
+        controller=CascadePID,
+        start=PIDParams(rate_d=(0.7, 0.7, 0.05)),  # yaw D 0 -> 0.05 so that its log exists
+        dims=tuple((f, ax) for f in ("att_p", "rate_p", "rate_i", "rate_d") for ax in (RP, YAW)),
+    ),
+    "ppn_pi": SearchSpace(
+        controller=PPNPICascade,
+        start=PPNPIParams.paper(upsilon_max=2.0),
+        dims=(
+            *((f, ax) for f in ("lambda_p", "lambda_i", "k_p", "k_i", "rho1_scale", "rho2_scale") for ax in (RP, YAW)),
+            ("upsilon_max", None),
+        ),
+        fixed={"anti_windup": True, "feedforward": True, "units": "accel"},
+    ),
+}
+
+
+# ---- rollouts ---------------------------------------------------------------------------------------------
+HOLD_P, HOLD_D = np.array([4.0, 4.0, 2.0]), 0.3
+
+
+def _hold_action(obs: np.ndarray) -> np.ndarray:
+    """A crude PD on the observation that keeps a finished, unscored row flying."""
+    return np.clip(HOLD_P * obs[:, OBS_SLICES["angle_error"]] - HOLD_D * obs[:, OBS_SLICES["rates"]], -1.0, 1.0)
+
+
+def rollout_costs(controllers: Sequence, scenario: Scenario, seeds: Sequence[int], crash_penalty: float):
+    """Every controller on every seed in one batch of :class:`QuadAttitudeVectorEnv` (autoreset disabled, one
+    episode per env; env ``i·len(seeds) + m`` runs controller i on seed m). Returns per (controller, seed)
+    ``cost`` [deg], ``rmse_deg`` (…, 3), ``terminated``. A terminated row leaves the statistics and is reset
+    and flown by a hold law until every episode has ended (the vector env refuses to step a finished row)."""
+    n_c, n_s = len(controllers), len(seeds)
+    n = n_c * n_s
+    venv = QuadAttitudeVectorEnv(n, scenario=scenario, autoreset_mode="disabled", fingerprints=False)
+    ctrl = type(controllers[0]).stack(controllers, repeats=n_s)
+    obs, _ = venv.reset(seed=[int(s) for _ in range(n_c) for s in seeds])
+    n_steps = venv.task.n_steps
+    state, alive = None, np.ones(n, dtype=bool)
+    sq, steps = np.zeros((n, 3)), np.zeros(n)
+    for k in range(n_steps):
+        action, state = ctrl.predict(obs, state)
+        if not alive.all():
+            action[~alive] = _hold_action(obs[~alive])
+        obs, _, terminated, truncated, info = venv.step(action)
+        sq += alive[:, None] * info["angle_error"] ** 2
+        steps += alive
+        alive &= ~terminated
+        if not alive.any() or k == n_steps - 1:
+            break
+        ended = terminated | truncated
+        if ended.any():
+            obs, _ = venv.reset(options={"reset_mask": ended})
+    venv.close()
+    rmse = np.rad2deg(np.sqrt(sq / np.maximum(steps, 1)[:, None]))
+    cost = np.where(alive, rmse.mean(axis=1), crash_penalty * (2.0 - steps / n_steps))
+    return {
+        "cost": cost.reshape(n_c, n_s),
+        "rmse_deg": rmse.reshape(n_c, n_s, 3),
+        "terminated": (~alive).reshape(n_c, n_s),
+    }
+
+
+# ---- the study --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TuningConfig:
+    """Everything that defines a study's objective (recorded in the study; a worker joining a study with a
+    different configuration is refused)."""
+
+    controller: str = "pid"
+    scenario: str = "default"
+    episodes: int = 16
+    seed_base: int = 10_000
+    episode_seconds: float = 10.0
+    crash_penalty: float = 100.0
+    sampler: str = "cmaes"
+    constraints: MarginConstraints = MarginConstraints()
+
+    def __post_init__(self) -> None:
+        if self.controller not in SPACES:
+            raise ValueError(f"controller must be one of {sorted(SPACES)}, got {self.controller!r}")
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if self.episodes < 1:
+            raise ValueError(f"episodes must be >= 1, got {self.episodes!r}")
+
+    @property
+    def seeds(self) -> list[int]:
+        return list(range(self.seed_base, self.seed_base + self.episodes))
+
+    def make_scenario(self) -> Scenario:
+        return make_scenario(self.scenario, episode_seconds=self.episode_seconds)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def make_sampler(config: TuningConfig, seed: int) -> optuna.samplers.BaseSampler:
+    """The seeded sampler of ``config.sampler``."""
+    if config.sampler == "cmaes":
+        return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
+    return optuna.samplers.TPESampler(seed=seed, multivariate=True)
+
+
+def code_commit() -> str:
+    """The commit of the code that runs, ``+dirty`` if the controllers or the env core have local changes."""
+    state = git_state(["controllers/*.py", "quad_attitude_env/*.py"])
+    return "unknown" if state["commit"] is None else state["commit"] + ("+dirty" if state["dirty"] else "")
+
+
+def open_study(storage: str, study_name: str, config: TuningConfig, seed: int) -> optuna.Study:
+    """Create the study or join it (``load_if_exists``); the creator records ``config`` and the commit and
+    enqueues the start gains as the first trial. Joining with another configuration raises ``ValueError``."""
+    sampler = make_sampler(config, seed)
+    try:
+        study = optuna.create_study(storage=storage, study_name=study_name, sampler=sampler, direction="minimize")
+        created = True
+    except optuna.exceptions.DuplicatedStudyError:
+        study = optuna.load_study(storage=storage, study_name=study_name, sampler=sampler)
+        created = False
+    recorded = json.dumps(config.to_dict(), sort_keys=True)
+    if created:
+        study.set_user_attr("config", recorded)
+        study.set_user_attr("git_commit", code_commit())
+        study.set_user_attr("created_utc", time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+        study.enqueue_trial(SPACES[config.controller].start_values())
+    elif study.user_attrs.get("config") != recorded:
+        raise ValueError(
+            f"study {study_name!r} was created with config {study.user_attrs.get('config')}, not {recorded}"
+        )
+    return study
+
+
+def _flat_margins(margins: dict[str, dict[str, Any]]) -> dict[str, float]:
+    return {f"{axis}.{k}": float(v) for axis, m in margins.items() for k, v in m.items()}
+
+
+def run_trials(
+    study: optuna.Study,
+    config: TuningConfig,
+    n_trials: int,
+    batch: int = 8,
+    worker: str | None = None,
+    rollout: Callable = rollout_costs,
+    log: Callable[[str], None] = print,
+) -> None:
+    """Run ``n_trials`` trials of ``study`` in batches of ``batch``: ask, check margins, roll the feasible ones
+    out in one ``rollout`` call, tell. ``worker`` (default host:pid) is recorded on each trial."""
+    space = SPACES[config.controller]
+    scenario = config.make_scenario()
+    env_args = {
+        "dt": scenario.dt,
+        "torque_scale": AttitudeTask(scenario).torque_scale,
+        "inertia": scenario.params.inertia,
+    }
+    worker = worker or f"{socket.gethostname()}:{os.getpid()}"
+    commit = code_commit()
+    distributions = space.distributions()
+    done, t0 = 0, time.time()
+    while done < n_trials:
+        trials = [study.ask(distributions) for _ in range(min(batch, n_trials - done))]
+        feasible, values = [], {}
+        for trial in trials:
+            ctrl = space.controller(space.params_of(trial.params), **env_args)
+            margins = stability_margins(ctrl, scenario)
+            violations = margin_violations(margins, config.constraints)
+            trial.set_user_attr("constraints", violations)
+            if config.sampler == "tpe":  # TPE reads Optuna's trial constraints; CMA-ES ignores them (and warns)
+                for name, value in zip(CONSTRAINT_NAMES, violations):
+                    trial.set_constraint(name, value)
+            trial.set_user_attr("margins", _flat_margins(margins))
+            trial.set_user_attr("worker", worker)
+            trial.set_user_attr("git_commit", commit)
+            if max(violations) <= 0:
+                feasible.append((trial, ctrl))
+            else:
+                values[trial.number] = INFEASIBLE_COST + float(np.sum(np.maximum(violations, 0.0)))
+        if feasible:
+            res = rollout([c for _, c in feasible], scenario, config.seeds, config.crash_penalty)
+            for i, (trial, _) in enumerate(feasible):
+                trial.set_user_attr("rmse_deg", res["rmse_deg"][i].mean(axis=0).round(5).tolist())
+                trial.set_user_attr("crashes", int(res["terminated"][i].sum()))
+                values[trial.number] = float(res["cost"][i].mean())
+        for trial in trials:
+            study.tell(trial, values[trial.number])
+        done += len(trials)
+        best = min(values.values())
+        log(
+            f"[{study.study_name}] {done}/{n_trials} trials ({worker}): {len(feasible)}/{len(trials)} feasible, "
+            f"batch best {best:.4f}; {time.time() - t0:.0f} s"
+        )
+
+
+def feasible_trials(study: optuna.Study) -> list[optuna.trial.FrozenTrial]:
+    """Complete trials that satisfy every constraint, best first."""
+    ok = [
+        t
+        for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+        if max(t.user_attrs.get("constraints", [1.0])) <= 0
+    ]
+    return sorted(ok, key=lambda t: t.value)
+
+
+# ---- export -----------------------------------------------------------------------------------------------
+def _redact(url: str) -> str:
+    """A storage URL without its password."""
+    if "://" in url and "@" in url.split("://", 1)[1]:
+        scheme, rest = url.split("://", 1)
+        creds, host = rest.rsplit("@", 1)
+        return f"{scheme}://{creds.split(':', 1)[0]}@{host}"
+    return url
+
+
+def export_best(
+    storage: str,
+    study_name: str,
+    out: Path | str = TUNED_GAINS_PATH,
+    preset: str = "tuned",
+    validation_episodes: int = 16,
+    validation_seed_base: int = 20_000,
+) -> dict[str, Any]:
+    """Write the best feasible trial of a study as entry ``<controller>_<preset>`` of the tuned-gains JSON
+    ``out`` (other entries kept; an entry ``<controller>_tuned`` not made by this exporter is first kept as
+    ``<controller>_nominal``), with provenance: study, storage, sampler, trial counts, budget, seeds, margins,
+    held-out validation, git commit. Returns the entry. ``ValueError`` if the study has no feasible trial."""
+    study = optuna.load_study(storage=storage, study_name=study_name)
+    raw = json.loads(study.user_attrs["config"])
+    config = TuningConfig(**{**raw, "constraints": MarginConstraints(**raw["constraints"])})
+    ok = feasible_trials(study)
+    if not ok:
+        raise ValueError(f"study {study_name!r} has no feasible trial (every trial violates a margin constraint)")
+    best = ok[0]
+    space = SPACES[config.controller]
+    params = space.params_of(best.params)
+    scenario = config.make_scenario()
+    ctrl = space.controller(params, dt=scenario.dt, torque_scale=AttitudeTask(scenario).torque_scale,
+                            inertia=scenario.params.inertia)  # fmt: skip
+    val_seeds = list(range(validation_seed_base, validation_seed_base + validation_episodes))
+    val = rollout_costs([ctrl], scenario, val_seeds, config.crash_penalty)
+    trials = study.get_trials(deepcopy=False)
+    complete = [t for t in trials if t.state == optuna.trial.TrialState.COMPLETE]
+    entry = {
+        "class": space.controller.__name__,
+        "params": params.to_dict(),
+        "start_params": space.start.replace(**space.fixed).to_dict(),
+        "search_space": space.describe(),
+        "method": f"Optuna {optuna.__version__} {config.sampler} over log-gains with margin constraints "
+        "(controllers/tuning.py)",
+        "study": {"name": study_name, "storage": _redact(storage), "git_commit": study.user_attrs.get("git_commit")},
+        "config": config.to_dict(),
+        "trials": {
+            "total": len(trials),
+            "complete": len(complete),
+            "feasible": len(ok),
+            "best_number": best.number,
+            "workers": sorted({t.user_attrs.get("worker", "?") for t in complete}),
+        },
+        "budget": {"episodes_per_trial": config.episodes, "episodes_total": len(complete) * config.episodes},
+        "tuning_seeds": config.seeds,
+        "validation_seeds": val_seeds,
+        "objective": {
+            "best_tuning": best.value,
+            "best_tuning_rmse_deg": best.user_attrs.get("rmse_deg"),
+            "best_validation": float(val["cost"].mean()),
+            "best_validation_rmse_deg": val["rmse_deg"][0].mean(axis=0).round(5).tolist(),
+            "best_validation_crashes": int(val["terminated"].sum()),
+        },
+        "margins": stability_margins(ctrl, scenario),
+        "git_commit": best.user_attrs.get("git_commit"),
+        "exported_with_commit": code_commit(),
+        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    out = Path(out)
+    data = json.loads(out.read_text()) if out.exists() else {}
+    entries = data.setdefault("controllers", {})
+    key = f"{config.controller}_{preset}"
+    nominal = f"{config.controller}_nominal"
+    if preset == "tuned" and key in entries and "study" not in entries[key] and nominal not in entries:
+        entries[nominal] = entries[key]
+    entries[key] = entry
+    data["description"] = (
+        "Controller gains with provenance. <controller>_tuned: robust gains (Optuna, margin constraints, "
+        "controllers/tuning.py); <controller>_nominal: the earlier nominal-only gains. Load with "
+        "PIDParams.tuned() / PPNPIParams.tuned()."
+    )
+    atomic_write(out, json.dumps(data, indent=1) + "\n")
+    return entry

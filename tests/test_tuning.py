@@ -1,0 +1,164 @@
+"""Tests of controllers.tuning: search spaces, constraints, the study loop (fake rollouts), rollouts, export."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import gymnasium as gym
+import numpy as np
+import optuna
+import pytest
+
+import quad_attitude_env  # noqa: F401  (registers QuadAttitude-v0)
+from controllers import CascadePID, PIDParams, PPNPIParams
+from controllers.base import load_tuned
+from controllers.tuning import (
+    INFEASIBLE_COST,
+    SPACES,
+    SPAN,
+    MarginConstraints,
+    TuningConfig,
+    export_best,
+    feasible_trials,
+    margin_violations,
+    open_study,
+    rollout_costs,
+    run_trials,
+)
+
+# Feasible PID gains (every axis: PM > 45°, GM > 6 dB, DM > 15 ms on `default`), in the PID space's names.
+FEASIBLE_PID = {"att_p_rp": 6.5, "att_p_yaw": 2.8, "rate_p_rp": 37.0, "rate_p_yaw": 15.0, "rate_i_rp": 50.0,
+                "rate_i_yaw": 10.0, "rate_d_rp": 0.7, "rate_d_yaw": 0.05}  # fmt: skip
+
+
+def margins_of(pm, gm, dm, stable=True):
+    m = {"phase_margin_deg": pm, "gain_margin_db": gm, "delay_margin_s": dm, "crossover_rad_s": 1.0}
+    return {axis: {**m, "closed_loop_stable": stable} for axis in ("roll", "pitch", "yaw")}
+
+
+def test_margin_violations_are_normalized_distances_to_the_bounds():
+    b = MarginConstraints()
+    assert margin_violations(margins_of(90.0, 12.0, 0.03), b) == [-1.0, -1.0, -1.0] * 3
+    assert margin_violations(margins_of(22.5, 3.0, 0.0075), b) == [0.5, 0.5, 0.5] * 3
+    assert margin_violations(margins_of(45.0, math.inf, 0.015), b) == [0.0, -1.0, 0.0] * 3
+    assert margin_violations(margins_of(60.0, 10.0, 0.05, stable=False), b) == [1.0] * 9
+
+
+@pytest.mark.parametrize("name", sorted(SPACES))
+def test_search_space_is_centred_on_the_start_and_maps_back_to_it(name):
+    space = SPACES[name]
+    start = space.start_values()
+    for key, dist in space.distributions().items():
+        assert dist.log and math.sqrt(dist.low * dist.high) == pytest.approx(start[key], rel=1e-12)
+        assert dist.high / dist.low == pytest.approx(SPAN**2)
+    assert space.params_of(start) == space.start.replace(**space.fixed)
+
+
+def test_ppn_pi_envelope_scale_multiplies_rho0_and_rho_inf():
+    space = SPACES["ppn_pi"]
+    p = space.params_of({**space.start_values(), "rho2_scale_rp": 0.5, "upsilon_max": 1.5})
+    paper = PPNPIParams.paper()
+    assert p.rho2_0 == (0.5 * paper.rho2_0[0], 0.5 * paper.rho2_0[1], paper.rho2_0[2])
+    assert p.rho2_inf == (0.5 * paper.rho2_inf[0], 0.5 * paper.rho2_inf[1], paper.rho2_inf[2])
+    assert p.upsilon_max == 1.5 and p.anti_windup and p.feedforward
+
+
+class FakeRollout:
+    """A deterministic stand-in for rollout_costs: cost = distance of the log-gains from FEASIBLE_PID."""
+
+    def __init__(self):
+        self.seen: list[PIDParams] = []
+
+    def __call__(self, controllers, scenario, seeds, crash_penalty):
+        target = SPACES["pid"].params_of(FEASIBLE_PID)
+        costs = []
+        for c in controllers:
+            self.seen.append(c.params)
+            d = sum(float(np.sum(np.log(np.divide(getattr(c.params, f), getattr(target, f))) ** 2))
+                    for f in ("att_p", "rate_p", "rate_i", "rate_d"))  # fmt: skip
+            costs.append(np.full(len(seeds), d))
+        n = len(controllers)
+        return {
+            "cost": np.array(costs),
+            "rmse_deg": np.zeros((n, len(seeds), 3)),
+            "terminated": np.zeros((n, len(seeds))),
+        }
+
+
+@pytest.mark.parametrize("sampler", ["cmaes", "tpe"])
+def test_study_rolls_out_only_feasible_trials_and_is_reproducible(tmp_path, sampler):
+    config = TuningConfig(controller="pid", episodes=2, sampler=sampler)
+    params = []
+    for run in range(2):
+        study = open_study(f"sqlite:///{tmp_path}/s{run}.db", "s", config, seed=3)
+        study.enqueue_trial(FEASIBLE_PID)
+        fake = FakeRollout()
+        run_trials(study, config, n_trials=12, batch=4, rollout=fake, log=lambda _: None)
+        trials = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+        assert len(trials) == 12
+        feasible = feasible_trials(study)
+        assert len(fake.seen) == len(feasible) >= 1  # FEASIBLE_PID is feasible
+        for t in trials:
+            if max(t.user_attrs["constraints"]) > 0:
+                assert t.value >= INFEASIBLE_COST
+        assert trials[0].params == SPACES["pid"].start_values()  # the start is the first trial
+        params.append([t.params for t in trials])
+    assert params[0] == params[1]  # same seed, same storage content: same trials
+
+
+def test_joining_a_study_with_another_config_is_refused(tmp_path):
+    url = f"sqlite:///{tmp_path}/s.db"
+    open_study(url, "s", TuningConfig(episodes=2), seed=0)
+    open_study(url, "s", TuningConfig(episodes=2), seed=1)  # same config: joins
+    with pytest.raises(ValueError, match="config"):
+        open_study(url, "s", TuningConfig(episodes=3), seed=0)
+
+
+def test_rollout_costs_equal_the_single_env_episode():
+    config = TuningConfig(episodes=2, episode_seconds=2.0)
+    scenario = config.make_scenario()
+    env = gym.make("QuadAttitude-v0", scenario=scenario)
+    ctrl = CascadePID.from_env(env)
+    res = rollout_costs([ctrl, ctrl], scenario, [5, 6], crash_penalty=100.0)
+    for m, seed in enumerate((5, 6)):
+        obs, _ = env.reset(seed=seed)
+        state, sq, n, done = None, np.zeros(3), 0, False
+        while not done:
+            action, state = ctrl.predict(obs, state)
+            obs, _, terminated, truncated, info = env.step(action)
+            sq, n, done = sq + info["angle_error"] ** 2, n + 1, terminated or truncated
+        rmse = np.rad2deg(np.sqrt(sq / n))
+        np.testing.assert_allclose(res["rmse_deg"][0, m], rmse, rtol=1e-9)
+        np.testing.assert_allclose(res["rmse_deg"][1, m], rmse, rtol=1e-9)
+        assert res["cost"][0, m] == pytest.approx(rmse.mean(), rel=1e-9)
+
+
+def test_a_crash_costs_more_than_any_survivor():
+    scenario = TuningConfig(episode_seconds=2.0).make_scenario()
+    env = gym.make("QuadAttitude-v0", scenario=scenario)
+    wrong_sign = CascadePID.from_env(env, PIDParams(att_p=6.5, rate_p=1e-6, rate_i=0.0, rate_d=0.0))
+    res = rollout_costs([wrong_sign], scenario, [0], crash_penalty=100.0)
+    if res["terminated"][0, 0]:
+        assert res["cost"][0, 0] > 100.0
+    else:
+        pytest.fail("an almost open loop should crash within 2 s on default")
+
+
+def test_export_writes_the_best_feasible_trial_with_provenance(tmp_path):
+    config = TuningConfig(controller="pid", episodes=1, episode_seconds=1.0)
+    url = f"sqlite:///{tmp_path}/s.db"
+    study = open_study(url, "pid-test", config, seed=0)
+    study.enqueue_trial(FEASIBLE_PID)
+    run_trials(study, config, n_trials=2, batch=2, log=lambda _: None)
+    gains = tmp_path / "gains.json"
+    shipped = {"controllers": {"pid_tuned": {"class": "CascadePID", "params": PIDParams().to_dict()}}}
+    gains.write_text(json.dumps(shipped))
+    entry = export_best(url, "pid-test", out=gains, validation_episodes=1)
+    data = json.loads(gains.read_text())
+    assert data["controllers"]["pid_nominal"] == shipped["controllers"]["pid_tuned"]  # kept as a named preset
+    assert PIDParams.tuned(gains) == SPACES["pid"].params_of(FEASIBLE_PID)
+    assert load_tuned("pid_tuned", gains) == entry["params"]
+    for key in ("study", "trials", "budget", "tuning_seeds", "validation_seeds", "margins", "git_commit"):
+        assert key in entry
+    assert entry["trials"]["complete"] == 2 and entry["margins"]["yaw"]["phase_margin_deg"] >= 45.0
