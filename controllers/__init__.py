@@ -12,7 +12,6 @@ Both controllers take one observation or a batch and keep per-env memory in the 
 """
 
 from .base import TUNED_GAINS_PATH, BatchController
-from .margins import stability_margins
 from .pid import CascadePID, PIDParams
 from .ppn_pi import PPNPICascade, PPNPIParams, gamma, rho
 
@@ -27,3 +26,12 @@ __all__ = [
     "rho",
     "stability_margins",
 ]
+
+
+def __getattr__(name: str):
+    """``stability_margins`` is imported on first use (python-control and scipy take ~1 s to import)."""
+    if name == "stability_margins":
+        from .margins import stability_margins
+
+        return stability_margins
+    raise AttributeError(f"module 'controllers' has no attribute {name!r}")

@@ -258,10 +258,27 @@ def code_commit() -> str:
     return "unknown" if state["commit"] is None else state["commit"] + ("+dirty" if state["dirty"] else "")
 
 
-def open_study(storage: str, study_name: str, config: TuningConfig, seed: int) -> optuna.Study:
+def make_storage(url: str, attempts: int = 5) -> optuna.storages.BaseStorage:
+    """Optuna storage for ``url``. Workers started together race to create an empty database's schema (the
+    loser's ``CREATE TYPE``/``CREATE TABLE`` fails); a failed initialization is retried after a short wait,
+    by which time the winner has created the tables."""
+    for attempt in range(attempts):
+        try:
+            return optuna.storages.RDBStorage(url)
+        except Exception:  # sqlalchemy's IntegrityError/ProgrammingError from the concurrent schema creation
+            if attempt == attempts - 1:
+                raise
+            time.sleep(0.5 * (attempt + 1))
+    raise AssertionError("unreachable")
+
+
+def open_study(
+    storage: str | optuna.storages.BaseStorage, study_name: str, config: TuningConfig, seed: int
+) -> optuna.Study:
     """Create the study or join it (``load_if_exists``); the creator records ``config`` and the commit and
     enqueues the start gains as the first trial. Joining with another configuration raises ``ValueError``."""
     sampler = make_sampler(config, seed)
+    storage = make_storage(storage) if isinstance(storage, str) else storage
     try:
         study = optuna.create_study(storage=storage, study_name=study_name, sampler=sampler, direction="minimize")
         created = True
@@ -274,7 +291,12 @@ def open_study(storage: str, study_name: str, config: TuningConfig, seed: int) -
         study.set_user_attr("git_commit", code_commit())
         study.set_user_attr("created_utc", time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
         study.enqueue_trial(SPACES[config.controller].start_values())
-    elif study.user_attrs.get("config") != recorded:
+        return study
+    for _ in range(50):  # the creator records its config right after creating the study
+        if "config" in study.user_attrs:
+            break
+        time.sleep(0.2)
+    if study.user_attrs.get("config") != recorded:
         raise ValueError(
             f"study {study_name!r} was created with config {study.user_attrs.get('config')}, not {recorded}"
         )
