@@ -26,7 +26,7 @@ cascade) and its discrete loop transfer function ``L(z) = C_θ(z)·P_θ(z) + C_�
   (Åström & Wittenmark, *Computer-Controlled Systems*, §2.3): ``x⁺ = Φ·x + Γ0·u[k − m] + Γ1·u[k − m − 1]``
   with ``τ_d = m·dt + τ'``.
 
-**Margins** (``control.stability_margins`` on L, all crossings):
+**Margins** (all crossings of L's exact frequency response, see :func:`loop_margins`):
 
 - ``gain_margin_db``: the factor closest to 1, up or down (crossings of the negative real axis, the Nyquist
   frequency z = −1 included), by which the loop gain can change before the closed
@@ -45,12 +45,12 @@ cascade) and its discrete loop transfer function ``L(z) = C_θ(z)·P_θ(z) + C_�
 from __future__ import annotations
 
 import math
-import warnings
 from typing import Any
 
 import control
 import numpy as np
 import scipy.linalg
+import scipy.optimize
 
 from quad_attitude_env.scenarios import Scenario
 from quad_attitude_env.task import AttitudeTask
@@ -162,27 +162,60 @@ def controller_row(controller, axis: int) -> control.StateSpace:
 
 
 # ---- margins ----------------------------------------------------------------------------------------------
-def loop_margins(loop: control.LTI) -> dict[str, Any]:
-    """Margins of a discrete SISO loop transfer function ``loop`` (negative feedback ``1/(1 + L)``); keys
-    :data:`MARGIN_KEYS` plus ``closed_loop_stable`` (definitions in the module docstring)."""
-    loop_tf = control.tf(loop)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        gm, pm, _, _, wgc, _ = control.stability_margins(loop_tf, returnall=True)
-    closed = control.feedback(control.ss(loop), 1)
-    stable = bool(np.all(np.abs(closed.poles()) < 1.0))
-    gm, pm, wgc = np.atleast_1d(gm), np.atleast_1d(pm), np.atleast_1d(wgc)
-    at_nyquist = complex(loop_tf(-1.0)).real  # L(−1) is real; python-control misses a crossing exactly there
+N_GRID = 4000
+"""Log-spaced frequencies from :data:`W_MIN` to the Nyquist frequency on which crossings are bracketed."""
+W_MIN = 1e-3
+"""Lowest frequency searched for crossings [rad/s]."""
+
+
+def _crossings(f, w: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Roots of the scalar function ``f`` bracketed by the sign changes of ``values = f(w)`` (refined by Brent)."""
+    idx = np.nonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0)[0]
+    return np.array([scipy.optimize.brentq(f, w[i], w[i + 1], xtol=1e-12, rtol=1e-13) for i in idx])
+
+
+def frequency_response(loop: control.StateSpace, w: np.ndarray) -> np.ndarray:
+    """``L(exp(jω·dt))`` of a discrete SISO state-space ``loop`` at frequencies ``w`` [rad/s], exactly
+    (``C·(zI − A)⁻¹·B + D``, one batched solve; python-control's evaluation solves one frequency at a time)."""
+    z = np.exp(1j * np.asarray(w, dtype=float).reshape(-1) * float(loop.dt))
+    a, b, c, d = (np.asarray(m, dtype=float) for m in (loop.A, loop.B, loop.C, loop.D))
+    resolvent = z[:, None, None] * np.eye(a.shape[0]) - a
+    x = np.linalg.solve(resolvent, np.broadcast_to(b.astype(complex), (z.size, *b.shape)))
+    return (c @ x)[:, 0, 0] + d[0, 0]
+
+
+def loop_margins(loop: control.StateSpace) -> dict[str, Any]:
+    """Margins of a discrete SISO loop ``loop`` (negative feedback ``1/(1 + L)``); keys :data:`MARGIN_KEYS`
+    plus ``closed_loop_stable`` (definitions in the module docstring).
+
+    The crossings are found on the exact frequency response ``L(exp(jω·dt))`` of the state-space model
+    (bracketed on a log grid, refined by Brent's method), not by ``control.stability_margins``: python-control
+    0.10.2 loses or misplaces crossings on these loops once a fractional delay is in (its polynomial method
+    finds no gain crossing with 12.3 ms and a phase margin of −9.6° instead of 12.1° with 20 ms; its FRD
+    method interpolates), while it agrees with the exact response to 1e-3° without delay."""
+    dt = float(loop.dt)
+    response = lambda x: complex(frequency_response(loop, np.array([x]))[0])  # noqa: E731
+    w = np.geomspace(W_MIN, np.pi / dt * (1.0 - 1e-9), N_GRID)
+    h = frequency_response(loop, w)
+    w_gain = _crossings(lambda x: abs(response(x)) - 1.0, w, np.abs(h) - 1.0)
+    w_phase = _crossings(lambda x: response(x).imag, w, h.imag)
+    at_phase = np.array([response(x) for x in w_phase])
+    gains = list(-1.0 / at_phase[at_phase.real < 0].real)  # critical gain factors on the negative real axis
+    at_nyquist = frequency_response(loop, np.array([np.pi / dt]))[
+        0
+    ].real  # z = −1 is real: a crossing exactly at the Nyquist frequency
     if at_nyquist < 0:
-        gm = np.append(gm, -1.0 / at_nyquist)
-    gm_db = np.abs(20.0 * np.log10(gm[np.isfinite(gm) & (gm > 0)])) if gm.size else np.array([])
-    gain_margin = float(gm_db.min()) if gm_db.size else math.inf
-    if pm.size:
-        i = int(np.argmin(pm))
-        phase_margin, crossover = float(pm[i]), float(wgc[i])
-        delay_margin = float(np.min(np.deg2rad(np.mod(pm, 360.0)) / wgc))
+        gains.append(-1.0 / at_nyquist)
+    gain_margin = float(np.min(np.abs(20.0 * np.log10(gains)))) if gains else math.inf
+    if w_gain.size:
+        pm = np.array([180.0 + math.degrees(np.angle(response(x))) for x in w_gain])  # in (0, 360]
+        i = int(np.argmin(np.where(pm > 180.0, pm - 360.0, pm)))
+        phase_margin, crossover = float(pm[i] - 360.0 if pm[i] > 180.0 else pm[i]), float(w_gain[i])
+        delay_margin = float(np.min(np.deg2rad(np.mod(pm, 360.0)) / w_gain))
     else:
         phase_margin, crossover, delay_margin = math.inf, math.nan, math.inf
+    closed = control.feedback(loop, 1)
+    stable = bool(np.all(np.abs(closed.poles()) < 1.0))
     if not stable:
         gain_margin, delay_margin = -gain_margin, 0.0
     return {

@@ -4,6 +4,7 @@ predicted delay margin against the closed loop (linear and the env)."""
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import control
 import gymnasium as gym
@@ -12,7 +13,7 @@ import pytest
 
 import quad_attitude_env  # noqa: F401  (registers QuadAttitude-v0)
 from controllers import CascadePID, PIDParams, PPNPICascade, stability_margins
-from controllers.margins import AXES, MARGIN_KEYS, loop_margins, loop_transfer, zoh_with_delay
+from controllers.margins import AXES, MARGIN_KEYS, loop_margins, loop_transfer, nominal_latency_s, zoh_with_delay
 from quad_attitude_env.dynamics import derivative, mix, plant_from_params, rotor_wrench
 from quad_attitude_env.params import QuadParams
 
@@ -125,3 +126,34 @@ def test_env_goes_unstable_beyond_the_predicted_delay_margin():
     assert not crashed and last < 0.01  # rad: tracks to the tens of mrad with no noise
     first_u, last_u, _ = _max_error_window(env, ctrl, above)
     assert last_u > 20.0 * last and last_u > first_u  # diverged from a small error into a large oscillation
+
+
+def test_nominal_latency_is_the_sum_of_actuation_and_sensing_midpoints():
+    latency = SimpleNamespace(enabled=True, actuation_s=(0.002, 0.006), sensing_s=0.001)
+    assert nominal_latency_s(SimpleNamespace(disturbances=SimpleNamespace(latency=latency))) == pytest.approx(0.005)
+    off = SimpleNamespace(enabled=False, actuation_s=0.01, sensing_s=0.01)
+    assert nominal_latency_s(SimpleNamespace(disturbances=SimpleNamespace(latency=off))) == 0.0
+    assert nominal_latency_s(SimpleNamespace(disturbances=SimpleNamespace())) == 0.0
+
+
+def test_latency_in_the_loop_takes_its_own_value_off_the_delay_margin():
+    env = noiseless_seed_env()
+    ctrl = CascadePID.from_env(env, ROBUST_PID)
+    dm = loop_margins(loop_transfer(ctrl, env, 0))["delay_margin_s"]
+    for extra in (0.004, 0.0123):  # the crossover moves a little with a fractional delay (ZOH), so not exact
+        delayed = loop_margins(loop_transfer(ctrl, env, 0, extra_delay_s=extra))["delay_margin_s"]
+        assert delayed == pytest.approx(dm - extra, abs=1.5e-3)
+    whole_step = loop_margins(loop_transfer(ctrl, env, 0, extra_delay_s=DT))["delay_margin_s"]
+    assert whole_step == pytest.approx(dm - DT, abs=1e-9)  # z^−1 is exact: the same crossover, phase −ω·dt
+
+
+def test_margins_agree_with_python_control_on_a_delay_free_loop():
+    env = gym.make("QuadAttitude-v0", scenario="default")
+    ctrl = CascadePID.from_env(env)
+    for j, axis in enumerate(AXES):
+        loop = loop_transfer(ctrl, env, j)
+        ours = stability_margins(ctrl, env)[axis]
+        gm, pm, _, _, wgc, _ = control.stability_margins(control.tf(loop), method="poly")
+        assert ours["phase_margin_deg"] == pytest.approx(pm, abs=1e-3)
+        assert ours["crossover_rad_s"] == pytest.approx(wgc, rel=1e-5)
+        assert ours["gain_margin_db"] == pytest.approx(abs(20 * math.log10(gm)), abs=1e-3)
