@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -245,19 +243,6 @@ def test_keeps_upright_from_10_degree_tilt(name):
     errs, _, terminated = run_episode(env, ctrl, seed=5, options={"initial_angles": np.deg2rad([10.0, -10.0, 0.0])})
     assert not terminated
     assert np.rad2deg(np.abs(errs[-100:])).max() < 5.0  # tracking again in the last second
-
-
-def test_tune_script_smoke(tmp_path):
-    out = tmp_path / "gains.json"
-    cmd = [sys.executable, str(REPO / "scripts" / "tune_controllers.py"), "--generations", "1", "--candidates", "3"]
-    cmd += ["--episodes", "1", "--validation-episodes", "1", "--episode-seconds", "0.3", "--out", str(out)]
-    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
-    data = json.loads(out.read_text())
-    for key, cls in (("pid_tuned", PIDParams), ("ppn_pi_tuned", PPNPIParams)):
-        entry = data["controllers"][key]
-        assert entry["budget"]["episodes_total"] == 3
-        assert entry["tuning_seeds"] == [10_000]
-        cls.from_dict(entry["params"])
 
 
 # ---- the envelope on the paper's scenario ---------------------------------------------------------------------------

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -26,6 +30,8 @@ from controllers.tuning import (
     rollout_costs,
     run_trials,
 )
+
+REPO = Path(__file__).resolve().parents[1]
 
 # Feasible PID gains (every axis: PM > 45°, GM > 6 dB, DM > 15 ms on `default`), in the PID space's names.
 FEASIBLE_PID = {"att_p_rp": 6.5, "att_p_yaw": 2.8, "rate_p_rp": 37.0, "rate_p_yaw": 15.0, "rate_i_rp": 50.0,
@@ -162,3 +168,32 @@ def test_export_writes_the_best_feasible_trial_with_provenance(tmp_path):
     for key in ("study", "trials", "budget", "tuning_seeds", "validation_seeds", "margins", "git_commit"):
         assert key in entry
     assert entry["trials"]["complete"] == 2 and entry["margins"]["yaw"]["phase_margin_deg"] >= 45.0
+
+
+def test_tune_script_tunes_then_exports(tmp_path):
+    script = [sys.executable, str(REPO / "scripts" / "tune_controllers.py")]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    tune = [
+        *script,
+        "--controller",
+        "pid",
+        "--n-trials",
+        "3",
+        "--episodes",
+        "1",
+        "--batch",
+        "3",
+        "--out",
+        str(tmp_path),
+    ]
+    subprocess.run(tune, check=True, capture_output=True, timeout=300, env=env)
+    url = f"sqlite:///{tmp_path / 'optuna.db'}"
+    study = optuna.load_study(storage=url, study_name="pid-default-cmaes")
+    study.enqueue_trial(FEASIBLE_PID)
+    subprocess.run([*tune, "--n-trials", "1"], check=True, capture_output=True, timeout=300, env=env)
+    gains = tmp_path / "gains.json"
+    export = [*script, "--export", "--storage", url, "--study-name", "pid-default-cmaes", "--gains-out", str(gains)]
+    subprocess.run(export, check=True, capture_output=True, timeout=300, env=env)
+    entry = json.loads(gains.read_text())["controllers"]["pid_tuned"]
+    assert entry["trials"]["complete"] == 4 and entry["budget"]["episodes_total"] == 4
+    assert PIDParams.tuned(gains) == SPACES["pid"].params_of(FEASIBLE_PID)
