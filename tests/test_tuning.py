@@ -173,6 +173,9 @@ def test_export_writes_the_best_feasible_trial_with_provenance(tmp_path):
 def test_tune_script_tunes_then_exports(tmp_path):
     script = [sys.executable, str(REPO / "scripts" / "tune_controllers.py")]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
+    url = f"sqlite:///{tmp_path / 'optuna.db'}"
+    study = open_study(url, "pid-default-cmaes", TuningConfig(controller="pid", episodes=1), seed=0)  # as the CLI
+    study.enqueue_trial(FEASIBLE_PID)
     tune = [
         *script,
         "--controller",
@@ -186,14 +189,10 @@ def test_tune_script_tunes_then_exports(tmp_path):
         "--out",
         str(tmp_path),
     ]
-    subprocess.run(tune, check=True, capture_output=True, timeout=300, env=env)
-    url = f"sqlite:///{tmp_path / 'optuna.db'}"
-    study = optuna.load_study(storage=url, study_name="pid-default-cmaes")
-    study.enqueue_trial(FEASIBLE_PID)
-    subprocess.run([*tune, "--n-trials", "1"], check=True, capture_output=True, timeout=300, env=env)
+    subprocess.run(tune, check=True, capture_output=True, timeout=300, env=env)  # joins: start, FEASIBLE_PID, 1 more
     gains = tmp_path / "gains.json"
     export = [*script, "--export", "--storage", url, "--study-name", "pid-default-cmaes", "--gains-out", str(gains)]
     subprocess.run(export, check=True, capture_output=True, timeout=300, env=env)
     entry = json.loads(gains.read_text())["controllers"]["pid_tuned"]
-    assert entry["trials"]["complete"] == 4 and entry["budget"]["episodes_total"] == 4
+    assert entry["trials"]["complete"] == 3 and entry["budget"]["episodes_total"] == 3
     assert PIDParams.tuned(gains) == SPACES["pid"].params_of(FEASIBLE_PID)
