@@ -97,7 +97,12 @@ def main(argv=None) -> int:
     storage = args.storage or f"sqlite:///{(args.out / 'optuna.db').resolve()}"
     study_name = args.study_name or f"{args.controller}-{args.scenario}-{args.sampler}"
     if args.export:
-        entry = export_best(storage, study_name, out=args.gains_out, preset=args.preset)
+        if study_name not in optuna.get_all_study_names(storage):
+            sys.exit(f"error: no study {study_name!r} in {storage}; studies: {optuna.get_all_study_names(storage)}")
+        try:
+            entry = export_best(storage, study_name, out=args.gains_out, preset=args.preset)
+        except ValueError as e:
+            sys.exit(f"error: {e}")
         print(json.dumps({k: entry[k] for k in ("trials", "objective", "margins")}, indent=1))
         print(f"wrote {args.gains_out} entry {entry['config']['controller']}_{args.preset}")
         return 0
