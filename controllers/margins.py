@@ -1,7 +1,8 @@
 """Stability margins of the classical controllers' attitude loops, linearized at zero error.
 
 Per axis (roll, pitch, yaw) the loop is broken at the actuator (the plant input, the standard place for a
-cascade) and its discrete loop transfer function ``L(z) = C_θ(z)·P_θ(z) + C_ω(z)·P_ω(z)`` is formed:
+cascade) and its discrete loop transfer function ``L(z) = C_θ(z)·P_θ(z) + C_ω(z)·P_ω(z)`` is formed (python-control
+state-space models; the controller realized with the law's own states, so no mode is duplicated):
 
 - **Controller** ``u = −C_θ(z)·θ − C_ω(z)·ω`` (reference and feedforward set to zero: they do not enter the
   loop), the exact difference equations of the code at the control step ``dt``:
@@ -28,10 +29,9 @@ cascade) and its discrete loop transfer function ``L(z) = C_θ(z)·P_θ(z) + C_�
 
 **Margins** (all crossings of L's exact frequency response, see :func:`loop_margins`):
 
-- ``gain_margin_db``: the factor closest to 1, up or down (crossings of the negative real axis, the Nyquist
-  frequency z = −1 included), by which the loop gain can change before the closed
-  loop goes unstable, as |20·log10| [dB] (a cascade with integrators is conditionally stable: too little gain
-  destabilizes it too).
+- ``gain_margin_db``: the factor closest to 1, up or down, by which the loop gain can change before the closed
+  loop goes unstable (crossings of the negative real axis, z = −1 included), as |20·log10| [dB] (a cascade
+  with integrators is conditionally stable: too little gain destabilizes it too).
 - ``phase_margin_deg``: the smallest phase margin over the gain crossings [deg].
 - ``delay_margin_s``: the extra loop delay that destabilizes: min over the gain crossings ω_i of
   ``PM_i/ω_i`` [s] (PM_i in [0, 2π); frequencies in rad/s on ``z = exp(jω·dt)``, so an extra delay of
