@@ -5,7 +5,9 @@
   (``PPNPIParams.tuned()``); see :mod:`controllers.ppn_pi` for what the paper's gains do on our plant.
 - :class:`CascadePID` / :class:`PIDParams` — PX4-style cascade PID, gains tuned on ``default``.
 
-Both take one observation or a batch and keep per-env memory in the returned ``state``
+- :func:`stability_margins` — gain, phase and delay margins of each axis's loop linearized at zero error.
+
+Both controllers take one observation or a batch and keep per-env memory in the returned ``state``
 (:mod:`controllers.base`), so ``stable_baselines3.common.evaluation.evaluate_policy`` runs them like a PPO model.
 """
 
@@ -22,4 +24,14 @@ __all__ = [
     "PPNPIParams",
     "gamma",
     "rho",
+    "stability_margins",
 ]
+
+
+def __getattr__(name: str):
+    """``stability_margins`` is imported on first use (python-control and scipy take ~1 s to import)."""
+    if name == "stability_margins":
+        from .margins import stability_margins
+
+        return stability_margins
+    raise AttributeError(f"module 'controllers' has no attribute {name!r}")
