@@ -73,8 +73,9 @@ class GustTorque:
 
 @dataclass(frozen=True)
 class ParameterRandomization:
-    """Per-episode multiplicative perturbation of the true plant, each factor uniform in [1 − f, 1 + f].
-    The controllers' mixer keeps using the nominal parameters."""
+    """Per-episode multiplicative perturbation of the true plant, each factor uniform in [1 − f, 1 + f], around
+    a systematic mismatch ``inertia_scale``/``thrust_coef_scale`` (true = nominal · scale · factor). The mixer and
+    every policy built from the scenario keep using the nominal parameters."""
 
     enabled: bool = True
     inertia: float = 0.1
@@ -85,12 +86,20 @@ class ParameterRandomization:
     """Relative spread of c_M (common to all rotors)."""
     motor_tau: float = 0.2
     """Relative spread of the rotor time constant."""
+    inertia_scale: float = 1.0
+    """True inertia (Jx, Jy, Jz) over the nominal, before the spread: a model mismatch (robustness suite)."""
+    thrust_coef_scale: float = 1.0
+    """True c_T of every rotor over the nominal, before the spread: a model mismatch (robustness suite)."""
 
     def __post_init__(self) -> None:
         for name in ("inertia", "thrust_coef", "drag_coef", "motor_tau"):
             value = getattr(self, name)
             if not 0 <= value < 1:
                 raise ValueError(f"parameter_randomization.{name} must be in [0, 1), got {value!r}")
+        for name in ("inertia_scale", "thrust_coef_scale"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and 0.1 <= value <= 10):
+                raise ValueError(f"parameter_randomization.{name} must be in [0.1, 10], got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -272,9 +281,9 @@ def episode_ranges(dist: DisturbanceConfig, init: InitialStateConfig, params: Qu
     pr, rf, sn, sns = dist.parameter_randomization, dist.rotor_failure, dist.sinusoid_noise, dist.sensor_noise
     (a_lo, a_hi), (s_lo, s_hi) = dist.latency.ranges()
     return {
-        "nominal_inertia": np.asarray(params.inertia, dtype=float),
+        "nominal_inertia": np.asarray(params.inertia, dtype=float) * (pr.inertia_scale if pr.enabled else 1.0),
         "nominal_motor_tau": params.motor_tau,
-        "nominal_thrust_coef": params.thrust_coef,
+        "nominal_thrust_coef": params.thrust_coef * (pr.thrust_coef_scale if pr.enabled else 1.0),
         "nominal_drag_coef": params.drag_coef,
         "parameter_spread": np.array([pr.inertia] * 3 + [pr.thrust_coef, pr.drag_coef, pr.motor_tau]) * pr.enabled,
         "failure_probability": rf.probability if rf.enabled else 0.0,

@@ -77,9 +77,9 @@ CONST = Layout(
         ("measurement_ring", 1),  # offset of the measurement ring, measurement_slots × 6
         ("measurement_slots", 1),
         # episode start: the scenario's draw ranges (per-episode constants from uniforms, start_episode)
-        ("nominal_inertia", 3),  # [kg·m²]
+        ("nominal_inertia", 3),  # [kg·m²] centre of the draw (nominal · inertia_scale)
         ("nominal_motor_tau", 1),  # [s]
-        ("nominal_thrust_coef", 1),  # [N/rpm²]
+        ("nominal_thrust_coef", 1),  # [N/rpm²] centre of the draw (nominal · thrust_coef_scale)
         ("nominal_drag_coef", 1),  # [N·m/rpm²]
         ("parameter_spread", 6),  # Jx, Jy, Jz, c_T, c_M, τ_m relative spreads (0 when off)
         ("failure_probability", 1),  # 0 when off

@@ -256,3 +256,26 @@ def test_observed_reference_matches_the_reference_definition():
         np.testing.assert_allclose(obs[OBS_SLICES["ref_angles"]], wrap_angle(ref[0]), atol=1e-6)
         np.testing.assert_allclose(obs[OBS_SLICES["ref_rates"]], ref_rate[0], atol=1e-6)
         obs, *_ = env.step(np.zeros(3, dtype=np.float32))
+
+
+def test_parameter_mismatch_scales_the_true_plant_only():
+    """inertia_scale/thrust_coef_scale move the centre of the plant draw: same seed, the true inertia and c_T are
+    scaled exactly, everything else about the episode (and the nominal torque scale) is unchanged."""
+    from quad_attitude_env.env import QuadAttitudeEnv
+
+    base = QuadAttitudeEnv("default")
+    moved = QuadAttitudeEnv(
+        "default", disturbances={"parameter_randomization": {"inertia_scale": 1.3, "thrust_coef_scale": 0.8}}
+    )
+    base.reset(seed=3)
+    moved.reset(seed=3)
+    a, b = base._episode, moved._episode
+    np.testing.assert_allclose(b.plant.inertia, 1.3 * a.plant.inertia, rtol=1e-15)
+    np.testing.assert_allclose(b.plant.thrust_coef, 0.8 * a.plant.thrust_coef, rtol=1e-15)
+    np.testing.assert_array_equal(b.plant.drag_coef, a.plant.drag_coef)
+    np.testing.assert_array_equal(b.plant.motor_tau, a.plant.motor_tau)
+    np.testing.assert_array_equal(b.reference, a.reference)
+    np.testing.assert_array_equal(b.sensor_bias, a.sensor_bias)
+    np.testing.assert_array_equal(moved.torque_scale, base.torque_scale)
+    with pytest.raises(ValueError, match="parameter_randomization.inertia_scale"):
+        QuadAttitudeEnv("default", disturbances={"parameter_randomization": {"inertia_scale": 0.0}})
