@@ -6,6 +6,7 @@ Examples::
     python scripts/evaluate.py                                   # built-in policies on `default`, 20 episodes
     python scripts/evaluate.py --policies ppn_pi pid ppo --scenario default --episodes 20 --out results/default
     python scripts/evaluate.py --policies ppn_pi ppn_pi_tuned pid --scenario seed --paper-table --out results/seed
+    python scripts/evaluate.py --suite robustness --episodes 20 --out results/robustness   # the robustness suite
 
 The logic lives in :mod:`quad_attitude_env.evaluation`; this file declares the options (:class:`EvaluateArgs`)
 and calls it.
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 from quad_attitude_env.cli import check_writable_dir, option, parse
 from quad_attitude_env.evaluation import BACKENDS, BUILTIN_POLICIES
 from quad_attitude_env.evaluation.registry import check_spec
+from quad_attitude_env.evaluation.robustness import SUITES
 from quad_attitude_env.scenarios import SCENARIOS
 
 DESCRIPTION = """\
@@ -39,6 +41,13 @@ policy sees the same reference, initial state, plant draw, disturbance and senso
   fig2..fig6_*.png  the paper's Figures 2-6 for one episode, all policies overlaid; metrics.png: per-episode
                     box/strip plots of every metric.
   paper_table.md    with --paper-table: the paper's Table 2 beside our measured means.
+
+With --suite robustness: a standard sweep from --scenario (default), one axis at a time (extra actuation and
+sensing latency, inertia and thrust-coefficient mismatch, loss of one rotor, gusts, sensor noise, reference
+bandwidth and kind), every policy on the same seeds in each cell. Writes robustness.md (leaderboard and
+policy x axis x level tables: mean RMSE [95 % CI], crashes), robustness.json, robustness_<axis>.png, and each
+finished cell to cells/<cell>.json as it finishes; a rerun with the same arguments loads finished cells, so a
+killed suite resumes where it stopped.
 """
 
 
@@ -76,6 +85,12 @@ class EvaluateArgs:
     n_boot: int = option(2000, "bootstrap resamples")
     stochastic: bool = option(False, "sample actions from learned policies (default: deterministic)")
     quiet: bool = option(False, "no progress bar and no summary printout")
+    suite: str | None = option(
+        None, "run a standard sweep from --scenario instead of one scenario (backend: vector)", choices=sorted(SUITES)
+    )
+    reference_policy: str = option(
+        "pid", "with --suite: the policy every other one is compared with, paired per seed (skipped if not evaluated)"
+    )
 
 
 def _checks(a: EvaluateArgs) -> None:
@@ -86,7 +101,7 @@ def _checks(a: EvaluateArgs) -> None:
         raise ValueError(f"--plot-episode must be in 0..{a.episodes - 1}, got {a.plot_episode}")
     for name in a.policies or ():
         check_spec(name)
-    a.out = a.out or os.path.join("results", a.scenario)
+    a.out = a.out or os.path.join("results", a.suite or a.scenario)
     check_writable_dir(a.out)
 
 
@@ -101,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"note: built-in policy {name!r} not available, skipped ({why})", file=sys.stderr)
     if not policies:
         raise SystemExit("evaluate.py: error: no policies available (controllers/agents not installed?)")
+    if args.suite:
+        return run_suite(args, list(policies))
     overrides = {} if args.episode_seconds is None else {"episode_seconds": args.episode_seconds}
     start = time.perf_counter()
     try:
@@ -136,6 +153,36 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quiet:
         print(R.short_summary(results, summary))
         print(f"wrote {len(paths)} files to {args.out} in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
+def run_suite(args: EvaluateArgs, policies: list[str]) -> int:
+    """``--suite``: run (or resume) the sweep, then write its tables, JSON and figures into ``--out``."""
+    from quad_attitude_env.evaluation import robustness as S
+
+    if args.episode_seconds is not None:
+        raise SystemExit("evaluate.py: error: --episode-seconds does not apply to --suite")
+    axes = S.SUITES[args.suite]
+    seeds = list(range(args.seed_offset, args.seed_offset + args.episodes))
+    reference = args.reference_policy if args.reference_policy in policies else None
+    start = time.perf_counter()
+    log = None if args.quiet else (lambda line: print(f"  {line}", flush=True))
+    try:
+        done = S.run_suite(policies, args.out, base=args.scenario, axes=axes, seeds=seeds, progress=log)
+    except (ValueError, S.PolicyError) as exc:
+        raise SystemExit(f"evaluate.py: error: {exc}") from exc
+    config = S.suite_configuration(policies, args.scenario, seeds, "vector")
+    paths = S.write_suite(
+        done, args.out, policies, axes, episodes=args.episodes, reference=reference, configuration=config,
+        plots=not args.no_plots, n_boot=args.n_boot,
+    )  # fmt: skip
+    if not args.quiet:
+        cached = sum(c["cached"] for c in done.values())
+        print(S.leaderboard_markdown(S.aggregate(done, policies, axes, reference, n_boot=args.n_boot)))
+        print(
+            f"{len(done)} cells ({cached} loaded from {args.out}/cells), wrote {len(paths)} files "
+            f"in {time.perf_counter() - start:.1f} s"
+        )
     return 0
 
 

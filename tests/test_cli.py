@@ -107,6 +107,8 @@ def test_scripts_check_names_and_out_before_any_work(tmp_path):
     blocked.write_text("")
     assert "--out" in _one_line_error(_run("evaluate.py", "--policies", "pid", "--out", str(blocked / "x")))
     assert "invalid choice" in _one_line_error(_run("evaluate.py", "--scenario", "nope"))
+    assert "'robustness'" in _one_line_error(_run("evaluate.py", "--suite", "robust"))
+    assert "--out" in _one_line_error(_run("evaluate.py", "--suite", "robustness", "--out", str(blocked / "x")))
     err = _one_line_error(_run("train_ppo.py", "--hyperparams", "nope", "--out", str(tmp_path / "r")))
     assert "ppo, ppo_integral, residual" in err
     assert "--out" in _one_line_error(_run("train_ppo.py", "--out", str(blocked / "x")))
