@@ -30,12 +30,27 @@ COLUMN_DOCS: dict[str, str] = {
     "terminated": "1 if the episode ended by a crash (tilt beyond the limit or non-finite state), else 0",
     "steps": "number of control steps taken",
 }
+for _axis in ("roll", "pitch", "yaw"):
+    COLUMN_DOCS.update(
+        {
+            f"step_overshoot_{_axis}_pct": f"{_axis}: overshoot beyond the new level [% of the step], mean over the "
+            "episode's reference steps (NaN without steps; quad_attitude_env.step_response)",
+            f"step_rise_{_axis}_s": f"{_axis}: 10–90 % rise time [s], mean over the steps that reached 90 %",
+            f"step_settling_{_axis}_s": f"{_axis}: 2 % settling time [s], mean over the steps that settled within "
+            "their hold",
+            f"step_count_{_axis}": f"{_axis}: number of reference steps in the episode",
+            f"step_unreached_{_axis}": f"{_axis}: steps whose response never reached 90 % within the hold",
+            f"step_unsettled_{_axis}": f"{_axis}: steps that did not settle into the 2 % band within the hold",
+        }
+    )
 """Documentation of every ``episodes.csv`` column, in column order (written to summary.md and summary.json)."""
 
 EPISODE_COLUMNS: tuple[str, ...] = tuple(COLUMN_DOCS)
 """Columns of ``episodes.csv`` in order (wall time is not among them: it would break byte-identical reruns)."""
 
-_NOT_AGGREGATED = ("policy", "episode", "seed", "fingerprint", "settled", "rate_reference", "steps")
+_NOT_AGGREGATED = ("policy", "episode", "seed", "fingerprint", "settled", "rate_reference", "steps") + tuple(
+    f"step_{kind}_{axis}" for kind in ("count", "unreached", "unsettled") for axis in ("roll", "pitch", "yaw")
+)
 """Identity, flag and count columns the summary does not take means of (``settled`` gets a fraction instead)."""
 
 METRIC_COLUMNS: tuple[str, ...] = tuple(c for c in EPISODE_COLUMNS if c not in _NOT_AGGREGATED)

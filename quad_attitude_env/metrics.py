@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .step_response import step_response_metrics
+
 if TYPE_CHECKING:  # pragma: no cover
     from .rollout import Trajectory
 
@@ -195,4 +197,5 @@ def episode_metrics(traj: Trajectory, settling_band: float = SETTLING_BAND) -> d
     )
     row["return"] = float(np.sum(traj.reward))
     row["terminated"] = int(traj.terminated)
+    row.update(step_response_metrics(traj.time, traj.reference, traj.euler))
     return row

@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .jit import wrap
+
 AXES = ("roll", "pitch", "yaw")
 RISE_LOW, RISE_HIGH = 0.1, 0.9
 SETTLING_BAND = 0.02
@@ -107,7 +109,7 @@ def step_response_metrics(
         rows = []
         for k, end in find_steps(reference[:, j], tol):
             r0, r1 = reference[k - 1, j], reference[k, j]
-            error = np.pi - np.mod(np.pi - (r1 - angles[k:end, j]), 2.0 * np.pi)
+            error = wrap(r1 - angles[k:end, j])
             rows.append(step_metrics(time[k:end], 1.0 - error / (r1 - r0)))
         values = np.array(rows, dtype=float).reshape(-1, 3)
         with np.errstate(invalid="ignore"):

@@ -109,3 +109,16 @@ def test_wrapped_yaw_near_pi():
 def test_shape_errors():
     with pytest.raises(ValueError, match="reference"):
         step_response_metrics(np.zeros(5), np.zeros((5, 2)), np.zeros((5, 3)))
+
+
+def test_episode_metrics_carry_the_step_columns():
+    """episodes.csv rows have every step column: finite for a policy tracking a steps reference, NaN on sines."""
+    from quad_attitude_env.columns import EPISODE_COLUMNS
+    from quad_attitude_env.evaluation import evaluate
+
+    steps = evaluate(["pid"], "default", seeds=[0], reference={"kind": "steps"}, episode_seconds=4.0).rows[0]
+    sines = evaluate(["pid"], "default", seeds=[0], episode_seconds=1.0).rows[0]
+    for row in (steps, sines):
+        assert set(row) == set(EPISODE_COLUMNS)
+    assert steps["step_count_roll"] >= 1 and np.isfinite(steps["step_rise_roll_s"])
+    assert sines["step_count_roll"] == 0 and np.isnan(sines["step_overshoot_roll_pct"])

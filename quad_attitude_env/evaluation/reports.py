@@ -24,11 +24,13 @@ def summarize(results: Results, n_boot: int = 2000, seed: int = 0) -> dict[str, 
     """Per-policy mean and IQM with 95 % percentile-bootstrap intervals for every metric, and paired
     differences ``A − B`` between every two policies (per-episode differences on identical seeds, bootstrap
     interval of their mean; ``p_a_less`` is the fraction of episodes with A < B). The bootstrap generator is
-    seeded with ``seed``, so the summary is deterministic."""
+    seeded with ``seed``, so the summary is deterministic. Metrics with no finite value in any episode (the
+    step-response columns without reference steps) are left out."""
+    metrics = [c for c in METRIC_COLUMNS if np.isfinite(results.column(c)).any()]
     per_policy: dict[str, Any] = {}
     for name in results.policies:
         stats: dict[str, Any] = {
-            col: S.describe(results.column(col, name), n_boot=n_boot, seed=seed) for col in METRIC_COLUMNS
+            col: S.describe(results.column(col, name), n_boot=n_boot, seed=seed) for col in metrics
         }
         stats["settled_fraction"] = float(np.mean(results.column("settled", name)))
         stats["termination_rate"] = float(np.mean(results.column("terminated", name)))
@@ -37,11 +39,11 @@ def summarize(results: Results, n_boot: int = 2000, seed: int = 0) -> dict[str, 
     for i, a in enumerate(results.policies):
         for b in results.policies[i + 1 :]:
             same = list(results.column("fingerprint", a)) == list(results.column("fingerprint", b))
-            metrics = {
+            diffs = {
                 col: S.paired_difference(results.column(col, a), results.column(col, b), n_boot=n_boot, seed=seed)
-                for col in METRIC_COLUMNS
+                for col in metrics
             }
-            paired[f"{a} - {b}"] = {"a": a, "b": b, "identical_inputs": same, "metrics": metrics}
+            paired[f"{a} - {b}"] = {"a": a, "b": b, "identical_inputs": same, "metrics": diffs}
     bootstrap = {"n_boot": n_boot, "seed": seed, "level": S.CI_LEVEL}
     return {"per_policy": per_policy, "paired": paired, "bootstrap": bootstrap}
 
@@ -127,11 +129,12 @@ def summary_markdown(results: Results, summary: dict[str, Any], config: dict[str
         *_header("metric", pols),
     ]
     pp = summary["per_policy"]
-    for col in METRIC_COLUMNS:
+    metrics = [c for c in METRIC_COLUMNS if c in pp[pols[0]]]
+    for col in metrics:
         lines.append(_row(col, (_ci(pp[p][col], "mean") for p in pols)))
     lines.append(_row("settled fraction", (_fmt(pp[p]["settled_fraction"]) for p in pols)))
     lines += ["", "## IQM [95 % CI]", "", *_header("metric", pols)]
-    for col in METRIC_COLUMNS:
+    for col in metrics:
         lines.append(_row(col, (_ci(pp[p][col], "iqm") for p in pols)))
     if summary["paired"]:
         pairs = list(summary["paired"])
@@ -141,7 +144,7 @@ def summary_markdown(results: Results, summary: dict[str, Any], config: dict[str
             "",
             *_header("metric", pairs),
         ]
-        for col in METRIC_COLUMNS:
+        for col in metrics:
             lines.append(_row(col, (_ci(summary["paired"][k]["metrics"][col], "mean_diff") for k in pairs)))
         same = all(v["identical_inputs"] for v in summary["paired"].values())
         lines += ["", f"Identical exogenous inputs across policies (fingerprints): {'yes' if same else 'NO'}."]
