@@ -24,7 +24,7 @@ from quad_attitude_env.cli import check_writable_dir, option, parse
 from quad_attitude_env.evaluation import BACKENDS, BUILTIN_POLICIES
 from quad_attitude_env.evaluation.registry import check_spec
 from quad_attitude_env.evaluation.robustness import SUITES
-from quad_attitude_env.scenarios import SCENARIOS
+from quad_attitude_env.scenarios import SCENARIOS, make_scenario
 
 DESCRIPTION = """\
 Evaluate policies on identical seeds: episode k of every policy is reset with seed (seed-offset + k), so every
@@ -74,7 +74,19 @@ class EvaluateArgs:
         choices=BACKENDS,
     )
     jobs: int = option(1, "worker processes (results do not depend on it)")
-    episode_seconds: float | None = option(None, "override the scenario's episode length [s] (smoke tests)")
+    episode_seconds: float | None = option(None, "override the scenario's episode length [s]")
+    reference: dict | None = option(
+        None,
+        'override fields of the scenario\'s reference, as JSON, e.g. \'{"kind": "steps"}\' or \'{"kind": "chirp", '
+        '"chirp_hz": [0.1, 5], "amplitude_deg": [3, 3, 3]}\' (kinds: paper, random, steps, chirp, custom)',
+        metavar="JSON",
+    )
+    disturbances: dict | None = option(
+        None,
+        'override disturbance models, as JSON, e.g. \'{"latency": {"actuation_s": [0.011, 0.015]}}\' or '
+        "'{\"gust\": false}'",
+        metavar="JSON",
+    )
     settling_band_deg: float | None = option(
         None,
         "band of the settling time [deg]: the time after which all three angle errors stay inside it "
@@ -93,6 +105,12 @@ class EvaluateArgs:
     )
 
 
+def _overrides(a: EvaluateArgs) -> dict:
+    """The scenario overrides given on the command line."""
+    given = {"episode_seconds": a.episode_seconds, "reference": a.reference, "disturbances": a.disturbances}
+    return {key: value for key, value in given.items() if value is not None}
+
+
 def _checks(a: EvaluateArgs) -> None:
     for flag, value in (("--episodes", a.episodes), ("--jobs", a.jobs), ("--n-boot", a.n_boot)):
         if value < 1:
@@ -101,6 +119,9 @@ def _checks(a: EvaluateArgs) -> None:
         raise ValueError(f"--plot-episode must be in 0..{a.episodes - 1}, got {a.plot_episode}")
     for name in a.policies or ():
         check_spec(name)
+    if a.suite and _overrides(a):
+        raise ValueError("--episode-seconds, --reference and --disturbances do not apply to --suite")
+    make_scenario(a.scenario, **_overrides(a))  # a bad override fails here, naming the field
     a.out = a.out or os.path.join("results", a.suite or a.scenario)
     check_writable_dir(a.out)
 
@@ -118,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("evaluate.py: error: no policies available (controllers/agents not installed?)")
     if args.suite:
         return run_suite(args, list(policies))
-    overrides = {} if args.episode_seconds is None else {"episode_seconds": args.episode_seconds}
+    overrides = _overrides(args)
     start = time.perf_counter()
     try:
         results = E.evaluate(
@@ -160,8 +181,6 @@ def run_suite(args: EvaluateArgs, policies: list[str]) -> int:
     """``--suite``: run (or resume) the sweep, then write its tables, JSON and figures into ``--out``."""
     from quad_attitude_env.evaluation import robustness as S
 
-    if args.episode_seconds is not None:
-        raise SystemExit("evaluate.py: error: --episode-seconds does not apply to --suite")
     axes = S.SUITES[args.suite]
     seeds = list(range(args.seed_offset, args.seed_offset + args.episodes))
     reference = args.reference_policy if args.reference_policy in policies else None

@@ -339,3 +339,13 @@ def test_results_repr_is_short():
     text = repr(res)
     assert text == "Results(scenario='seed', policies=['pd'], episodes=2, rows=2, trajectories=2)"
     assert "array" not in repr(res.trajectories["pd"][0])
+
+
+def test_chirp_evaluation_draws_the_closed_loop_bode_figure():
+    from quad_attitude_env.evaluation.plots import all_figures
+
+    chirp = {"kind": "chirp", "chirp_hz": (0.5, 5.0), "amplitude_deg": (3.0, 3.0, 3.0)}
+    res = evaluate(["pid"], "default", seeds=[0], reference=chirp, episode_seconds=4.0)
+    figures = all_figures(res)
+    assert figures["bode.png"][:4] == b"\x89PNG"
+    assert "bode.png" not in all_figures(evaluate(["pid"], "default", seeds=[0], episode_seconds=0.5))

@@ -6,6 +6,7 @@ can write them atomically.
 from __future__ import annotations
 
 import io
+import warnings
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -289,11 +290,56 @@ FIGURES = {
 }
 
 
+def closed_loop_bode(results: Results) -> bytes:
+    """Bode-style figure of a chirp evaluation: per policy and axis the closed-loop tracking gain [dB] and phase
+    [deg] of the true angle against the reference, estimated from every episode that ran the whole sweep
+    (:func:`quad_attitude_env.frequency_response.chirp_frequency_response`) and averaged over them."""
+    from ..frequency_response import chirp_frequency_response
+
+    ref = results.config["scenario_config"]["reference"]
+    seconds = results.config["scenario_config"]["episode_seconds"]
+    plt = _plt()
+    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
+    colors = _colors(results.policies)
+    for name in results.policies:
+        runs = [
+            chirp_frequency_response(t.time, t.reference, t.euler, ref["chirp_hz"], seconds)
+            for t in results.trajectories.get(name, [])
+            if not t.terminated
+        ]
+        if not runs:
+            continue
+        with warnings.catch_warnings():  # frequencies no episode could estimate stay NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            gain = np.nanmean([r.gain_db for r in runs], axis=0)
+            phase = np.nanmean([r.phase_deg for r in runs], axis=0)
+        for j in range(3):
+            axes[0, j].semilogx(runs[0].frequency_hz, gain[:, j], color=colors[name], label=f"{name} ({len(runs)} ep.)")
+            axes[1, j].semilogx(runs[0].frequency_hz, phase[:, j], color=colors[name])
+    for j, label in enumerate(AXIS_LABELS):
+        axes[0, j].set_title(label)
+        axes[0, j].axhline(-3.0, color="0.5", lw=0.8, ls=":")
+        axes[1, j].set_xlabel("frequency [Hz]")
+        for ax in axes[:, j]:
+            ax.grid(True, which="both", alpha=0.3)
+    axes[0, 0].set_ylabel("tracking gain |θ/θ_d| [dB]")
+    axes[1, 0].set_ylabel("tracking phase [deg]")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(
+        f"Closed-loop tracking on a {ref['chirp_hz'][0]}–{ref['chirp_hz'][1]} Hz log chirp (mean over episodes)"
+    )
+    return _png(fig)
+
+
 def all_figures(results: Results, episode: int = 0) -> dict[str, bytes]:
-    """{file name: PNG bytes} of Figures 2–6 for ``episode`` (if trajectories were kept) and ``metrics.png``."""
+    """{file name: PNG bytes} of Figures 2–6 for ``episode`` (if trajectories were kept), ``metrics.png``, and on
+    a chirp reference ``bode.png`` (:func:`closed_loop_bode`)."""
     out = {}
-    if results.trajectories and any(results.trajectories.values()):
+    kept = results.trajectories and any(results.trajectories.values())
+    if kept:
         for name, fn in FIGURES.items():
             out[name] = fn(results, episode)
     out["metrics.png"] = metric_distributions(results)
+    if kept and results.config.get("scenario_config", {}).get("reference", {}).get("kind") == "chirp":
+        out["bode.png"] = closed_loop_bode(results)
     return out
