@@ -21,6 +21,29 @@ def test_no_import_cycle_crosses_a_layer():
     assert crossing == []
 
 
+def test_no_import_cycle_at_all():
+    modules, edges = imports.import_graph(ROOT)
+    assert imports.cycles(modules, edges) == []
+
+
+def test_from_package_import_submodule_is_an_edge_to_the_submodule(tmp_path):
+    files = {
+        "quad_attitude_env/__init__.py": "from .env import X\n",
+        "quad_attitude_env/env.py": "from . import task\n",  # the submodule, not the package's __init__
+        "quad_attitude_env/task.py": "from . import X, env\n",  # X is the package's own name: both edges
+    }
+    for name, text in files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text)
+    _, edges = imports.import_graph(tmp_path)
+    assert {(e.source, e.target) for e in edges} == {
+        ("quad_attitude_env", "quad_attitude_env.env"),
+        ("quad_attitude_env.env", "quad_attitude_env.task"),
+        ("quad_attitude_env.task", "quad_attitude_env"),
+        ("quad_attitude_env.task", "quad_attitude_env.env"),
+    }
+
+
 def test_the_rules_catch_wrong_way_and_eager_registry_imports(tmp_path):
     files = {
         "quad_attitude_env/__init__.py": "",

@@ -60,20 +60,23 @@ def _resolve(module: str, is_package: bool, node: ast.ImportFrom) -> list[str]:
         parts = module.split(".")
         keep = len(parts) - node.level + (1 if is_package else 0)
         base = ".".join(parts[:keep] + ([node.module] if node.module else []))
-    # ``from pkg import sub`` imports the submodule when ``sub`` is one; the caller filters unknown names
+    # ``from pkg import sub`` imports the submodule when ``sub`` is one (and then not ``pkg``'s own names);
+    # import_graph keeps ``pkg`` only for the names that are not submodules
     return [base, *(f"{base}.{a.name}" for a in node.names)]
 
 
-def _imports(module: str, is_package: bool, tree: ast.AST) -> list[tuple[str, bool, int]]:
-    found: list[tuple[str, bool, int]] = []
+def _imports(module: str, is_package: bool, tree: ast.AST) -> list[tuple[list[str], bool, int]]:
+    """``(candidates, lazy, line)`` per import: ``[name]`` for ``import name``, ``[base, base.a, ...]`` for
+    ``from base import a, ...``."""
+    found: list[tuple[list[str], bool, int]] = []
 
     def visit(node: ast.AST, lazy: bool) -> None:
         for child in ast.iter_child_nodes(node):
             inner = lazy or isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda)
             if isinstance(child, ast.Import):
-                found.extend((a.name, lazy, child.lineno) for a in child.names)
+                found.extend(([a.name], lazy, child.lineno) for a in child.names)
             elif isinstance(child, ast.ImportFrom):
-                found.extend((name, lazy, child.lineno) for name in _resolve(module, is_package, child))
+                found.append((_resolve(module, is_package, child), lazy, child.lineno))
             elif (
                 isinstance(child, ast.Call)
                 and isinstance(child.func, ast.Attribute | ast.Name)
@@ -82,7 +85,7 @@ def _imports(module: str, is_package: bool, tree: ast.AST) -> list[tuple[str, bo
                 and isinstance(child.args[0], ast.Constant)
                 and isinstance(child.args[0].value, str)
             ):
-                found.append((child.args[0].value, lazy, child.lineno))
+                found.append(([child.args[0].value], lazy, child.lineno))
             visit(child, inner)
 
     visit(tree, False)
@@ -102,13 +105,18 @@ def import_graph(root: str | Path) -> tuple[list[str], list[Edge]]:
     edges: dict[tuple[str, str, bool], Edge] = {}
     for mod, path in files.items():
         tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-        for target, lazy, line in _imports(mod, path.name == "__init__.py", tree):
-            while target and target not in files:  # ``a.b.c`` not a module: its package ``a.b`` is
-                target = target.rpartition(".")[0]
-            if target and target != mod:
-                key = (mod, target, lazy)
-                if key not in edges and (mod, target, False) not in edges:
-                    edges[key] = Edge(mod, target, lazy, line)
+        for candidates, lazy, line in _imports(mod, path.name == "__init__.py", tree):
+            base, subs = candidates[0], candidates[1:]
+            targets = [base] if not subs else [t for t in subs if t in files]
+            if subs and len(targets) < len(subs):  # some imported names are the package's own
+                targets.append(base)
+            for target in targets:
+                while target and target not in files:  # ``a.b.c`` not a module: its package ``a.b`` is
+                    target = target.rpartition(".")[0]
+                if target and target != mod:
+                    key = (mod, target, lazy)
+                    if key not in edges and (mod, target, False) not in edges:
+                        edges[key] = Edge(mod, target, lazy, line)
     # an eager edge makes a lazy one to the same target redundant
     eager = {(e.source, e.target) for e in edges.values() if not e.lazy}
     out = [e for e in edges.values() if not (e.lazy and (e.source, e.target) in eager)]
