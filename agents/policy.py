@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from .inference import MlpMeanAction
+
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 BUILTIN = {"ppo": "ppo_default", "residual": "residual_default", "residual_pid": "residual_pid_default"}
 """Names of the shipped models in ``agents/pretrained/``."""
@@ -21,7 +23,9 @@ class LearnedAgent:
     ``PolicyPredictor``: one observation ``(obs_dim,)`` or a batch ``(n, obs_dim)`` of *raw* env observations;
     actions are float32 inside ``[-1, 1]``. With a training-time ``HistoryFeatures`` the wrapper's memory is carried
     in ``state`` (reset where ``episode_start`` is True); otherwise ``state`` is passed through.
-    Evaluation uses ``deterministic=True`` (the Gaussian mean, clipped).
+    Evaluation uses ``deterministic=True`` (the Gaussian mean, clipped). For the SB3 MLP policies this package
+    trains, that mean is :attr:`mean_action` (:class:`~agents.inference.MlpMeanAction`: float64, each row's
+    action independent of the batch size, bit for bit); other models use their own torch ``predict``.
     """
 
     def __init__(
@@ -58,6 +62,8 @@ class LearnedAgent:
         self.clip_obs = float(clip_obs)
         self.observation_space = model.observation_space
         self.action_space = model.action_space
+        self.mean_action = MlpMeanAction.from_model(model)
+        """The batch-invariant deterministic action of ``model``, or None (then ``model.predict`` is used)."""
 
     def normalize(self, observation: np.ndarray) -> np.ndarray:
         obs = np.asarray(observation, dtype=np.float64)
@@ -85,7 +91,12 @@ class LearnedAgent:
                 self.delta_rates,
             )
             obs = batch[0] if single else batch
-        action, _ = self.model.predict(self.normalize(obs), deterministic=deterministic)
+        if deterministic and self.mean_action is not None:
+            x = self.normalize(obs)
+            action = self.mean_action(x[None] if single else x)
+            action = action[0] if single else action
+        else:
+            action, _ = self.model.predict(self.normalize(obs), deterministic=deterministic)
         if self.action_scale is not None:
             from .wrappers import scale_action
 
