@@ -136,8 +136,11 @@ class MlpMeanAction:
             if kind == "Linear" and module.bias is not None:
                 w = module.weight.detach().cpu().double().numpy()
                 layers.append((w, module.bias.detach().cpu().double().numpy(), "Identity"))
-            elif kind in ACTIVATIONS and layers and layers[-1][2] == "Identity" and type(module).__module__.startswith(
-                "torch"
+            elif (
+                kind in ACTIVATIONS
+                and layers
+                and layers[-1][2] == "Identity"
+                and type(module).__module__.startswith("torch")
             ):
                 layers[-1] = (*layers[-1][:2], kind)
             else:

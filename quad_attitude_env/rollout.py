@@ -33,7 +33,8 @@ from .vector_env import QuadAttitudeVectorEnv
 class Trajectory:
     """Per-step record of one episode. Row ``k`` of each array is the true state after step ``k + 1``
     (``time[k] = (k + 1)·dt``), except ``action`` and ``desired_rates`` which were computed from the
-    observation at ``k·dt`` and held over the step."""
+    observation at ``k·dt`` and held over the step. A signal the rollout did not record (its ``record``
+    argument) is None."""
 
     policy: str
     episode: int
@@ -44,25 +45,25 @@ class Trajectory:
     """Full episode length [s] (the time limit), used to censor settling times."""
     time: np.ndarray
     """(T,) [s]."""
-    euler: np.ndarray
+    euler: np.ndarray | None
     """(T, 3) true (φ, θ, ψ) [rad]."""
-    reference: np.ndarray
+    reference: np.ndarray | None
     """(T, 3) reference angles [rad]."""
-    reference_rates: np.ndarray
+    reference_rates: np.ndarray | None
     """(T, 3) reference Euler-angle rates [rad/s]."""
-    angle_error: np.ndarray
+    angle_error: np.ndarray | None
     """(T, 3) wrapped reference − true angles [rad]."""
-    rates: np.ndarray
+    rates: np.ndarray | None
     """(T, 3) true body rates (p, q, r) [rad/s]."""
-    torque: np.ndarray
+    torque: np.ndarray | None
     """(T, 3) torque produced by the rotors [N·m]."""
-    torque_cmd: np.ndarray
+    torque_cmd: np.ndarray | None
     """(T, 3) commanded torque = clipped action · torque_scale [N·m]."""
-    action: np.ndarray
+    action: np.ndarray | None
     """(T, 3) normalized action returned by the policy (before the env's clipping)."""
-    rotor_rpm: np.ndarray
+    rotor_rpm: np.ndarray | None
     """(T, 4) rotor speeds [rpm]."""
-    disturbance: np.ndarray
+    disturbance: np.ndarray | None
     """(T, 3) disturbance torque [N·m]."""
     reward: np.ndarray
     """(T,) reward of each step."""
@@ -96,6 +97,8 @@ class Trajectory:
             return self.time[:-1], self.desired_rates[1:] - self.rates[:-1], "alpha1"
         if self.desired_rates is not None:
             return self.time[:0], self.rates[:0], "alpha1"
+        if self.euler is None or self.reference_rates is None:
+            raise ValueError("rate_error: no desired rates, and euler/reference_rates were not recorded")
         return self.time, self.reference_body_rates - self.rates, "reference"
 
 
@@ -111,6 +114,17 @@ INFO_SIGNALS = {
     "disturbance": "disturbance_torque",
 }
 """:class:`Trajectory` field → the per-step ``info`` key it records."""
+SIGNALS = (*INFO_SIGNALS, "action")
+"""The per-step :class:`Trajectory` fields a rollout can record (``time``, ``reward`` and the policy's
+``desired_rates`` are always recorded)."""
+METRIC_SIGNALS = ("angle_error", "rates", "torque_cmd")
+"""The signals :func:`quad_attitude_env.metrics.episode_metrics` reads from every trajectory."""
+REFERENCE_RATE_SIGNALS = ("euler", "reference_rates")
+"""The signals the metrics read in addition when the policy exposes no desired rates (the rate error is then
+taken against the reference body rates)."""
+METRICS = "metrics"
+"""``record=METRICS``: record only what the metrics need (:data:`METRIC_SIGNALS`, plus
+:data:`REFERENCE_RATE_SIGNALS` for a policy without desired rates)."""
 
 
 def desired_rates_of(policy: Any, observation: np.ndarray, state: Any) -> np.ndarray | None:
@@ -122,36 +136,88 @@ def desired_rates_of(policy: Any, observation: np.ndarray, state: Any) -> np.nda
     return None if value is None else np.asarray(value, dtype=float).reshape(-1, 3)
 
 
+def _check_record(record: Sequence[str] | str | None) -> None:
+    if record is None or record == METRICS:
+        return
+    unknown = sorted(set(record) - set(SIGNALS)) if not isinstance(record, str) else [record]
+    if unknown:
+        raise ValueError(f"record: unknown signals {unknown}; valid: {list(SIGNALS)} or {METRICS!r}")
+
+
+def _signals(record: Sequence[str] | str | None, has_desired_rates: bool) -> tuple[str, ...]:
+    """The :data:`SIGNALS` a rollout records for ``record`` (see :func:`rollout`)."""
+    if record is None:
+        return SIGNALS
+    if record == METRICS:
+        record = METRIC_SIGNALS if has_desired_rates else (*METRIC_SIGNALS, *REFERENCE_RATE_SIGNALS)
+    return tuple(f for f in SIGNALS if f in record)
+
+
+class _Recorder:
+    """The per-step records of ``n`` rows in float64 arrays of shape (n, capacity, ...), allocated at the first
+    step from the shapes written (with ``batched``, each value has a leading row axis; else it is one row's),
+    doubled in capacity when full. Row ``i``'s first ``length`` steps are :meth:`row` (views, no copies)."""
+
+    def __init__(self, n: int, capacity: int, batched: bool):
+        self.n, self.capacity, self.batched, self.steps = n, max(1, int(capacity)), batched, 0
+        self.arrays: dict[str, np.ndarray] = {}
+
+    def write(self, values: dict[str, Any]) -> None:
+        """Append one step of every field; a field that is None at the first step, or at any later step, is
+        not recorded (its record would be incomplete)."""
+        k = self.steps
+        if k == 0:
+            for field_name, value in values.items():
+                if value is not None:
+                    shape = np.shape(value)[1:] if self.batched else np.shape(value)
+                    self.arrays[field_name] = np.empty((self.n, self.capacity, *shape))
+        elif k == self.capacity:
+            self.arrays = {f: np.concatenate((a, np.empty_like(a)), axis=1) for f, a in self.arrays.items()}
+            self.capacity *= 2
+        for field_name, buf in list(self.arrays.items()):
+            value = values[field_name]
+            if value is None:
+                del self.arrays[field_name]
+            else:
+                buf[:, k] = value
+        self.steps = k + 1
+
+    def row(self, i: int, length: int) -> dict[str, np.ndarray]:
+        """Field → the first ``length`` steps of row ``i``."""
+        return {field_name: buf[i, :length] for field_name, buf in self.arrays.items()}
+
+
 def _trajectory(
     name: str,
     episode: int,
     seed: int,
-    fp: str,
-    dt: float,
-    horizon: float,
-    torque_scale,
-    rec: dict[str, list],
-    alphas: list | None,
+    fingerprint: str,
+    env: Any,
+    signals: dict[str, np.ndarray],
     end: tuple[bool, bool, str],
     wall: float,
 ) -> Trajectory:
-    arr = {k: np.asarray(v, dtype=float) for k, v in rec.items()}
+    """The :class:`Trajectory` of one episode from its recorded ``signals`` (unrecorded fields are None)."""
     terminated, truncated, termination = end
     return Trajectory(
         policy=name,
-        episode=episode,
+        episode=int(episode),
         seed=int(seed),
-        fingerprint=fp,
-        dt=float(dt),
-        horizon=float(horizon),
-        **{k: arr[k] for k in (*INFO_SIGNALS, "time", "reward", "action")},
-        desired_rates=None if alphas is None else np.asarray(alphas, dtype=float),
-        torque_scale=np.asarray(torque_scale, dtype=float).copy(),
+        fingerprint=fingerprint,
+        dt=float(env.dt),
+        horizon=float(env.scenario.episode_seconds),
+        **{f: signals.get(f) for f in (*SIGNALS, "time", "reward", "desired_rates")},
+        torque_scale=np.asarray(env.torque_scale, dtype=float).copy(),
         terminated=bool(terminated),
         truncated=bool(truncated),
         termination=termination,
         wall_time_s=wall,
     )
+
+
+def _capacity(env: Any) -> int:
+    """Steps of a full-length episode of ``env`` (the records' initial capacity)."""
+    return int(np.ceil(env.scenario.episode_seconds / env.dt - 1e-9))
 
 
 def rollout(
@@ -163,49 +229,38 @@ def rollout(
     episode: int = 0,
     deterministic: bool = True,
     reset_options: dict | None = None,
+    record: Sequence[str] | str | None = None,
 ) -> Trajectory:
     """Run one episode of ``policy`` on ``env`` reset with ``seed``; return its :class:`Trajectory`.
 
     The policy sees the SB3 vec-env convention: a batch of one observation ``(1, obs_dim)`` and
     ``episode_start = [True]`` on the first call, ``[False]`` after; its ``state`` is carried between calls.
+    ``record`` names the :data:`SIGNALS` kept (default all), or is :data:`METRICS` (only what
+    :func:`~quad_attitude_env.metrics.episode_metrics` reads); the others are None in the trajectory.
     """
+    _check_record(record)
     start = _time.perf_counter()
     obs, info = env.reset(seed=seed, options=reset_options)
     fp = str(info.get("fingerprint", ""))
     base = env.unwrapped
-    rec: dict[str, list] = {k: [] for k in (*INFO_SIGNALS, "time", "reward", "action")}
-    alphas: list[np.ndarray | None] = []
-    state, first = None, True
+    rec = _Recorder(1, _capacity(base), batched=False)
+    state, signals = None, None
     while True:
         obs_b = np.asarray(obs)[None, :]
-        action, state = policy.predict(obs_b, state=state, episode_start=np.array([first]), deterministic=deterministic)
-        first = False
+        first = np.array([signals is None])
+        action, state = policy.predict(obs_b, state=state, episode_start=first, deterministic=deterministic)
         action = np.asarray(action, dtype=np.float64).reshape(-1, 3)[0]
         alpha = desired_rates_of(policy, obs_b, state)
-        alphas.append(None if alpha is None else alpha[0])
+        signals = _signals(record, alpha is not None) if signals is None else signals
         obs, reward, terminated, truncated, info = env.step(action)
-        for field_name, key in INFO_SIGNALS.items():
-            rec[field_name].append(np.asarray(info[key], dtype=float))
-        rec["time"].append(float(info["time"]))
-        rec["reward"].append(float(reward))
-        rec["action"].append(action)
+        values = {f: action if f == "action" else info[INFO_SIGNALS[f]] for f in signals}
+        alpha = None if alpha is None else alpha[0]
+        rec.write({**values, "time": info["time"], "reward": reward, "desired_rates": alpha})
         if terminated or truncated:
             break
     termination = str(info.get("termination", "time_limit" if truncated else ""))
-    have_alpha = all(a is not None for a in alphas)
-    return _trajectory(
-        name,
-        episode,
-        seed,
-        fp,
-        base.dt,
-        base.scenario.episode_seconds,
-        base.torque_scale,
-        rec,
-        alphas if have_alpha else None,
-        (terminated, truncated, termination),
-        _time.perf_counter() - start,
-    )
+    end = (terminated, truncated, termination)
+    return _trajectory(name, episode, seed, fp, base, rec.row(0, rec.steps), end, _time.perf_counter() - start)
 
 
 def rollout_batch(
@@ -217,6 +272,7 @@ def rollout_batch(
     name: str = "",
     episodes: Sequence[int] | None = None,
     deterministic: bool = True,
+    record: Sequence[str] | str | None = None,
     **overrides: Any,
 ) -> list[Trajectory]:
     """One episode of ``policy`` per seed, all as one batch; the :class:`Trajectory` of each, in seed order.
@@ -224,14 +280,17 @@ def rollout_batch(
     ``env`` is a :class:`QuadAttitudeVectorEnv` with ``num_envs == len(seeds)`` and autoreset disabled; without
     one, it is built from ``scenario`` and ``overrides`` as ``QuadAttitudeVectorEnv(len(seeds), scenario,
     autoreset_mode="DISABLED", **overrides)``. ``episodes`` are the episode indices recorded (default
-    ``0..n-1``). The policy gets the batch of observations ``(n, obs_dim)`` and ``episode_start`` True on the
-    first call; rows keep being predicted after they finish (a policy's rows are independent), but their
-    records have stopped. ``wall_time_s`` of each record is the batch's wall time divided by ``n``.
+    ``0..n-1``); ``record`` as for :func:`rollout`. The policy gets the batch of observations ``(n, obs_dim)``
+    and ``episode_start`` True on the first call; rows keep being predicted after they finish (a policy's rows
+    are independent), but their records have stopped. The records are preallocated ``(n, T, ...)`` float64
+    arrays (``8 · n · T`` bytes per recorded number per step) and each trajectory's arrays are views of row
+    ``i``. ``wall_time_s`` of each record is the batch's wall time divided by ``n``.
     """
     seeds = [int(s) for s in seeds]
     n = len(seeds)
     if n == 0:
         raise ValueError("seeds must not be empty")
+    _check_record(record)
     if env is None:
         env = QuadAttitudeVectorEnv(n, scenario, autoreset_mode="DISABLED", **overrides)
     elif overrides:
@@ -244,52 +303,34 @@ def rollout_batch(
     start = _time.perf_counter()
     obs, info = env.reset(seed=seeds)
     fps = [str(f) for f in info.get("fingerprint", [""] * n)]
-    steps: dict[str, list[np.ndarray]] = {k: [] for k in (*INFO_SIGNALS, "time", "reward", "action")}
-    alphas: list[np.ndarray] | None = []
+    rec = _Recorder(n, _capacity(env), batched=True)
     length = np.zeros(n, dtype=np.int64)  # steps of each row's episode, set when it ends
     ends: list[tuple[bool, bool, str]] = [(False, False, "")] * n
     live = np.ones(n, dtype=bool)
-    state, first = None, np.ones(n, dtype=bool)
-    while live.any():
+    state, first, signals = None, np.ones(n, dtype=bool), None
+    while True:
         action, state = policy.predict(obs, state=state, episode_start=first, deterministic=deterministic)
         first = np.zeros(n, dtype=bool)
         action = np.asarray(action, dtype=np.float64).reshape(n, 3)
         alpha = desired_rates_of(policy, obs, state)
-        alphas = None if alpha is None or alphas is None else [*alphas, alpha]
+        signals = _signals(record, alpha is not None) if signals is None else signals
         obs, reward, terminated, truncated, info = env.step(action)
-        for f, key in INFO_SIGNALS.items():
-            steps[f].append(np.array(info[key], dtype=float))
-        steps["time"].append(np.array(info["time"], dtype=float))
-        steps["reward"].append(np.array(reward, dtype=float))
-        steps["action"].append(action)
+        values = {f: action if f == "action" else info[INFO_SIGNALS[f]] for f in signals}
+        rec.write({**values, "time": info["time"], "reward": reward, "desired_rates": alpha})
         done = terminated | truncated
         ended = np.flatnonzero(done & live)
-        termination = info.get("termination")
-        for i in ended:
-            why = str(termination[i]) if termination is not None and terminated[i] else ""
-            ends[i] = (bool(terminated[i]), bool(truncated[i]), why or ("time_limit" if truncated[i] else ""))
-        length[ended] = len(steps["time"])
-        live[ended] = False
-        if live.any() and done.any():  # finished rows get a fresh draw nobody reads, so the batch can step on
+        if ended.size:
+            termination = info.get("termination")
+            for i in ended:
+                why = str(termination[i]) if termination is not None and terminated[i] else ""
+                ends[i] = (bool(terminated[i]), bool(truncated[i]), why or ("time_limit" if truncated[i] else ""))
+            length[ended] = rec.steps
+            live[ended] = False
+            if not live.any():
+                break
+        if done.any():  # finished rows get a fresh draw nobody reads, so the batch can step on
             obs, _ = env.reset(options={"reset_mask": done})
-    stacked = {k: np.stack(v, axis=1) for k, v in steps.items()}  # (n, T, ...)
-    alpha_rows = None if alphas is None else np.stack(alphas, axis=1)
     wall = (_time.perf_counter() - start) / n
     return [
-        Trajectory(
-            policy=name,
-            episode=episodes[i],
-            seed=seeds[i],
-            fingerprint=fps[i],
-            dt=float(env.dt),
-            horizon=float(env.scenario.episode_seconds),
-            **{k: v[i, : length[i]].copy() for k, v in stacked.items()},
-            desired_rates=None if alpha_rows is None else alpha_rows[i, : length[i]].copy(),
-            torque_scale=np.asarray(env.torque_scale, dtype=float).copy(),
-            terminated=ends[i][0],
-            truncated=ends[i][1],
-            termination=ends[i][2],
-            wall_time_s=wall,
-        )
-        for i in range(n)
+        _trajectory(name, episodes[i], seeds[i], fps[i], env, rec.row(i, length[i]), ends[i], wall) for i in range(n)
     ]

@@ -6,10 +6,11 @@ seed, so it sees the same reference, initial state, plant draw, disturbance and 
 independent of the actions); the reset ``info["fingerprint"]`` hashes those inputs and is kept per episode so
 this can be checked.
 
-The episodes run through the one loop of :mod:`quad_attitude_env.rollout` (``backend="serial"``: one
-:func:`~quad_attitude_env.rollout.rollout` per episode; ``backend="vector"``: all seeds of a policy as one
-:func:`~quad_attitude_env.rollout.rollout_batch`), each trajectory becomes an ``episodes.csv`` row through
-:func:`quad_attitude_env.metrics.episode_metrics`, and the rows are kept in :class:`Results`.
+The episodes run through the one loop of :mod:`quad_attitude_env.rollout` (``backend="vector"``, the default:
+the seeds of a policy as batches of :func:`~quad_attitude_env.rollout.rollout_batch`; ``backend="serial"``: one
+:func:`~quad_attitude_env.rollout.rollout` per episode, the reference), each trajectory becomes an
+``episodes.csv`` row through :func:`quad_attitude_env.metrics.episode_metrics`, and the rows are kept in
+:class:`Results`.
 
 >>> from quad_attitude_env.evaluation import evaluate
 >>> results = evaluate({"pid": "pid", "ppn_pi": "ppn_pi"}, scenario="seed", seeds=range(5))  # doctest: +SKIP
@@ -27,7 +28,7 @@ import numpy as np
 
 from .. import metrics as M
 from ..env import QuadAttitudeEnv
-from ..rollout import Trajectory, rollout, rollout_batch
+from ..rollout import METRICS, Trajectory, rollout, rollout_batch
 from ..serialization import jsonable
 from .registry import make_policy, policy_config
 
@@ -71,7 +72,9 @@ class Results:
 
 
 BACKENDS = ("vector", "serial")
-"""How :func:`evaluate` runs episodes: all seeds of a policy as one batch on the vector env, or one at a time."""
+"""How :func:`evaluate` runs episodes: the seeds of a policy as batches on the vector env, or one at a time."""
+BATCH_SIZE = 256
+"""Default largest batch of the vector backend [rows] (bounds the memory of the records)."""
 
 
 def _worker_init() -> None:
@@ -98,14 +101,17 @@ def _resolve_in_worker(name: str, policy: Any, scenario: Any, overrides: dict, e
     return policy
 
 
-def _run_task(task: tuple) -> tuple[int, list[Trajectory]]:
-    """One task: ``seeds`` of one policy, serially (one env) or as one batch (the vector env)."""
-    index, name, policy, scenario, overrides, seeds, episodes, deterministic, backend = task
+def _run_task(task: tuple) -> tuple[int, list[dict[str, Any]], list[Trajectory]]:
+    """One task: ``seeds`` of one policy, serially (one env) or as one batch (the vector env); returns the
+    task's index, the ``episodes.csv`` rows and, if kept, the trajectories (else only the metrics' signals
+    were recorded, and dropped here)."""
+    index, name, policy, scenario, overrides, seeds, episodes, deterministic, backend, keep, band = task
     env = QuadAttitudeEnv(scenario, **overrides)
     policy = _resolve_in_worker(name, policy, scenario, overrides, env)
+    record = None if keep else METRICS
     try:
         if backend == "vector":
-            return index, rollout_batch(
+            trajs = rollout_batch(
                 policy,
                 None,
                 seeds,
@@ -113,34 +119,44 @@ def _run_task(task: tuple) -> tuple[int, list[Trajectory]]:
                 name=name,
                 episodes=episodes,
                 deterministic=deterministic,
+                record=record,
                 **overrides,
             )
-        out = []
-        for seed, episode in zip(seeds, episodes):
-            out.append(rollout(policy, env, seed, name=name, episode=episode, deterministic=deterministic))
-        return index, out
+        else:
+            trajs = [
+                rollout(policy, env, seed, name=name, episode=episode, deterministic=deterministic, record=record)
+                for seed, episode in zip(seeds, episodes)
+            ]
     except Exception as exc:
         one = len(seeds) == 1
         where = f"episode {episodes[0]} (seed {seeds[0]})" if one else f"episodes {episodes[0]}..{episodes[-1]}"
         raise PolicyError(f"policy {name!r} failed in {where}: {type(exc).__name__}: {exc}") from exc
     finally:
         env.close()
+    rows = []
+    for traj in trajs:
+        rows.append(M.episode_metrics(traj, band))
+        rows[-1]["wall_time_s"] = traj.wall_time_s
+    return index, rows, (trajs if keep else [])
 
 
-def _run_tasks(tasks: list[tuple], jobs: int, progress: str | None, total: int) -> list[Trajectory]:
-    """The trajectories of every task in task order, in ``jobs`` processes, with a tqdm bar titled ``progress``."""
+def _run_tasks(
+    tasks: list[tuple], jobs: int, progress: str | None, total: int
+) -> tuple[list[dict[str, Any]], list[Trajectory]]:
+    """The rows and kept trajectories of every task in task order, in ``jobs`` processes, with a tqdm bar
+    titled ``progress``."""
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=total, desc=progress, unit="ep")
-    out: list[list[Trajectory]] = [[] for _ in tasks]
+    out: list[tuple[list, list]] = [([], []) for _ in tasks]
 
     def collect(results) -> None:
-        for index, trajs in results:
-            out[index] = trajs
+        for index, rows, trajs in results:
+            out[index] = (rows, trajs)
             if bar is not None:
-                bar.update(len(trajs))
+                bar.update(len(rows))
 
     if jobs > 1:
         import multiprocessing as mp
@@ -153,7 +169,7 @@ def _run_tasks(tasks: list[tuple], jobs: int, progress: str | None, total: int) 
         collect(map(_run_task, tasks))
     if bar is not None:
         bar.close()
-    return [t for trajs in out for t in trajs]
+    return [r for rows, _ in out for r in rows], [t for _, trajs in out for t in trajs]
 
 
 def evaluate(
@@ -162,23 +178,28 @@ def evaluate(
     seeds: Iterable[int] = range(20),
     *,
     deterministic: bool = True,
-    backend: str = "serial",
+    backend: str = "vector",
     jobs: int = 1,
     progress: bool = False,
     keep_trajectories: bool = True,
     settling_band: float = M.SETTLING_BAND,
+    batch_size: int = BATCH_SIZE,
     **env_overrides: Any,
 ) -> Results:
     """Evaluate every policy on the same seeds.
 
     ``policies`` maps names to policy objects or specs for :func:`~.registry.make_policy` (a list of specs uses
     the specs as names). One episode per (policy, seed) on ``QuadAttitudeEnv(scenario, **env_overrides)`` reset
-    with the seed. ``backend`` is one of :data:`BACKENDS`: ``"serial"`` runs the episodes one at a time,
-    ``"vector"`` all seeds of a policy as one batch on the vector env (same rows). ``jobs > 1`` runs the work in
-    that many worker processes (serial: one task per episode; vector: one per policy; policies are built or
-    pickled per worker); the results do not depend on ``jobs``. ``progress`` shows a tqdm bar over episodes.
+    with the seed. ``backend`` is one of :data:`BACKENDS`: ``"vector"`` (the default) runs the seeds of a policy
+    as batches of at most ``batch_size`` rows on the vector env, ``"serial"`` one episode at a time (the
+    reference loop); both give the same rows. ``jobs > 1`` runs the work in that many worker processes (serial:
+    one task per episode; vector: one per batch; policies are built or pickled per worker); the results do not
+    depend on ``jobs`` or ``batch_size``. ``progress`` shows a tqdm bar over episodes. ``keep_trajectories=False``
+    records only the signals the metrics need and drops them once a batch's rows are computed.
     ``settling_band`` [rad] is the band of the settling time (default ρ∞ = 0.03 rad).
     """
+    if int(batch_size) != batch_size or batch_size < 1:
+        raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if not isinstance(policies, Mapping):
@@ -207,18 +228,18 @@ def evaluate(
     tasks = []
     for name in names:
         spec = policies[name] if (jobs > 1 and isinstance(policies[name], str | os.PathLike)) else resolved[name]
-        chunks = [list(range(len(seeds)))] if backend == "vector" else [[k] for k in range(len(seeds))]
+        width = int(batch_size) if backend == "vector" else 1
+        chunks = [list(range(k, min(k + width, len(seeds)))) for k in range(0, len(seeds), width)]
         for ks in chunks:
             task = (len(tasks), name, spec, scenario, dict(env_overrides), [seeds[k] for k in ks], ks, deterministic)
-            tasks.append((*task, backend))
+            tasks.append((*task, backend, keep_trajectories, settling_band))
     label = f"evaluate {scenario_name}" if progress else None
-    out = _run_tasks(tasks, jobs, label, total=len(names) * len(seeds))
-    rows, wall, kept = [], {n: [] for n in names}, {n: [] for n in names}
-    for traj in out:
-        rows.append(M.episode_metrics(traj, settling_band))
-        wall[traj.policy].append(traj.wall_time_s)
-        if keep_trajectories:
-            kept[traj.policy].append(traj)
+    rows, trajs = _run_tasks(tasks, jobs, label, total=len(names) * len(seeds))
+    wall, kept = {n: [] for n in names}, {n: [] for n in names}
+    for row in rows:
+        wall[row["policy"]].append(row.pop("wall_time_s"))
+    for traj in trajs:
+        kept[traj.policy].append(traj)
     return Results(
         scenario=scenario_name,
         seeds=seeds,
