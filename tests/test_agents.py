@@ -78,12 +78,15 @@ def test_resume_continues_step_count(tiny_run: Path, tmp_path: Path):
 
 def test_save_load_round_trip(tiny_run: Path):
     """load_agent (raw observations in) == the saved SB3 model fed with the training wrappers' observations,
-    normalized by the saved VecNormalize (and actions scaled as in training)."""
+    normalized by the saved VecNormalize (and actions scaled as in training): exactly on the torch path, to
+    float32 rounding on the float64 ``mean_action`` path that ``predict`` uses."""
     from stable_baselines3 import PPO
 
     from agents.wrappers import HistoryFeatures
 
     agent = load_agent(tiny_run)
+    exact_path = agent.mean_action
+    assert exact_path is not None
     model = PPO.load(tiny_run / "model.zip", device="cpu")
     with open(tiny_run / "vecnormalize.pkl", "rb") as f:
         vn = pickle.load(f)
@@ -95,10 +98,14 @@ def test_save_load_round_trip(tiny_run: Path):
     state, start, batch = None, np.array([True]), []
     for _ in range(20):
         obs = feat[:19]
-        a, state = agent.predict(obs, state=state, episode_start=start, deterministic=True)
-        start = np.array([False])
+        agent.mean_action = None
+        a, _ = agent.predict(obs, state=state, episode_start=start, deterministic=True)
+        agent.mean_action = exact_path
         ref, _ = model.predict(vn.normalize_obs(feat), deterministic=True)
         np.testing.assert_array_equal(a, np.clip(scale * ref, -1, 1).astype(np.float32))
+        a, state = agent.predict(obs, state=state, episode_start=start, deterministic=True)
+        start = np.array([False])
+        np.testing.assert_allclose(a, np.clip(scale * ref, -1, 1), rtol=0, atol=1e-6)
         assert a.dtype == np.float32 and a.shape == (3,) and env.action_space.contains(a)
         batch.append(obs)
         feat, *_ = env.step(a)
