@@ -147,12 +147,15 @@ def test_vector_equals_serial_for_the_shipped_policies(scenario):
             np.testing.assert_array_equal(a.euler, b.euler)
 
 
-def test_vector_is_the_default_backend():
+def test_vector_is_the_default_backend_and_batches_do_not_matter():
     import inspect
 
     assert inspect.signature(evaluate).parameters["backend"].default == "vector"
     with pytest.raises(ValueError, match="batch_size"):
         evaluate(["pid"], "seed", seeds=[0], batch_size=0)
+    one = evaluate(["pid", "ppo"], "hard", seeds=range(5), keep_trajectories=False, episode_seconds=1.0)
+    split = evaluate(["pid", "ppo"], "hard", seeds=range(5), batch_size=2, jobs=2, episode_seconds=1.0)
+    assert one.rows == split.rows and [t.seed for t in split.trajectories["ppo"]] == list(range(5))
 
 
 class _NoRates:
