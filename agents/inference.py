@@ -2,9 +2,10 @@
 
 A torch forward pass in float32 gives a row a result that depends on how many rows are in the batch (BLAS picks
 different kernels and blockings by shape), by ~1e-7; a closed loop amplifies that to visibly different episodes.
-:class:`MlpMeanAction` computes SB3's deterministic action row by row in a compiled loop whose arithmetic is the
-same for every row: each output is ``b_i + Σ_j W_ij · x_j`` summed in the order ``j = 0, 1, …`` in float64, then
-the activation. A row's result therefore depends only on that row, bit for bit, whatever the batch size.
+:class:`MlpMeanAction` computes SB3's deterministic action with arithmetic that is the same for every row: each
+layer's output is ``b_i + Σ_j W_ij · x_j`` summed in the order ``j = 0, 1, …`` in float64 by a compiled loop over
+the rows, then the activation elementwise. A row's result therefore depends only on that row, bit for bit,
+whatever the batch size.
 
 It covers the policy SB3's ``MlpPolicy`` builds for a 1-D ``Box`` observation and a ``Box`` action:
 
@@ -20,61 +21,37 @@ squashed outputs, non-SB3 models); the caller then uses the model's own (torch) 
 from __future__ import annotations
 
 import functools
-import math
 from typing import Any
 
 import numpy as np
 
-ACTIVATIONS = {"Identity": 0, "Tanh": 1, "ReLU": 2}
-"""The torch activation modules covered, by class name, and the code the compiled loop uses for each."""
+ACTIVATIONS = ("Identity", "Tanh", "ReLU")
+"""The torch activation modules covered, by class name (applied elementwise with numpy's ``tanh`` and
+``maximum``, whose value for an element does not depend on the array it is in)."""
 
 
-def _forward_rows(x, params, dims, acts, out):  # pragma: no cover - compiled by _compiled()
-    """``out[r] = f_L(… f_1(x[r]))`` for each row ``r``; layer ``l`` maps ``dims[l]`` inputs to ``dims[l + 1]``
-    outputs with ``W`` stored input-major (``dims[l] × dims[l + 1]``) then ``b`` in ``params``; ``acts[l]`` is
-    its activation code (see :data:`ACTIVATIONS`)."""
-    width = 0
-    for d in dims:
-        width = max(width, d)
-    a = np.empty(width)
-    h = np.empty(width)
-    n_layers = dims.shape[0] - 1
+def _affine_rows(x, wt, b, out):  # pragma: no cover - compiled by _compiled()
+    """``out[r, i] = b[i] + Σ_j wt[j, i] · x[r, j]`` for each row ``r``, summed over ``j = 0, 1, …`` in that order
+    (the outputs ``i`` of a row are independent, so the compiler vectorizes over them without reordering a
+    sum); ``wt`` is the weight stored input-major, (in, out)."""
+    d_in, d_out = wt.shape
     for r in range(x.shape[0]):
-        for j in range(dims[0]):
-            a[j] = x[r, j]
-        off = 0
-        for layer in range(n_layers):
-            d_in, d_out = dims[layer], dims[layer + 1]
-            bias = off + d_in * d_out
+        acc = out[r]
+        for i in range(d_out):
+            acc[i] = b[i]
+        for j in range(d_in):
+            xj = x[r, j]
+            w = wt[j]
             for i in range(d_out):
-                h[i] = params[bias + i]
-            acc = h[:d_out]
-            for j in range(d_in):
-                aj = a[j]
-                w = params[off + j * d_out : off + (j + 1) * d_out]
-                for i in range(d_out):  # independent outputs: vectorized, each summed over j in order
-                    acc[i] += w[i] * aj
-            off = bias + d_out
-            act = acts[layer]
-            if act == 1:
-                for i in range(d_out):
-                    a[i] = math.tanh(h[i])
-            elif act == 2:
-                for i in range(d_out):
-                    a[i] = h[i] if h[i] > 0.0 else 0.0
-            else:
-                for i in range(d_out):
-                    a[i] = h[i]
-        for i in range(dims[n_layers]):
-            out[r, i] = a[i]
+                acc[i] += w[i] * xj
 
 
 @functools.cache
 def _compiled():
-    """:func:`_forward_rows` compiled with numba (imported on first use; the machine code is cached on disk)."""
+    """:func:`_affine_rows` compiled with numba (imported on first use; the machine code is cached on disk)."""
     import numba
 
-    return numba.njit(cache=True)(_forward_rows)
+    return numba.njit(cache=True)(_affine_rows)
 
 
 class MlpMeanAction:
@@ -89,23 +66,22 @@ class MlpMeanAction:
     def __init__(self, layers: list[tuple[np.ndarray, np.ndarray, str]], low: np.ndarray, high: np.ndarray):
         if not layers:
             raise ValueError("layers must not be empty")
-        dims = [int(np.shape(layers[0][0])[1])]
-        params, acts = [], []
+        self._layers: list[tuple[np.ndarray, np.ndarray, str]] = []
+        width = int(np.shape(layers[0][0])[1])
+        dims = [width]
         for k, (w, b, activation) in enumerate(layers):
             w, b = np.asarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64)
             if w.ndim != 2 or w.shape[1] != dims[-1] or b.shape != (w.shape[0],):
                 raise ValueError(f"layers[{k}]: weight {w.shape} and bias {b.shape} do not chain from {dims[-1]}")
             if activation not in ACTIVATIONS:
-                raise ValueError(f"layers[{k}]: activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
-            params += [w.T.ravel(), b]
-            acts.append(ACTIVATIONS[activation])
+                raise ValueError(f"layers[{k}]: activation must be one of {list(ACTIVATIONS)}, got {activation!r}")
+            self._layers.append((np.ascontiguousarray(w.T), b.copy(), activation))
             dims.append(w.shape[0])
+        self.dims = tuple(dims)
+        """Widths of the input, the hidden layers and the action."""
         self.obs_dim, self.act_dim = dims[0], dims[-1]
         self.low = np.broadcast_to(np.asarray(low, dtype=np.float64), (self.act_dim,)).copy()
         self.high = np.broadcast_to(np.asarray(high, dtype=np.float64), (self.act_dim,)).copy()
-        self._params = np.ascontiguousarray(np.concatenate(params))
-        self._dims = np.asarray(dims, dtype=np.int64)
-        self._acts = np.asarray(acts, dtype=np.int64)
 
     @classmethod
     def from_model(cls, model: Any) -> MlpMeanAction | None:
@@ -153,11 +129,17 @@ class MlpMeanAction:
         x = np.asarray(obs, dtype=np.float32)
         if x.ndim != 2 or x.shape[1] != self.obs_dim:
             raise ValueError(f"obs must have shape (n, {self.obs_dim}), got {x.shape}")
-        x = np.ascontiguousarray(x, dtype=np.float64)
-        out = np.empty((x.shape[0], self.act_dim))
-        _compiled()(x, self._params, self._dims, self._acts, out)
-        return np.clip(out, self.low, self.high)
+        h = np.ascontiguousarray(x, dtype=np.float64)
+        affine = _compiled()
+        for wt, b, activation in self._layers:
+            out = np.empty((h.shape[0], wt.shape[1]))
+            affine(h, wt, b, out)
+            if activation == "Tanh":
+                np.tanh(out, out=out)
+            elif activation == "ReLU":
+                np.maximum(out, 0.0, out=out)
+            h = out
+        return np.clip(h, self.low, self.high)
 
     def __repr__(self) -> str:
-        dims = " → ".join(str(d) for d in self._dims)
-        return f"MlpMeanAction({dims})"
+        return f"MlpMeanAction({' → '.join(str(d) for d in self.dims)})"
