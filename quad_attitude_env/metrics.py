@@ -197,5 +197,7 @@ def episode_metrics(traj: Trajectory, settling_band: float = SETTLING_BAND) -> d
     )
     row["return"] = float(np.sum(traj.reward))
     row["terminated"] = int(traj.terminated)
-    row.update(step_response_metrics(traj.time, traj.reference, traj.euler))
+    # the true angles as reference − error (the error is wrapped; step_response wraps again): the same in every
+    # recording mode
+    row.update(step_response_metrics(traj.time, traj.reference, traj.reference - traj.angle_error))
     return row

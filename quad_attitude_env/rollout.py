@@ -117,7 +117,7 @@ INFO_SIGNALS = {
 SIGNALS = (*INFO_SIGNALS, "action")
 """The per-step :class:`Trajectory` fields a rollout can record (``time``, ``reward`` and the policy's
 ``desired_rates`` are always recorded)."""
-METRIC_SIGNALS = ("angle_error", "rates", "torque_cmd")
+METRIC_SIGNALS = ("angle_error", "reference", "rates", "torque_cmd")
 """The signals :func:`quad_attitude_env.metrics.episode_metrics` reads from every trajectory."""
 REFERENCE_RATE_SIGNALS = ("euler", "reference_rates")
 """The signals the metrics read in addition when the policy exposes no desired rates (the rate error is then

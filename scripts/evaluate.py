@@ -69,7 +69,7 @@ class EvaluateArgs:
     out: str | None = option(None, "output directory, checked writable before any work (default: results/<scenario>)")
     paper_table: bool = option(False, "also print the paper's Table 2 beside ours, write paper_table.md")
     backend: str = option(
-        "serial",
+        "vector",
         "vector: all seeds of a policy as one batch on the vector env; serial: one episode at a time (same rows)",
         choices=BACKENDS,
     )

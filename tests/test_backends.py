@@ -3,6 +3,7 @@ the batch size (the float64 mean action of :mod:`agents.inference`); metrics-onl
 
 import numpy as np
 import pytest
+from rows import same_rows
 
 from quad_attitude_env.env import QuadAttitudeEnv
 from quad_attitude_env.evaluation import evaluate, rollout, rollout_batch
@@ -140,7 +141,7 @@ def test_vector_equals_serial_for_the_shipped_policies(scenario):
     assert _max_row_difference(runs["serial"].rows, runs["vector"].rows) <= 1e-9
     assert episodes_csv(runs["serial"]) == episodes_csv(runs["vector"])
     metrics_only = evaluate(list(SHIPPED), scenario, seeds=seeds, keep_trajectories=False, batch_size=2)
-    assert metrics_only.rows == runs["vector"].rows
+    assert same_rows(metrics_only.rows, runs["vector"].rows)
     for name in SHIPPED:
         for a, b in zip(runs["serial"].trajectories[name], runs["vector"].trajectories[name]):
             np.testing.assert_array_equal(a.action, b.action)
@@ -155,7 +156,7 @@ def test_vector_is_the_default_backend_and_batches_do_not_matter():
         evaluate(["pid"], "seed", seeds=[0], batch_size=0)
     one = evaluate(["pid", "ppo"], "hard", seeds=range(5), keep_trajectories=False, episode_seconds=1.0)
     split = evaluate(["pid", "ppo"], "hard", seeds=range(5), batch_size=2, jobs=2, episode_seconds=1.0)
-    assert one.rows == split.rows and [t.seed for t in split.trajectories["ppo"]] == list(range(5))
+    assert same_rows(one.rows, split.rows) and [t.seed for t in split.trajectories["ppo"]] == list(range(5))
 
 
 class _NoRates:

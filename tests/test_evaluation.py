@@ -4,6 +4,7 @@ import os
 
 import numpy as np
 import pytest
+from rows import same_rows
 
 from quad_attitude_env.columns import EPISODE_COLUMNS
 from quad_attitude_env.env import QuadAttitudeEnv
@@ -75,7 +76,7 @@ def test_two_runs_identical_and_jobs_do_not_matter():
     a = evaluate({"pd": PDPolicy()}, "default", seeds=[5, 6], **FAST)
     b = evaluate({"pd": PDPolicy()}, "default", seeds=[5, 6], **FAST)
     c = evaluate({"pd": PDPolicy()}, "default", seeds=[5, 6], jobs=2, **FAST)
-    assert a.rows == b.rows == c.rows
+    assert same_rows(a.rows, b.rows) and same_rows(b.rows, c.rows)
 
 
 def test_policy_cannot_change_the_exogenous_stream():
@@ -224,7 +225,7 @@ def test_residual_policy_reports_its_base_desired_rates_and_specs_in_workers():
     assert res.config["policies"]["res"]["beta"] == 0.3
     one = evaluate(["zero"], "default", seeds=[0, 1], **FAST)
     two = evaluate(["zero"], "default", seeds=[0, 1], jobs=2, **FAST)
-    assert one.rows == two.rows
+    assert same_rows(one.rows, two.rows)
 
 
 def test_builtin_policies_resolve_and_unknown_names_fail_clearly():
@@ -257,7 +258,7 @@ def test_saved_agent_path_is_a_policy(tmp_path):
     cfg = res.config["policies"][name]
     assert cfg["path"].endswith("model.zip") and len(cfg["sha256"]) == 64
     again = evaluate([str(tmp_path)], "default", seeds=[0, 1], **FAST)
-    assert again.rows == res.rows  # deterministic actions
+    assert same_rows(again.rows, res.rows)  # deterministic actions
 
 
 def test_settling_band_option():
@@ -307,7 +308,7 @@ def test_vector_backend_equals_serial_on_every_metric():
     runs = {b: evaluate(policies, "hard", seeds=range(5), backend=b, episode_seconds=1.0) for b in ("serial", "vector")}
     serial, vector = runs["serial"], runs["vector"]
     assert episodes_csv(serial) == episodes_csv(vector)
-    assert serial.rows == vector.rows
+    assert same_rows(serial.rows, vector.rows)
     assert any(r["terminated"] for r in serial.rows) and not all(r["terminated"] for r in serial.rows)
     lengths = {r["steps"] for r in serial.rows}
     assert len(lengths) > 1  # episodes of different lengths in one batch

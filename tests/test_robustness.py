@@ -66,7 +66,7 @@ def test_suite_runs_identical_seeds_per_cell_writes_atomically_and_resumes(tmp_p
 
     again = _run(out)  # same arguments: every cell loaded, same rows
     assert all(c["cached"] for c in again.values())
-    assert [c["rows"] for c in again.values()] == [json.loads(json.dumps(c["rows"])) for c in done.values()]
+    assert [c["rows"] for c in again.values()] == [c["rows"] for c in done.values()]
 
     os.remove(out / "cells" / "gust=4.json")  # a killed suite: the missing cell alone is run
     resumed = _run(out)

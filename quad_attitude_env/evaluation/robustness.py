@@ -201,8 +201,9 @@ def run_suite(
         results = evaluate(dict(built), scenario=scenario, seeds=seeds, backend=backend, keep_trajectories=False)
         cell = {"key": key, "cell": name, "scenario": scenario.name, "wall_s": time.perf_counter() - start,
                 "rows": results.rows}  # fmt: skip
-        atomic_write(path, json_dumps(cell, indent=1) + "\n")
-        done[name] = {**cell, "cached": False}
+        text = json_dumps(cell, indent=1) + "\n"
+        atomic_write(path, text)
+        done[name] = {**json.loads(text), "cached": False}  # as a later run loads it (non-finite values: null)
         if progress is not None:
             progress(f"{name}: {cell['wall_s']:.1f} s")
     return done
