@@ -23,8 +23,10 @@
 - **Storage** by URL: an SQLite file (embedded) or ``postgresql://…``, where processes on many machines join
   one study (``load_if_exists``). Batches of trials are asked together and rolled out as one batch.
 
-Layers: this module uses the env core and the controllers only. The rollout is one swappable function,
-:func:`rollout_costs`.
+Layers: this module uses the env core and the controllers only. Episodes run through the env core's one
+episode loop (:func:`quad_attitude_env.rollout.rollout_batch`) and are scored by its one metrics definition
+(:func:`quad_attitude_env.metrics.episode_metrics`); the crash penalty is the tuner's cost on top of those
+rows (:func:`rollout_costs`, swappable in :func:`run_trials`).
 """
 
 from __future__ import annotations
@@ -42,10 +44,11 @@ from typing import Any
 import numpy as np
 import optuna
 
+from quad_attitude_env.metrics import episode_metrics
 from quad_attitude_env.provenance import atomic_write, git_state
+from quad_attitude_env.rollout import rollout_batch
 from quad_attitude_env.scenarios import Scenario, make_scenario
-from quad_attitude_env.task import OBS_SLICES, AttitudeTask
-from quad_attitude_env.vector_env import QuadAttitudeVectorEnv
+from quad_attitude_env.task import AttitudeTask
 
 from .base import TUNED_GAINS_PATH
 from .margins import AXES, stability_margins
@@ -167,47 +170,38 @@ SPACES: dict[str, SearchSpace] = {
 
 
 # ---- rollouts ---------------------------------------------------------------------------------------------
-HOLD_P, HOLD_D = np.array([4.0, 4.0, 2.0]), 0.3
+CHUNK_ROWS = 256
+"""Episodes rolled out side by side in one :func:`~quad_attitude_env.rollout.rollout_batch` call (a trajectory
+of a 10 s episode at 100 Hz holds ~0.25 MB, so a chunk stays near 60 MB)."""
 
 
-def _hold_action(obs: np.ndarray) -> np.ndarray:
-    """A crude PD on the observation that keeps a finished, unscored row flying."""
-    return np.clip(HOLD_P * obs[:, OBS_SLICES["angle_error"]] - HOLD_D * obs[:, OBS_SLICES["rates"]], -1.0, 1.0)
+def rollout_costs(
+    controllers: Sequence, scenario: Scenario, seeds: Sequence[int], crash_penalty: float
+) -> dict[str, np.ndarray]:
+    """Every controller on every seed through the env core's one episode loop
+    (:func:`~quad_attitude_env.rollout.rollout_batch`, rows of :func:`~quad_attitude_env.metrics.episode_metrics`),
+    in chunks of at most :data:`CHUNK_ROWS` episodes; row ``i·len(seeds) + m`` runs controller i on seed m.
 
-
-def rollout_costs(controllers: Sequence, scenario: Scenario, seeds: Sequence[int], crash_penalty: float):
-    """Every controller on every seed in one batch of :class:`QuadAttitudeVectorEnv` (autoreset disabled, one
-    episode per env; env ``i·len(seeds) + m`` runs controller i on seed m). Returns per (controller, seed)
-    ``cost`` [deg], ``rmse_deg`` (…, 3), ``terminated``. A terminated row leaves the statistics and is reset
-    and flown by a hold law until every episode has ended (the vector env refuses to step a finished row)."""
+    Returns per (controller, seed): ``rmse_deg`` (…, 3) [deg] (the ``rmse_<axis>_deg`` columns), ``terminated``,
+    and ``cost`` [deg] — the tuner's objective on top of the rows: ``rmse_mean_deg`` for an episode that ran to
+    its time limit, ``crash_penalty · (2 − steps/n_steps)`` for a terminated one (any crash costs more than
+    any survivor)."""
     n_c, n_s = len(controllers), len(seeds)
-    n = n_c * n_s
-    venv = QuadAttitudeVectorEnv(n, scenario=scenario, autoreset_mode="disabled", fingerprints=False)
-    ctrl = type(controllers[0]).stack(controllers, repeats=n_s)
-    obs, _ = venv.reset(seed=[int(s) for _ in range(n_c) for s in seeds])
-    n_steps = venv.task.n_steps
-    state, alive = None, np.ones(n, dtype=bool)
-    sq, steps = np.zeros((n, 3)), np.zeros(n)
-    for k in range(n_steps):
-        action, state = ctrl.predict(obs, state)
-        if not alive.all():
-            action[~alive] = _hold_action(obs[~alive])
-        obs, _, terminated, truncated, info = venv.step(action)
-        sq += alive[:, None] * info["angle_error"] ** 2
-        steps += alive
-        alive &= ~terminated
-        if not alive.any() or k == n_steps - 1:
-            break
-        ended = terminated | truncated
-        if ended.any():
-            obs, _ = venv.reset(options={"reset_mask": ended})
-    venv.close()
-    rmse = np.rad2deg(np.sqrt(sq / np.maximum(steps, 1)[:, None]))
-    cost = np.where(alive, rmse.mean(axis=1), crash_penalty * (2.0 - steps / n_steps))
+    pairs = [(c, int(s)) for c in controllers for s in seeds]
+    rows = []
+    for lo in range(0, len(pairs), CHUNK_ROWS):
+        chunk = pairs[lo : lo + CHUNK_ROWS]
+        policy = type(chunk[0][0]).stack([c for c, _ in chunk])
+        trajectories = rollout_batch(policy, None, [s for _, s in chunk], scenario=scenario, fingerprints=False)
+        rows += [episode_metrics(t) for t in trajectories]
+    rmse = np.array([[r[f"rmse_{axis}_deg"] for axis in AXES] for r in rows])
+    terminated = np.array([bool(r["terminated"]) for r in rows])
+    survived = np.array([r["steps"] for r in rows]) / scenario.n_steps
+    cost = np.where(terminated, crash_penalty * (2.0 - survived), [r["rmse_mean_deg"] for r in rows])
     return {
         "cost": cost.reshape(n_c, n_s),
         "rmse_deg": rmse.reshape(n_c, n_s, 3),
-        "terminated": (~alive).reshape(n_c, n_s),
+        "terminated": terminated.reshape(n_c, n_s),
     }
 
 

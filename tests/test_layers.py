@@ -43,8 +43,8 @@ def test_the_rules_catch_wrong_way_and_eager_registry_imports(tmp_path):
 
 LOOP_OWNER = "quad_attitude_env/rollout.py"
 """The one module whose functions step an env with a policy's ``predict`` in a loop."""
-NOT_YET_ON_THE_LOOP = {"scripts/tune_controllers.py"}
-"""The CEM tuner keeps its own batched loop until it is replaced by the Optuna tuner (another change)."""
+NOT_YET_ON_THE_LOOP: set[str] = set()
+"""Modules allowed their own episode loop for now (none: the tuner rolls out through ``rollout_batch``)."""
 
 
 def _episode_loops(path: Path) -> list[str]:

@@ -33,9 +33,10 @@ from controllers.tuning import (
 
 REPO = Path(__file__).resolve().parents[1]
 
-# Feasible PID gains (every axis: PM > 45°, GM > 6 dB, DM > 15 ms on `default`), in the PID space's names.
-FEASIBLE_PID = {"att_p_rp": 6.5, "att_p_yaw": 2.8, "rate_p_rp": 37.0, "rate_p_yaw": 15.0, "rate_i_rp": 50.0,
-                "rate_i_yaw": 10.0, "rate_d_rp": 0.7, "rate_d_yaw": 0.05}  # fmt: skip
+# Feasible PID gains (every axis: PM > 45°, GM > 6 dB, DM > 15 ms beyond the 7 ms nominal latency of `default`),
+# in the PID space's names.
+FEASIBLE_PID = {"att_p_rp": 4.5, "att_p_yaw": 2.8, "rate_p_rp": 26.0, "rate_p_yaw": 15.0, "rate_i_rp": 35.0,
+                "rate_i_yaw": 10.0, "rate_d_rp": 0.5, "rate_d_yaw": 0.05}  # fmt: skip
 
 
 def margins_of(pm, gm, dm, stable=True):
