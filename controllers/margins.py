@@ -40,6 +40,8 @@ state-space models; the controller realized with the law's own states, so no mod
 - ``crossover_rad_s``: the gain crossover frequency of the smallest phase margin [rad/s].
 - ``closed_loop_stable``: whether ``1/(1 + L)`` has all poles inside the unit circle. If not, the margins are
   meaningless and reported as ``gain_margin_db = −|…|``, the raw phase margin, ``delay_margin_s = 0``.
+- ``spectral_radius``: the largest closed-loop pole magnitude |z| (< 1 stable): how far an unstable loop is
+  from stability (the tuner's constraint grades unstable candidates by it).
 """
 
 from __future__ import annotations
@@ -215,7 +217,8 @@ def loop_margins(loop: control.StateSpace) -> dict[str, Any]:
     else:
         phase_margin, crossover, delay_margin = math.inf, math.nan, math.inf
     closed = control.feedback(loop, 1)
-    stable = bool(np.all(np.abs(closed.poles()) < 1.0))
+    radius = float(np.abs(closed.poles()).max())
+    stable = radius < 1.0
     if not stable:
         gain_margin, delay_margin = -gain_margin, 0.0
     return {
@@ -224,6 +227,7 @@ def loop_margins(loop: control.StateSpace) -> dict[str, Any]:
         "delay_margin_s": delay_margin,
         "crossover_rad_s": crossover,
         "closed_loop_stable": stable,
+        "spectral_radius": radius,
     }
 
 

@@ -15,7 +15,8 @@
   scenario's nominal latency, so the 15 ms come on top of it), closed loop stable. TPE takes them as
   Optuna trial constraints (``Trial.set_constraint``); CMA-ES cannot, so for both samplers an infeasible
   trial's objective is the documented penalty ``INFEASIBLE_COST + Σ normalized violations`` (above any
-  feasible or crashing value, and decreasing toward the feasible set). Infeasible trials are not rolled out.
+  feasible or crashing value, and decreasing toward the feasible set, unstable loops graded by their
+  closed-loop spectral radius). Infeasible trials are not rolled out.
 - **Objective** of a feasible trial: mean over ``episodes`` episodes of the tuning scenario (seeds
   ``seed_base …``, the same for every trial: common random numbers, disjoint from the evaluation seeds 0..19)
   of the per-episode mean over the axes of the RMSE of the true angle error [deg]; a terminated episode costs
@@ -75,14 +76,19 @@ class MarginConstraints:
 
 def margin_violations(margins: dict[str, dict[str, Any]], bounds: MarginConstraints) -> list[float]:
     """Normalized constraint values, Optuna's convention (≤ 0 feasible): per axis and bound,
-    ``(bound − margin)/bound`` clipped to [−1, 1]; an unstable closed loop counts 1 on each."""
+    ``(bound − margin)/bound`` clipped to [−1, 1]. An unstable closed loop counts ``1 + min(r − 1, 1)`` on each,
+    r its spectral radius (``margins[axis]["spectral_radius"]``, 1 if absent): above every stable value, equal
+    to the value of a zero margin at the stability boundary, and decreasing toward it, so a sampler that starts
+    among unstable loops is led to stable ones instead of seeing a flat penalty."""
     out = []
     for axis in AXES:
         m = margins[axis]
         for key in ("phase_margin_deg", "gain_margin_db", "delay_margin_s"):
             bound = getattr(bounds, key)
-            value = (bound - m[key]) / bound if m["closed_loop_stable"] else 1.0
-            out.append(float(np.clip(value, -1.0, 1.0)))  # an infinite margin gives -1
+            if m["closed_loop_stable"]:
+                out.append(float(np.clip((bound - m[key]) / bound, -1.0, 1.0)))  # an infinite margin gives -1
+            else:
+                out.append(1.0 + float(np.clip(m.get("spectral_radius", 1.0) - 1.0, 0.0, 1.0)))
     return out
 
 

@@ -43,6 +43,7 @@ def test_integrator_loop_margins_match_the_hand_solution(gain, d):
 def test_an_unstable_loop_is_flagged():
     m = loop_margins(integrator_loop(250.0, 0))  # pole at 1 − gain·dt = −1.5
     assert not m["closed_loop_stable"] and m["delay_margin_s"] == 0.0 and m["gain_margin_db"] < 0
+    assert m["spectral_radius"] == pytest.approx(1.5, rel=1e-12)
 
 
 @pytest.mark.parametrize("delay", [0.0, 0.0037, 0.01, 0.0234])

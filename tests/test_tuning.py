@@ -49,7 +49,11 @@ def test_margin_violations_are_normalized_distances_to_the_bounds():
     assert margin_violations(margins_of(90.0, 12.0, 0.03), b) == [-1.0, -1.0, -1.0] * 3
     assert margin_violations(margins_of(22.5, 3.0, 0.0075), b) == [0.5, 0.5, 0.5] * 3
     assert margin_violations(margins_of(45.0, math.inf, 0.015), b) == [0.0, -1.0, 0.0] * 3
-    assert margin_violations(margins_of(60.0, 10.0, 0.05, stable=False), b) == [1.0] * 9
+    unstable = margins_of(60.0, 10.0, 0.05, stable=False)
+    assert margin_violations(unstable, b) == [1.0] * 9  # no spectral radius given: the stability boundary
+    for radius, value in ((1.0, 1.0), (1.25, 1.25), (7.0, 2.0)):
+        graded = {axis: {**m, "spectral_radius": radius} for axis, m in unstable.items()}
+        assert margin_violations(graded, b) == [value] * 9
 
 
 @pytest.mark.parametrize("name", sorted(SPACES))
