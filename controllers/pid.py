@@ -94,12 +94,20 @@ class PIDParams(ParamsMixin):
 
     @classmethod
     def tuned(cls, path=None, **overrides: Any) -> PIDParams:
-        """Gains tuned on ``default`` by ``scripts/tune_controllers.py`` (from ``controllers/tuned_gains.json``)."""
+        """Robust gains: tuned on ``default`` with stability-margin constraints by ``scripts/tune_controllers.py``
+        (entry ``pid_tuned`` of ``controllers/tuned_gains.json``)."""
         return cls.from_dict(load_tuned("pid_tuned", path)).replace(**overrides)
 
+    @classmethod
+    def nominal(cls, path=None, **overrides: Any) -> PIDParams:
+        """Nominal-only gains: tuned for RMSE alone on the latency-free plant, no margin constraint (entry
+        ``pid_nominal`` of ``controllers/tuned_gains.json``)."""
+        return cls.from_dict(load_tuned("pid_nominal", path)).replace(**overrides)
 
-PRESETS = {"tuned": PIDParams.tuned, "hand": PIDParams}
-"""Named parameter sets of :meth:`CascadePID.from_env`: the committed tuned gains and the hand-set defaults."""
+
+PRESETS = {"tuned": PIDParams.tuned, "nominal": PIDParams.nominal, "hand": PIDParams}
+"""Named parameter sets of :meth:`CascadePID.from_env`: the robust tuned gains, the nominal-only tuned gains and
+the hand-set defaults."""
 
 
 class CascadePID(BatchController):
@@ -111,7 +119,8 @@ class CascadePID(BatchController):
     state_dim = 7
     GAINS = PIDParams.VECTOR_FIELDS
     PARAMS, PRESETS, DEFAULT_PRESET, LABEL = PIDParams, PRESETS, "tuned", "PID"
-    """``from_env`` presets: "tuned" (default; the committed tuned gains) or "hand" (the hand-set defaults)."""
+    """``from_env`` presets: "tuned" (default; the robust tuned gains), "nominal" (the nominal-only tuned gains)
+    or "hand" (the hand-set defaults)."""
 
     def __init__(self, params: PIDParams | None = None, *, dt: float, torque_scale, inertia=None):
         self.params = params if params is not None else PIDParams()

@@ -177,11 +177,18 @@ class PPNPIParams(ParamsMixin):
 
     @classmethod
     def tuned(cls, path=None, **overrides: Any) -> PPNPIParams:
-        """Gains retuned on ``default`` by ``scripts/tune_controllers.py`` (from ``controllers/tuned_gains.json``)."""
+        """Robust parameters: retuned on ``default`` with stability-margin constraints by
+        ``scripts/tune_controllers.py`` (entry ``ppn_pi_tuned`` of ``controllers/tuned_gains.json``)."""
         return cls.from_dict(load_tuned("ppn_pi_tuned", path)).replace(**overrides)
 
+    @classmethod
+    def nominal(cls, path=None, **overrides: Any) -> PPNPIParams:
+        """Nominal-only parameters: retuned for RMSE alone on the latency-free plant, no margin constraint
+        (entry ``ppn_pi_nominal`` of ``controllers/tuned_gains.json``)."""
+        return cls.from_dict(load_tuned("ppn_pi_nominal", path)).replace(**overrides)
 
-PRESETS = {"paper": PPNPIParams.paper, "tuned": PPNPIParams.tuned}
+
+PRESETS = {"paper": PPNPIParams.paper, "tuned": PPNPIParams.tuned, "nominal": PPNPIParams.nominal}
 
 
 class PPNPICascade(BatchController):
@@ -193,7 +200,7 @@ class PPNPICascade(BatchController):
     state_dim = 12
     GAINS = (*PPNPIParams.VECTOR_FIELDS, "upsilon_max")
     PARAMS, PRESETS, DEFAULT_PRESET, LABEL = PPNPIParams, PRESETS, "paper", "PPN-PI"
-    """``from_env`` presets: "paper" (default) or "tuned"."""
+    """``from_env`` presets: "paper" (default), "tuned" (robust) or "nominal" (nominal-only)."""
 
     def __init__(self, params: PPNPIParams | None = None, *, dt: float, torque_scale, inertia=None):
         self.params = params if params is not None else PPNPIParams.paper()

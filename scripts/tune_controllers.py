@@ -17,6 +17,8 @@ Usage::
     # write the best feasible trial into controllers/tuned_gains.json (entry pid_tuned) with its provenance
     .venv/bin/python scripts/tune_controllers.py --export --storage sqlite:///runs/tune-pid/optuna.db \\
         --study-name pid-default-cmaes
+    # the robust/nominal trade-off of every preset: margins, RMSE on seeds 0..19 with +0/+10/+20 ms actuation delay
+    .venv/bin/python scripts/tune_controllers.py --trade-off --episodes 20 --out runs/trade-off
 """
 
 from __future__ import annotations
@@ -28,11 +30,14 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import optuna
 
 from controllers.base import TUNED_GAINS_PATH
 from controllers.tuning import SAMPLERS, SPACES, TuningConfig, export_best, open_study, run_trials
+from quad_attitude_env.evaluation.reports import margins_markdown, stability_margins_of
 from quad_attitude_env.scenarios import SCENARIOS
+from quad_attitude_env.serialization import json_dumps
 
 
 @dataclass
@@ -64,6 +69,13 @@ class Args:
         default_factory=lambda: TUNED_GAINS_PATH, metadata={"help": "Tuned-gains JSON written by --export."}
     )
     preset: str = field(default="tuned", metadata={"help": "Entry written by --export: <controller>_<preset>."})
+    trade_off: bool = field(
+        default=False,
+        metadata={
+            "help": "Instead of tuning: margins of every preset and its RMSE on --scenario (seeds 0 … episodes − 1) "
+            "with the preset's actuation latency shifted by +0/+10/+20 ms; writes trade_off.md/.json to --out."
+        },
+    )
 
 
 CHOICES = {"controller": sorted(SPACES), "sampler": list(SAMPLERS), "scenario": sorted(SCENARIOS)}
@@ -88,6 +100,67 @@ def parse_args(argv=None) -> Args:
     return args
 
 
+TRADE_OFF_POLICIES = {
+    "pid": "pid",
+    "pid_nominal": "pid_nominal",
+    "pid_hand": ("CascadePID", "hand"),
+    "ppn_pi": "ppn_pi",
+    "ppn_pi_tuned": "ppn_pi_tuned",
+    "ppn_pi_nominal": "ppn_pi_nominal",
+}
+"""Every controller preset: a registry name, or (class, preset) for one that has no built-in name."""
+EXTRA_ACTUATION_S = (0.0, 0.010, 0.020)
+
+
+def trade_off(scenario: str, episodes: int) -> tuple[str, dict]:
+    """Margins (nominal latency) and mean RMSE [deg] / crashes on seeds 0 … episodes − 1 of every preset of
+    :data:`TRADE_OFF_POLICIES`, with the scenario's actuation latency (a range) shifted by each
+    :data:`EXTRA_ACTUATION_S`. Returns (Markdown, data)."""
+    import controllers
+    from quad_attitude_env.env import QuadAttitudeEnv
+    from quad_attitude_env.evaluation import evaluate
+
+    env = QuadAttitudeEnv(scenario)
+    latency = env.scenario.disturbances.latency
+    base = latency.actuation_s if isinstance(latency.actuation_s, tuple) else (latency.actuation_s,) * 2
+    policies = {
+        name: spec if isinstance(spec, str) else getattr(controllers, spec[0]).from_env(env, spec[1])
+        for name, spec in TRADE_OFF_POLICIES.items()
+    }
+    runs = {}
+    for extra in EXTRA_ACTUATION_S:
+        shifted = {"latency": {"actuation_s": (base[0] + extra, base[1] + extra)}}
+        res = evaluate(policies, scenario, range(episodes), backend="vector", disturbances=shifted)
+        runs[extra] = {
+            n: {
+                "rmse_mean_deg": float(np.mean(res.column("rmse_mean_deg", n))),
+                "crashes": int(np.sum(res.column("terminated", n))),
+            }
+            for n in policies
+        }
+    nominal = evaluate(policies, scenario, [0], episode_seconds=0.1)
+    margins = stability_margins_of(nominal)
+    lines = [
+        f"Margins on `{scenario}` (nominal latency {1e3 * margins['nominal_latency_s']:.3g} ms; min over the axes) and "
+        f"mean RMSE [deg] over seeds 0..{episodes - 1} with the actuation latency {base[0] * 1e3:g}-{base[1] * 1e3:g} "
+        "ms shifted by +0/+10/+20 ms (crashes in parentheses)",
+        "",
+        "| preset | PM [°] | GM [dB] | DM [ms] | RMSE | +10 ms | +20 ms |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for n in policies:
+        m = margins["policies"][n]
+        worst = {k: min(a[k] for a in m.values()) for k in ("phase_margin_deg", "gain_margin_db", "delay_margin_s")}
+        stable = all(a["closed_loop_stable"] for a in m.values())
+        cells = [f"{runs[e][n]['rmse_mean_deg']:.3f} ({runs[e][n]['crashes']})" for e in EXTRA_ACTUATION_S]
+        lines.append(
+            f"| `{n}` | {worst['phase_margin_deg']:.1f} | {worst['gain_margin_db']:.1f} | "
+            f"{1e3 * worst['delay_margin_s']:.1f}{'' if stable else ' (unstable)'} | " + " | ".join(cells) + " |"
+        )
+    lines += ["", *margins_markdown(margins)]
+    return "\n".join(lines) + "\n", {"margins": margins, "rmse": {str(e): r for e, r in runs.items()}}
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     config = TuningConfig(
@@ -105,6 +178,13 @@ def main(argv=None) -> int:
             sys.exit(f"error: {e}")
         print(json.dumps({k: entry[k] for k in ("trials", "objective", "margins")}, indent=1))
         print(f"wrote {args.gains_out} entry {entry['config']['controller']}_{args.preset}")
+        return 0
+    if args.trade_off:
+        args.out.mkdir(parents=True, exist_ok=True)
+        text, data = trade_off(args.scenario, args.episodes)
+        (args.out / "trade_off.md").write_text(text)
+        (args.out / "trade_off.json").write_text(json_dumps(data, indent=1) + "\n")
+        print(text)
         return 0
     if not args.storage:
         args.out.mkdir(parents=True, exist_ok=True)

@@ -374,3 +374,20 @@ def test_evaluate_policy_runs_on_subproc_vec_env():
             assert lengths == [100, 100] and all(np.isfinite(rewards))
     finally:
         venv.close()
+
+
+def test_registry_names_resolve_to_the_presets():
+    from quad_attitude_env.evaluation import make_policy
+
+    env = make_env()
+    expected = {
+        "pid": (CascadePID, PIDParams.tuned()),
+        "pid_nominal": (CascadePID, PIDParams.nominal()),
+        "ppn_pi": (PPNPICascade, PPNPIParams.paper()),
+        "ppn_pi_tuned": (PPNPICascade, PPNPIParams.tuned()),
+        "ppn_pi_nominal": (PPNPICascade, PPNPIParams.nominal()),
+    }
+    for name, (cls, params) in expected.items():
+        policy = make_policy(name, env.unwrapped)
+        assert type(policy) is cls and policy.params == params, name
+    assert CascadePID.from_env(env).params == PIDParams.tuned() != PIDParams.nominal()

@@ -149,8 +149,8 @@ def test_latency_in_the_loop_takes_its_own_value_off_the_delay_margin():
 
 
 def test_margins_agree_with_python_control_on_a_delay_free_loop():
-    env = gym.make("QuadAttitude-v0", scenario="default")
-    ctrl = CascadePID.from_env(env)
+    env = gym.make("QuadAttitude-v0", scenario="default", disturbances={"latency": {"enabled": False}})
+    ctrl = CascadePID.from_env(env, ROBUST_PID)
     for j, axis in enumerate(AXES):
         loop = loop_transfer(ctrl, env, j)
         ours = stability_margins(ctrl, env)[axis]
@@ -158,3 +158,34 @@ def test_margins_agree_with_python_control_on_a_delay_free_loop():
         assert ours["phase_margin_deg"] == pytest.approx(pm, abs=1e-3)
         assert ours["crossover_rad_s"] == pytest.approx(wgc, rel=1e-5)
         assert ours["gain_margin_db"] == pytest.approx(abs(20 * math.log10(gm)), abs=1e-3)
+
+
+def test_default_scenario_margins_hold_its_nominal_latency():
+    # default draws actuation 1-5 ms and sensing 2-6 ms: nominal 3 + 4 = 7 ms in the loop
+    env = gym.make("QuadAttitude-v0", scenario="default")
+    no_latency = gym.make("QuadAttitude-v0", scenario="default", disturbances={"latency": {"enabled": False}})
+    assert nominal_latency_s(env.unwrapped.scenario) == pytest.approx(0.007, abs=1e-15)
+    assert nominal_latency_s(no_latency.unwrapped.scenario) == 0.0
+    ctrl = CascadePID.from_env(env, ROBUST_PID)
+    for j, axis in enumerate(AXES):
+        shifted = loop_margins(loop_transfer(ctrl, no_latency, j, extra_delay_s=0.007))
+        assert stability_margins(ctrl, env)[axis] == shifted
+
+
+def test_every_evaluation_summary_shows_the_controllers_margins():
+    from quad_attitude_env.evaluation import evaluate
+    from quad_attitude_env.evaluation.reports import run_configuration, summarize, summary_markdown
+
+    env = gym.make("QuadAttitude-v0", scenario="default", episode_seconds=0.2)
+    hand = CascadePID.from_env(env, "hand")  # a policy object, not a name: rebuilt from its recorded params
+    results = evaluate({"pid": "pid", "hand": hand, "zero": "zero"}, scenario="default", seeds=[0],
+                       episode_seconds=0.2)  # fmt: skip
+    summary = summarize(results, n_boot=10)
+    section = summary["stability_margins"]
+    assert section["nominal_latency_s"] == pytest.approx(0.007, abs=1e-15)
+    assert set(section["policies"]) == {"pid", "hand"}  # the zero policy has no controller
+    assert section["policies"]["pid"] == stability_margins(CascadePID.from_env(env), env)
+    assert section["policies"]["hand"] == stability_margins(CascadePID.from_env(env, "hand"), env)
+    md = summary_markdown(results, summary, run_configuration(results))
+    pm = section["policies"]["pid"]["yaw"]["phase_margin_deg"]
+    assert "## Stability margins" in md and f"| `pid` | yaw | {pm:.3g} |" in md

@@ -17,7 +17,16 @@ import numpy as np
 from ..env import QuadAttitudeEnv
 from ..serialization import jsonable
 
-CONTROLLER_POLICIES = ("ppn_pi", "ppn_pi_tuned", "pid")
+CONTROLLER_PRESETS = {
+    "ppn_pi": ("PPNPICascade", "paper"),
+    "ppn_pi_tuned": ("PPNPICascade", "tuned"),
+    "ppn_pi_nominal": ("PPNPICascade", "nominal"),
+    "pid": ("CascadePID", "tuned"),
+    "pid_nominal": ("CascadePID", "nominal"),
+}
+"""Built-in controller names → (class in ``controllers``, ``from_env`` preset): the paper's PPN-PI, the robust
+tuned gains (``tuned``, margin-constrained) and the nominal-only tuned gains (``nominal``)."""
+CONTROLLER_POLICIES = tuple(CONTROLLER_PRESETS)
 """Built-in names that build a classical controller from ``controllers``."""
 LEARNED_POLICIES = ("ppo", "residual", "residual_pid")
 """Built-in names that load a shipped agent."""
@@ -82,9 +91,10 @@ def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
     """Resolve a policy spec to a policy object.
 
     - ``ppn_pi``: :class:`controllers.PPNPICascade` with the paper's parameters (``from_env(env, "paper")``);
-    - ``ppn_pi_tuned``: the PPN-PI cascade with the retuned gains (``from_env(env, "tuned")``, from
-      ``controllers/tuned_gains.json``);
-    - ``pid``: :class:`controllers.CascadePID` with its tuned gains (``from_env(env)``);
+    - ``ppn_pi_tuned``: the PPN-PI cascade with the robust retuned gains (``from_env(env, "tuned")``, from
+      ``controllers/tuned_gains.json``); ``ppn_pi_nominal``: its nominal-only gains (preset ``"nominal"``);
+    - ``pid``: :class:`controllers.CascadePID` with its robust tuned gains (``from_env(env)``, preset
+      ``"tuned"``); ``pid_nominal``: its nominal-only gains (preset ``"nominal"``);
     - ``ppo``, ``residual``, ``residual_pid`` or a path to a saved agent (run directory or ``.zip``):
       ``agents.load_agent``;
     - ``zero``: :class:`ZeroPolicy` (open-loop baseline);
@@ -103,10 +113,9 @@ def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
     if name in CONTROLLER_POLICIES:
         import controllers
 
+        cls, preset = CONTROLLER_PRESETS[name]
         try:
-            if name == "pid":
-                return controllers.CascadePID.from_env(env)
-            return controllers.PPNPICascade.from_env(env, "paper" if name == "ppn_pi" else "tuned")
+            return getattr(controllers, cls).from_env(env, preset)
         except (FileNotFoundError, KeyError) as exc:
             raise ValueError(f"policy {name!r} is not available: {exc}") from exc
     check_spec(name)
@@ -116,6 +125,32 @@ def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
         return load_agent(name)
     except (FileNotFoundError, KeyError) as exc:
         raise ValueError(f"policy {name!r}: no saved agent found ({exc})") from exc
+
+
+def controller_margins(config: Mapping[str, Any], env: QuadAttitudeEnv) -> dict[str, Any] | None:
+    """Stability margins (:func:`controllers.stability_margins` on ``env``: its nominal plant, control rate and
+    nominal latency) of the classical controller a :func:`policy_config` describes — the policy itself, or
+    the base of a residual (``config["base"]``) — rebuilt from the recorded class and params. ``None`` for a
+    policy with no classical controller in it."""
+    import controllers
+
+    classes = {c.__name__: c for c in (controllers.CascadePID, controllers.PPNPICascade)}
+    while config:
+        module, _, name = str(config.get("class", "")).rpartition(".")
+        if module.split(".")[0] == "controllers" and name in classes and "params" in config:
+            cls = classes[name]
+            ctrl = cls.from_env(env, cls.PARAMS.from_dict(dict(config["params"])))
+            return controllers.stability_margins(ctrl, env)
+        config = config.get("base") or {}
+    return None
+
+
+def nominal_latency_s(env: QuadAttitudeEnv) -> float:
+    """The loop latency [s] the margins hold (:func:`controllers.margins.nominal_latency_s`: actuation +
+    sensing, a range counted as its midpoint)."""
+    from controllers.margins import nominal_latency_s as latency
+
+    return latency(env.unwrapped.scenario)
 
 
 def pretrained_dir():

@@ -43,7 +43,65 @@ def summarize(results: Results, n_boot: int = 2000, seed: int = 0) -> dict[str, 
             }
             paired[f"{a} - {b}"] = {"a": a, "b": b, "identical_inputs": same, "metrics": metrics}
     bootstrap = {"n_boot": n_boot, "seed": seed, "level": S.CI_LEVEL}
-    return {"per_policy": per_policy, "paired": paired, "bootstrap": bootstrap}
+    out = {"per_policy": per_policy, "paired": paired, "bootstrap": bootstrap}
+    margins = stability_margins_of(results)
+    if margins is not None:
+        out["stability_margins"] = margins
+    return out
+
+
+def stability_margins_of(results: Results) -> dict[str, Any] | None:
+    """Per policy with a classical controller in it (a controller, or a residual's base), its stability
+    margins per axis on the evaluated scenario (:func:`~quad_attitude_env.evaluation.registry.controller_margins`:
+    linearized at zero error, the nominal plant and the nominal latency), with that latency
+    ``nominal_latency_s`` [s]. ``None`` when no policy has margins, or when the scenario cannot be rebuilt
+    exactly from its name and overrides (a custom :class:`~quad_attitude_env.scenarios.Scenario`)."""
+    from ..env import QuadAttitudeEnv
+    from ..serialization import jsonable
+    from .registry import controller_margins, nominal_latency_s
+
+    policies = results.config.get("policies", {})
+    try:
+        env = QuadAttitudeEnv(results.scenario, **results.config.get("env_overrides", {}))
+    except (ValueError, KeyError, TypeError):
+        return None
+    recorded = results.config.get("scenario_config")
+    if recorded is not None and jsonable(env.scenario.to_dict()) != recorded:
+        return None
+    found = {name: controller_margins(policies[name], env) for name in results.policies if name in policies}
+    found = {name: m for name, m in found.items() if m is not None}
+    if not found:
+        return None
+    return {"nominal_latency_s": nominal_latency_s(env), "policies": found}
+
+
+MARGIN_COLUMNS = (
+    ("phase margin [°]", "phase_margin_deg", 1.0),
+    ("gain margin [dB]", "gain_margin_db", 1.0),
+    ("delay margin [ms]", "delay_margin_s", 1e3),
+    ("crossover [rad/s]", "crossover_rad_s", 1.0),
+)
+"""Columns of the margins table: (header, key of ``stability_margins``, factor to the shown unit)."""
+
+
+def margins_markdown(margins: dict[str, Any]) -> list[str]:
+    """The margins section of ``summary.md``: one row per policy and axis."""
+    latency_ms = 1e3 * margins["nominal_latency_s"]
+    lines = [
+        "## Stability margins",
+        "",
+        "Each axis's loop broken at the actuator and linearized at zero error (PPN-PI: Γ'(0) = 1, ρ = ρ∞), with the "
+        f"rotor lag, the zero-order hold and the scenario's nominal latency ({latency_ms:.3g} ms: actuation + "
+        "sensing, a range counted as its midpoint) in the loop; the delay margin is the extra delay the loop "
+        "tolerates on top of it (`controllers.stability_margins`).",
+        "",
+        *_header("policy", ["axis", *(h for h, _, _ in MARGIN_COLUMNS), "closed loop"]),
+    ]
+    for name, axes in margins["policies"].items():
+        for axis, m in axes.items():
+            cells = [_fmt(m[key] * factor) for _, key, factor in MARGIN_COLUMNS]
+            lines.append(_row(f"`{name}`", [axis, *cells, "stable" if m["closed_loop_stable"] else "UNSTABLE"]))
+    return lines
 
 
 def run_configuration(results: Results, argv: Sequence[str] | None = None, jobs: int = 1) -> dict[str, Any]:
@@ -145,6 +203,8 @@ def summary_markdown(results: Results, summary: dict[str, Any], config: dict[str
             lines.append(_row(col, (_ci(summary["paired"][k]["metrics"][col], "mean_diff") for k in pairs)))
         same = all(v["identical_inputs"] for v in summary["paired"].values())
         lines += ["", f"Identical exogenous inputs across policies (fingerprints): {'yes' if same else 'NO'}."]
+    if "stability_margins" in summary:
+        lines += ["", *margins_markdown(summary["stability_margins"])]
     wall = config.get("wall_time", {})
     lines += [
         "",
