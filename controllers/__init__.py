@@ -1,9 +1,11 @@
 """Classical attitude controllers behind SB3's ``PolicyPredictor`` interface.
 
 - :class:`PPNPICascade` / :class:`PPNPIParams` — the seed paper's prescribed-performance nonlinear PI cascade
-  (``PPNPIParams.paper()``, the default of ``PPNPICascade.from_env``) and its retuned fix
-  (``PPNPIParams.tuned()``); see :mod:`controllers.ppn_pi` for what the paper's gains do on our plant.
-- :class:`CascadePID` / :class:`PIDParams` — PX4-style cascade PID, gains tuned on ``default``.
+  (``PPNPIParams.paper()``, the default of ``PPNPICascade.from_env``) and its retuned fix, robust
+  (``PPNPIParams.tuned()``) or nominal-only (``PPNPIParams.nominal()``); see :mod:`controllers.ppn_pi` for what
+  the paper's gains do on our plant.
+- :class:`CascadePID` / :class:`PIDParams` — PX4-style cascade PID, gains tuned on ``default``: robust
+  (``PIDParams.tuned()``, the default of ``CascadePID.from_env``) or nominal-only (``PIDParams.nominal()``).
 
 - :func:`stability_margins` — gain, phase and delay margins of each axis's loop linearized at zero error.
 

@@ -21,10 +21,11 @@ crossover ≈ K_p [1/s]); ``units="torque"`` reads u as N·m. PX4's integrator s
 (``i_factor``) is left out.
 
 Defaults: :class:`PIDParams` holds hand-set starting values (PX4's default gains converted to accel units for
-this airframe); the tuned gains (:meth:`PIDParams.tuned`, used by :meth:`CascadePID.from_env`) come from
-``scripts/tune_controllers.py`` on the ``default`` scenario, with the same method and budget as PPN-PI.
-Measured with them: ``seed`` at 100 Hz RMSE (0.023, 0.018, 0.135)°, max |error| (0.21, 0.07, 0.65)°;
-``default`` seeds 0..19 RMSE (0.21, 0.20, 0.28)°; ``hard`` seeds 0..19 (0.50, 0.43, 1.50)°, no crash anywhere.
+this airframe, preset ``"hand"``). Two tuned presets come from ``scripts/tune_controllers.py`` on ``default``
+(same method and budget as PPN-PI; ``controllers/tuned_gains.json`` holds them with provenance): ``"tuned"``
+(:meth:`PIDParams.tuned`, the default of :meth:`CascadePID.from_env`), robust — tuned with the scenario's
+randomized latency under stability-margin constraints on every axis; ``"nominal"`` (:meth:`PIDParams.nominal`),
+tuned for RMSE alone on the earlier, latency-free ``default``, with almost no margin.
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ Units of U (option ``units``; the paper calls U "moments" but gives no unit for 
 What we measured with the paper's gains (``PPNPIParams.paper()``; issue #3 note has the commands):
 
 - Our realistic plant (rotor lag motor_tau = 0.03 s, 100 Hz control), ``seed``: diverges under both unit
-  readings — tilt > 60° after 0.68 s (accel) and 0.38 s (torque). The outer loop's small-error gain
+  readings — tilt > 60° after 0.70 s (accel) and 0.51 s (torque). The outer loop's small-error gain
   Λ_P/ρ1∞ = 5/0.03 ≈ 167 s⁻¹ exceeds the inner loop's (K_P/ρ2∞ = 50 s⁻¹ in accel units), so the cascade is
   inverted, and the rotor lag does the rest. On ``default`` 19 of 20 episodes crash.
 - Idealized rotor and a fast loop (``gym.make("QuadAttitude-v0", scenario="seed", control_hz=500,
@@ -37,19 +37,18 @@ What we measured with the paper's gains (``PPNPIParams.paper()``; issue #3 note 
   (Table 2: RMSE 0.12/0.10/0.15°, MAE 0.30/0.28/0.35°) — roll/pitch as the paper, yaw ≈ 5× worse; |Υ1| ≤ 0.46
   (no angle-envelope violation), but |Υ2| ≥ 1 on 3 % of steps. Torque units still diverge there (2.4 s).
 
-The fix is offered as parameters, not hidden in the law: :meth:`PPNPIParams.tuned` loads parameters retuned
-on the ``default`` scenario by ``scripts/tune_controllers.py`` (same method and budget as the cascade PID):
-the four gain matrices, a scale on each loop's envelope (ρ0 and ρ∞ together) and the Υ clip
-``upsilon_max``, with anti-windup and feedforward on. Gains alone (paper envelopes) found nothing that
-survives ``default``; gains + envelope scales survived the tuning seeds but crashed 2 of 20 evaluation
-episodes (yaw runaway); adding the clip removed the crashes (details in the script's docstring). Measured
-with the tuned parameters: ``seed`` at 100 Hz RMSE (0.15, 0.21, 0.35)°, no angle-envelope violation (own or
-the paper's), but |Υ2| ≥ 1 on 92 % of steps — the tuner shrank ρ2∞ to ≈ 0.016 rad/s and clips Υ at 1.25, so
-the inner loop runs as a near-relay and its envelope means nothing; ``default`` seeds 0..19: no crash, RMSE
-(0.38, 0.44, 0.50)° (tuned cascade PID: 0.21, 0.20, 0.28°); ``hard``: all 20 crash (the PID: none).
+The fix is offered as parameters, not hidden in the law, in two presets of ``controllers/tuned_gains.json``
+written by ``scripts/tune_controllers.py`` (same method and budget as the cascade PID; the entries carry their
+provenance and measurements): the four gain matrices, a scale on each loop's envelope (ρ0 and ρ∞ together)
+and the Υ clip ``upsilon_max``, with anti-windup and feedforward on.
+
+- :meth:`PPNPIParams.tuned` (``"tuned"``, name ``ppn_pi_tuned``): robust — tuned on ``default`` (with its
+  randomized latency) under stability-margin constraints on every axis (:mod:`controllers.tuning`).
+- :meth:`PPNPIParams.nominal` (``"nominal"``, name ``ppn_pi_nominal``): tuned for RMSE alone on the earlier,
+  latency-free ``default``; linearly unstable at zero error, it runs as a limit cycle bounded by the Υ clip.
 
 :meth:`PPNPICascade.from_env` uses the paper's parameters unless told otherwise, so "ppn_pi" always means the
-paper (and, at 100 Hz on our plant, a crash) and "ppn_pi_tuned" the fix.
+paper (and, at 100 Hz on our plant, a crash).
 
 Options (all off in the paper preset):
 
