@@ -269,10 +269,10 @@ def test_ppn_pi_paper_gains_diverge_on_realistic_plant():
 
 
 def test_ppn_pi_nominal_envelope_on_seed():
-    """Nominal-only tuned PPN-PI on ``seed`` at 100 Hz, measured: RMSE (0.154, 0.210, 0.348)°, max |Υ1| (0.13, 0.10, 0.19) →
-    0 % angle-envelope violations (its own envelope, ρ1∞ ≈ 0.06–0.08 rad, and the paper's, ρ1∞ = 0.03 rad);
-    but |Υ2| ≥ 1 on 92.3 % of steps: the tuner shrank ρ2∞ to ≈ 0.016 rad/s and clips Υ at 1.25, so the inner loop
-    runs as a near-relay outside its envelope — the rate envelope is not kept at all."""
+    """Nominal-only tuned PPN-PI on ``seed`` at 100 Hz, measured: RMSE (0.154, 0.210, 0.348)°, max |Υ1|
+    (0.13, 0.10, 0.19) → 0 % angle-envelope violations (its own envelope, ρ1∞ ≈ 0.06–0.08 rad, and the
+    paper's, ρ1∞ = 0.03 rad); but |Υ2| ≥ 1 on 92.3 % of steps: the tuner shrank ρ2∞ to ≈ 0.016 rad/s and clips
+    Υ at 1.25, so the inner loop runs as a near-relay outside its envelope — the rate envelope is not kept."""
     env = make_env("seed")
     errs, ups, terminated = run_episode(env, PPNPICascade.from_env(env, "nominal"))
     assert not terminated
