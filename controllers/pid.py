@@ -21,10 +21,11 @@ crossover ≈ K_p [1/s]); ``units="torque"`` reads u as N·m. PX4's integrator s
 (``i_factor``) is left out.
 
 Defaults: :class:`PIDParams` holds hand-set starting values (PX4's default gains converted to accel units for
-this airframe); the tuned gains (:meth:`PIDParams.tuned`, used by :meth:`CascadePID.from_env`) come from
-``scripts/tune_controllers.py`` on the ``default`` scenario, with the same method and budget as PPN-PI.
-Measured with them: ``seed`` at 100 Hz RMSE (0.023, 0.018, 0.135)°, max |error| (0.21, 0.07, 0.65)°;
-``default`` seeds 0..19 RMSE (0.21, 0.20, 0.28)°; ``hard`` seeds 0..19 (0.50, 0.43, 1.50)°, no crash anywhere.
+this airframe, preset ``"hand"``). Two tuned presets come from ``scripts/tune_controllers.py`` on ``default``
+(same method and budget as PPN-PI; ``controllers/tuned_gains.json`` holds them with provenance): ``"tuned"``
+(:meth:`PIDParams.tuned`, the default of :meth:`CascadePID.from_env`), robust — tuned with the scenario's
+randomized latency under stability-margin constraints on every axis; ``"nominal"`` (:meth:`PIDParams.nominal`),
+tuned for RMSE alone on the earlier, latency-free ``default``, with almost no margin.
 """
 
 from __future__ import annotations
@@ -94,12 +95,20 @@ class PIDParams(ParamsMixin):
 
     @classmethod
     def tuned(cls, path=None, **overrides: Any) -> PIDParams:
-        """Gains tuned on ``default`` by ``scripts/tune_controllers.py`` (from ``controllers/tuned_gains.json``)."""
+        """Robust gains: tuned on ``default`` with stability-margin constraints by ``scripts/tune_controllers.py``
+        (entry ``pid_tuned`` of ``controllers/tuned_gains.json``)."""
         return cls.from_dict(load_tuned("pid_tuned", path)).replace(**overrides)
 
+    @classmethod
+    def nominal(cls, path=None, **overrides: Any) -> PIDParams:
+        """Nominal-only gains: tuned for RMSE alone on the latency-free plant, no margin constraint (entry
+        ``pid_nominal`` of ``controllers/tuned_gains.json``)."""
+        return cls.from_dict(load_tuned("pid_nominal", path)).replace(**overrides)
 
-PRESETS = {"tuned": PIDParams.tuned, "hand": PIDParams}
-"""Named parameter sets of :meth:`CascadePID.from_env`: the committed tuned gains and the hand-set defaults."""
+
+PRESETS = {"tuned": PIDParams.tuned, "nominal": PIDParams.nominal, "hand": PIDParams}
+"""Named parameter sets of :meth:`CascadePID.from_env`: the robust tuned gains, the nominal-only tuned gains and
+the hand-set defaults."""
 
 
 class CascadePID(BatchController):
@@ -111,7 +120,8 @@ class CascadePID(BatchController):
     state_dim = 7
     GAINS = PIDParams.VECTOR_FIELDS
     PARAMS, PRESETS, DEFAULT_PRESET, LABEL = PIDParams, PRESETS, "tuned", "PID"
-    """``from_env`` presets: "tuned" (default; the committed tuned gains) or "hand" (the hand-set defaults)."""
+    """``from_env`` presets: "tuned" (default; the robust tuned gains), "nominal" (the nominal-only tuned gains)
+    or "hand" (the hand-set defaults)."""
 
     def __init__(self, params: PIDParams | None = None, *, dt: float, torque_scale, inertia=None):
         self.params = params if params is not None else PIDParams()

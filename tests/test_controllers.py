@@ -260,21 +260,21 @@ def test_ppn_pi_paper_gains_idealized_rotor_keeps_angle_envelope():
 
 
 def test_ppn_pi_paper_gains_diverge_on_realistic_plant():
-    """Paper gains at the default 100 Hz with the 30 ms rotor lag: tilt > 60° after 68 steps (accel units) and
-    38 steps (torque units); measured on ``seed``."""
+    """Paper gains at the default 100 Hz with the 30 ms rotor lag: tilt > 60° after 70 steps (accel units) and
+    51 steps (torque units); measured on ``seed`` (seed 0, counter-based noise streams)."""
     env = make_env("seed", episode_seconds=2.0)
-    for units, steps in (("accel", 68), ("torque", 38)):
+    for units, steps in (("accel", 70), ("torque", 51)):
         errs, _, terminated = run_episode(env, PPNPICascade.from_env(env, units=units))
         assert terminated and abs(len(errs) - steps) <= 10
 
 
-def test_ppn_pi_tuned_envelope_on_seed():
-    """Tuned PPN-PI on ``seed`` at 100 Hz, measured: RMSE (0.154, 0.210, 0.348)°, max |Υ1| (0.13, 0.10, 0.19) →
-    0 % angle-envelope violations (its own envelope, ρ1∞ ≈ 0.06–0.08 rad, and the paper's, ρ1∞ = 0.03 rad);
-    but |Υ2| ≥ 1 on 92.3 % of steps: the tuner shrank ρ2∞ to ≈ 0.016 rad/s and clips Υ at 1.25, so the inner loop
-    runs as a near-relay outside its envelope — the rate envelope is not kept at all."""
+def test_ppn_pi_nominal_envelope_on_seed():
+    """Nominal-only tuned PPN-PI on ``seed`` at 100 Hz, measured: RMSE (0.154, 0.210, 0.348)°, max |Υ1|
+    (0.13, 0.10, 0.19) → 0 % angle-envelope violations (its own envelope, ρ1∞ ≈ 0.06–0.08 rad, and the
+    paper's, ρ1∞ = 0.03 rad); but |Υ2| ≥ 1 on 92.3 % of steps: the tuner shrank ρ2∞ to ≈ 0.016 rad/s and clips
+    Υ at 1.25, so the inner loop runs as a near-relay outside its envelope — the rate envelope is not kept."""
     env = make_env("seed")
-    errs, ups, terminated = run_episode(env, PPNPICascade.from_env(env, "tuned"))
+    errs, ups, terminated = run_episode(env, PPNPICascade.from_env(env, "nominal"))
     assert not terminated
     assert np.abs(ups[:, :3]).max() < 1.0
     paper = PPNPIParams.paper()
@@ -374,3 +374,20 @@ def test_evaluate_policy_runs_on_subproc_vec_env():
             assert lengths == [100, 100] and all(np.isfinite(rewards))
     finally:
         venv.close()
+
+
+def test_registry_names_resolve_to_the_presets():
+    from quad_attitude_env.evaluation import make_policy
+
+    env = make_env()
+    expected = {
+        "pid": (CascadePID, PIDParams.tuned()),
+        "pid_nominal": (CascadePID, PIDParams.nominal()),
+        "ppn_pi": (PPNPICascade, PPNPIParams.paper()),
+        "ppn_pi_tuned": (PPNPICascade, PPNPIParams.tuned()),
+        "ppn_pi_nominal": (PPNPICascade, PPNPIParams.nominal()),
+    }
+    for name, (cls, params) in expected.items():
+        policy = make_policy(name, env.unwrapped)
+        assert type(policy) is cls and policy.params == params, name
+    assert CascadePID.from_env(env).params == PIDParams.tuned() != PIDParams.nominal()

@@ -33,9 +33,10 @@ from controllers.tuning import (
 
 REPO = Path(__file__).resolve().parents[1]
 
-# Feasible PID gains (every axis: PM > 45°, GM > 6 dB, DM > 15 ms on `default`), in the PID space's names.
-FEASIBLE_PID = {"att_p_rp": 6.5, "att_p_yaw": 2.8, "rate_p_rp": 37.0, "rate_p_yaw": 15.0, "rate_i_rp": 50.0,
-                "rate_i_yaw": 10.0, "rate_d_rp": 0.7, "rate_d_yaw": 0.05}  # fmt: skip
+# Feasible PID gains (every axis: PM > 45°, GM > 6 dB, DM > 15 ms beyond the 7 ms nominal latency of `default`),
+# in the PID space's names.
+FEASIBLE_PID = {"att_p_rp": 4.5, "att_p_yaw": 2.8, "rate_p_rp": 26.0, "rate_p_yaw": 15.0, "rate_i_rp": 35.0,
+                "rate_i_yaw": 10.0, "rate_d_rp": 0.5, "rate_d_yaw": 0.05}  # fmt: skip
 
 
 def margins_of(pm, gm, dm, stable=True):
@@ -48,7 +49,11 @@ def test_margin_violations_are_normalized_distances_to_the_bounds():
     assert margin_violations(margins_of(90.0, 12.0, 0.03), b) == [-1.0, -1.0, -1.0] * 3
     assert margin_violations(margins_of(22.5, 3.0, 0.0075), b) == [0.5, 0.5, 0.5] * 3
     assert margin_violations(margins_of(45.0, math.inf, 0.015), b) == [0.0, -1.0, 0.0] * 3
-    assert margin_violations(margins_of(60.0, 10.0, 0.05, stable=False), b) == [1.0] * 9
+    unstable = margins_of(60.0, 10.0, 0.05, stable=False)
+    assert margin_violations(unstable, b) == [1.0] * 9  # no spectral radius given: the stability boundary
+    for radius, value in ((1.0, 1.0), (1.25, 1.25), (7.0, 2.0)):
+        graded = {axis: {**m, "spectral_radius": radius} for axis, m in unstable.items()}
+        assert margin_violations(graded, b) == [value] * 9
 
 
 @pytest.mark.parametrize("name", sorted(SPACES))
