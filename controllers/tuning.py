@@ -47,7 +47,7 @@ import optuna
 
 from quad_attitude_env.metrics import episode_metrics
 from quad_attitude_env.provenance import atomic_write, git_state
-from quad_attitude_env.rollout import rollout_batch
+from quad_attitude_env.rollout import METRICS, rollout_batch
 from quad_attitude_env.scenarios import Scenario, make_scenario
 from quad_attitude_env.task import AttitudeTask
 
@@ -198,7 +198,9 @@ def rollout_costs(
     for lo in range(0, len(pairs), CHUNK_ROWS):
         chunk = pairs[lo : lo + CHUNK_ROWS]
         policy = type(chunk[0][0]).stack([c for c, _ in chunk])
-        trajectories = rollout_batch(policy, None, [s for _, s in chunk], scenario=scenario, fingerprints=False)
+        trajectories = rollout_batch(
+            policy, None, [s for _, s in chunk], scenario=scenario, fingerprints=False, record=METRICS
+        )
         rows += [episode_metrics(t) for t in trajectories]
     rmse = np.array([[r[f"rmse_{axis}_deg"] for axis in AXES] for r in rows])
     terminated = np.array([bool(r["terminated"]) for r in rows])
