@@ -78,19 +78,20 @@ class QuadAttitudeEnv(gym.Env):
         self.observation_space = spaces.Box(self.task.obs_low, self.task.obs_high, shape=(OBS_DIM,), dtype=np.float32)
         self._arrays = self.task.arrays(1)
         self._uniforms = np.empty((1, UNIFORMS))
+        self._action = np.zeros((1, 3))
         self._x = self._arrays.x
         self._k = self._arrays.k
+        self._steps = 0  # == self._k[0], kept as a Python int for the hot path
         self._started = False
         self._renderer = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         task = self.task
-        rows = task.rows(1)
-        task.start(self._arrays, rows, [self.np_random], self._uniforms, options)
-        self._started = True
         obs = np.empty((1, OBS_DIM), dtype=np.float32)
-        task.observe_packed(rows, self._arrays, obs)
+        task.start(self._arrays, task.rows(1), [self.np_random], self._uniforms, options, obs)
+        self._started = True
+        self._steps = 0
         info = {"fingerprint": fingerprint(self._arrays, 0), "torque_scale": self.torque_scale.copy(), "time": 0.0}
         return obs[0], info
 
@@ -98,17 +99,23 @@ class QuadAttitudeEnv(gym.Env):
         # The hot path: one fused kernel call (AttitudeTask.step_packed) and cheap views for the info.
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (3,):
-            validate_action(action, (3,))  # raises, naming the shape
+        act = self._action
+        if getattr(action, "shape", None) == (3,):
+            act[0] = action
+        else:
+            a = np.asarray(action, dtype=np.float64)
+            if a.shape != (3,):
+                validate_action(action, (3,))  # raises, naming the shape
+            act[0] = a
         task = self.task
-        if self._k[0] >= task.n_steps:
+        if self._steps >= task.n_steps:
             validate_action(action, (3,))
             raise RuntimeError("episode is over (time limit reached); call reset()")
         out = np.empty((1, OUT.width))
         obs = np.empty((1, OBS_DIM), dtype=np.float32)
-        if not task.step_packed(task.rows(1), self._arrays, a.reshape(1, 3), out, obs):
+        if not task.step_packed(task.rows(1), self._arrays, act, out, obs):
             validate_action(action, (3,))  # raises, naming the non-finite action
+        self._steps = steps = self._steps + 1
         o = out[0]
         vals = o.tolist()
         info: dict[str, Any] = {key: o[sl] for key, sl in _INFO_SLICES}
@@ -120,7 +127,7 @@ class QuadAttitudeEnv(gym.Env):
         terminated = vals[_AT.terminated] != 0.0
         if terminated:
             info["termination"] = "nonfinite" if nonfinite else "tilt"
-        truncated = not terminated and int(self._k[0]) >= task.n_steps
+        truncated = not terminated and steps >= task.n_steps
         if self.render_mode == "human":
             self.render()
         return obs[0], vals[_AT.reward], terminated, truncated, info

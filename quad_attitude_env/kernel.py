@@ -353,6 +353,15 @@ def prime_episode(i, x, z, k, key, model, c):
 
 
 @jitable
+def begin_episode(i, u, key, c, x, z, prev, k, model, obs):
+    """:func:`start_episode`, :func:`prime_episode` and :func:`env_observe` of rows ``i`` in one pass (a reset
+    without initial-state overrides): the first observation into ``obs[i]``."""
+    start_episode(i, u, key, c, x, z, prev, k, model)
+    prime_episode(i, x, z, k, key, model, c)
+    env_observe(i, x, z, prev, k, model, c, obs)
+
+
+@jitable
 def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
     """One control step of rows ``i``: updates ``x[i]``, ``z[i]`` (filter state), ``prev[i]`` (the clipped
     action) and ``k[i]`` in place, writes the step's outputs to ``out[i]`` (layout :data:`OUT`) and the
@@ -541,8 +550,8 @@ def _numpy_driver(fn):
     return driver
 
 
-_observe_numpy, _start_numpy, _prime_numpy, _step_numpy = (
-    _numpy_driver(f) for f in (env_observe, start_episode, prime_episode, env_step)
+_observe_numpy, _start_numpy, _prime_numpy, _begin_numpy, _step_numpy = (
+    _numpy_driver(f) for f in (env_observe, start_episode, prime_episode, begin_episode, env_step)
 )
 
 
@@ -578,6 +587,11 @@ def _prime_rows_loop(rows, x, z, k, key, model, c):
         prime_episode(rows[j], x, z, k, key, model, c)
 
 
+def _begin_rows_loop(rows, u, key, c, x, z, prev, k, model, obs):
+    for j in range(rows.shape[0]):
+        begin_episode(rows[j], u, key, c, x, z, prev, k, model, obs)
+
+
 class Drivers(NamedTuple):
     """The row drivers of one backend; each takes ``rows`` (int64) first and works in place.
 
@@ -586,16 +600,21 @@ class Drivers(NamedTuple):
     - ``observe(rows, x, z, prev, k, model, c, obs)``: :func:`env_observe`;
     - ``start(rows, u, key, c, x, z, prev, k, model)``: :func:`start_episode` (``u`` (N, UNIFORMS) indexed
       by env row like the other arrays; only the rows started are read);
-    - ``prime(rows, x, z, k, key, model, c)``: :func:`prime_episode`.
+    - ``prime(rows, x, z, k, key, model, c)``: :func:`prime_episode`;
+    - ``begin(rows, u, key, c, x, z, prev, k, model, obs)``: :func:`begin_episode` (start, prime and observe
+      in one call).
     """
 
     step: Callable
     observe: Callable
     start: Callable
     prime: Callable
+    begin: Callable
 
 
-_KERNELS: dict[str, Drivers] = {"numpy": Drivers(_step_rows_numpy, _observe_numpy, _start_numpy, _prime_numpy)}
+_KERNELS: dict[str, Drivers] = {
+    "numpy": Drivers(_step_rows_numpy, _observe_numpy, _start_numpy, _prime_numpy, _begin_numpy)
+}
 
 
 def kernels(backend: str) -> Drivers:
@@ -603,6 +622,6 @@ def kernels(backend: str) -> Drivers:
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend not in _KERNELS:
-        loops = (_step_rows_loop, _observe_rows_loop, _start_rows_loop, _prime_rows_loop)
+        loops = (_step_rows_loop, _observe_rows_loop, _start_rows_loop, _prime_rows_loop, _begin_rows_loop)
         _KERNELS[backend] = Drivers(*(njit(f) for f in loops))
     return _KERNELS[backend]

@@ -39,6 +39,7 @@ class Layout:
         """Start offset of each field (a namedtuple; a compile-time constant inside numba kernels)."""
         self.width = start
         """Row length."""
+        self._index = {f: slice(o, o + int(s)) if s > 1 else o for (f, s), o in zip(fields, offsets)}
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -53,7 +54,7 @@ class Layout:
 
     def views(self, rows: np.ndarray) -> dict[str, np.ndarray]:
         """``{field: rows[..., field's columns]}``; size-1 fields drop their last axis."""
-        return {f: rows[..., self.slice(f)] if s > 1 else rows[..., getattr(self.at, f)] for f, s in self.fields}
+        return {f: rows[..., j] for f, j in self._index.items()}
 
     def pack(self, n: int, **values) -> np.ndarray:
         """A zero (n, width) float64 array with the given fields filled (each broadcast to (n, size))."""

@@ -241,22 +241,27 @@ class AttitudeTask:
         rngs: Sequence[np.random.Generator],
         uniforms: np.ndarray,
         overrides: dict | None = None,
+        obs: np.ndarray | None = None,
     ) -> None:
         """Start new episodes in env rows ``rows`` (int64) of ``a``, env ``rows[j]`` drawing only from
         ``rngs[j]``: its reference (:meth:`ReferenceConfig.sample_row`), its episode key (64 raw bits of the bit
         generator) and :data:`~quad_attitude_env.kernel.UNIFORMS` uniforms (into ``uniforms[rows[j]]``, a
         scratch (N, UNIFORMS) array), in that order (the order is part of the reproducibility contract). The
         kernel maps them to the per-episode constants. ``overrides`` may set ``initial_angles`` [rad] and
-        ``initial_rates`` [rad/s] (each broadcast to (len(rows), 3)) after the draw (the stream is unchanged)."""
+        ``initial_rates`` [rad/s] (each broadcast to (len(rows), 3)) after the draw (the stream is unchanged).
+        With ``obs`` (N, OBS_DIM) float32, the first observations are written to ``obs[rows]``."""
         cfg = self.scenario.reference
         r, seconds = kern.REFERENCE, self.scenario.episode_seconds
         model, key = a.model, a.key
         for i, rng in zip(rows.tolist(), rngs):
             model[i, r:] = cfg.sample_row(rng, seconds)
             key[i] = rng.bit_generator.random_raw()
-            uniforms[i] = rng.random(kern.UNIFORMS)
-        d = self.kernels
-        d.start(rows, uniforms, key, self.constants, a.x, a.z, a.prev, a.k, model)
+            rng.random(out=uniforms[i])
+        d, c = self.kernels, self.constants
+        if not overrides and obs is not None:
+            d.begin(rows, uniforms, key, c, a.x, a.z, a.prev, a.k, model, obs)
+            return
+        d.start(rows, uniforms, key, c, a.x, a.z, a.prev, a.k, model)
         if overrides:
             unknown = set(overrides) - {"initial_angles", "initial_rates"}
             if unknown:
@@ -267,7 +272,9 @@ class AttitudeTask:
                 a.x[rows, dyn.QUAT] = dyn.euler_to_quat(angles)
             if "initial_rates" in overrides:
                 a.x[rows, dyn.RATES] = np.broadcast_to(np.asarray(overrides["initial_rates"], dtype=float), (n, 3))
-        d.prime(rows, a.x, a.z, a.k, key, model, self.constants)
+        d.prime(rows, a.x, a.z, a.k, key, model, c)
+        if obs is not None:
+            d.observe(rows, a.x, a.z, a.prev, a.k, model, c, obs)
 
     def episode(self, a: EnvArrays, rows: np.ndarray | int) -> Episode:
         """The per-episode constants of env rows ``rows`` of ``a``, decoded from the model rows."""
@@ -322,9 +329,9 @@ def fingerprint(a: EnvArrays, i: int) -> str:
     compare fingerprints within one scenario."""
     if a.k[i] != 0:
         raise ValueError(f"fingerprint of row {i} must be taken at the start of its episode, k = {a.k[i]}")
-    h = hashlib.sha256(a.key[i : i + 1].tobytes())
-    h.update(a.model[i].tobytes())
-    h.update(a.x[i].tobytes())
+    h = hashlib.sha256(a.key[i : i + 1])
+    h.update(a.model[i])
+    h.update(a.x[i])
     return h.hexdigest()[:16]
 
 

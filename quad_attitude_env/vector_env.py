@@ -149,11 +149,10 @@ class QuadAttitudeVectorEnv(VectorEnv):
         """Draw new episodes for env rows ``idx`` (int64) and write their first observations into ``obs``."""
         task = self.task
         rngs = self.np_randoms
-        task.start(self._arrays, idx, [rngs[i] for i in idx.tolist()], self._uniforms, options)
+        task.start(self._arrays, idx, [rngs[i] for i in idx.tolist()], self._uniforms, options, obs)
         if self.fingerprints:
             for i in idx.tolist():
                 self._fingerprints[i] = fingerprint(self._arrays, i)
-        task.observe_packed(idx, self._arrays, obs)
 
     def reset(
         self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
@@ -188,12 +187,15 @@ class QuadAttitudeVectorEnv(VectorEnv):
         return obs, infos
 
     def _reset_infos(self, mask: np.ndarray) -> dict[str, Any]:
+        idx = np.flatnonzero(mask)
         ts = np.zeros((self.num_envs, 3))
-        ts[mask] = self.torque_scale
+        ts[idx] = self.torque_scale
         m = _readonly(mask.copy())
         infos = {"torque_scale": ts, "_torque_scale": m}
         if self.fingerprints:
-            infos["fingerprint"], infos["_fingerprint"] = np.where(mask, self._fingerprints, None), m
+            fp = np.full(self.num_envs, None, dtype=object)
+            fp[idx] = self._fingerprints[idx]
+            infos["fingerprint"], infos["_fingerprint"] = fp, m
         return infos
 
     # ---- step ----------------------------------------------------------------------------------------------
@@ -243,7 +245,10 @@ class QuadAttitudeVectorEnv(VectorEnv):
             infos[f"reward/{key}"] = val
             infos[f"_reward/{key}"] = step_mask
         if terminated.any():
-            infos["termination"] = np.where(terminated, np.where(info["nonfinite"], "nonfinite", "tilt"), "")
+            ended = np.flatnonzero(terminated)
+            termination = np.zeros(n, dtype="<U9")  # "" where the episode goes on
+            termination[ended] = np.where(info["nonfinite"][ended], "nonfinite", "tilt")
+            infos["termination"] = termination
             infos["_termination"] = _readonly(terminated.copy())
         if next_step:
             infos.update(self._reset_infos(done))
