@@ -82,6 +82,7 @@ class QuadAttitudeEnv(gym.Env):
         self._x = self._arrays.x
         self._k = self._arrays.k
         self._steps = 0  # == self._k[0], kept as a Python int for the hot path
+        self._step_arguments = self.task.step_arguments(self.task.rows(1), self._arrays, self._action)
         self._started = False
         self._renderer = None
 
@@ -113,7 +114,7 @@ class QuadAttitudeEnv(gym.Env):
             raise RuntimeError("episode is over (time limit reached); call reset()")
         out = np.empty((1, OUT.width))
         obs = np.empty((1, OBS_DIM), dtype=np.float32)
-        if not task.step_packed(task.rows(1), self._arrays, act, out, obs):
+        if not task.kernels.step(*self._step_arguments, out, obs):  # task.step_packed, arguments bound once
             validate_action(action, (3,))  # raises, naming the non-finite action
         self._steps = steps = self._steps + 1
         o = out[0]

@@ -67,7 +67,10 @@ def default_backend() -> str:
 
 
 def njit(fn, cache: bool = True):
-    """``numba.njit(cache=cache)(fn)`` after registering every :func:`jitable` helper defined so far.
+    """``numba.njit(cache=cache, error_model="numpy")(fn)`` after registering every :func:`jitable` helper
+    defined so far. With numpy's error model a float division by zero gives inf or nan, as under the numpy
+    backend (the kernel reports a non-finite state), instead of raising ``ZeroDivisionError``; it also spares
+    the divisor checks in the hot loop.
 
     numba's on-disk cache is invalidated by changes to ``fn``'s own source file only, not to the helpers it
     calls in other modules: after editing a helper, touch the driver's module or clear ``__pycache__``."""
@@ -95,4 +98,4 @@ def njit(fn, cache: bool = True):
         if helper not in _REGISTERED:
             register_jitable(helper)
             _REGISTERED.add(helper)
-    return numba.njit(cache=cache)(fn)
+    return numba.njit(cache=cache, error_model="numpy")(fn)

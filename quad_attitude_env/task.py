@@ -297,7 +297,13 @@ class AttitudeTask:
         """Step env rows ``rows`` (int64) of ``a`` in place: ``out[rows]`` (N, OUT.width) gets the outputs
         (:func:`split_outputs`) and ``obs[rows]`` the new observations. ``action`` (N, 3) float64 is clipped
         to [−1, 1] here. Returns False, changing nothing, if an action of those rows is not finite."""
-        return self.kernels.step(rows, a.x, a.z, a.prev, action, a.k, a.key, a.model, self.constants, out, obs)
+        return self.kernels.step(*self.step_arguments(rows, a, action), out, obs)
+
+    def step_arguments(self, rows: np.ndarray, a: EnvArrays, action: np.ndarray) -> tuple:
+        """The leading arguments of ``kernels.step`` for env rows ``rows`` of ``a`` and the action buffer
+        ``action``: ``kernels.step(*args, out, obs)`` is :meth:`step_packed` (a caller stepping the same arrays
+        every step builds them once)."""
+        return rows, a.x, a.z, a.prev, action, a.k, a.key, a.model, self.constants
 
     def observe(self, a: EnvArrays) -> np.ndarray:
         """Observation (N, OBS_DIM) float32 of every env of ``a``."""
