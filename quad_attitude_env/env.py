@@ -13,8 +13,15 @@ from .scenarios import Scenario, make_scenario
 from .task import INFO_KEYS, OBS_DIM, OBS_SLICES, AttitudeTask, fingerprint, validate_action
 
 _INFO_SLICES = tuple((key, OUT.slice(key)) for key in INFO_KEYS)
-_TERMS = tuple((f"reward/{term}", getattr(OUT.at, f"reward_{term}")) for term in REWARD_TERMS)
 _AT = OUT.at
+_SCALARS = ("time", "nonfinite", "tilted", *(f"reward_{term}" for term in REWARD_TERMS), "reward", "terminated")
+_TAIL = min(getattr(_AT, f) for f in _SCALARS)
+"""Start of the output row's scalar fields (read at once as Python floats, ``out[_TAIL:].tolist()``)."""
+_TERMS = tuple((f"reward/{term}", getattr(_AT, f"reward_{term}") - _TAIL) for term in REWARD_TERMS)
+_NONFINITE, _TILTED, _TERMINATED, _REWARD = (
+    getattr(_AT, f) - _TAIL for f in ("nonfinite", "tilted", "terminated", "reward")
+)
+_BOOL = (np.False_, np.True_)
 
 
 class QuadAttitudeEnv(gym.Env):
@@ -118,20 +125,20 @@ class QuadAttitudeEnv(gym.Env):
             validate_action(action, (3,))  # raises, naming the non-finite action
         self._steps = steps = self._steps + 1
         o = out[0]
-        vals = o.tolist()
+        vals = o[_TAIL:].tolist()
         info: dict[str, Any] = {key: o[sl] for key, sl in _INFO_SLICES}
         info["time"] = o[_AT.time]
-        info["nonfinite"] = nonfinite = o[_AT.nonfinite] != 0.0
-        info["tilted"] = o[_AT.tilted] != 0.0
+        info["nonfinite"] = nonfinite = _BOOL[vals[_NONFINITE] != 0.0]
+        info["tilted"] = _BOOL[vals[_TILTED] != 0.0]
         for key, j in _TERMS:
             info[key] = vals[j]
-        terminated = vals[_AT.terminated] != 0.0
+        terminated = vals[_TERMINATED] != 0.0
         if terminated:
             info["termination"] = "nonfinite" if nonfinite else "tilt"
         truncated = not terminated and steps >= task.n_steps
         if self.render_mode == "human":
             self.render()
-        return obs[0], vals[_AT.reward], terminated, truncated, info
+        return obs[0], vals[_REWARD], terminated, truncated, info
 
     @property
     def _episode(self):

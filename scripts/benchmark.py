@@ -8,8 +8,9 @@ Sections:
 0. issue-11 targets, side by side (one core, ``default``, zero actions, autoresets counted): single-env
    ``step`` and ``reset(seed=...)`` ÷ Pendulum-v1's (same wrappers from ``gym.make``, interleaved rounds);
    ``QuadAttitudeVectorEnv(1024)`` env-steps/s with zero actions, every ``step`` call timed including the
-   autoresets it performs (the headline); the per-env rate at N = 16384 ÷ that of N = 1024; bytes per env
-   (``tracemalloc`` peak of building, resetting and stepping N = 16384, ÷ N).
+   autoresets it performs (the headline), and the step kernel alone (its ceiling); the per-env rate at
+   N = 16384 ÷ that of N = 1024; bytes per env (``tracemalloc`` peak of building, resetting and stepping
+   N = 16384, ÷ N).
 1. single env: ``gym.make("QuadAttitude-v0").step`` time ÷ ``gym.make("Pendulum-v1").step`` time, timed per
    ``step`` call (resets and the policy excluded), interleaved rounds; the quad flies a PD law on its observation
    (full-length episodes), Pendulum takes random actions. Also reset cost and the numpy backend.
@@ -41,6 +42,8 @@ import gymnasium as gym
 import numpy as np
 
 import quad_attitude_env  # noqa: F401  (registers QuadAttitude-v0)
+from quad_attitude_env.kernel import OUT
+from quad_attitude_env.task import OBS_DIM
 from quad_attitude_env.vector_env import QuadAttitudeVectorEnv
 
 PD_GAINS = np.array([4.0, 4.0, 2.0], dtype=np.float32)
@@ -84,6 +87,26 @@ def _zero_rate(n: int, steps: int, **kwargs) -> float:
     t0 = time.perf_counter()
     for _ in range(steps):
         venv.step(zeros)
+    return n * steps / (time.perf_counter() - t0)
+
+
+def _kernel_rate(n: int, steps: int) -> float:
+    """env-steps/s of the step kernel alone (``AttitudeTask.step_packed`` on N = n rows, zero actions, no
+    Python around it and no resets; episodes from the steady state of :func:`_zero_rate`): the ceiling of the
+    vector env on this machine."""
+    venv = QuadAttitudeVectorEnv(n)
+    zeros = np.zeros((n, 3), dtype=np.float32)
+    venv.reset(seed=0)
+    for _ in range(300):
+        venv.step(zeros)
+    task, rows, act = venv.task, venv.task.rows(n), np.zeros((n, 3))
+    arrays = venv._arrays.copy()
+    arrays.k[:] = np.minimum(arrays.k, task.n_steps - steps)  # no episode reaches its time limit while timed
+    out = np.empty((n, OUT.width))
+    obs = np.empty((n, OBS_DIM), dtype=np.float32)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        task.step_packed(rows, arrays, act, out, obs)
     return n * steps / (time.perf_counter() - t0)
 
 
@@ -155,6 +178,12 @@ def targets(repeats: int, quick: bool) -> None:
         "target_vector_N1024_zero_nofp",
         r_nofp,
         f"  same, fingerprints=False:               {r_nofp / 1e6:6.3f} M env-steps/s",
+    )
+    r_kernel = float(np.median([_kernel_rate(1024, steps) for _ in range(repeats)]))
+    record(
+        "target_vector_N1024_kernel_only",
+        r_kernel,
+        f"  the step kernel alone (no resets, no Python): {r_kernel / 1e6:6.3f} M env-steps/s (the ceiling)",
     )
     r16k = float(np.median([_zero_rate(16384, max(20, steps // 16)) for _ in range(max(1, repeats // 2))]))
     ratio = r16k / r1024
