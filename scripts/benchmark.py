@@ -24,7 +24,7 @@ Sections:
 
 Everything runs on one core (torch threads = 1, numba not parallel). The machine may be shared: medians of
 ``--repeats`` rounds are reported (with the best round where load matters), and ratios are taken within a
-round.
+round. Section 0 counts this thread's CPU time (``time.thread_time``), the other sections wall-clock time.
 """
 
 from __future__ import annotations
@@ -77,6 +77,11 @@ def timed_steps(env, policy: Callable, n: int, seed: int = 0) -> float:
 
 
 # ---- 0. issue-11 targets ---------------------------------------------------------------------------------------
+CLOCK = time.thread_time
+"""Section 0's clock: CPU time of this thread, so that on a shared machine the time spent waiting for a core
+(and other threads' work) is not counted; every target is one-thread work."""
+
+
 def _zero_rate(n: int, steps: int, **kwargs) -> float:
     """env-steps/s of ``QuadAttitudeVectorEnv(n)`` under zero actions, autoresets inside the timed steps."""
     venv = QuadAttitudeVectorEnv(n, **kwargs)
@@ -84,10 +89,10 @@ def _zero_rate(n: int, steps: int, **kwargs) -> float:
     venv.reset(seed=0)
     for _ in range(300):  # into the steady state of staggered episodes (zero actions crash in ~1-2 s)
         venv.step(zeros)
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     for _ in range(steps):
         venv.step(zeros)
-    return n * steps / (time.perf_counter() - t0)
+    return n * steps / (CLOCK() - t0)
 
 
 def _kernel_rate(n: int, steps: int) -> float:
@@ -104,10 +109,10 @@ def _kernel_rate(n: int, steps: int) -> float:
     arrays.k[:] = np.minimum(arrays.k, task.n_steps - steps)  # no episode reaches its time limit while timed
     out = np.empty((n, OUT.width))
     obs = np.empty((n, OBS_DIM), dtype=np.float32)
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     for _ in range(steps):
         task.step_packed(rows, arrays, act, out, obs)
-    return n * steps / (time.perf_counter() - t0)
+    return n * steps / (CLOCK() - t0)
 
 
 def _bytes_per_env(n: int) -> float:
@@ -132,19 +137,24 @@ def targets(repeats: int, quick: bool) -> None:
     n = 1000 if quick else 4000
 
     def step_time(env, action) -> float:
+        """CPU seconds per ``step``, timed per episode (the clock is read around each run of steps between
+        resets, so its ~0.5 µs cost is spread over the episode and the resets are not timed)."""
         env.reset(seed=0)
-        pc = time.perf_counter
-        total = 0.0
-        for _ in range(n):
+        pc = CLOCK
+        total, done = 0.0, 0
+        while done < n:
             t0 = pc()
-            _, _, term, trunc, _ = env.step(action)
+            while True:
+                _, _, term, trunc, _ = env.step(action)
+                done += 1
+                if term or trunc or done == n:
+                    break
             total += pc() - t0
-            if term or trunc:
-                env.reset()
+            env.reset()
         return total / n
 
     def reset_time(env, seeded: bool) -> float:
-        pc = time.perf_counter
+        pc = CLOCK
         t0 = pc()
         for i in range(200):
             env.reset(seed=i) if seeded else env.reset()
