@@ -21,6 +21,11 @@ Sections:
 4. PPO (SB3, default ``MlpPolicy``, small ``n_steps``) training steps/s with ``DummyVecEnv`` of 8 single envs vs
    the native adapter ``QuadAttitudeSB3VecEnv(8)`` (and 64), torch on one thread.
 5. start-up: import + first step in a fresh interpreter, with the numba cache warm and cold.
+6. evaluation (issue 13): wall time of ``evaluate({name: policy}, "default", seeds=range(K), backend=...,
+   keep_trajectories=False)`` (metrics only, as a sweep runs it; the policy built once), serial (one episode at a
+   time on the single env) vs vector (all K seeds as one batch on the vector env), for the PID and the shipped
+   PPO, K = 100 (quick: 20); one warm-up run of each backend first, the fastest of the rounds kept, ratio =
+   serial ÷ vector.
 
 Everything runs on one core (torch threads = 1, numba not parallel). The machine may be shared: medians of
 ``--repeats`` rounds are reported (with the best round where load matters), and ratios are taken within a
@@ -452,13 +457,49 @@ def startup() -> None:
     record("startup_numpy_s", numpy_only, f"numpy backend (no numba import): {numpy_only:5.2f} s")
 
 
+def _time_evaluate(policy, name: str, episodes: int, backend: str, repeats: int) -> float:
+    """Fastest wall time [s] of ``repeats`` metrics-only evaluations of ``policy`` on ``default``."""
+    from quad_attitude_env.evaluation import evaluate
+
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        evaluate({name: policy}, "default", seeds=range(episodes), backend=backend, keep_trajectories=False)
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def evaluation(repeats: int, episodes: int, policies: tuple[str, ...] = ("pid", "ppo")) -> None:
+    import torch
+
+    from quad_attitude_env.env import QuadAttitudeEnv
+    from quad_attitude_env.evaluation import evaluate
+    from quad_attitude_env.evaluation.registry import make_policy
+
+    torch.set_num_threads(1)
+    print(f"\n== 6. evaluation: evaluate() serial vs vector on default, {episodes} episodes (metrics only) ==")
+    print(f"{'policy':<10} {'episodes':>8} {'serial s':>9} {'vector s':>9} {'ratio':>7}")
+    env = QuadAttitudeEnv("default")
+    for name in policies:
+        policy = make_policy(name, env)
+        for backend in ("serial", "vector"):  # warm-up: compilation, first-call caches
+            evaluate({name: policy}, "default", seeds=range(2), backend=backend, keep_trajectories=False)
+        serial = _time_evaluate(policy, name, episodes, "serial", max(1, repeats // 3))
+        vector = _time_evaluate(policy, name, episodes, "vector", repeats)
+        RESULTS[f"evaluation_{name}_ratio"] = serial / vector
+        print(f"{name:<10} {episodes:>8} {serial:>9.2f} {vector:>9.3f} {serial / vector:>6.1f}x", flush=True)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="short run (fewer repeats and steps)")
     parser.add_argument("--repeats", type=int, default=None, help="rounds per measurement (default 7, quick 3)")
     parser.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     parser.add_argument(
-        "--skip", nargs="*", default=[], choices=["targets", "single", "vector", "controllers", "ppo", "startup"]
+        "--skip",
+        nargs="*",
+        default=[],
+        choices=["targets", "single", "vector", "controllers", "ppo", "startup", "evaluation"],
     )
     args = parser.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 7)
@@ -480,6 +521,8 @@ def main(argv: list[str] | None = None) -> None:
         ppo(1 if args.quick else 3, 4096 if args.quick else 16384)
     if "startup" not in args.skip:
         startup()
+    if "evaluation" not in args.skip:
+        evaluation(repeats, 20 if args.quick else 100)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(RESULTS, f, indent=2)
