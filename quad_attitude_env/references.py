@@ -6,7 +6,8 @@ Kinds (``ReferenceConfig.kind``):
 - ``random``: per axis a sum of sinusoids ``Σ_k A_k sin(ω_k t + φ_k)`` with random frequency, phase and weight;
 - ``steps``: per axis piecewise-constant levels (random steps and doublets), rates 0;
 - ``chirp``: per axis a logarithmic sine sweep from f0 to f1 over the episode;
-- ``custom``: a user table (time, angles), linearly interpolated.
+- ``custom``: a user table (time, angles), linearly interpolated;
+- ``mix``: per episode one of ``mix_kinds`` (a subset of random, steps, chirp), chosen uniformly.
 
 Every kind is packed into one float64 row per env (:meth:`ReferenceConfig.sample_row`) and evaluated by one
 scalar-style formula (:func:`reference_at`, numba- or numpy-run; :func:`evaluate_rows` is its numpy form). The
@@ -35,8 +36,10 @@ import numpy as np
 
 from .jit import jitable, select
 
-KINDS = ("paper", "random", "steps", "chirp", "custom")
+KINDS = ("paper", "random", "steps", "chirp", "custom", "mix")
 """Valid ``ReferenceConfig.kind`` values; a row's ``kind`` header field is the index in this tuple."""
+MIXABLE = ("random", "steps", "chirp")
+"""Kinds a ``mix`` reference may draw from (``ReferenceConfig.mix_kinds``)."""
 
 # Packed row layout: header fields (offsets from the row's base), then the sections.
 H_WIDTH, H_KIND, H_SINES, H_CHIRPS, H_KNOTS, H_BITS = 0, 1, 2, 3, 4, 5
@@ -81,6 +84,9 @@ class ReferenceConfig:
       ``chirp_hz[1]`` at the episode's end (equal time per decade, so the low decades of a Bode estimate get as much
       time as the high ones, where a linear sweep would spend most of it near f1); it starts at angle 0 and keeps
       sweeping past the end.
+    - ``mix``: per episode one kind of ``mix_kinds``, uniformly, drawn with this config's fields. The row holds
+      the sections of every kind in ``mix_kinds`` (their layouts as above), the unused ones zero (a zero section
+      evaluates to 0), so every episode of a mix shares one layout.
     - ``custom``: ``time`` (n,) [s] strictly increasing and ``angles`` (n, 3) [rad], linearly interpolated; the
       rates are the interpolant's slope; before ``time[0]`` it holds ``angles[0]`` and after ``time[-1]`` it
       holds ``angles[-1]``, both at rate 0. Arrays given are stored as tuples (the config stays hashable).
@@ -103,6 +109,8 @@ class ReferenceConfig:
     """Table times (n,) [s], strictly increasing (custom kind)."""
     angles: tuple[tuple[float, float, float], ...] = ()
     """Table angles (n, 3) [rad] (custom kind)."""
+    mix_kinds: tuple[str, ...] = MIXABLE
+    """Kinds a ``mix`` reference draws from, uniformly per episode (mix kind)."""
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -122,6 +130,12 @@ class ReferenceConfig:
         if not f0 < f1:
             raise ValueError(f"reference chirp_hz must satisfy 0 < f0 < f1, got {self.chirp_hz!r}")
         object.__setattr__(self, "chirp_hz", (f0, f1))
+        mix = tuple(str(k) for k in np.ravel(np.asarray(self.mix_kinds, dtype=object)))
+        if not mix or len(set(mix)) != len(mix) or any(k not in MIXABLE for k in mix):
+            raise ValueError(
+                f"reference mix_kinds must be distinct kinds of {list(MIXABLE)}, at least one, got {self.mix_kinds!r}"
+            )
+        object.__setattr__(self, "mix_kinds", mix)
         self._validate_table()
 
     def _validate_table(self) -> None:
@@ -164,6 +178,9 @@ class ReferenceConfig:
         """(sines K, chirps C, table knots NK) per axis of a row."""
         if not (math.isfinite(episode_seconds) and episode_seconds > 0):
             raise ValueError(f"episode_seconds must be a finite number > 0, got {episode_seconds!r}")
+        if self.kind == "mix":
+            counts = [self._sub(kind)._counts(episode_seconds) for kind in self.mix_kinds]
+            return tuple(max(c[i] for c in counts) for i in range(3))
         if self.kind in ("paper", "random"):
             return (1 if self.kind == "paper" else self.components), 0, 0
         if self.kind == "chirp":
@@ -194,6 +211,8 @@ class ReferenceConfig:
         level's sign and ``u[j, 0, 3]`` the first hold, and event e ≥ 1 uses ``u[j, e, 1:4]`` (doublet or step,
         magnitude, hold); the unused entries are discarded."""
         row = self._template(episode_seconds).copy()
+        if self.kind == "mix":
+            return self._sample_mix(row, rng, episode_seconds)
         k, nk = int(row[H_SINES]), int(row[H_KNOTS])
         if self.kind == "random":
             scale, offset = self._uniform_maps()
@@ -208,6 +227,28 @@ class ReferenceConfig:
         elif self.kind == "steps":
             table = _table(*self._draw_steps(rng, nk, episode_seconds), nk, interpolate=False)
             row[HEADER : HEADER + 3 * nk * KNOT_FIELDS] = table.ravel()
+        return row
+
+    def _sub(self, kind: str) -> ReferenceConfig:
+        """This config as one of its ``mix_kinds`` (cached on the instance)."""
+        subs = self.__dict__.setdefault("_subs", {})
+        if kind not in subs:
+            subs[kind] = dataclasses.replace(self, kind=kind)
+        return subs[kind]
+
+    def _sample_mix(self, row: np.ndarray, rng: np.random.Generator, episode_seconds: float) -> np.ndarray:
+        """A ``mix`` row: ``u = rng.random()`` picks kind ``mix_kinds[floor(u·n)]``; then every kind of
+        ``mix_kinds`` draws its row in order (a fixed amount) and the chosen one's sections are copied in."""
+        kinds = self.mix_kinds
+        chosen = kinds[min(int(rng.random() * len(kinds)), len(kinds) - 1)]
+        k, c = int(row[H_SINES]), int(row[H_CHIRPS])
+        offsets = {"random": HEADER, "chirp": HEADER + 3 * k * SINE_FIELDS}
+        offsets["steps"] = offsets["chirp"] + 3 * c * CHIRP_FIELDS
+        for kind in kinds:
+            sub = self._sub(kind).sample_row(rng, episode_seconds)
+            if kind == chosen:
+                body = sub[HEADER:]
+                row[offsets[kind] : offsets[kind] + body.size] = body
         return row
 
     def _uniform_maps(self) -> tuple[np.ndarray, np.ndarray]:
@@ -233,7 +274,7 @@ class ReferenceConfig:
         row = np.zeros(self.packed_width(episode_seconds))
         bits = int(nk).bit_length() - 1 if nk else 0
         row[[H_WIDTH, H_KIND, H_SINES, H_CHIRPS, H_KNOTS, H_BITS]] = row.size, KINDS.index(self.kind), k, c, nk, bits
-        body = row[HEADER:]
+        body = row[HEADER:]  # a mix row starts with every section zero (filled by _sample_mix)
         if self.kind == "paper":
             amplitude, omega, phase = _paper_sines()
             sines = body[: 3 * SINE_FIELDS].reshape(3, SINE_FIELDS, 1)

@@ -352,3 +352,29 @@ def test_config_round_trips_through_json(kind):
     data = json.loads(json.dumps(dataclasses.asdict(cfg)))
     again = ReferenceConfig(**data)
     assert again == cfg and hash(again) == hash(cfg)
+
+
+def test_mix_row_evaluates_as_the_chosen_kind():
+    """A mix row is the row of the kind its first uniform picks (drawn by the same stream after that uniform),
+    at every time, exactly; all three kinds occur."""
+    cfg = _config("mix")
+    t = np.linspace(-0.5, 11.0, 47)
+    seen = set()
+    for seed in range(12):
+        row = cfg.sample_row(np.random.default_rng(seed), T_EPISODE)
+        rng = np.random.default_rng(seed)
+        chosen = cfg.mix_kinds[int(rng.random() * len(cfg.mix_kinds))]
+        subs = {kind: _config(kind).sample_row(rng, T_EPISODE) for kind in cfg.mix_kinds}
+        seen.add(chosen)
+        got = evaluate_rows(np.repeat(row[None], t.size, axis=0), t)
+        expected = evaluate_rows(np.repeat(subs[chosen][None], t.size, axis=0), t)
+        assert np.array_equal(got[0], expected[0]) and np.array_equal(got[1], expected[1])
+    assert seen == set(refs.MIXABLE)
+
+
+def test_mix_of_one_kind_and_validation():
+    only_chirp = _config("mix", mix_kinds=("chirp",))
+    assert only_chirp.packed_width(T_EPISODE) == _config("chirp").packed_width(T_EPISODE)
+    for bad in [(), ("random", "random"), ("paper",)]:
+        with pytest.raises(ValueError, match="mix_kinds"):
+            _config("mix", mix_kinds=bad)
