@@ -130,6 +130,11 @@ class QuadAttitudeEnv(gym.Env):
         """The current episode's constants (:class:`~quad_attitude_env.task.Episode`)."""
         return self.task.episode(self._arrays, 0)
 
+    def episode_constants(self):
+        """The current episode's constants (:class:`~quad_attitude_env.task.Episode`: true plant, latencies,
+        sensor biases, ...): privileged information, e.g. for an asymmetric critic."""
+        return self._episode
+
     def render(self):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")

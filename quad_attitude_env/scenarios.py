@@ -152,7 +152,40 @@ def _hard() -> Scenario:
     )
 
 
-SCENARIOS = {"seed": _seed, "seed_ideal": _seed_ideal, "default": _default, "hard": _hard}
+def _train() -> Scenario:
+    """Domain-randomized training preset around ``default`` (what a robust learned policy trains on):
+
+    - references: per episode sines (0.05-1.2 Hz, twice default's band), steps or a chirp (0.1-1.5 Hz), default's
+      amplitudes (15°, 15°, 30°);
+    - latency: actuation 0-12 ms, sensing 0-14 ms (0-26 ms in total; default has 3-11 ms);
+    - plant: inertia ±35 %, c_T ±25 %, rotor lag ±30 % around nominal (the policies keep the nominal model);
+    - one rotor at 50-100 % effectiveness in half of the episodes;
+    - gusts and sinusoid torques at 3× default's strength, sensor noise at 1.5× (constant: a scenario's noise
+      strengths are not drawn per episode).
+
+    Outside it (held out): sines above 1.2 Hz, chirps above 1.5 Hz, total latency above 26 ms, inertia beyond
+    ±35 %, c_T beyond ±25 %, gusts above 3×, sensor noise above 1.5×, the ``paper`` and ``custom`` references."""
+    base = DisturbanceConfig()
+    sn, gust, noise = base.sinusoid_noise, base.gust, base.sensor_noise
+    return Scenario(
+        name="train",
+        reference=ReferenceConfig(kind="mix", frequency_hz=(0.05, 1.2), chirp_hz=(0.1, 1.5)),
+        disturbances=DisturbanceConfig(
+            sinusoid_noise=dataclasses.replace(
+                sn, amplitude=tuple(3 * a for a in sn.amplitude), noise_std=tuple(3 * a for a in sn.noise_std)
+            ),
+            gust=dataclasses.replace(gust, std=tuple(3 * a for a in gust.std)),
+            parameter_randomization=ParameterRandomization(inertia=0.35, thrust_coef=0.25, motor_tau=0.3),
+            sensor_noise=dataclasses.replace(
+                noise, **{f: 1.5 * getattr(noise, f) for f in ("angle_std", "rate_std", "angle_bias", "rate_bias")}
+            ),
+            rotor_failure=RotorFailure(enabled=True, probability=0.5, effectiveness=(0.5, 1.0)),
+            latency=Latency(actuation_s=(0.0, 0.012), sensing_s=(0.0, 0.014)),
+        ),
+    )
+
+
+SCENARIOS = {"seed": _seed, "seed_ideal": _seed_ideal, "default": _default, "hard": _hard, "train": _train}
 
 
 def make_scenario(name: str = "default", **overrides: Any) -> Scenario:

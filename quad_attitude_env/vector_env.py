@@ -272,6 +272,12 @@ class QuadAttitudeVectorEnv(VectorEnv):
             self._done = finished
         return obs, reward, terminated, truncated, infos
 
+    def episode_constants(self, rows=None):
+        """The current episodes' constants (:class:`~quad_attitude_env.task.Episode`, one row per env of
+        ``rows``, default all: true plant, latencies, sensor biases, ...): privileged information, e.g. for an
+        asymmetric critic."""
+        return self.task.episode(self._arrays, np.arange(self.num_envs) if rows is None else rows)
+
     def close_extras(self, **kwargs: Any) -> None:
         pass
 
