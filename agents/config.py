@@ -157,6 +157,25 @@ HYPERPARAM_NAMES = tuple(
 """The hyperparameter files shipped in ``agents/hyperparams/``, by the name ``--hyperparams`` takes."""
 
 
+ALGOS = ("ppo", "recurrent_ppo", "sac", "tqc")
+"""SB3 algorithms a run can train: PPO, RecurrentPPO (sb3-contrib), SAC, TQC (sb3-contrib)."""
+
+
+def algo_class(algo: str):
+    """The SB3 class of an :data:`ALGOS` name, or of a meta.json's ``algo`` class name (``"PPO"``, ...)."""
+    if algo in ("ppo", "PPO"):
+        from stable_baselines3 import PPO as cls
+    elif algo in ("recurrent_ppo", "RecurrentPPO"):
+        from sb3_contrib import RecurrentPPO as cls
+    elif algo in ("sac", "SAC"):
+        from stable_baselines3 import SAC as cls
+    elif algo in ("tqc", "TQC"):
+        from sb3_contrib import TQC as cls
+    else:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    return cls
+
+
 @dataclass
 class TrainConfig:
     """Everything a training run depends on; each field with help text is a flag of the training scripts."""
@@ -167,6 +186,7 @@ class TrainConfig:
         "scenario preset of the training env (overrides the file's env_kwargs.scenario)",
         choices=sorted(SCENARIOS),
     )
+    algo: str = option("ppo", "SB3 algorithm", choices=ALGOS)
     timesteps: int | None = option(None, "total environment steps (default: the file's n_timesteps)")
     seed: int = option(0, "random seed of the run")
     out: str = option("runs/ppo", "run directory, checked writable before any work")
@@ -176,6 +196,9 @@ class TrainConfig:
         "native",
         "dummy (DummyVecEnv), subproc (SubprocVecEnv) or native (the batched vector env)",
         choices=VEC_BACKENDS,
+    )
+    max_wall_s: float | None = option(
+        None, "stop training after this many seconds of training wall time (equal-wall-clock comparisons)"
     )
     checkpoint_freq: int = option(50_000, "steps between checkpoints (also written at the end)")
     eval_freq: int = option(100_000, "steps between deterministic learning-curve evaluations (0: none)")
@@ -216,6 +239,8 @@ def check_config(cfg: TrainConfig) -> None:
         "--torch-threads": cfg.torch_threads,
         "--eval-episodes": cfg.eval_episodes,
     }
+    if cfg.max_wall_s is not None and not cfg.max_wall_s > 0:
+        raise ValueError(f"--max-wall-s must be > 0, got {cfg.max_wall_s}")
     for flag, value in positive.items():
         if value is not None and value < 1:
             raise ValueError(f"{flag} must be >= 1, got {value}")

@@ -36,8 +36,15 @@ class LearnedAgent:
         integral_lambda: float | None = None,
         fine_scale: float | None = None,
         delta_rates: bool = True,
+        action_history: int = 0,
+        privileged_dims: int = 0,
     ):
         self.model = model
+        self.privileged_dims = int(privileged_dims)
+        """Dims of a training-time :class:`~agents.asymmetric.PrivilegedObservation` (the critic's input, masked
+        from the actor): ``predict`` pads the observation with that many zeros."""
+        self.action_history = int(action_history)
+        """``action_history`` of a training-time ``HistoryFeatures`` (past actions appended), 0 if none."""
         self.history_alpha = history_alpha
         """Lag coefficient of a training-time :class:`~agents.wrappers.HistoryFeatures` (re-applied here, with
         its memory carried in ``state``), or None."""
@@ -83,8 +90,11 @@ class LearnedAgent:
                 self.integral_lambda,
                 self.fine_scale,
                 self.delta_rates,
+                self.action_history,
             )
             obs = batch[0] if single else batch
+        if self.privileged_dims:
+            obs = np.concatenate([obs, np.zeros((*obs.shape[:-1], self.privileged_dims), np.float32)], axis=-1)
         action, _ = self.model.predict(self.normalize(obs), deterministic=deterministic)
         if self.action_scale is not None:
             from .wrappers import scale_action
@@ -94,6 +104,16 @@ class LearnedAgent:
 
     def __repr__(self) -> str:
         return f"LearnedAgent({self.meta.get('kind', 'ppo')}, steps={self.meta.get('num_timesteps')})"
+
+
+def agent_class(algo: str) -> type[LearnedAgent]:
+    """The agent class for an SB3 class name: :class:`~agents.recurrent.RecurrentAgent` for ``RecurrentPPO``
+    (LSTM state carried in ``state``), else :class:`LearnedAgent`."""
+    if algo == "RecurrentPPO":
+        from .recurrent import RecurrentAgent
+
+        return RecurrentAgent
+    return LearnedAgent
 
 
 def _resolve(path_or_name: str | Path) -> tuple[Path, Path | None, Path | None]:
@@ -119,12 +139,12 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
     (its ``<stem>_vecnormalize.pkl``/``vecnormalize.pkl`` and ``<stem>.json``/``meta.json`` beside it).
     Residual runs (``meta["kind"] == "residual"``) come back as a :class:`~agents.residual.ResidualPolicy`
     with the base controller rebuilt from the recorded configuration."""
-    from stable_baselines3 import PPO
+    from .config import algo_class
 
     zip_path, vn_path, meta_path = _resolve(path_or_name)
     meta = json.loads(meta_path.read_text()) if meta_path else {}
     custom = {"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": lambda _: 0.2}
-    model = PPO.load(zip_path, device=device, custom_objects=custom)
+    model = algo_class(meta.get("algo", "PPO")).load(zip_path, device=device, custom_objects=custom)
     obs_rms, clip_obs, eps = None, 10.0, 1e-8
     if vn_path is not None:
         with open(vn_path, "rb") as f:
@@ -132,7 +152,7 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
         if vn.norm_obs:
             obs_rms = vn.obs_rms
         clip_obs, eps = vn.clip_obs, vn.epsilon
-    scale, alpha, lam, fine, drates = None, None, None, None, True
+    scale, alpha, lam, fine, drates, past, privileged = None, None, None, None, True, 0, 0
     for k, (name, kwargs) in enumerate(meta.get("env_wrapper", [])):
         if name.endswith("ScaledAction"):
             scale = kwargs.get("scale", 0.2)
@@ -148,6 +168,11 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
             lam = integral_lambda(scenario.dt, kwargs.get("integral_tau"))
             fine = kwargs.get("fine_scale")
             drates = bool(kwargs.get("delta_rates", True))
+            past = int(kwargs.get("action_history", 0))
+        elif name.endswith("PrivilegedObservation"):
+            from .asymmetric import N_PRIVILEGED
+
+            privileged = N_PRIVILEGED
         elif name.endswith("PrecisionReward"):
             continue  # training-time reward shaping only
         elif name.endswith("ResidualWrapper"):
@@ -155,7 +180,7 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
                 raise ValueError("ResidualWrapper must be the first (innermost) env_wrapper")
         else:
             raise ValueError(f"load_agent cannot re-apply the training wrapper {name!r}")
-    agent = LearnedAgent(
+    agent = agent_class(meta.get("algo", "PPO"))(
         model,
         obs_rms,
         clip_obs,
@@ -166,6 +191,8 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
         integral_lambda=lam,
         fine_scale=fine,
         delta_rates=drates,
+        action_history=past,
+        privileged_dims=privileged,
     )
     if meta.get("kind") == "residual":
         from .residual import ResidualPolicy, residual_kwargs_from_meta

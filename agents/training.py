@@ -30,7 +30,16 @@ import numpy as np
 
 from quad_attitude_env.provenance import atomic_write, git_state
 
-from .config import ENV_ID, VEC_BACKENDS, Hyperparams, TrainConfig, env_wrappers, import_by_name, read_hyperparams
+from .config import (
+    ENV_ID,
+    VEC_BACKENDS,
+    Hyperparams,
+    TrainConfig,
+    algo_class,
+    env_wrappers,
+    import_by_name,
+    read_hyperparams,
+)
 
 LEARNING_CURVE_HEADER = "timesteps,wall_s,rmse_mean_deg,return,terminations\n"
 """Columns of ``learning_curve.csv``: steps, training wall time [s], and over the curve's seeds the mean of
@@ -179,10 +188,10 @@ def _callbacks(cfg: TrainConfig, out: Path, hp: Hyperparams, start_wall: float, 
             from quad_attitude_env.metrics import episode_metrics
             from quad_attitude_env.rollout import rollout
 
-            from .policy import LearnedAgent
+            from .policy import agent_class
 
             vn = self.model.get_vec_normalize_env()
-            agent = LearnedAgent(
+            agent = agent_class(type(self.model).__name__)(
                 self.model,
                 vn.obs_rms if vn is not None and vn.norm_obs else None,
                 vn.clip_obs if vn is not None else 10.0,
@@ -203,7 +212,13 @@ def _callbacks(cfg: TrainConfig, out: Path, hp: Hyperparams, start_wall: float, 
             self.logger.record("eval/rmse_mean_deg", rmse)
             self.logger.record("eval/return", ret)
 
-    return [Checkpoint(), Curve()]
+    class WallClock(BaseCallback):
+        """Stops training once the run's training wall time reaches ``max_wall_s``."""
+
+        def _on_step(self) -> bool:
+            return cfg.max_wall_s is None or wall_offset + time.time() - start_wall < cfg.max_wall_s
+
+    return [Checkpoint(), Curve(), WallClock()]
 
 
 # ---- provenance ----------------------------------------------------------------------------------------------
@@ -221,11 +236,11 @@ def _jsonable(x: Any) -> Any:
 def train(cfg: TrainConfig) -> Path:
     """Train (or resume) a run; returns the path of the final ``model.zip``."""
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
     torch.set_num_threads(cfg.torch_threads)
+    algo = algo_class(cfg.algo)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     hp = read_hyperparams(cfg.hyperparams)
@@ -247,12 +262,12 @@ def train(cfg: TrainConfig) -> Path:
             venv = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
         wall_offset = float(state.get("wall_s") or 0.0)  # training wall time up to the checkpoint
         venv.seed(cfg.seed + int(state["num_timesteps"]))
-        model = PPO.load(ckpt / "model.zip", env=venv, device="cpu", tensorboard_log=str(out / "tb"))
+        model = algo.load(ckpt / "model.zip", env=venv, device="cpu", tensorboard_log=str(out / "tb"))
         print(f"resuming from {ckpt} at {model.num_timesteps} steps", flush=True)
     else:
         if hp.normalize is not None:
             venv = VecNormalize(venv, **hp.normalize)
-        model = PPO(
+        model = algo(
             policy,
             venv,
             seed=cfg.seed,
@@ -276,7 +291,7 @@ def train(cfg: TrainConfig) -> Path:
                 callback=callbacks,
                 reset_num_timesteps=ckpt is None,
                 progress_bar=cfg.progress,
-                tb_log_name="PPO",
+                tb_log_name=algo.__name__,
             )
     finally:
         wall = wall_offset + time.time() - start
@@ -286,7 +301,7 @@ def train(cfg: TrainConfig) -> Path:
 
     meta = {
         "kind": "residual" if any(name.endswith("ResidualWrapper") for name, _ in hp.env_wrapper) else "ppo",
-        "algo": "PPO",
+        "algo": algo.__name__,
         "command": commands[0],
         "commands": commands,
         "config": _jsonable(dataclasses.asdict(cfg)),

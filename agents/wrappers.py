@@ -113,6 +113,7 @@ def history_features(
     lam: float | None = None,
     fine_scale: float | None = None,
     delta_rates: bool = True,
+    action_history: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Append :data:`N_HISTORY` features to a batch ``obs`` (n, d ≥ 19) given per-row ``memory`` (n, 6):
     ``rates_t − rates_{t−1}`` [rad/s per step] (a measured angular acceleration) and the applied action passed
@@ -126,10 +127,13 @@ def history_features(
     are set by the large errors of early training and initial transients (std of ``angle_error`` ≈ 0.1 rad), so
     the sub-degree errors the policy must resolve at the end arrive as inputs of ~0.05 without these.
     ``delta_rates=False`` leaves out the Δ-rate dims (with gyro noise they are mostly differentiated noise).
+    ``action_history`` k > 0 appends the k applied actions before ``prev_action`` (``a_{t−2}, …, a_{t−1−k}``, 3k
+    dims, memory 3k more): under a transport delay of d control steps the actions still in flight are what the
+    measurement cannot show yet.
     Rows with ``episode_start`` True, observed time 0, or no memory start fresh (Δrate 0, ā = a_prev, z from 0)."""
     obs = np.asarray(obs, dtype=np.float32)
     n = obs.shape[0]
-    width = 6 if lam is None else 9
+    width = (6 if lam is None else 9) + 3 * action_history
     rates = obs[:, _RATES].astype(np.float64)
     prev = obs[:, _PREV].astype(np.float64)
     fresh = obs[:, _TIME] <= 0.0
@@ -153,6 +157,10 @@ def history_features(
         if lam is not None:
             fine.append(z / fine_scale)
         parts.append(np.tanh(np.concatenate(fine, axis=1)).astype(np.float32))
+    if action_history:
+        past = np.where(fresh[:, None], np.tile(prev, action_history), memory[:, width - 3 * action_history :])
+        parts.append(past.astype(np.float32))
+        mem.append(np.concatenate([prev, past[:, : 3 * (action_history - 1)]], axis=1))
     return np.concatenate(parts, axis=1), np.concatenate(mem, axis=1)
 
 
@@ -162,11 +170,13 @@ def _check_fine(fine_scale: float | None) -> float | None:
     return None if fine_scale is None else float(fine_scale)
 
 
-def _extended_box(box: spaces.Box, integral: bool = False, fine: int = 0, delta_rates: bool = True) -> spaces.Box:
+def _extended_box(
+    box: spaces.Box, integral: bool = False, fine: int = 0, delta_rates: bool = True, actions: int = 0
+) -> spaces.Box:
     extra = [np.full(3 if delta_rates else 0, 2 * RATE_BOUND, np.float32), np.ones(3, np.float32)]
     if integral:
         extra.append(np.full(3, np.pi, np.float32))
-    extra.append(np.ones(fine, np.float32))
+    extra.append(np.ones(fine + 3 * actions, np.float32))
     ext = np.concatenate(extra)
     high = np.concatenate((box.high, ext))
     low = np.concatenate((box.low, -ext))
@@ -176,31 +186,40 @@ def _extended_box(box: spaces.Box, integral: bool = False, fine: int = 0, delta_
 @dataclass(frozen=True)
 class HistorySpec:
     """What :func:`history_features` computes for one env: the lag coefficient ``alpha`` (rotor lag at the
-    control step), the integrator decay ``lam`` (or None), ``fine_scale`` [rad] (or None), ``delta_rates``."""
+    control step), the integrator decay ``lam`` (or None), ``fine_scale`` [rad] (or None), ``delta_rates``,
+    ``action_history`` (past actions appended)."""
 
     alpha: float
     lam: float | None = None
     fine_scale: float | None = None
     delta_rates: bool = True
+    action_history: int = 0
 
     @classmethod
-    def of(cls, scenario: Scenario, integral_tau=None, fine_scale=None, delta_rates: bool = True) -> HistorySpec:
+    def of(
+        cls, scenario: Scenario, integral_tau=None, fine_scale=None, delta_rates: bool = True, action_history: int = 0
+    ) -> HistorySpec:
         """From a scenario: its control step dt and nominal rotor lag ``params.motor_tau``."""
+        if int(action_history) != action_history or action_history < 0:
+            raise ValueError(f"action_history must be an integer >= 0, got {action_history!r}")
         return cls(
             lag_coefficient(scenario.dt, scenario.params.motor_tau),
             integral_lambda(scenario.dt, integral_tau),
             _check_fine(fine_scale),
             bool(delta_rates),
+            int(action_history),
         )
 
     def box(self, box: spaces.Box) -> spaces.Box:
         """The observation space with the features appended."""
         integral = self.lam is not None
-        return _extended_box(box, integral, n_fine(self.fine_scale, integral), self.delta_rates)
+        return _extended_box(box, integral, n_fine(self.fine_scale, integral), self.delta_rates, self.action_history)
 
     def __call__(self, obs, memory, episode_start) -> tuple[np.ndarray, np.ndarray]:
         """:func:`history_features` of a batch with this spec."""
-        return history_features(obs, memory, episode_start, self.alpha, self.lam, self.fine_scale, self.delta_rates)
+        return history_features(
+            obs, memory, episode_start, self.alpha, self.lam, self.fine_scale, self.delta_rates, self.action_history
+        )
 
 
 class HistoryFeatures(gym.Wrapper):
@@ -215,10 +234,15 @@ class HistoryFeatures(gym.Wrapper):
     ``predict`` with the memory carried in ``state``."""
 
     def __init__(
-        self, env: gym.Env, integral_tau: float | None = None, fine_scale: float | None = None, delta_rates: bool = True
+        self,
+        env: gym.Env,
+        integral_tau: float | None = None,
+        fine_scale: float | None = None,
+        delta_rates: bool = True,
+        action_history: int = 0,
     ):
         super().__init__(env)
-        self.history = HistorySpec.of(env.unwrapped.scenario, integral_tau, fine_scale, delta_rates)
+        self.history = HistorySpec.of(env.unwrapped.scenario, integral_tau, fine_scale, delta_rates, action_history)
         self.alpha, self.lam, self.integral_tau = self.history.alpha, self.history.lam, integral_tau
         self.observation_space = self.history.box(env.observation_space)
         self._mem = None
@@ -238,9 +262,14 @@ class HistoryFeaturesVec(VecEnvWrapper):
     """:class:`HistoryFeatures` for a VecEnv (the ``native`` backend); dt and the rotor lag from its scenario."""
 
     def __init__(
-        self, venv, integral_tau: float | None = None, fine_scale: float | None = None, delta_rates: bool = True
+        self,
+        venv,
+        integral_tau: float | None = None,
+        fine_scale: float | None = None,
+        delta_rates: bool = True,
+        action_history: int = 0,
     ):
-        self.history = HistorySpec.of(vec_scenario(venv), integral_tau, fine_scale, delta_rates)
+        self.history = HistorySpec.of(vec_scenario(venv), integral_tau, fine_scale, delta_rates, action_history)
         self.alpha, self.lam, self.integral_tau = self.history.alpha, self.history.lam, integral_tau
         super().__init__(venv, observation_space=self.history.box(venv.observation_space))
         self._mem = None
@@ -263,6 +292,13 @@ class HistoryFeaturesVec(VecEnvWrapper):
 HistoryFeatures.vec_wrapper = HistoryFeaturesVec
 
 
+def precision_bonus(angle_error: np.ndarray, sigma: float, weight: float) -> np.ndarray:
+    """``weight · exp(−‖z1‖₁ / sigma)`` per row of ``angle_error`` (n, 3) [rad]; 0 where the error is not finite
+    (a diverged state, which ends the episode)."""
+    err = np.abs(np.asarray(angle_error, dtype=np.float64)).sum(axis=1)
+    return np.where(np.isfinite(err), weight * np.exp(-np.nan_to_num(err, nan=np.inf) / sigma), 0.0)
+
+
 class PrecisionReward(gym.Wrapper):
     """Add ``weight · exp(−‖z1‖₁ / sigma)`` to the env's reward, ``z1`` the true angle error [rad] of ``info``.
 
@@ -279,7 +315,7 @@ class PrecisionReward(gym.Wrapper):
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        bonus = self.weight * float(np.exp(-np.abs(np.asarray(info["angle_error"])).sum() / self.sigma))
+        bonus = float(precision_bonus(np.asarray(info["angle_error"])[None], self.sigma, self.weight)[0])
         info["reward/precision"] = bonus
         return obs, float(reward) + bonus, terminated, truncated, info
 
@@ -298,8 +334,7 @@ class PrecisionRewardVec(VecEnvWrapper):
 
     def step_wait(self):
         obs, rew, dones, infos = self.venv.step_wait()
-        err = np.abs(np.stack([np.asarray(info["angle_error"]) for info in infos])).sum(axis=1)
-        bonus = self.weight * np.exp(-err / self.sigma)
+        bonus = precision_bonus(np.stack([np.asarray(info["angle_error"]) for info in infos]), self.sigma, self.weight)
         for info, b in zip(infos, bonus):
             info["reward/precision"] = float(b)
         return obs, (rew + bonus).astype(np.float32), dones, infos

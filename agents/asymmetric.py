@@ -1,0 +1,166 @@
+"""Asymmetric actor–critic: the critic sees privileged information, the actor only the observation.
+
+:class:`PrivilegedObservation` (training only) appends :data:`N_PRIVILEGED` dims to the (history-featured)
+observation: the true angle error, true body rates and disturbance torque of the last step, and the episode's
+draw — the true plant relative to the nominal one (inertia, per-rotor c_T with a failed rotor's effectiveness,
+rotor lag), the latencies and the sensor biases. :class:`AsymmetricActorCriticPolicy` gives the critic all of
+it and the actor a copy of the observation with the privileged dims zeroed (:class:`MaskedFlatten`), so the
+actor's output depends on the observation alone and a loaded agent runs on the env's observation
+(:class:`~agents.policy.LearnedAgent` pads the privileged dims with zeros).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.vec_env import VecEnvWrapper
+
+from quad_attitude_env.scenarios import Scenario
+from quad_attitude_env.task import OBS_SLICES
+
+from .residual import ZeroInitMlpPolicy
+from .wrappers import vec_scenario
+
+STEP_KEYS = ("angle_error", "rates", "disturbance_torque")
+"""Step-info keys in the privileged features: true wrapped angle error [rad], true body rates [rad/s],
+disturbance torque [N·m] (3 each)."""
+N_PRIVILEGED = 9 + 3 + 4 + 1 + 2 + 6
+"""Privileged dims: the step keys (9), inertia / nominal (3), per-rotor c_T / nominal (4), rotor lag / nominal
+(1), actuation and sensing latency [s] (2), sensor biases of angles [rad] and rates [rad/s] (6)."""
+
+
+def episode_features(episode, scenario: Scenario) -> np.ndarray:
+    """(N, 16) per-episode privileged dims of a :class:`~quad_attitude_env.task.Episode` (see
+    :data:`N_PRIVILEGED`; the nominal values are the scenario's ``params``)."""
+    p, plant = scenario.params, episode.plant
+    return np.concatenate(
+        [
+            np.asarray(plant.inertia) / np.asarray(p.inertia, dtype=float),
+            np.asarray(plant.thrust_coef) / p.thrust_coef,
+            (np.asarray(plant.motor_tau) / p.motor_tau).reshape(-1, 1),
+            np.asarray(episode.latency),
+            np.asarray(episode.sensor_bias),
+        ],
+        axis=1,
+    )
+
+
+def step_features(infos: Sequence[dict] | None, obs: np.ndarray) -> np.ndarray:
+    """(N, 9) step privileged dims from per-env info dicts; where a key is missing (the first observation
+    of an episode) the measured angle error and rates of ``obs`` and zero torque stand in."""
+    n = obs.shape[0]
+    out = np.concatenate([obs[:, OBS_SLICES["angle_error"]], obs[:, OBS_SLICES["rates"]], np.zeros((n, 3))], axis=1)
+    for i, info in enumerate(infos or ()):
+        for j, key in enumerate(STEP_KEYS):
+            if key in info:
+                out[i, 3 * j : 3 * j + 3] = info[key]
+    return out.astype(np.float64)
+
+
+def _box(box: spaces.Box) -> spaces.Box:
+    high = np.concatenate([box.high, np.full(N_PRIVILEGED, np.inf, np.float32)])
+    low = np.concatenate([box.low, np.full(N_PRIVILEGED, -np.inf, np.float32)])
+    return spaces.Box(low, high, dtype=np.float32)
+
+
+class PrivilegedObservation(gym.Wrapper):
+    """Append :data:`N_PRIVILEGED` privileged dims to the observation (training only: a critic's input).
+    Must be the outermost observation wrapper; the episode constants come from
+    ``env.unwrapped.episode_constants()``."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.observation_space = _box(env.observation_space)
+
+    def _features(self, obs, info) -> np.ndarray:
+        base = self.env.unwrapped
+        extra = np.concatenate(
+            [step_features([info], obs[None]), episode_features(base.episode_constants(), base.scenario)], axis=1
+        )
+        return np.concatenate([obs, extra[0].astype(np.float32)])
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return self._features(obs, {}), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self._features(obs, info), reward, terminated, truncated, info
+
+
+class PrivilegedObservationVec(VecEnvWrapper):
+    """:class:`PrivilegedObservation` for a VecEnv (the native backend, which copies :data:`STEP_KEYS` into the
+    infos). A finished env's ``terminal_observation`` gets the constants of the episode that ended."""
+
+    info_keys = STEP_KEYS
+
+    def __init__(self, venv):
+        self.scenario = vec_scenario(venv)
+        super().__init__(venv, observation_space=_box(venv.observation_space))
+        self._episode = None
+
+    def _constants(self) -> np.ndarray:
+        return episode_features(self.venv.env_method("episode_constants", indices=[0])[0], self.scenario)
+
+    def reset(self):
+        obs = self.venv.reset()
+        self._episode = self._constants()
+        return np.concatenate([obs, step_features(None, obs), self._episode], axis=1).astype(np.float32)
+
+    def step_wait(self):
+        obs, rew, dones, infos = self.venv.step_wait()
+        old = self._episode
+        for i in np.flatnonzero(dones):
+            term = infos[i].get("terminal_observation")
+            if term is not None:
+                step = step_features([infos[i]], term[None])[0]
+                infos[i]["terminal_observation"] = np.concatenate([term, step, old[i]]).astype(np.float32)
+        self._episode = self._constants() if dones.any() else old
+        fresh = [{} if d else info for d, info in zip(dones, infos)]
+        return (
+            np.concatenate([obs, step_features(fresh, obs), self._episode], axis=1).astype(np.float32),
+            rew,
+            dones,
+            infos,
+        )
+
+
+PrivilegedObservation.vec_wrapper = PrivilegedObservationVec
+
+
+class MaskedFlatten(BaseFeaturesExtractor):
+    """The flattened observation with its last ``masked`` dims set to zero (the actor's view)."""
+
+    def __init__(self, observation_space: spaces.Box, masked: int = N_PRIVILEGED):
+        dim = int(np.prod(observation_space.shape))
+        super().__init__(observation_space, dim)
+        if not 0 <= masked < dim:
+            raise ValueError(f"masked must be in [0, {dim}), got {masked!r}")
+        mask = th.ones(dim)
+        mask[dim - masked :] = 0.0
+        self.register_buffer("mask", mask)
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        return th.flatten(observations, start_dim=1) * self.mask
+
+
+class AsymmetricActorCriticPolicy(ZeroInitMlpPolicy):
+    """:class:`~agents.residual.ZeroInitMlpPolicy` with separate extractors: the critic's sees the whole
+    observation, the actor's (:class:`MaskedFlatten`) not its last ``privileged_dims`` dims."""
+
+    def __init__(self, *args, privileged_dims: int = N_PRIVILEGED, **kwargs):
+        kwargs["share_features_extractor"] = False
+        super().__init__(*args, **kwargs)
+        self.privileged_dims = int(privileged_dims)
+        self.pi_features_extractor = MaskedFlatten(self.observation_space, self.privileged_dims)
+        self.features_extractor = self.pi_features_extractor
+
+    def _get_constructor_parameters(self) -> dict:
+        data = super()._get_constructor_parameters()
+        data["privileged_dims"] = self.privileged_dims
+        return data
