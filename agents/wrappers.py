@@ -296,7 +296,8 @@ def precision_bonus(angle_error: np.ndarray, sigma: float, weight: float) -> np.
     """``weight · exp(−‖z1‖₁ / sigma)`` per row of ``angle_error`` (n, 3) [rad]; 0 where the error is not finite
     (a diverged state, which ends the episode)."""
     err = np.abs(np.asarray(angle_error, dtype=np.float64)).sum(axis=1)
-    return np.where(np.isfinite(err), weight * np.exp(-np.nan_to_num(err, nan=np.inf) / sigma), 0.0)
+    finite = np.isfinite(err)
+    return np.where(finite, weight * np.exp(-np.where(finite, err, 0.0) / sigma), 0.0)
 
 
 class PrecisionReward(gym.Wrapper):
