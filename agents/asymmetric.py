@@ -21,7 +21,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from quad_attitude_env.scenarios import Scenario
-from quad_attitude_env.task import OBS_SLICES
+from quad_attitude_env.task import OBS_SLICES, RATE_BOUND
 
 from .residual import ZeroInitMlpPolicy
 from .wrappers import vec_scenario
@@ -29,6 +29,8 @@ from .wrappers import vec_scenario
 STEP_KEYS = ("angle_error", "rates", "disturbance_torque")
 """Step-info keys in the privileged features: true wrapped angle error [rad], true body rates [rad/s],
 disturbance torque [N·m] (3 each)."""
+TORQUE_BOUND = 2.0
+"""Clip of the privileged disturbance torque [N·m] (the env's full roll authority is ~1.5 N·m)."""
 N_PRIVILEGED = 9 + 3 + 4 + 1 + 2 + 6
 """Privileged dims: the step keys (9), inertia / nominal (3), per-rotor c_T / nominal (4), rotor lag / nominal
 (1), actuation and sensing latency [s] (2), sensor biases of angles [rad] and rates [rad/s] (6)."""
@@ -59,7 +61,9 @@ def step_features(infos: Sequence[dict] | None, obs: np.ndarray) -> np.ndarray:
         for j, key in enumerate(STEP_KEYS):
             if key in info:
                 out[i, 3 * j : 3 * j + 3] = info[key]
-    return out.astype(np.float64)
+    # a diverging state's true rates and torques grow without bound: clip to the observation's rate bound
+    bound = np.repeat([np.pi, RATE_BOUND, TORQUE_BOUND], 3)
+    return np.clip(np.nan_to_num(out, nan=0.0), -bound, bound)
 
 
 def _box(box: spaces.Box) -> spaces.Box:

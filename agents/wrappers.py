@@ -300,25 +300,37 @@ def precision_bonus(angle_error: np.ndarray, sigma: float, weight: float) -> np.
     return np.where(finite, weight * np.exp(-np.where(finite, err, 0.0) / sigma), 0.0)
 
 
+def _check_precision(sigma: float, weight: float, floor: float) -> tuple[float, float, float]:
+    if not sigma > 0:
+        raise ValueError(f"PrecisionReward sigma must be > 0, got {sigma!r}")
+    if not weight >= 0:
+        raise ValueError(f"PrecisionReward weight must be >= 0, got {weight!r}")
+    if not (np.isfinite(floor) and floor < 0):
+        raise ValueError(f"PrecisionReward floor must be finite and < 0, got {floor!r}")
+    return float(sigma), float(weight), float(floor)
+
+
 class PrecisionReward(gym.Wrapper):
     """Add ``weight · exp(−‖z1‖₁ / sigma)`` to the env's reward, ``z1`` the true angle error [rad] of ``info``.
 
     The env's tracking term ``−‖z1‖₁ / angle_scale`` has the same slope at 10° as at 0.1°, so once a policy
     tracks within a degree, better precision earns almost nothing next to the noise of the returns. This bonus
     is steep near zero error (slope ``weight/sigma``) and bounded (no incentive to end an episode early).
+
+    ``floor`` bounds the shaped per-step reward below (default −100, the env's crash penalty): on the steps
+    before a state diverges its rate term reaches −1e20 and more, and one such reward wrecks ``VecNormalize``'s
+    return statistics (measured: return variance 1e44, then NaN weights).
     """
 
-    def __init__(self, env: gym.Env, sigma: float = 0.02, weight: float = 1.0):
+    def __init__(self, env: gym.Env, sigma: float = 0.02, weight: float = 1.0, floor: float = -100.0):
         super().__init__(env)
-        if not (sigma > 0 and weight >= 0):
-            raise ValueError(f"need sigma > 0 and weight >= 0, got {sigma!r}, {weight!r}")
-        self.sigma, self.weight = float(sigma), float(weight)
+        self.sigma, self.weight, self.floor = _check_precision(sigma, weight, floor)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         bonus = float(precision_bonus(np.asarray(info["angle_error"])[None], self.sigma, self.weight)[0])
         info["reward/precision"] = bonus
-        return obs, float(reward) + bonus, terminated, truncated, info
+        return obs, max(float(reward) + bonus, self.floor), terminated, truncated, info
 
 
 class PrecisionRewardVec(VecEnvWrapper):
@@ -326,9 +338,9 @@ class PrecisionRewardVec(VecEnvWrapper):
 
     info_keys = ("angle_error",)
 
-    def __init__(self, venv, sigma: float = 0.02, weight: float = 1.0):
+    def __init__(self, venv, sigma: float = 0.02, weight: float = 1.0, floor: float = -100.0):
         super().__init__(venv)
-        self.sigma, self.weight = float(sigma), float(weight)
+        self.sigma, self.weight, self.floor = _check_precision(sigma, weight, floor)
 
     def reset(self):
         return self.venv.reset()
@@ -338,7 +350,7 @@ class PrecisionRewardVec(VecEnvWrapper):
         bonus = precision_bonus(np.stack([np.asarray(info["angle_error"]) for info in infos]), self.sigma, self.weight)
         for info, b in zip(infos, bonus):
             info["reward/precision"] = float(b)
-        return obs, (rew + bonus).astype(np.float32), dones, infos
+        return obs, np.maximum(rew + bonus, self.floor).astype(np.float32), dones, infos
 
 
 PrecisionReward.vec_wrapper = PrecisionRewardVec

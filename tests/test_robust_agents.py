@@ -194,3 +194,26 @@ def test_precision_bonus_is_zero_on_a_diverged_state():
 
     err = np.array([[0.0, 0.0, 0.0], [0.01, -0.01, 0.0], [np.nan, 0.0, 0.0], [np.inf, 0.0, 0.0]])
     np.testing.assert_array_equal(precision_bonus(err, 0.02, 2.0), [2.0, 2.0 * np.exp(-1.0), 0.0, 0.0])
+
+
+def test_precision_reward_floor_bounds_a_diverging_step():
+    """A state spun up to divergence (full yaw torque) gives env rewards below the crash penalty; PrecisionReward's
+    floor bounds the shaped reward at -100 (the same env stepped alongside shows the unbounded one)."""
+    from agents.wrappers import PrecisionReward
+
+    raw = gym.make("QuadAttitude-v0", scenario="train", max_tilt_deg=89.9)
+    env = PrecisionReward(gym.make("QuadAttitude-v0", scenario="train", max_tilt_deg=89.9))
+    raw.reset(seed=0)
+    env.reset(seed=0)
+    raw_rewards, shaped = [], []
+    for _ in range(400):
+        a = np.array([0.0, 0.0, 1.0], np.float32)
+        _, r_raw, *_ = raw.step(a)
+        _, r, term, trunc, _ = env.step(a)
+        raw_rewards.append(r_raw)
+        shaped.append(r)
+        if term or trunc:
+            break
+    assert min(raw_rewards) < -100.0 and min(shaped) == -100.0
+    with pytest.raises(ValueError, match="floor"):
+        PrecisionReward(gym.make("QuadAttitude-v0"), floor=0.0)

@@ -6,7 +6,7 @@
 # (agents.residual.ZeroInitMlpPolicy), so the untrained agent is exactly the base controller.
 QuadAttitude-v0:
   env_kwargs:
-    scenario: default
+    scenario: train        # the domain-randomized preset (quad_attitude_env.scenarios._train)
     reward:
       angle_scale: 0.5
   env_wrapper:
@@ -16,11 +16,12 @@ QuadAttitude-v0:
         beta: 0.1
         include_base_action: true
     - agents.wrappers.HistoryFeatures:
+        action_history: 3    # a_{t-2..t-4}: the actions still in flight under up to 26 ms of latency
     - agents.wrappers.PrecisionReward:
         sigma: 0.02
         weight: 1.0
   n_envs: 8
-  n_timesteps: !!float 1e6
+  n_timesteps: !!float 3e6
   policy: 'agents.residual.ZeroInitMlpPolicy'
   normalize: "dict(norm_obs=True, norm_reward=True)"
   n_steps: 512
