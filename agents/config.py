@@ -197,6 +197,9 @@ class TrainConfig:
         "dummy (DummyVecEnv), subproc (SubprocVecEnv) or native (the batched vector env)",
         choices=VEC_BACKENDS,
     )
+    init_from: str | None = option(
+        None, "start from this agent's weights and VecNormalize statistics (a built-in name, run dir or .zip)"
+    )
     max_wall_s: float | None = option(
         None, "stop training after this many seconds of training wall time (equal-wall-clock comparisons)"
     )

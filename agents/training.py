@@ -276,6 +276,11 @@ def train(cfg: TrainConfig) -> Path:
             verbose=cfg.verbose,
             **algo_kwargs,
         )
+        if cfg.init_from is not None:
+            from .warm_start import warm_start
+
+            warm = warm_start(model, cfg.init_from, hp.env_wrapper)
+            _write_json_atomic(out / "init_from.json", warm)
 
     commands = [cfg.command]
     if ckpt is not None and (out / "commands.json").exists():
@@ -319,6 +324,8 @@ def train(cfg: TrainConfig) -> Path:
     }
     if meta["kind"] == "residual":
         meta["residual"] = describe_residual(hp, cfg)
+    if (out / "init_from.json").exists():
+        meta["init_from"] = json.loads((out / "init_from.json").read_text())
     model.save(out / "model.zip")
     vn = model.get_vec_normalize_env()
     if vn is not None:

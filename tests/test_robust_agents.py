@@ -217,3 +217,38 @@ def test_precision_reward_floor_bounds_a_diverging_step():
     assert min(raw_rewards) < -100.0 and min(shaped) == -100.0
     with pytest.raises(ValueError, match="floor"):
         PrecisionReward(gym.make("QuadAttitude-v0"), floor=0.0)
+
+
+def test_warm_start_absorbs_an_action_scale_change_exactly(tmp_path: Path):
+    """warm_start from a ScaledAction(0.2) agent into a ScaledAction(0.4) run: same weights except the action
+    layer and std, halved, so 0.4 · u_new == 0.2 · u_old for every observation."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from agents.residual import ZeroInitMlpPolicy
+    from agents.warm_start import warm_start
+    from agents.wrappers import HistoryFeatures, ScaledAction
+
+    def make(scale):
+        return ScaledAction(HistoryFeatures(gym.make("QuadAttitude-v0"), integral_tau=1.0), scale=scale)
+
+    src = PPO(ZeroInitMlpPolicy, make(0.2), n_steps=16, batch_size=16, seed=0, device="cpu")
+    th.manual_seed(1)
+    with th.no_grad():
+        src.policy.action_net.weight.normal_()
+        src.policy.action_net.bias.normal_()
+    src.save(tmp_path / "model.zip")
+    wrappers = [
+        ("agents.wrappers.HistoryFeatures", {"integral_tau": 1.0}),
+        ("agents.wrappers.ScaledAction", {"scale": 0.4}),
+    ]
+    (tmp_path / "meta.json").write_text(json.dumps({"env_wrapper": [["agents.wrappers.ScaledAction", {"scale": 0.2}]]}))
+    new = PPO(ZeroInitMlpPolicy, make(0.4), n_steps=16, batch_size=16, seed=5, device="cpu")
+    record = warm_start(new, tmp_path, wrappers)
+    assert record["action_scale"] == [0.2, 0.4]
+    obs = th.randn(7, new.observation_space.shape[0])
+    with th.no_grad():
+        u_old, u_new = src.policy._predict(obs, True), new.policy._predict(obs, True)
+        np.testing.assert_allclose(0.4 * u_new.numpy(), 0.2 * u_old.numpy(), rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(new.policy.log_std.numpy(), src.policy.log_std.numpy() + np.log(0.5), rtol=1e-6)
+        np.testing.assert_array_equal(new.policy.predict_values(obs).numpy(), src.policy.predict_values(obs).numpy())
