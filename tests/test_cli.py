@@ -86,7 +86,7 @@ def test_each_script_has_its_own_description_and_residual_flags():
     assert len(set(descriptions.values())) == 3
     assert "--base {ppn_pi,pid}" in helps["train_residual.py"] and "--base-preset" in helps["train_residual.py"]
     assert "--base" not in helps["train_ppo.py"]
-    assert "--scenario {default,hard,seed,seed_ideal}" in helps["evaluate.py"]
+    assert "--scenario {default,hard,seed,seed_ideal,train}" in helps["evaluate.py"]
 
 
 def _one_line_error(proc: subprocess.CompletedProcess) -> str:
@@ -108,7 +108,7 @@ def test_scripts_check_names_and_out_before_any_work(tmp_path):
     assert "--out" in _one_line_error(_run("evaluate.py", "--policies", "pid", "--out", str(blocked / "x")))
     assert "invalid choice" in _one_line_error(_run("evaluate.py", "--scenario", "nope"))
     err = _one_line_error(_run("train_ppo.py", "--hyperparams", "nope", "--out", str(tmp_path / "r")))
-    assert "ppo, ppo_integral, residual" in err
+    assert "ppo, ppo_finetune, ppo_integral, recurrent_ppo, residual" in err
     assert "--out" in _one_line_error(_run("train_ppo.py", "--out", str(blocked / "x")))
     err = _one_line_error(_run("train_residual.py", "--base", "pid", "--base-preset", "paper", "--out", str(tmp_path)))
     assert "available: hand, tuned" in err
