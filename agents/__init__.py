@@ -8,6 +8,7 @@
 - :mod:`agents.residual` — :class:`~agents.residual.ResidualWrapper`, :class:`~agents.residual.ResidualPolicy`.
 """
 
-from .policy import BUILTIN, PRETRAINED_DIR, LearnedAgent, load_agent
+from .loading import load_agent
+from .policy import BUILTIN, PRETRAINED_DIR, LearnedAgent
 
 __all__ = ["BUILTIN", "PRETRAINED_DIR", "LearnedAgent", "load_agent"]

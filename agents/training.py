@@ -188,7 +188,7 @@ def _callbacks(cfg: TrainConfig, out: Path, hp: Hyperparams, start_wall: float, 
             from quad_attitude_env.metrics import episode_metrics
             from quad_attitude_env.rollout import rollout
 
-            from .policy import agent_class
+            from .loading import agent_class
 
             vn = self.model.get_vec_normalize_env()
             agent = agent_class(type(self.model).__name__)(

@@ -29,7 +29,7 @@ def warm_start(model: Any, source: str | Path, wrappers: list[tuple[str, dict[st
     import torch as th
     from stable_baselines3 import PPO
 
-    from .policy import _resolve
+    from .loading import _resolve
 
     zip_path, vn_path, meta_path = _resolve(source)
     meta = json.loads(meta_path.read_text()) if meta_path else {}

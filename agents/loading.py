@@ -1,0 +1,104 @@
+"""Loading a trained agent: a shipped name, a run directory or a ``.zip`` becomes a :class:`LearnedAgent` (or its
+recurrent or residual form) with the training wrappers re-applied."""
+
+from __future__ import annotations
+
+import json
+import pickle
+from pathlib import Path
+
+from .policy import BUILTIN, PRETRAINED_DIR, LearnedAgent
+from .recurrent import RecurrentAgent
+
+
+def agent_class(algo: str) -> type[LearnedAgent]:
+    """The agent class for an SB3 class name: :class:`~agents.recurrent.RecurrentAgent` for ``RecurrentPPO``
+    (LSTM state carried in ``state``), else :class:`LearnedAgent`."""
+    if algo == "RecurrentPPO":
+        return RecurrentAgent
+    return LearnedAgent
+
+
+def _resolve(path_or_name: str | Path) -> tuple[Path, Path | None, Path | None]:
+    """(model.zip, vecnormalize.pkl or None, meta.json or None) for a built-in name, a run dir or a zip."""
+    p = Path(path_or_name)
+    if str(path_or_name) in BUILTIN:
+        p = PRETRAINED_DIR / f"{BUILTIN[str(path_or_name)]}.zip"
+    elif p.is_dir():
+        p = p / "model.zip"
+    elif p.suffix != ".zip" and p.with_suffix(".zip").exists():
+        p = p.with_suffix(".zip")
+    if not p.exists():
+        raise FileNotFoundError(f"no model at {p} (built-in names: {sorted(BUILTIN)})")
+    candidates_vn = [p.with_name(f"{p.stem}_vecnormalize.pkl"), p.with_name("vecnormalize.pkl")]
+    candidates_meta = [p.with_name(f"{p.stem}.json"), p.with_name("meta.json")]
+    vn = next((c for c in candidates_vn if c.exists()), None)
+    meta = next((c for c in candidates_meta if c.exists()), None)
+    return p, vn, meta
+
+
+def load_agent(path_or_name: str | Path, device: str = "cpu"):
+    """Load a trained agent: ``"ppo"``, ``"residual"`` (the shipped models), a run directory, or a ``.zip``
+    (its ``<stem>_vecnormalize.pkl``/``vecnormalize.pkl`` and ``<stem>.json``/``meta.json`` beside it).
+    Residual runs (``meta["kind"] == "residual"``) come back as a :class:`~agents.residual.ResidualPolicy`
+    with the base controller rebuilt from the recorded configuration."""
+    from .config import algo_class
+
+    zip_path, vn_path, meta_path = _resolve(path_or_name)
+    meta = json.loads(meta_path.read_text()) if meta_path else {}
+    custom = {"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": lambda _: 0.2}
+    model = algo_class(meta.get("algo", "PPO")).load(zip_path, device=device, custom_objects=custom)
+    obs_rms, clip_obs, eps = None, 10.0, 1e-8
+    if vn_path is not None:
+        with open(vn_path, "rb") as f:
+            vn = pickle.load(f)
+        if vn.norm_obs:
+            obs_rms = vn.obs_rms
+        clip_obs, eps = vn.clip_obs, vn.epsilon
+    scale, alpha, lam, fine, drates, past, privileged = None, None, None, None, True, 0, 0
+    for k, (name, kwargs) in enumerate(meta.get("env_wrapper", [])):
+        if name.endswith("ScaledAction"):
+            scale = kwargs.get("scale", 0.2)
+        elif name.endswith("HistoryFeatures"):
+            from quad_attitude_env import make_scenario
+
+            from .residual import training_env_kwargs
+            from .wrappers import integral_lambda, lag_coefficient
+
+            env_kwargs = training_env_kwargs(meta)
+            scenario = make_scenario(env_kwargs.pop("scenario", "default"), **env_kwargs)
+            alpha = lag_coefficient(scenario.dt, scenario.params.motor_tau)  # the training env's, as in training
+            lam = integral_lambda(scenario.dt, kwargs.get("integral_tau"))
+            fine = kwargs.get("fine_scale")
+            drates = bool(kwargs.get("delta_rates", True))
+            past = int(kwargs.get("action_history", 0))
+        elif name.endswith("PrivilegedObservation"):
+            from .asymmetric import N_PRIVILEGED
+
+            privileged = N_PRIVILEGED
+        elif name.endswith("PrecisionReward"):
+            continue  # training-time reward shaping only
+        elif name.endswith("ResidualWrapper"):
+            if k != 0:
+                raise ValueError("ResidualWrapper must be the first (innermost) env_wrapper")
+        else:
+            raise ValueError(f"load_agent cannot re-apply the training wrapper {name!r}")
+    agent = agent_class(meta.get("algo", "PPO"))(
+        model,
+        obs_rms,
+        clip_obs,
+        eps,
+        meta,
+        action_scale=scale,
+        history_alpha=alpha,
+        integral_lambda=lam,
+        fine_scale=fine,
+        delta_rates=drates,
+        action_history=past,
+        privileged_dims=privileged,
+    )
+    if meta.get("kind") == "residual":
+        from .residual import ResidualPolicy, residual_kwargs_from_meta
+
+        return ResidualPolicy.from_config(agent, **residual_kwargs_from_meta(meta))
+    return agent
