@@ -232,6 +232,18 @@ def test_ship_writes_model_stats_provenance_and_curve(tiny_run: Path, tmp_path: 
     assert agent.history_alpha is not None and agent.action_scale is not None
 
 
+def test_reevaluate_replaces_the_shipped_evaluation(tiny_run: Path, tmp_path: Path):
+    from quad_attitude_env.evaluation.shipping import reevaluate, ship
+
+    ship(tiny_run, "tiny", episodes=2, dest=tmp_path, baselines=("pid",))
+    model = (tmp_path / "tiny.zip").read_bytes()
+    ev = reevaluate("tiny", scenarios=("hard",), episodes=2, dest=tmp_path)
+    meta = json.loads((tmp_path / "tiny.json").read_text())
+    assert meta["eval"] == json.loads(json.dumps(ev)) and set(ev) == {"default", "hard"}
+    assert set(ev["hard"]["policies"]) == {"tiny", "pid", "ppn_pi_tuned", "ppn_pi"}
+    assert (tmp_path / "tiny.zip").read_bytes() == model
+
+
 class _EchoModel:
     """Stands in for an SB3 model: returns the last three observation dims as the action."""
 

@@ -61,6 +61,26 @@ def ship(
     return dest / f"{name}.zip"
 
 
+def reevaluate(
+    name: str, scenarios: tuple[str, ...] = ("default", "hard"), episodes: int = 20, dest: Path | None = None
+) -> dict:
+    """Replace the ``eval`` entries of the shipped agent ``name`` (``dest/<name>.json``) by a fresh
+    :func:`compare` on its training scenario and ``scenarios`` against today's baselines (run after the kernel or
+    the baselines' gains change; the model itself is untouched). Returns the new ``eval``."""
+    dest = pretrained_dir() if dest is None else Path(dest)
+    path = dest / f"{name}.json"
+    meta = json.loads(path.read_text())
+    env_kwargs = {k: v for k, v in meta["env_kwargs"].items() if k != "reward"}
+    train_scenario = env_kwargs.pop("scenario", "default")
+    baselines = ("pid", "ppn_pi_tuned", "ppn_pi") + (("ppo",) if meta["kind"] == "residual" else ())
+    meta["eval"] = {
+        scenario: compare(dest / f"{name}.zip", name, scenario, episodes, baselines, **env_kwargs)
+        for scenario in dict.fromkeys((train_scenario, *scenarios))
+    }
+    _write_json(path, meta)
+    return meta["eval"]
+
+
 def compare(
     agent_path: str | Path,
     name: str,
@@ -148,3 +168,28 @@ def plot_learning_curve(csv_path: Path, png_path: Path, summary: dict | None = N
     fig.tight_layout()
     fig.savefig(png_path)
     plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m quad_attitude_env.evaluation.shipping NAME ... [--scenarios S ...]``: :func:`reevaluate`."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description="Re-evaluate shipped agents against today's baselines.")
+    parser.add_argument("names", nargs="+", help="shipped agents (agents/pretrained/<name>.json)")
+    parser.add_argument("--scenarios", nargs="+", default=["default", "hard"], help="besides the training one")
+    parser.add_argument("--episodes", type=int, default=20, help="seeds 0..episodes-1")
+    args = parser.parse_args(argv)
+    for name in args.names:
+        if not (pretrained_dir() / f"{name}.json").exists():
+            parser.error(f"no shipped agent {name!r} in {pretrained_dir()}")
+    for name in args.names:
+        ev = reevaluate(name, tuple(args.scenarios), args.episodes)
+        for scenario, e in ev.items():
+            pol = e["policies"]
+            line = ", ".join(f"{n} {v['rmse_mean_deg']:.3f}° ({v['terminations']} crashed)" for n, v in pol.items())
+            print(f"{name} on {scenario}: {line}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
