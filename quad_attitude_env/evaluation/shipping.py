@@ -40,24 +40,18 @@ def ship(
     dest = pretrained_dir() if dest is None else Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     meta = json.loads((run_dir / "meta.json").read_text())
-    if baselines is None:
-        baselines = ("pid", "ppn_pi_tuned", "ppn_pi") + (("ppo",) if meta["kind"] == "residual" else ())
     shutil.copyfile(run_dir / "model.zip", dest / f"{name}.zip")
     if (run_dir / "vecnormalize.pkl").exists():
         shutil.copyfile(run_dir / "vecnormalize.pkl", dest / f"{name}_vecnormalize.pkl")
     if (run_dir / "learning_curve.csv").exists():
         shutil.copyfile(run_dir / "learning_curve.csv", dest / f"{name}_learning_curve.csv")
-    env_kwargs = {k: v for k, v in meta["env_kwargs"].items() if k != "reward"}
-    train_scenario = env_kwargs.pop("scenario", "default")
     meta["eval"] = {}
     _write_json(dest / f"{name}.json", meta)  # load_agent reads the wrappers from it
-    for scenario in dict.fromkeys((train_scenario, *scenarios)):
-        meta["eval"][scenario] = compare(dest / f"{name}.zip", name, scenario, episodes, baselines, **env_kwargs)
+    meta["eval"] = _evaluations(meta, dest / f"{name}.zip", name, scenarios, episodes, baselines)
     _write_json(dest / f"{name}.json", meta)
     if (run_dir / "learning_curve.csv").exists():
-        plot_learning_curve(
-            run_dir / "learning_curve.csv", dest / f"{name}_learning_curve.png", meta["eval"][train_scenario], name
-        )
+        first = next(iter(meta["eval"].values()))  # the training scenario's
+        plot_learning_curve(run_dir / "learning_curve.csv", dest / f"{name}_learning_curve.png", first, name)
     return dest / f"{name}.zip"
 
 
@@ -70,15 +64,29 @@ def reevaluate(
     dest = pretrained_dir() if dest is None else Path(dest)
     path = dest / f"{name}.json"
     meta = json.loads(path.read_text())
-    env_kwargs = {k: v for k, v in meta["env_kwargs"].items() if k != "reward"}
-    train_scenario = env_kwargs.pop("scenario", "default")
-    baselines = ("pid", "ppn_pi_tuned", "ppn_pi") + (("ppo",) if meta["kind"] == "residual" else ())
-    meta["eval"] = {
-        scenario: compare(dest / f"{name}.zip", name, scenario, episodes, baselines, **env_kwargs)
-        for scenario in dict.fromkeys((train_scenario, *scenarios))
-    }
+    meta["eval"] = _evaluations(meta, dest / f"{name}.zip", name, scenarios, episodes)
     _write_json(path, meta)
     return meta["eval"]
+
+
+def _evaluations(
+    meta: dict,
+    agent_path: Path,
+    name: str,
+    scenarios: tuple[str, ...],
+    episodes: int,
+    baselines: tuple[str, ...] | None = None,
+) -> dict:
+    """``{scenario: compare(...)}`` on the run's training scenario (first) and ``scenarios``, with the run's env
+    overrides; default baselines: pid, ppn_pi_tuned, ppn_pi (and ppo for a residual agent)."""
+    if baselines is None:
+        baselines = ("pid", "ppn_pi_tuned", "ppn_pi") + (("ppo",) if meta["kind"] == "residual" else ())
+    env_kwargs = {k: v for k, v in meta["env_kwargs"].items() if k != "reward"}
+    train_scenario = env_kwargs.pop("scenario", "default")
+    return {
+        scenario: compare(agent_path, name, scenario, episodes, baselines, **env_kwargs)
+        for scenario in dict.fromkeys((train_scenario, *scenarios))
+    }
 
 
 def compare(
