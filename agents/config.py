@@ -200,12 +200,25 @@ class TrainConfig:
     init_from: str | None = option(
         None, "start from this agent's weights and VecNormalize statistics (a built-in name, run dir or .zip)"
     )
+    imitate: str | None = option(
+        None,
+        "warm start a PPO run by imitating this classical controller (its robust 'tuned' preset; DAgger, "
+        "agents.imitation) before training",
+        choices=("pid", "ppn_pi"),
+    )
+    imitate_steps: int = option(200_000, "env steps per imitation round (2 rounds)")
     max_wall_s: float | None = option(
         None, "stop training after this many seconds of training wall time (equal-wall-clock comparisons)"
     )
     checkpoint_freq: int = option(50_000, "steps between checkpoints (also written at the end)")
     eval_freq: int = option(100_000, "steps between deterministic learning-curve evaluations (0: none)")
     eval_episodes: int = option(4, "episodes per learning-curve point (seeds 10000, 10001, ...)")
+    mix: list[str] = option(
+        [],
+        "train on a scenario mixture: SCENARIO:N runs N of the n_envs on SCENARIO (same env overrides), "
+        "the rest on --scenario (which the learning curve and --ship evaluate)",
+        metavar="SCENARIO:N",
+    )
     env_overrides: dict[str, Any] = option(
         {}, "extra env keyword arguments as JSON, e.g. '{\"episode_seconds\": 1}'", flag="--env-kwargs", metavar="JSON"
     )
@@ -241,6 +254,7 @@ def check_config(cfg: TrainConfig) -> None:
         "--n-envs": cfg.n_envs,
         "--torch-threads": cfg.torch_threads,
         "--eval-episodes": cfg.eval_episodes,
+        "--imitate-steps": cfg.imitate_steps,
     }
     if cfg.max_wall_s is not None and not cfg.max_wall_s > 0:
         raise ValueError(f"--max-wall-s must be > 0, got {cfg.max_wall_s}")
@@ -262,7 +276,30 @@ def check_config(cfg: TrainConfig) -> None:
                 f"--base-preset {cfg.base_preset!r} is not a preset of {base}; "
                 f"available: {', '.join(BASE_PRESETS[base])}"
             )
+    if cfg.imitate is not None and cfg.init_from is not None:
+        raise ValueError("--imitate and --init-from both set the starting weights; give one")
+    mix_counts(cfg, int(cfg.n_envs or read_hyperparams(cfg.hyperparams).n_envs))
+    if cfg.mix and cfg.vec != "native":
+        raise ValueError(f"--mix needs --vec native (the batched vector env), got --vec {cfg.vec}")
     check_writable_dir(cfg.out)
+
+
+def mix_counts(cfg: TrainConfig, n_envs: int) -> list[tuple[str, int]]:
+    """The run's ``(scenario, n_envs)`` blocks out of ``n_envs``: ``--scenario`` first with the envs ``--mix``
+    leaves, then each ``--mix SCENARIO:N`` entry. ``ValueError`` naming ``--mix`` for a malformed entry or no
+    envs left."""
+    blocks = []
+    for entry in cfg.mix:
+        name, sep, count = entry.partition(":")
+        if not sep or name not in SCENARIOS or not count.isdigit() or int(count) < 1:
+            raise ValueError(
+                f"--mix {entry!r}: expected SCENARIO:N with N >= 1 and SCENARIO one of {', '.join(sorted(SCENARIOS))}"
+            )
+        blocks.append((name, int(count)))
+    left = n_envs - sum(n for _, n in blocks)
+    if left < 1:
+        raise ValueError(f"--mix takes {n_envs - left} of {n_envs} envs; leave at least one for --scenario")
+    return [(cfg.scenario, left), *blocks]
 
 
 def env_wrappers(hp: Hyperparams, cfg: TrainConfig) -> list[tuple[str, dict[str, Any]]]:

@@ -38,6 +38,7 @@ from .config import (
     algo_class,
     env_wrappers,
     import_by_name,
+    mix_counts,
     read_hyperparams,
 )
 
@@ -81,7 +82,7 @@ def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Pa
 
     env_kwargs = env_kwargs_for(hp, cfg)
     if cfg.vec == "native":
-        from quad_attitude_env.sb3_vec import QuadAttitudeSB3VecEnv
+        from quad_attitude_env.sb3_vec import QuadAttitudeSB3VecEnv, ScenarioMixVecEnv
 
         keys = sorted(
             {
@@ -90,7 +91,15 @@ def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Pa
                 for k in getattr(getattr(import_by_name(name), "vec_wrapper", None), "info_keys", ())
             }
         )
-        venv = QuadAttitudeSB3VecEnv(n_envs, info_keys=tuple(keys), **env_kwargs)
+        blocks = mix_counts(cfg, n_envs)
+        if len(blocks) == 1:
+            venv = QuadAttitudeSB3VecEnv(n_envs, info_keys=tuple(keys), **env_kwargs)
+        else:
+            if any(name.endswith("PrivilegedObservation") for name, _ in hp.env_wrapper):
+                raise ValueError("--mix: PrivilegedObservation reads one scenario's episode draws; train it unmixed")
+            venv = ScenarioMixVecEnv(
+                [QuadAttitudeSB3VecEnv(n, info_keys=tuple(keys), **{**env_kwargs, "scenario": s}) for s, n in blocks]
+            )
         venv = VecMonitor(venv, str(monitor_dir / "vec") if monitor_dir else None)
         for name, kwargs in hp.env_wrapper:
             cls = import_by_name(name)
@@ -281,6 +290,13 @@ def train(cfg: TrainConfig) -> Path:
 
             warm = warm_start(model, cfg.init_from, hp.env_wrapper)
             _write_json_atomic(out / "init_from.json", warm)
+        if cfg.imitate is not None:
+            from .imitation import imitate
+
+            record = imitate(model, cfg.imitate, "tuned", steps=cfg.imitate_steps, seed=cfg.seed)
+            _write_json_atomic(out / "imitation.json", _jsonable(record))
+            wall_offset = record["wall_s"]  # counted in the run's training wall time
+            print(f"imitated {cfg.imitate}: action MSE per round {record['action_mse']}, {record['wall_s']} s")
 
     commands = [cfg.command]
     if ckpt is not None and (out / "commands.json").exists():
@@ -324,6 +340,8 @@ def train(cfg: TrainConfig) -> Path:
     }
     if meta["kind"] == "residual":
         meta["residual"] = describe_residual(hp, cfg)
+    if (out / "imitation.json").exists():
+        meta["imitation"] = json.loads((out / "imitation.json").read_text())
     if (out / "init_from.json").exists():
         meta["init_from"] = json.loads((out / "init_from.json").read_text())
     model.save(out / "model.zip")

@@ -137,3 +137,92 @@ class QuadAttitudeSB3VecEnv(VecEnv):
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         raise NotImplementedError("QuadAttitudeSB3VecEnv does not render; use the single env for rendering")
+
+
+class ScenarioMixVecEnv(VecEnv):
+    """SB3 ``VecEnv`` that concatenates :class:`QuadAttitudeSB3VecEnv` blocks of different scenarios (a training
+    mixture, e.g. 4 envs of ``default`` beside 4 of ``train``): env ``i`` of the mix is env ``i − offset_k`` of
+    block ``k``. ``seed(s)`` gives env ``i`` the seed ``s + i``, as for a single block.
+
+    The blocks must agree on what a policy and its wrappers build from the env: observation and action spaces,
+    control step, nominal plant parameters. Attributes (``get_attr("scenario")``, ...) are the first block's,
+    which is the primary scenario; ``env_method`` runs on the block that holds the requested indices.
+    """
+
+    def __init__(self, blocks: Sequence[QuadAttitudeSB3VecEnv]):
+        if not blocks:
+            raise ValueError("blocks must hold at least one QuadAttitudeSB3VecEnv")
+        first = blocks[0]
+        for b in blocks[1:]:
+            for what, mine, theirs in (
+                ("observation_space", first.observation_space, b.observation_space),
+                ("action_space", first.action_space, b.action_space),
+                ("scenario.dt", first.venv.scenario.dt, b.venv.scenario.dt),
+                ("scenario.params", first.venv.scenario.params, b.venv.scenario.params),
+            ):
+                if mine != theirs:
+                    raise ValueError(f"blocks: {what} differs ({mine!r} vs {theirs!r})")
+        self.blocks = list(blocks)
+        self.offsets = np.cumsum([0] + [b.num_envs for b in blocks])
+        super().__init__(int(self.offsets[-1]), first.observation_space, first.action_space)
+
+    def _split(self, values: Sequence[Any]) -> list[list[Any]]:
+        return [list(values[a:b]) for a, b in zip(self.offsets[:-1], self.offsets[1:])]
+
+    def reset(self):
+        for block, seeds, options in zip(self.blocks, self._split(self._seeds), self._split(self._options)):
+            block._seeds, block._options = seeds, options
+        obs = np.concatenate([b.reset() for b in self.blocks])
+        self.reset_infos = [info for b in self.blocks for info in b.reset_infos]
+        self._reset_seeds()
+        self._reset_options()
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        for block, (a, b) in zip(self.blocks, zip(self.offsets[:-1], self.offsets[1:])):
+            block.step_async(actions[a:b])
+
+    def step_wait(self) -> VecEnvStepReturn:
+        parts = [b.step_wait() for b in self.blocks]
+        self.reset_infos = [info for b in self.blocks for info in b.reset_infos]
+        return (
+            np.concatenate([p[0] for p in parts]),
+            np.concatenate([p[1] for p in parts]),
+            np.concatenate([p[2] for p in parts]),
+            [info for p in parts for info in p[3]],
+        )
+
+    def close(self) -> None:
+        for b in self.blocks:
+            b.close()
+
+    def _block(self, indices: VecEnvIndices) -> tuple[QuadAttitudeSB3VecEnv, list[int]]:
+        idx = list(self._get_indices(indices))
+        k = {int(np.searchsorted(self.offsets, i, side="right")) - 1 for i in idx}
+        if len(k) != 1:
+            raise ValueError("ScenarioMixVecEnv: these indices span several scenario blocks; ask each block")
+        (k,) = k
+        return self.blocks[k], [i - int(self.offsets[k]) for i in idx]
+
+    def has_attr(self, attr_name: str) -> bool:
+        return self.blocks[0].has_attr(attr_name)
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        value = getattr(self.blocks[0]._target(attr_name), attr_name)
+        return [value for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        if sorted(self._get_indices(indices)) != list(range(self.num_envs)):
+            raise ValueError("the blocks share their attributes; set_attr only works on all envs at once")
+        for b in self.blocks:
+            b.set_attr(attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        block, idx = self._block(indices)
+        return block.env_method(method_name, *method_args, indices=idx, **method_kwargs)
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        raise NotImplementedError("ScenarioMixVecEnv does not render; use the single env for rendering")

@@ -68,6 +68,9 @@ LOOP_OWNER = "quad_attitude_env/rollout.py"
 """The one module whose functions step an env with a policy's ``predict`` in a loop."""
 NOT_YET_ON_THE_LOOP: set[str] = set()
 """Modules allowed their own episode loop for now (none: the tuner rolls out through ``rollout_batch``)."""
+TRAINING_COLLECTORS = {"agents/imitation.py": ["imitate"]}
+"""Training-data collectors, SB3's ``collect_rollouts`` kind: DAgger steps the run's own wrapped, normalized
+training VecEnv (autoreset, ``VecNormalize`` statistics), which is not an evaluation episode."""
 
 
 def _episode_loops(path: Path) -> list[str]:
@@ -95,7 +98,7 @@ def test_one_episode_loop():
             loops = _episode_loops(path)
             if loops and rel not in NOT_YET_ON_THE_LOOP:
                 owners[rel] = loops
-    assert owners == {LOOP_OWNER: ["rollout", "rollout_batch"]}
+    assert owners == {LOOP_OWNER: ["rollout", "rollout_batch"], **TRAINING_COLLECTORS}
 
 
 def test_import_graph_command_runs(capsys):

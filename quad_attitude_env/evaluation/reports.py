@@ -56,8 +56,9 @@ def stability_margins_of(results: Results) -> dict[str, Any] | None:
     """Per policy with a classical controller in it (a controller, or a residual's base), its stability
     margins per axis on the evaluated scenario (:func:`~quad_attitude_env.evaluation.registry.controller_margins`:
     linearized at zero error, the nominal plant and the nominal latency), with that latency
-    ``nominal_latency_s`` [s]. ``None`` when no policy has margins, or when the scenario cannot be rebuilt
-    exactly from its name and overrides (a custom :class:`~quad_attitude_env.scenarios.Scenario`)."""
+    ``nominal_latency_s`` [s] and ``base_only``, the residual agents whose margins are their base's. ``None``
+    when no policy has margins, or when the scenario cannot be rebuilt exactly from its name and overrides (a
+    custom :class:`~quad_attitude_env.scenarios.Scenario`)."""
     from ..env import QuadAttitudeEnv
     from ..serialization import jsonable
     from .registry import controller_margins, nominal_latency_s
@@ -74,7 +75,8 @@ def stability_margins_of(results: Results) -> dict[str, Any] | None:
     found = {name: m for name, m in found.items() if m is not None}
     if not found:
         return None
-    return {"nominal_latency_s": nominal_latency_s(env), "policies": found}
+    base_only = [n for n in found if str(policies[n].get("class", "")).partition(".")[0] != "controllers"]
+    return {"nominal_latency_s": nominal_latency_s(env), "policies": found, "base_only": base_only}
 
 
 MARGIN_COLUMNS = (
@@ -95,14 +97,17 @@ def margins_markdown(margins: dict[str, Any]) -> list[str]:
         "Each axis's loop broken at the actuator and linearized at zero error (PPN-PI: Γ'(0) = 1, ρ = ρ∞), with the "
         f"rotor lag, the zero-order hold and the scenario's nominal latency ({latency_ms:.3g} ms: actuation + "
         "sensing, a range counted as its midpoint) in the loop; the delay margin is the extra delay the loop "
-        "tolerates on top of it (`controllers.stability_margins`).",
+        "tolerates on top of it (`controllers.stability_margins`). A residual agent's rows (marked \"base only\") "
+        "are the margins of its classical base alone: the learned correction is not linearized, so they do not "
+        "bound the agent's; the robustness suite measures it.",
         "",
         *_header("policy", ["axis", *(h for h, _, _ in MARGIN_COLUMNS), "closed loop"]),
     ]
     for name, axes in margins["policies"].items():
         for axis, m in axes.items():
             cells = [_fmt(m[key] * factor) for _, key, factor in MARGIN_COLUMNS]
-            lines.append(_row(f"`{name}`", [axis, *cells, "stable" if m["closed_loop_stable"] else "UNSTABLE"]))
+            label = f"`{name}` (base only)" if name in margins.get("base_only", ()) else f"`{name}`"
+            lines.append(_row(label, [axis, *cells, "stable" if m["closed_loop_stable"] else "UNSTABLE"]))
     return lines
 
 

@@ -1,0 +1,152 @@
+"""Scenario mixtures for training (``ScenarioMixVecEnv``, ``--mix``) and the imitation warm start."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import quad_attitude_env  # noqa: F401
+from quad_attitude_env.sb3_vec import QuadAttitudeSB3VecEnv, ScenarioMixVecEnv
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_mix_equals_its_blocks_run_alone():
+    """Env i of a default(2) + train(3) mix is env i of the block run alone with the same seeds: the same
+    observations, rewards and dones every step, through autoresets (1.2 episodes of 1 s)."""
+    kw = {"episode_seconds": 1.0}
+    mix = ScenarioMixVecEnv(
+        [QuadAttitudeSB3VecEnv(2, scenario="default", **kw), QuadAttitudeSB3VecEnv(3, scenario="train", **kw)]
+    )
+    alone_d = QuadAttitudeSB3VecEnv(2, scenario="default", **kw)
+    alone_t = QuadAttitudeSB3VecEnv(5, scenario="train", **kw)  # seeds 7..11; rows 2..4 carry seeds 9..11
+    for v in (mix, alone_d, alone_t):
+        v.seed(7)
+    obs, od, ot = mix.reset(), alone_d.reset(), alone_t.reset()
+    np.testing.assert_array_equal(obs, np.concatenate([od, ot[2:]]))
+    rng = np.random.default_rng(0)
+    dones_seen = 0
+    for _ in range(120):
+        act = rng.uniform(-0.05, 0.05, (5, 3)).astype(np.float32)
+        mix.step_async(act)
+        alone_d.step_async(act[:2])
+        alone_t.step_async(np.concatenate([act[:2], act[2:]]))
+        o, r, d, infos = mix.step_wait()
+        o1, r1, d1, _ = alone_d.step_wait()
+        o2, r2, d2, _ = alone_t.step_wait()
+        np.testing.assert_array_equal(o, np.concatenate([o1, o2[2:]]))
+        np.testing.assert_array_equal(r, np.concatenate([r1, r2[2:]]))
+        np.testing.assert_array_equal(d, np.concatenate([d1, d2[2:]]))
+        dones_seen += int(d.sum())
+        assert all(("terminal_observation" in infos[i]) == bool(d[i]) for i in range(5))
+    assert dones_seen >= 5
+    assert mix.get_attr("scenario")[0].name == "default"
+    with pytest.raises(ValueError, match="span several"):
+        mix.env_method("episode_constants", indices=[1, 2])
+
+
+def test_mix_rejects_blocks_a_policy_could_not_share():
+    with pytest.raises(ValueError, match="scenario.dt"):
+        ScenarioMixVecEnv([QuadAttitudeSB3VecEnv(1), QuadAttitudeSB3VecEnv(1, control_hz=200.0)])
+    with pytest.raises(ValueError, match="scenario.params"):
+        ScenarioMixVecEnv([QuadAttitudeSB3VecEnv(1), QuadAttitudeSB3VecEnv(1, params={"mass": 1.5})])
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--mix", "train"], "SCENARIO:N"),
+        (["--mix", "nowhere:2"], "SCENARIO:N"),
+        (["--mix", "train:0"], "SCENARIO:N"),
+        (["--mix", "train:8"], "leave at least one"),
+        (["--mix", "train:2", "--vec", "dummy"], "--vec native"),
+        (["--imitate", "pid", "--init-from", "ppo"], "--imitate and --init-from"),
+    ],
+)
+def test_bad_mix_or_imitation_flags_fail_before_any_work(tmp_path: Path, args, message):
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "train_ppo.py"), "--out", str(out), *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and message in proc.stderr
+    assert not (out / "meta.json").exists()
+
+
+def test_imitation_alone_flies_close_to_the_teacher():
+    """After DAgger on default (2 rounds × 16k steps, no PPO update), the student flies fresh episodes (seeds
+    500, 501) without a crash and within 2× the PID's RMSE; the untrained policy it started from does not."""
+    import gymnasium as gym
+    import torch as th
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.imitation import imitate
+    from agents.loading import agent_class
+    from agents.residual import make_base
+    from agents.wrappers import HistoryFeatures
+    from quad_attitude_env.metrics import episode_metrics
+    from quad_attitude_env.rollout import rollout
+
+    th.manual_seed(0)
+    features = {"integral_tau": 1.0, "fine_scale": 0.01}
+    venv = VecNormalize(HistoryFeatures.vec_wrapper(QuadAttitudeSB3VecEnv(8), **features), gamma=0.98)
+    venv.seed(0)
+    model = PPO("MlpPolicy", venv, n_steps=64, gamma=0.98, seed=0, device="cpu")
+    env = HistoryFeatures(gym.make("QuadAttitude-v0"), **features)
+    raw = gym.make("QuadAttitude-v0").unwrapped
+    pid = make_base(raw, "pid", "tuned")
+
+    def scores(policy, on):
+        rows = [episode_metrics(rollout(policy, on, seed)) for seed in (500, 501)]
+        return np.array([r["rmse_mean_deg"] for r in rows]), sum(r["terminated"] for r in rows)
+
+    untrained, _ = scores(agent_class("PPO")(model, None), env)
+    record = imitate(model, "pid", "tuned", steps=16_000, rounds=2, seed=0)
+    assert record["rounds"] == 2 and len(record["action_mse"]) == 2
+    student, crashes = scores(agent_class("PPO")(model, venv.obs_rms, venv.clip_obs, venv.epsilon), env)
+    teacher, _ = scores(pid, raw)
+    assert crashes == 0 and np.all(student < 2 * teacher), (student, teacher)
+    assert np.all(untrained > 5 * teacher), untrained
+
+
+def test_residual_imitating_its_own_base_learns_no_correction():
+    """In a residual run the label is the correction (teacher − base)/β: with the base as the teacher it is 0."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from agents.imitation import imitate
+    from agents.residual import ResidualWrapper
+
+    venv = ResidualWrapper.vec_wrapper(QuadAttitudeSB3VecEnv(2), base="pid", base_params="tuned", beta=0.1)
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=16, seed=0, device="cpu")
+    record = imitate(model, "pid", "tuned", steps=2000, rounds=1, seed=0)
+    assert record["action_mse"][0] < 1e-4
+    obs = th.as_tensor(venv.reset())
+    with th.no_grad():
+        assert float(model.policy._predict(obs, True).abs().max()) < 0.02
+
+
+def test_imitation_is_recorded_and_counted_in_the_wall_time(tmp_path: Path):
+    out = tmp_path / "run"
+    subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "train_ppo.py"), "--hyperparams", "ppo_imitation"]
+        + ["--mix", "train:1", "--n-envs", "2", "--imitate", "pid", "--imitate-steps", "400"]
+        + ["--timesteps", "1024", "--eval-freq", "0", "--no-progress", "--out", str(out)],
+        cwd=ROOT,
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["imitation"]["teacher"] == "pid" and meta["imitation"]["steps_per_round"] == 400
+    assert meta["wall_time_s"] >= meta["imitation"]["wall_s"] > 0
+    assert meta["config"]["mix"] == ["train:1"]
