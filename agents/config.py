@@ -219,6 +219,12 @@ class TrainConfig:
         "the rest on --scenario (which the learning curve and --ship evaluate)",
         metavar="SCENARIO:N",
     )
+    mix_overrides: dict[str, Any] = option(
+        {},
+        "env keyword arguments of the --mix blocks only, as JSON (its top-level keys replace the run's)",
+        flag="--mix-kwargs",
+        metavar="JSON",
+    )
     env_overrides: dict[str, Any] = option(
         {}, "extra env keyword arguments as JSON, e.g. '{\"episode_seconds\": 1}'", flag="--env-kwargs", metavar="JSON"
     )
@@ -279,6 +285,8 @@ def check_config(cfg: TrainConfig) -> None:
     if cfg.imitate is not None and cfg.init_from is not None:
         raise ValueError("--imitate and --init-from both set the starting weights; give one")
     mix_counts(cfg, int(cfg.n_envs or read_hyperparams(cfg.hyperparams).n_envs))
+    if cfg.mix_overrides and not cfg.mix:
+        raise ValueError("--mix-kwargs applies to the --mix blocks; give --mix too")
     if cfg.mix and cfg.vec != "native":
         raise ValueError(f"--mix needs --vec native (the batched vector env), got --vec {cfg.vec}")
     check_writable_dir(cfg.out)

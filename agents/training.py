@@ -77,6 +77,12 @@ def env_kwargs_for(hp: Hyperparams, cfg: TrainConfig) -> dict[str, Any]:
     return kwargs
 
 
+def block_kwargs(env_kwargs: dict[str, Any], cfg: TrainConfig, k: int, scenario: str) -> dict[str, Any]:
+    """The env keyword arguments of block ``k`` of a ``--mix`` run: the run's, on ``scenario``, and for the mix
+    blocks (k ≥ 1) ``--mix-kwargs`` on top."""
+    return {**env_kwargs, "scenario": scenario, **(cfg.mix_overrides if k else {})}
+
+
 def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Path | None):
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
@@ -98,7 +104,10 @@ def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Pa
             if any(name.endswith("PrivilegedObservation") for name, _ in hp.env_wrapper):
                 raise ValueError("--mix: PrivilegedObservation reads one scenario's episode draws; train it unmixed")
             venv = ScenarioMixVecEnv(
-                [QuadAttitudeSB3VecEnv(n, info_keys=tuple(keys), **{**env_kwargs, "scenario": s}) for s, n in blocks]
+                [
+                    QuadAttitudeSB3VecEnv(n, info_keys=tuple(keys), **block_kwargs(env_kwargs, cfg, k, s))
+                    for k, (s, n) in enumerate(blocks)
+                ]
             )
         venv = VecMonitor(venv, str(monitor_dir / "vec") if monitor_dir else None)
         for name, kwargs in hp.env_wrapper:

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import quad_attitude_env  # noqa: F401
+from quad_attitude_env import make_scenario
 from quad_attitude_env.sb3_vec import QuadAttitudeSB3VecEnv, ScenarioMixVecEnv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,6 +51,23 @@ def test_mix_equals_its_blocks_run_alone():
         mix.env_method("episode_constants", indices=[1, 2])
 
 
+def test_mix_kwargs_apply_to_the_mix_blocks_only():
+    from agents.config import TrainConfig, read_hyperparams
+    from agents.training import make_vec_env
+
+    latency = {"actuation_s": [0.0, 0.025], "sensing_s": [0.0, 0.008]}
+    cfg = TrainConfig(hyperparams="ppo", mix=["train:3"], mix_overrides={"disturbances": {"latency": latency}})
+    venv = make_vec_env(read_hyperparams("ppo"), cfg, 5, None)
+    while not isinstance(venv, ScenarioMixVecEnv):
+        venv = venv.venv
+    (primary, n1), (mixed, n2) = [(b.venv.scenario, b.num_envs) for b in venv.blocks]
+    assert (primary.name, n1, mixed.name, n2) == ("default", 2, "train", 3)
+    got = mixed.disturbances.latency
+    assert (tuple(got.actuation_s), tuple(got.sensing_s)) == ((0.0, 0.025), (0.0, 0.008))
+    assert primary.disturbances.latency == make_scenario("default").disturbances.latency
+    assert mixed.disturbances.rotor_failure == make_scenario("train").disturbances.rotor_failure
+
+
 def test_mix_rejects_blocks_a_policy_could_not_share():
     with pytest.raises(ValueError, match="scenario.dt"):
         ScenarioMixVecEnv([QuadAttitudeSB3VecEnv(1), QuadAttitudeSB3VecEnv(1, control_hz=200.0)])
@@ -66,6 +84,7 @@ def test_mix_rejects_blocks_a_policy_could_not_share():
         (["--mix", "train:8"], "leave at least one"),
         (["--mix", "train:2", "--vec", "dummy"], "--vec native"),
         (["--imitate", "pid", "--init-from", "ppo"], "--imitate and --init-from"),
+        (["--mix-kwargs", '{"episode_seconds": 1}'], "give --mix too"),
     ],
 )
 def test_bad_mix_or_imitation_flags_fail_before_any_work(tmp_path: Path, args, message):
