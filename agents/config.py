@@ -219,9 +219,10 @@ class TrainConfig:
         "the rest on --scenario (which the learning curve and --ship evaluate)",
         metavar="SCENARIO:N",
     )
-    mix_overrides: dict[str, Any] = option(
-        {},
-        "env keyword arguments of the --mix blocks only, as JSON (its top-level keys replace the run's)",
+    mix_overrides: list[dict] = option(
+        [],
+        "env keyword arguments of the --mix blocks only, as JSON: one object for every block, or one per --mix "
+        "entry (top-level keys replace the run's)",
         flag="--mix-kwargs",
         metavar="JSON",
     )
@@ -287,6 +288,11 @@ def check_config(cfg: TrainConfig) -> None:
     mix_counts(cfg, int(cfg.n_envs or read_hyperparams(cfg.hyperparams).n_envs))
     if cfg.mix_overrides and not cfg.mix:
         raise ValueError("--mix-kwargs applies to the --mix blocks; give --mix too")
+    if len(cfg.mix_overrides) not in (0, 1, len(cfg.mix)):
+        raise ValueError(
+            f"--mix-kwargs takes one JSON object for all --mix blocks or one per entry ({len(cfg.mix)}), "
+            f"got {len(cfg.mix_overrides)}"
+        )
     if cfg.mix and cfg.vec != "native":
         raise ValueError(f"--mix needs --vec native (the batched vector env), got --vec {cfg.vec}")
     check_writable_dir(cfg.out)

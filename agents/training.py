@@ -79,8 +79,11 @@ def env_kwargs_for(hp: Hyperparams, cfg: TrainConfig) -> dict[str, Any]:
 
 def block_kwargs(env_kwargs: dict[str, Any], cfg: TrainConfig, k: int, scenario: str) -> dict[str, Any]:
     """The env keyword arguments of block ``k`` of a ``--mix`` run: the run's, on ``scenario``, and for the mix
-    blocks (k ≥ 1) ``--mix-kwargs`` on top."""
-    return {**env_kwargs, "scenario": scenario, **(cfg.mix_overrides if k else {})}
+    blocks (k ≥ 1) their ``--mix-kwargs`` entry (or the one entry for all) on top."""
+    extra = {}
+    if k and cfg.mix_overrides:
+        extra = cfg.mix_overrides[k - 1] if len(cfg.mix_overrides) > 1 else cfg.mix_overrides[0]
+    return {**env_kwargs, "scenario": scenario, **extra}
 
 
 def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Path | None):

@@ -56,12 +56,15 @@ def test_mix_kwargs_apply_to_the_mix_blocks_only():
     from agents.training import make_vec_env
 
     latency = {"actuation_s": [0.0, 0.025], "sensing_s": [0.0, 0.008]}
-    cfg = TrainConfig(hyperparams="ppo", mix=["train:3"], mix_overrides={"disturbances": {"latency": latency}})
-    venv = make_vec_env(read_hyperparams("ppo"), cfg, 5, None)
+    cfg = TrainConfig(
+        hyperparams="ppo", mix=["train:3", "default:1"], mix_overrides=[{"disturbances": {"latency": latency}}, {}]
+    )
+    venv = make_vec_env(read_hyperparams("ppo"), cfg, 6, None)
     while not isinstance(venv, ScenarioMixVecEnv):
         venv = venv.venv
-    (primary, n1), (mixed, n2) = [(b.venv.scenario, b.num_envs) for b in venv.blocks]
-    assert (primary.name, n1, mixed.name, n2) == ("default", 2, "train", 3)
+    (primary, n1), (mixed, n2), (third, n3) = [(b.venv.scenario, b.num_envs) for b in venv.blocks]
+    assert (primary.name, n1, mixed.name, n2, third.name, n3) == ("default", 2, "train", 3, "default", 1)
+    assert third == primary
     got = mixed.disturbances.latency
     assert (tuple(got.actuation_s), tuple(got.sensing_s)) == ((0.0, 0.025), (0.0, 0.008))
     assert primary.disturbances.latency == make_scenario("default").disturbances.latency
@@ -85,6 +88,7 @@ def test_mix_rejects_blocks_a_policy_could_not_share():
         (["--mix", "train:2", "--vec", "dummy"], "--vec native"),
         (["--imitate", "pid", "--init-from", "ppo"], "--imitate and --init-from"),
         (["--mix-kwargs", '{"episode_seconds": 1}'], "give --mix too"),
+        (["--mix", "train:1", "train:1", "--mix-kwargs", "{}", "{}", "{}"], "one per entry (2), got 3"),
     ],
 )
 def test_bad_mix_or_imitation_flags_fail_before_any_work(tmp_path: Path, args, message):
