@@ -285,6 +285,11 @@ def check_config(cfg: TrainConfig) -> None:
             )
     if cfg.imitate is not None and cfg.init_from is not None:
         raise ValueError("--imitate and --init-from both set the starting weights; give one")
+    if cfg.imitate is not None and cfg.algo != "ppo":
+        raise ValueError(f"--imitate fits a PPO MLP policy; --algo {cfg.algo} has no such actor")
+    wrappers = [name for name, _ in read_hyperparams(cfg.hyperparams).env_wrapper]
+    if cfg.mix and any(name.endswith("PrivilegedObservation") for name in wrappers):
+        raise ValueError("--mix: PrivilegedObservation reads one scenario's episode draws; train it unmixed")
     mix_counts(cfg, int(cfg.n_envs or read_hyperparams(cfg.hyperparams).n_envs))
     if cfg.mix_overrides and not cfg.mix:
         raise ValueError("--mix-kwargs applies to the --mix blocks; give --mix too")

@@ -104,8 +104,6 @@ def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Pa
         if len(blocks) == 1:
             venv = QuadAttitudeSB3VecEnv(n_envs, info_keys=tuple(keys), **env_kwargs)
         else:
-            if any(name.endswith("PrivilegedObservation") for name, _ in hp.env_wrapper):
-                raise ValueError("--mix: PrivilegedObservation reads one scenario's episode draws; train it unmixed")
             venv = ScenarioMixVecEnv(
                 [
                     QuadAttitudeSB3VecEnv(n, info_keys=tuple(keys), **block_kwargs(env_kwargs, cfg, k, s))

@@ -88,6 +88,8 @@ def test_mix_rejects_blocks_a_policy_could_not_share():
         (["--mix", "train:2", "--vec", "dummy"], "--vec native"),
         (["--imitate", "pid", "--init-from", "ppo"], "--imitate and --init-from"),
         (["--mix-kwargs", '{"episode_seconds": 1}'], "give --mix too"),
+        (["--imitate", "pid", "--algo", "sac", "--hyperparams", "sac"], "--algo sac"),
+        (["--mix", "train:2", "--hyperparams", "asymmetric_ppo"], "PrivilegedObservation"),
         (["--mix", "train:1", "train:1", "--mix-kwargs", "{}", "{}", "{}"], "one per entry (2), got 3"),
     ],
 )
