@@ -20,7 +20,7 @@ QuadAttitude-v0:
     - agents.wrappers.PrecisionReward:
         sigma: 0.02
         weight: 1.0
-  n_envs: 8
+  n_envs: 12           # the shipped runs: --mix train:5 default:3 leaves 4 on --scenario
   n_timesteps: !!float 3e6
   policy: 'MlpPolicy'
   normalize: "dict(norm_obs=True, norm_reward=True)"
