@@ -82,7 +82,8 @@ def agent_obs(agent, obs: np.ndarray) -> np.ndarray:
     from agents.wrappers import history_features
 
     feats, _ = history_features(
-        obs, None, None, agent.history_alpha, agent.integral_lambda, agent.fine_scale, agent.delta_rates
+        obs, None, None, agent.history_alpha, agent.integral_lambda, agent.fine_scale, agent.delta_rates,
+        agent.action_history,
     )
     return feats
 
