@@ -110,7 +110,7 @@ def test_scripts_check_names_and_out_before_any_work(tmp_path):
     assert "'robustness'" in _one_line_error(_run("evaluate.py", "--suite", "robust"))
     assert "--out" in _one_line_error(_run("evaluate.py", "--suite", "robustness", "--out", str(blocked / "x")))
     err = _one_line_error(_run("train_ppo.py", "--hyperparams", "nope", "--out", str(tmp_path / "r")))
-    assert "ppo, ppo_finetune, ppo_integral, recurrent_ppo, residual" in err
+    assert "ppo, ppo_finetune, ppo_imitation, ppo_integral, recurrent_ppo, residual" in err
     assert "--out" in _one_line_error(_run("train_ppo.py", "--out", str(blocked / "x")))
     err = _one_line_error(_run("train_residual.py", "--base", "pid", "--base-preset", "paper", "--out", str(tmp_path)))
     assert "available: hand, nominal, tuned" in err
