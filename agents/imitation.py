@@ -55,9 +55,10 @@ def imitate(
 ) -> dict[str, Any]:
     """Fit ``model``'s policy (a fresh SB3 PPO, plain or residual, on its training VecEnv) to ``teacher`` (a
     residual base name: ``"pid"`` or ``"ppn_pi"``, with its parameter ``preset``): ``rounds`` rounds of
-    ``steps`` env steps each.
-    ``noise`` is the std of the exploration noise added to the acting policy [student action units].
-    Returns a provenance record (settings, per-round imitation MSE, wall time [s])."""
+    ``steps`` env steps each (over all envs). ``noise`` is the std of the Gaussian noise added to the acting
+    policy's action [student action units]; the critic is fitted to discounted returns of the normalized
+    rewards (as PPO's value targets). Returns a provenance record (settings, per-round imitation MSE on all
+    labels so far, wall time [s])."""
     import torch as th
 
     for name, value in (("steps", steps), ("rounds", rounds), ("epochs", epochs), ("batch_size", batch_size)):
