@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from script_runs import run_script, train_meta
 
 import quad_attitude_env  # noqa: F401
 from quad_attitude_env import make_scenario
 from quad_attitude_env.sb3_vec import QuadAttitudeSB3VecEnv, ScenarioMixVecEnv
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_mix_equals_its_blocks_run_alone():
@@ -95,13 +91,7 @@ def test_mix_rejects_blocks_a_policy_could_not_share():
 )
 def test_bad_mix_or_imitation_flags_fail_before_any_work(tmp_path: Path, args, message):
     out = tmp_path / "run"
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "train_ppo.py"), "--out", str(out), *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    proc = run_script("train_ppo.py", "--out", str(out), *args)
     assert proc.returncode == 2 and message in proc.stderr
     assert not (out / "meta.json").exists()
 
@@ -161,17 +151,11 @@ def test_residual_imitating_its_own_base_learns_no_correction():
 
 
 def test_imitation_is_recorded_and_counted_in_the_wall_time(tmp_path: Path):
-    out = tmp_path / "run"
-    subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "train_ppo.py"), "--hyperparams", "ppo_imitation"]
-        + ["--mix", "train:1", "--n-envs", "2", "--imitate", "pid", "--imitate-steps", "400"]
-        + ["--timesteps", "1024", "--eval-freq", "0", "--no-progress", "--out", str(out)],
-        cwd=ROOT,
-        check=True,
-        capture_output=True,
-        timeout=300,
+    meta = train_meta(
+        tmp_path / "run",
+        *["--hyperparams", "ppo_imitation", "--mix", "train:1", "--n-envs", "2", "--imitate", "pid"],
+        *["--imitate-steps", "400", "--timesteps", "1024", "--eval-freq", "0", "--no-progress"],
     )
-    meta = json.loads((out / "meta.json").read_text())
     assert meta["imitation"]["teacher"] == "pid" and meta["imitation"]["steps_per_round"] == 400
     assert meta["wall_time_s"] >= meta["imitation"]["wall_s"] > 0
     assert meta["config"]["mix"] == ["train:1"]

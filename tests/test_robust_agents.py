@@ -4,13 +4,12 @@ the ``train`` scenario and the wall-clock budget."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from script_runs import train_meta
 
 import quad_attitude_env  # noqa: F401
 from quad_attitude_env import make_scenario
@@ -176,16 +175,10 @@ def test_train_scenario_randomizes_what_the_suite_sweeps():
 
 
 def test_max_wall_s_stops_training(tmp_path: Path):
-    out = tmp_path / "run"
-    subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "train_ppo.py"), "--timesteps", "1000000", "--max-wall-s", "3"]
-        + ["--n-envs", "2", "--eval-freq", "0", "--no-progress", "--out", str(out)],
-        cwd=ROOT,
-        check=True,
-        capture_output=True,
-        timeout=300,
+    meta = train_meta(
+        tmp_path / "run",
+        *["--timesteps", "1000000", "--max-wall-s", "3", "--n-envs", "2", "--eval-freq", "0", "--no-progress"],
     )
-    meta = json.loads((out / "meta.json").read_text())
     assert meta["num_timesteps"] < 1_000_000 and meta["wall_time_s"] < 60
 
 
