@@ -253,6 +253,7 @@ def check_config(cfg: TrainConfig) -> None:
     path = Path(cfg.hyperparams)
     if not path.exists() and cfg.hyperparams not in HYPERPARAM_NAMES:
         raise ValueError(f"--hyperparams {cfg.hyperparams!r}: no such file; available: {', '.join(HYPERPARAM_NAMES)}")
+    hp = read_hyperparams(cfg.hyperparams)
     for flag, value in (("--checkpoint-freq", cfg.checkpoint_freq), ("--eval-freq", cfg.eval_freq)):
         if value < 0:
             raise ValueError(f"{flag} must be >= 0, got {value}")
@@ -271,7 +272,6 @@ def check_config(cfg: TrainConfig) -> None:
     if cfg.base is not None or cfg.base_preset is not None:
         from .residual import BASE_PRESETS
 
-        hp = read_hyperparams(cfg.hyperparams)
         entry = next((kw for name, kw in hp.env_wrapper if name.endswith("ResidualWrapper")), None)
         if entry is None:
             raise ValueError(
@@ -287,10 +287,9 @@ def check_config(cfg: TrainConfig) -> None:
         raise ValueError("--imitate and --init-from both set the starting weights; give one")
     if cfg.imitate is not None and cfg.algo != "ppo":
         raise ValueError(f"--imitate fits a PPO MLP policy; --algo {cfg.algo} has no such actor")
-    wrappers = [name for name, _ in read_hyperparams(cfg.hyperparams).env_wrapper]
-    if cfg.mix and any(name.endswith("PrivilegedObservation") for name in wrappers):
+    if cfg.mix and any(name.endswith("PrivilegedObservation") for name, _ in hp.env_wrapper):
         raise ValueError("--mix: PrivilegedObservation reads one scenario's episode draws; train it unmixed")
-    mix_counts(cfg, int(cfg.n_envs or read_hyperparams(cfg.hyperparams).n_envs))
+    mix_counts(cfg, int(cfg.n_envs or hp.n_envs))
     if cfg.mix_overrides and not cfg.mix:
         raise ValueError("--mix-kwargs applies to the --mix blocks; give --mix too")
     if len(cfg.mix_overrides) not in (0, 1, len(cfg.mix)):

@@ -166,12 +166,13 @@ class ScenarioMixVecEnv(VecEnv):
         self.offsets = np.cumsum([0] + [b.num_envs for b in blocks])
         super().__init__(int(self.offsets[-1]), first.observation_space, first.action_space)
 
-    def _split(self, values: Sequence[Any]) -> list[list[Any]]:
-        return [list(values[a:b]) for a, b in zip(self.offsets[:-1], self.offsets[1:])]
+    def _split(self, values: Sequence[Any]) -> list[Any]:
+        """``values`` (per env of the mix) cut into one slice per block."""
+        return [values[a:b] for a, b in zip(self.offsets[:-1], self.offsets[1:])]
 
     def reset(self):
         for block, seeds, options in zip(self.blocks, self._split(self._seeds), self._split(self._options)):
-            block._seeds, block._options = seeds, options
+            block._seeds, block._options = list(seeds), list(options)
         obs = np.concatenate([b.reset() for b in self.blocks])
         self.reset_infos = [info for b in self.blocks for info in b.reset_infos]
         self._reset_seeds()
@@ -179,8 +180,8 @@ class ScenarioMixVecEnv(VecEnv):
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        for block, (a, b) in zip(self.blocks, zip(self.offsets[:-1], self.offsets[1:])):
-            block.step_async(actions[a:b])
+        for block, part in zip(self.blocks, self._split(actions)):
+            block.step_async(part)
 
     def step_wait(self) -> VecEnvStepReturn:
         parts = [b.step_wait() for b in self.blocks]
