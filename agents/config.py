@@ -12,6 +12,7 @@ Python string (evaluated with ``nn`` = ``torch.nn`` in scope), ``learning_rate``
 from __future__ import annotations
 
 import copy
+import dataclasses
 import importlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +37,10 @@ ZOO_KEYS = (
     "vec_env_wrapper",
     "monitor_kwargs",
 )
+PROJECT_KEYS = ("algo", "mix", "mix_kwargs")
+"""Keys of a hyperparameter file that this package's training reads and removes before the algorithm sees them:
+``algo`` (an :data:`ALGOS` name; ``--algo`` overrides it), ``mix`` (a list of ``SCENARIO:N``, as ``--mix``) and
+``mix_kwargs`` (a list of env keyword mappings, as ``--mix-kwargs``)."""
 
 
 class LinearSchedule:
@@ -62,6 +67,12 @@ class Hyperparams:
     env_wrapper: list[tuple[str, dict[str, Any]]] = field(default_factory=list)
     """``(dotted class name, kwargs)`` applied to each env, innermost first."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    algo: str | None = None
+    """The file's ``algo`` (None: not given)."""
+    mix: list[str] = field(default_factory=list)
+    """The file's ``mix`` entries (``SCENARIO:N``)."""
+    mix_kwargs: list[dict[str, Any]] = field(default_factory=list)
+    """The file's ``mix_kwargs`` (one mapping for all ``mix`` blocks, or one per entry)."""
     algo_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of the SB3 algorithm (``policy`` included), schedules and ``policy_kwargs`` built."""
     raw: dict[str, Any] = field(default_factory=dict)
@@ -126,7 +137,7 @@ def read_hyperparams(path: str | Path, env_id: str = ENV_ID) -> Hyperparams:
         normalize = {}
     if normalize is False:
         normalize = None
-    algo = {k: v for k, v in hp.items() if k not in ZOO_KEYS}
+    algo = {k: v for k, v in hp.items() if k not in ZOO_KEYS + PROJECT_KEYS}
     if isinstance(algo.get("policy_kwargs"), str):
         algo["policy_kwargs"] = _eval_python(algo["policy_kwargs"])
     for key in ("learning_rate", "clip_range", "clip_range_vf"):
@@ -143,9 +154,32 @@ def read_hyperparams(path: str | Path, env_id: str = ENV_ID) -> Hyperparams:
         normalize=normalize,
         env_wrapper=_wrappers(hp.get("env_wrapper")),
         env_kwargs=dict(hp.get("env_kwargs") or {}),
+        algo=_file_algo(hp.get("algo"), path),
+        mix=_str_list(hp.get("mix"), "mix", path),
+        mix_kwargs=_dict_list(hp.get("mix_kwargs"), "mix_kwargs", path),
         algo_kwargs=algo,
         raw=raw,
     )
+
+
+def _file_algo(value: Any, path: Path) -> str | None:
+    if value is not None and value not in ALGOS:
+        raise ValueError(f"{path}: algo must be one of {ALGOS}, got {value!r}")
+    return value
+
+
+def _str_list(value: Any, key: str, path: Path) -> list[str]:
+    items = [] if value is None else value
+    if not isinstance(items, list) or not all(isinstance(v, str) for v in items):
+        raise ValueError(f"{path}: {key} must be a list of strings, got {value!r}")
+    return list(items)
+
+
+def _dict_list(value: Any, key: str, path: Path) -> list[dict[str, Any]]:
+    items = [] if value is None else value
+    if not isinstance(items, list) or not all(isinstance(v, dict) for v in items):
+        raise ValueError(f"{path}: {key} must be a list of mappings, got {value!r}")
+    return [dict(v) for v in items]
 
 
 # ---- the run configuration ------------------------------------------------------------------------------------
@@ -181,12 +215,12 @@ class TrainConfig:
     """Everything a training run depends on; each field with help text is a flag of the training scripts."""
 
     hyperparams: str = option("ppo", f"rl-zoo3 hyperparameter file: a path, or one of {', '.join(HYPERPARAM_NAMES)}")
-    scenario: str = option(
-        "default",
-        "scenario preset of the training env (overrides the file's env_kwargs.scenario)",
+    scenario: str | None = option(
+        None,
+        "scenario preset of the training env (default: the file's env_kwargs.scenario, else default)",
         choices=sorted(SCENARIOS),
     )
-    algo: str = option("ppo", "SB3 algorithm", choices=ALGOS)
+    algo: str | None = option(None, "SB3 algorithm (default: the file's algo, else ppo)", choices=ALGOS)
     timesteps: int | None = option(None, "total environment steps (default: the file's n_timesteps)")
     seed: int = option(0, "random seed of the run")
     out: str = option("runs/ppo", "run directory, checked writable before any work")
@@ -216,13 +250,13 @@ class TrainConfig:
     mix: list[str] = option(
         [],
         "train on a scenario mixture: SCENARIO:N runs N of the n_envs on SCENARIO (same env overrides), "
-        "the rest on --scenario (which the learning curve and --ship evaluate)",
+        "the rest on --scenario (which the learning curve and --ship evaluate); default: the file's mix",
         metavar="SCENARIO:N",
     )
     mix_overrides: list[dict] = option(
         [],
         "env keyword arguments of the --mix blocks only, as JSON: one object for every block, or one per --mix "
-        "entry (top-level keys replace the run's)",
+        "entry (top-level keys replace the run's); default: the file's mix_kwargs",
         flag="--mix-kwargs",
         metavar="JSON",
     )
@@ -248,12 +282,27 @@ class TrainConfig:
     """The command line (provenance)."""
 
 
+def resolve(cfg: TrainConfig, hp: Hyperparams) -> TrainConfig:
+    """``cfg`` with what its flags left unset taken from the hyperparameter file ``hp``: ``scenario`` (the file's
+    ``env_kwargs.scenario``, else ``default``), ``algo`` (else ``ppo``), ``mix`` and ``mix_overrides`` (the
+    file's ``mix``/``mix_kwargs``, when no ``--mix`` is given). An explicit flag always wins."""
+    from_file = not cfg.mix
+    return dataclasses.replace(
+        cfg,
+        scenario=cfg.scenario or hp.env_kwargs.get("scenario") or "default",
+        algo=cfg.algo or hp.algo or "ppo",
+        mix=list(cfg.mix) if cfg.mix else list(hp.mix),
+        mix_overrides=list(cfg.mix_overrides) if (cfg.mix_overrides or not from_file) else list(hp.mix_kwargs),
+    )
+
+
 def check_config(cfg: TrainConfig) -> None:
     """``ValueError`` naming the flag for a configuration that cannot run (before any work)."""
     path = Path(cfg.hyperparams)
     if not path.exists() and cfg.hyperparams not in HYPERPARAM_NAMES:
         raise ValueError(f"--hyperparams {cfg.hyperparams!r}: no such file; available: {', '.join(HYPERPARAM_NAMES)}")
     hp = read_hyperparams(cfg.hyperparams)
+    cfg = resolve(cfg, hp)
     for flag, value in (("--checkpoint-freq", cfg.checkpoint_freq), ("--eval-freq", cfg.eval_freq)):
         if value < 0:
             raise ValueError(f"{flag} must be >= 0, got {value}")

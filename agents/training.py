@@ -40,6 +40,7 @@ from .config import (
     import_by_name,
     mix_counts,
     read_hyperparams,
+    resolve,
 )
 
 LEARNING_CURVE_HEADER = "timesteps,wall_s,rmse_mean_deg,return,terminations\n"
@@ -72,7 +73,7 @@ class EnvFactory:
 
 def env_kwargs_for(hp: Hyperparams, cfg: TrainConfig) -> dict[str, Any]:
     kwargs = dict(hp.env_kwargs)
-    kwargs["scenario"] = cfg.scenario
+    kwargs["scenario"] = cfg.scenario or kwargs.get("scenario") or "default"
     kwargs.update(cfg.env_overrides)
     return kwargs
 
@@ -89,6 +90,7 @@ def block_kwargs(env_kwargs: dict[str, Any], cfg: TrainConfig, k: int, scenario:
 def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Path | None):
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
+    cfg = resolve(cfg, hp)
     env_kwargs = env_kwargs_for(hp, cfg)
     if cfg.vec == "native":
         from quad_attitude_env.sb3_vec import QuadAttitudeSB3VecEnv, ScenarioMixVecEnv
@@ -259,10 +261,11 @@ def train(cfg: TrainConfig) -> Path:
     from stable_baselines3.common.vec_env import VecNormalize
 
     torch.set_num_threads(cfg.torch_threads)
+    hp = read_hyperparams(cfg.hyperparams)
+    cfg = resolve(cfg, hp)
     algo = algo_class(cfg.algo)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    hp = read_hyperparams(cfg.hyperparams)
     hp = dataclasses.replace(hp, env_wrapper=env_wrappers(hp, cfg))
     total = int(cfg.timesteps if cfg.timesteps is not None else hp.n_timesteps)
     n_envs = int(cfg.n_envs or hp.n_envs)

@@ -281,10 +281,12 @@ class HistoryFeaturesVec(VecEnvWrapper):
     def step_wait(self):
         obs, rew, dones, infos = self.venv.step_wait()
         old = self._mem
-        for i in np.flatnonzero(dones):
-            term = infos[i].get("terminal_observation")
-            if term is not None and old is not None:
-                infos[i]["terminal_observation"] = self.history(term[None], old[i : i + 1], None)[0][0]
+        ended = [i for i in np.flatnonzero(dones) if infos[i].get("terminal_observation") is not None]
+        if ended and old is not None:
+            terminal = np.stack([infos[i]["terminal_observation"] for i in ended])
+            features = self.history(terminal, old[ended], None)[0]  # rows are independent: one batched call
+            for i, f in zip(ended, features):
+                infos[i]["terminal_observation"] = f
         feat, self._mem = self.history(obs, old, dones)
         return feat, rew, dones, infos
 
@@ -334,9 +336,8 @@ class PrecisionReward(gym.Wrapper):
 
 
 class PrecisionRewardVec(VecEnvWrapper):
-    """:class:`PrecisionReward` for a VecEnv (the native adapter must copy ``angle_error`` into the infos)."""
-
-    info_keys = ("angle_error",)
+    """:class:`PrecisionReward` for a VecEnv over the native adapter (the true ``angle_error`` of every env is
+    read as one array, :meth:`~quad_attitude_env.sb3_vec.QuadAttitudeSB3VecEnv.step_info`)."""
 
     def __init__(self, venv, sigma: float = 0.02, weight: float = 1.0, floor: float = -100.0):
         super().__init__(venv)
@@ -347,9 +348,7 @@ class PrecisionRewardVec(VecEnvWrapper):
 
     def step_wait(self):
         obs, rew, dones, infos = self.venv.step_wait()
-        bonus = precision_bonus(np.stack([np.asarray(info["angle_error"]) for info in infos]), self.sigma, self.weight)
-        for info, b in zip(infos, bonus):
-            info["reward/precision"] = float(b)
+        bonus = precision_bonus(self.venv.step_info("angle_error"), self.sigma, self.weight)
         return obs, np.maximum(rew + bonus, self.floor).astype(np.float32), dones, infos
 
 

@@ -14,7 +14,9 @@ It behaves like ``DummyVecEnv([lambda: gym.make("QuadAttitude-v0", ...)] * n)`` 
 observations, rewards and dones; on a done the next episode's first observation is returned and the last one
 is in ``infos[i]["terminal_observation"]`` with ``infos[i]["TimeLimit.truncated"]``. To stay fast the
 per-env info dicts carry only those two keys (on done envs), plus the step-info keys listed in ``info_keys``
-(or all of them with ``info_keys="all"``). Episode statistics come from SB3's ``VecMonitor``.
+(or all of them with ``info_keys="all"``). :meth:`QuadAttitudeSB3VecEnv.step_info` gives any step-info key of
+the last step as one array over the envs, without building per-env dicts (what the batched wrappers read).
+Episode statistics come from SB3's ``VecMonitor``.
 
 All N envs share one scenario, so attributes and methods are the vector env's: ``get_attr`` returns its
 attribute once per index, ``set_attr`` sets it (all envs at once only), ``env_method`` calls it once and
@@ -61,7 +63,21 @@ class QuadAttitudeSB3VecEnv(VecEnv):
         self.venv = venv
         self.info_keys = info_keys
         self._actions: np.ndarray | None = None
+        self._infos: dict[str, Any] = {}
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+
+    def step_info(self, key: str) -> np.ndarray:
+        """Step-info ``key`` of the last step for every env, ``(num_envs, ...)``: on an env whose episode ended
+        in that step, the value of the step that ended it (not of the new episode's first observation)."""
+        infos = self._infos
+        if key not in infos:
+            raise KeyError(f"no step-info key {key!r} (has {sorted(k for k in infos if not k.startswith('_'))})")
+        value = np.asarray(infos[key])
+        final = infos.get("final_info", {})
+        if key in final:
+            done = np.asarray(infos["_final_info"])
+            value = np.where(done.reshape(-1, *[1] * (value.ndim - 1)), np.asarray(final[key]), value)
+        return value
 
     # ---- core API ----------------------------------------------------------------------------------------
     def reset(self):
@@ -82,6 +98,7 @@ class QuadAttitudeSB3VecEnv(VecEnv):
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rew, term, trunc, infos = self.venv.step(self._actions)
+        self._infos = infos
         dones = term | trunc
         n = self.num_envs
         keys = self.info_keys
@@ -165,6 +182,10 @@ class ScenarioMixVecEnv(VecEnv):
         self.blocks = list(blocks)
         self.offsets = np.cumsum([0] + [b.num_envs for b in blocks])
         super().__init__(int(self.offsets[-1]), first.observation_space, first.action_space)
+
+    def step_info(self, key: str) -> np.ndarray:
+        """:meth:`QuadAttitudeSB3VecEnv.step_info` of every block, concatenated in env order."""
+        return np.concatenate([b.step_info(key) for b in self.blocks])
 
     def _split(self, values: Sequence[Any]) -> list[Any]:
         """``values`` (per env of the mix) cut into one slice per block."""

@@ -19,6 +19,8 @@ from agents.config import LinearSchedule, read_hyperparams
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = [
+    "--scenario",
+    "default",
     "--n-envs",
     "2",
     "--env-kwargs",

@@ -53,7 +53,10 @@ def test_mix_kwargs_apply_to_the_mix_blocks_only():
 
     latency = {"actuation_s": [0.0, 0.025], "sensing_s": [0.0, 0.008]}
     cfg = TrainConfig(
-        hyperparams="ppo", mix=["train:3", "default:1"], mix_overrides=[{"disturbances": {"latency": latency}}, {}]
+        hyperparams="ppo",
+        scenario="default",
+        mix=["train:3", "default:1"],
+        mix_overrides=[{"disturbances": {"latency": latency}}, {}],
     )
     venv = make_vec_env(read_hyperparams("ppo"), cfg, 6, None)
     while not isinstance(venv, ScenarioMixVecEnv):
@@ -159,3 +162,24 @@ def test_imitation_is_recorded_and_counted_in_the_wall_time(tmp_path: Path):
     assert meta["imitation"]["teacher"] == "pid" and meta["imitation"]["steps_per_round"] == 400
     assert meta["wall_time_s"] >= meta["imitation"]["wall_s"] > 0
     assert meta["config"]["mix"] == ["train:1"]
+
+
+def test_the_file_sets_scenario_algo_and_mix_unless_a_flag_is_given(tmp_path):
+    from agents.config import TrainConfig, read_hyperparams, resolve
+
+    path = tmp_path / "hp.yml"
+    path.write_text(
+        "QuadAttitude-v0:\n  env_kwargs: {scenario: train}\n  algo: sac\n  mix: ['hard:2']\n"
+        "  mix_kwargs: [{episode_seconds: 2}]\n  n_envs: 4\n  policy: MlpPolicy\n"
+    )
+    hp = read_hyperparams(path)
+    assert "algo" not in hp.algo_kwargs and "mix" not in hp.algo_kwargs and "mix_kwargs" not in hp.algo_kwargs
+    cfg = resolve(TrainConfig(hyperparams=str(path)), hp)
+    expected = ("train", "sac", ["hard:2"], [{"episode_seconds": 2}])
+    assert (cfg.scenario, cfg.algo, cfg.mix, cfg.mix_overrides) == expected
+    cfg = resolve(TrainConfig(hyperparams=str(path), scenario="default", algo="ppo", mix=["train:1"]), hp)
+    assert (cfg.scenario, cfg.algo, cfg.mix, cfg.mix_overrides) == ("default", "ppo", ["train:1"], [])
+    assert resolve(TrainConfig(hyperparams="ppo_imitation"), read_hyperparams("ppo_imitation")).scenario == "default"
+    path.write_text("QuadAttitude-v0:\n  algo: dqn\n")
+    with pytest.raises(ValueError, match="algo must be one of"):
+        read_hyperparams(path)
