@@ -49,10 +49,23 @@ def main(
     prog: str,
     residual: bool = False,
     after: Callable[[TrainConfig, Path], None] | None = None,
+    after_study: Callable[[TrainConfig, list[Path]], None] | None = None,
     **defaults,
 ) -> Path:
-    """Parse, train, then ``after(cfg, model_path)`` (the scripts pass the shipping step); returns the model path."""
+    """Parse, train, then ``after(cfg, model_path)`` (the scripts pass the shipping step); returns the model path.
+    With ``--seeds``: train each seed in its own process (:mod:`agents.study`), then ``after_study(cfg,
+    run_dirs)`` (the scripts pass the study's evaluation); returns the study directory."""
     cfg = parse_args(argv, description, prog, residual, **defaults)
+    if cfg.seeds is not None:
+        from .study import parse_seeds, train_seeds
+
+        script = Path(__file__).resolve().parents[1] / "scripts" / prog
+        runs = train_seeds(
+            str(script), list(sys.argv[1:] if argv is None else argv), cfg.out, parse_seeds(cfg.seeds), cfg.jobs
+        )
+        if after_study is not None:
+            after_study(cfg, runs)
+        return Path(cfg.out)
     path = train(cfg)
     print(f"saved {path}")
     if after is not None:

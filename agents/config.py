@@ -223,6 +223,12 @@ class TrainConfig:
     algo: str | None = option(None, "SB3 algorithm (default: the file's algo, else ppo)", choices=ALGOS)
     timesteps: int | None = option(None, "total environment steps (default: the file's n_timesteps)")
     seed: int = option(0, "random seed of the run")
+    seeds: str | None = option(
+        None,
+        "train a study of several seeds, e.g. 0-4 or 0,2,5: each into OUT/seed_S, --jobs at once, then "
+        "OUT/study.json and study.md (the evaluation against the PID over the seeds)",
+    )
+    jobs: int | None = option(None, "seeds trained at once with --seeds (default: the machine's cores)")
     out: str = option("runs/ppo", "run directory, checked writable before any work")
     resume: bool = option(False, "continue from OUT/checkpoints/latest.json if it exists")
     n_envs: int | None = option(None, "parallel envs (default: the file's n_envs)")
@@ -332,6 +338,12 @@ def check_config(cfg: TrainConfig) -> None:
                 f"--base-preset {cfg.base_preset!r} is not a preset of {base}; "
                 f"available: {', '.join(BASE_PRESETS[base])}"
             )
+    if cfg.seeds is not None:
+        from .study import parse_seeds
+
+        parse_seeds(cfg.seeds)
+    if cfg.jobs is not None and cfg.jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {cfg.jobs}")
     if cfg.imitate is not None and cfg.init_from is not None:
         raise ValueError("--imitate and --init-from both set the starting weights; give one")
     if cfg.imitate is not None and cfg.algo != "ppo":

@@ -48,13 +48,22 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
     meta = json.loads(meta_path.read_text()) if meta_path else {}
     custom = {"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": lambda _: 0.2}
     model = algo_class(meta.get("algo", "PPO")).load(zip_path, device=device, custom_objects=custom)
-    obs_rms, clip_obs, eps = None, 10.0, 1e-8
+    vn = None
     if vn_path is not None:
         with open(vn_path, "rb") as f:
             vn = pickle.load(f)
-        if vn.norm_obs:
-            obs_rms = vn.obs_rms
-        clip_obs, eps = vn.clip_obs, vn.epsilon
+    return agent_from(model, vn, meta)
+
+
+def agent_from(model, vecnormalize, meta: dict):
+    """The agent of an SB3 ``model`` with its ``VecNormalize`` (or None) and a run's ``meta`` (``env_wrapper``,
+    ``env_kwargs``, ``algo``, ``kind``, ``residual``): what :func:`load_agent` returns for a saved run, and what the
+    learning curve evaluates during training."""
+    obs_rms, clip_obs, eps = None, 10.0, 1e-8
+    if vecnormalize is not None:
+        if vecnormalize.norm_obs:
+            obs_rms = vecnormalize.obs_rms
+        clip_obs, eps = vecnormalize.clip_obs, vecnormalize.epsilon
     scale, alpha, lam, fine, drates, past, privileged = None, None, None, None, True, 0, 0
     for k, (name, kwargs) in enumerate(meta.get("env_wrapper", [])):
         if name.endswith("ScaledAction"):

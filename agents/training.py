@@ -46,6 +46,8 @@ from .config import (
 LEARNING_CURVE_HEADER = "timesteps,wall_s,rmse_mean_deg,return,terminations\n"
 """Columns of ``learning_curve.csv``: steps, training wall time [s], and over the curve's seeds the mean of
 ``episodes.csv``'s ``rmse_mean_deg`` [deg], the mean return and the number of crashes."""
+CURVE_SEED = 10_000
+"""First seed of the learning curve's episodes (validation seeds, disjoint from the evaluation seeds 0..)."""
 
 
 # ---- envs ----------------------------------------------------------------------------------------------------
@@ -169,8 +171,10 @@ def latest_checkpoint(out: Path) -> Path | None:
     return d if (d / "model.zip").exists() else None
 
 
-def _callbacks(cfg: TrainConfig, out: Path, hp: Hyperparams, start_wall: float, wall_offset: float):
+def _callbacks(cfg: TrainConfig, out: Path, hp: Hyperparams, start_wall: float, wall_offset: float, algo: str):
     from stable_baselines3.common.callbacks import BaseCallback
+
+    curve_meta = run_meta(hp, cfg, algo)
 
     class Checkpoint(BaseCallback):
         def __init__(self):
@@ -207,23 +211,16 @@ def _callbacks(cfg: TrainConfig, out: Path, hp: Hyperparams, start_wall: float, 
 
         def evaluate(self) -> None:
             from quad_attitude_env.metrics import episode_metrics
-            from quad_attitude_env.rollout import rollout
+            from quad_attitude_env.rollout import rollout_batch
 
-            from .loading import agent_class
+            from .loading import agent_from
 
-            vn = self.model.get_vec_normalize_env()
-            agent = agent_class(type(self.model).__name__)(
-                self.model,
-                vn.obs_rms if vn is not None and vn.norm_obs else None,
-                vn.clip_obs if vn is not None else 10.0,
-                vn.epsilon if vn is not None else 1e-8,
-            )
-            env = EnvFactory(env_kwargs_for(hp, cfg), hp.env_wrapper)()
-            try:
-                seeds = range(10_000, 10_000 + cfg.eval_episodes)
-                rows = [episode_metrics(rollout(agent, env, seed)) for seed in seeds]
-            finally:
-                env.close()
+            agent = agent_from(self.model, self.model.get_vec_normalize_env(), curve_meta)
+            env_kwargs = dict(curve_meta["env_kwargs"])
+            scenario = env_kwargs.pop("scenario")
+            seeds = range(CURVE_SEED, CURVE_SEED + cfg.eval_episodes)
+            trajs = rollout_batch(agent, None, seeds, scenario=scenario, name="agent", **env_kwargs)
+            rows = [episode_metrics(t) for t in trajs]
             rmse = float(np.mean([r["rmse_mean_deg"] for r in rows]))
             ret = float(np.mean([r["return"] for r in rows]))
             crashes = sum(r["terminated"] for r in rows)
@@ -317,7 +314,7 @@ def train(cfg: TrainConfig) -> Path:
     _write_json_atomic(out / "commands.json", {"commands": commands})
     remaining = max(0, total - int(model.num_timesteps))
     start = time.time()
-    callbacks = _callbacks(cfg, out, hp, start, wall_offset)
+    callbacks = _callbacks(cfg, out, hp, start, wall_offset, algo.__name__)
     try:
         if remaining > 0:
             model.learn(
@@ -334,15 +331,12 @@ def train(cfg: TrainConfig) -> Path:
         callbacks[1].evaluate()
 
     meta = {
-        "kind": "residual" if any(name.endswith("ResidualWrapper") for name, _ in hp.env_wrapper) else "ppo",
-        "algo": algo.__name__,
+        **run_meta(hp, cfg, algo.__name__),
         "command": commands[0],
         "commands": commands,
         "config": _jsonable(dataclasses.asdict(cfg)),
         "hyperparams": _jsonable(hp.raw),
         "env_id": ENV_ID,
-        "env_kwargs": _jsonable(env_kwargs_for(hp, cfg)),
-        "env_wrapper": _jsonable(hp.env_wrapper),
         "seed": cfg.seed,
         "num_timesteps": int(model.num_timesteps),
         "n_envs": n_envs,
@@ -351,8 +345,6 @@ def train(cfg: TrainConfig) -> Path:
         "git": git_state(),
         "versions": _versions(),
     }
-    if meta["kind"] == "residual":
-        meta["residual"] = describe_residual(hp, cfg)
     if (out / "imitation.json").exists():
         meta["imitation"] = json.loads((out / "imitation.json").read_text())
     if (out / "init_from.json").exists():
@@ -364,6 +356,21 @@ def train(cfg: TrainConfig) -> Path:
     _write_json_atomic(out / "meta.json", meta)
     venv.close()
     return out / "model.zip"
+
+
+def run_meta(hp: Hyperparams, cfg: TrainConfig, algo: str) -> dict[str, Any]:
+    """What :func:`agents.loading.agent_from` needs of a run (``kind``, ``algo``, ``env_kwargs``,
+    ``env_wrapper``, and a residual's resolved base): the core of ``meta.json``."""
+    residual = any(name.endswith("ResidualWrapper") for name, _ in hp.env_wrapper)
+    meta = {
+        "kind": "residual" if residual else "ppo",
+        "algo": algo,
+        "env_kwargs": _jsonable(env_kwargs_for(hp, cfg)),
+        "env_wrapper": _jsonable(hp.env_wrapper),
+    }
+    if residual:
+        meta["residual"] = describe_residual(hp, cfg)
+    return meta
 
 
 def describe_residual(hp: Hyperparams, cfg: TrainConfig) -> dict[str, Any]:

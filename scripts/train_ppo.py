@@ -4,6 +4,7 @@
 python scripts/train_ppo.py --scenario default --timesteps 1000000 --seed 0 --out runs/ppo
 python scripts/train_ppo.py --out runs/ppo --resume          # continue a killed run
 python scripts/train_ppo.py ... --ship ppo_default           # also write agents/pretrained/ppo_default.*
+python scripts/train_ppo.py --hyperparams fast --seeds 0-4 --out runs/fast   # a training-seed study
 """
 
 from __future__ import annotations
@@ -30,5 +31,26 @@ def ship_after_training(cfg: TrainConfig, model: Path) -> None:
         print(f"shipped {ship(model.parent, cfg.ship, scenarios=tuple(cfg.ship_scenarios))}")
 
 
+def study_after_training(cfg: TrainConfig, runs: list[Path]) -> None:
+    """With ``--seeds``: ``OUT/study.json``/``study.md``/learning curves; with ``--ship`` also the selected seed."""
+    from quad_attitude_env.evaluation.study import write_study
+
+    study = write_study(cfg.out, runs)
+    print(Path(cfg.out, "study.md").read_text())
+    if cfg.ship:
+        from quad_attitude_env.evaluation.shipping import ship
+
+        run = Path(study["runs"][f"seed_{study['selected_seed']}"]["dir"])
+        print(f"shipped {ship(run, cfg.ship, scenarios=tuple(cfg.ship_scenarios))} (seed {study['selected_seed']})")
+
+
 if __name__ == "__main__":
-    main(sys.argv[1:], DESCRIPTION, "train_ppo.py", after=ship_after_training, hyperparams="ppo", out="runs/ppo")
+    main(
+        sys.argv[1:],
+        DESCRIPTION,
+        "train_ppo.py",
+        after=ship_after_training,
+        after_study=study_after_training,
+        hyperparams="ppo",
+        out="runs/ppo",
+    )

@@ -13,7 +13,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from train_ppo import ship_after_training  # noqa: E402
+from train_ppo import ship_after_training, study_after_training  # noqa: E402
 
 from agents.cli import main  # noqa: E402
 
@@ -31,6 +31,7 @@ if __name__ == "__main__":
         "train_residual.py",
         residual=True,
         after=ship_after_training,
+        after_study=study_after_training,
         hyperparams="residual",
         out="runs/residual",
     )
