@@ -37,10 +37,11 @@ ZOO_KEYS = (
     "vec_env_wrapper",
     "monitor_kwargs",
 )
-PROJECT_KEYS = ("algo", "mix", "mix_kwargs")
+PROJECT_KEYS = ("algo", "mix", "mix_kwargs", "max_wall_s")
 """Keys of a hyperparameter file that this package's training reads and removes before the algorithm sees them:
-``algo`` (an :data:`ALGOS` name; ``--algo`` overrides it), ``mix`` (a list of ``SCENARIO:N``, as ``--mix``) and
-``mix_kwargs`` (a list of env keyword mappings, as ``--mix-kwargs``)."""
+``algo`` (an :data:`ALGOS` name; ``--algo`` overrides it), ``mix`` (a list of ``SCENARIO:N``, as ``--mix``),
+``mix_kwargs`` (a list of env keyword mappings, as ``--mix-kwargs``) and ``max_wall_s`` (the training wall-clock
+budget [s], as ``--max-wall-s``)."""
 
 
 class LinearSchedule:
@@ -73,6 +74,8 @@ class Hyperparams:
     """The file's ``mix`` entries (``SCENARIO:N``)."""
     mix_kwargs: list[dict[str, Any]] = field(default_factory=list)
     """The file's ``mix_kwargs`` (one mapping for all ``mix`` blocks, or one per entry)."""
+    max_wall_s: float | None = None
+    """The file's training wall-clock budget [s] (None: not given)."""
     algo_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of the SB3 algorithm (``policy`` included), schedules and ``policy_kwargs`` built."""
     raw: dict[str, Any] = field(default_factory=dict)
@@ -157,6 +160,7 @@ def read_hyperparams(path: str | Path, env_id: str = ENV_ID) -> Hyperparams:
         algo=_file_algo(hp.get("algo"), path),
         mix=_str_list(hp.get("mix"), "mix", path),
         mix_kwargs=_dict_list(hp.get("mix_kwargs"), "mix_kwargs", path),
+        max_wall_s=_positive(hp.get("max_wall_s"), "max_wall_s", path),
         algo_kwargs=algo,
         raw=raw,
     )
@@ -166,6 +170,14 @@ def _file_algo(value: Any, path: Path) -> str | None:
     if value is not None and value not in ALGOS:
         raise ValueError(f"{path}: algo must be one of {ALGOS}, got {value!r}")
     return value
+
+
+def _positive(value: Any, key: str, path: Path) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+        raise ValueError(f"{path}: {key} must be a number > 0, got {value!r}")
+    return float(value)
 
 
 def _str_list(value: Any, key: str, path: Path) -> list[str]:
@@ -291,7 +303,7 @@ class TrainConfig:
 def resolve(cfg: TrainConfig, hp: Hyperparams) -> TrainConfig:
     """``cfg`` with what its flags left unset taken from the hyperparameter file ``hp``: ``scenario`` (the file's
     ``env_kwargs.scenario``, else ``default``), ``algo`` (else ``ppo``), ``mix`` and ``mix_overrides`` (the
-    file's ``mix``/``mix_kwargs``, when no ``--mix`` is given). An explicit flag always wins."""
+    file's ``mix``/``mix_kwargs``, when no ``--mix`` is given), ``max_wall_s``. An explicit flag always wins."""
     from_file = not cfg.mix
     return dataclasses.replace(
         cfg,
@@ -299,6 +311,7 @@ def resolve(cfg: TrainConfig, hp: Hyperparams) -> TrainConfig:
         algo=cfg.algo or hp.algo or "ppo",
         mix=list(cfg.mix) if cfg.mix else list(hp.mix),
         mix_overrides=list(cfg.mix_overrides) if (cfg.mix_overrides or not from_file) else list(hp.mix_kwargs),
+        max_wall_s=cfg.max_wall_s if cfg.max_wall_s is not None else hp.max_wall_s,
     )
 
 
