@@ -26,6 +26,10 @@ Sections:
    time on the single env) vs vector (all K seeds as one batch on the vector env), for the PID and the shipped
    PPO, K = 100 (quick: 20); one warm-up run of each backend first, the fastest of the rounds kept, ratio =
    serial ÷ vector.
+7. training: env-steps/s of a hyperparameter file's run as ``scripts/train_ppo.py`` builds it (its wrappers,
+   VecNormalize, native vector env; learning-curve evaluations and checkpoints excluded), for the from-scratch
+   recipe ``fast`` and the earlier shipped recipe ``ppo_imitation``, split into rollout collection and the
+   gradient update (the time inside ``model.train``), in CPU seconds of this process.
 
 Everything runs on one core (torch threads = 1, numba not parallel). The machine may be shared: medians of
 ``--repeats`` rounds are reported (with the best round where load matters), and ratios are taken within a
@@ -490,6 +494,54 @@ def evaluation(repeats: int, episodes: int, policies: tuple[str, ...] = ("pid", 
         print(f"{name:<10} {episodes:>8} {serial:>9.2f} {vector:>9.3f} {serial / vector:>6.1f}x", flush=True)
 
 
+# ---- 7. training ---------------------------------------------------------------------------------------------------
+def training(repeats: int, iterations: int, recipes: tuple[str, ...] = ("fast", "ppo_imitation")) -> None:
+    print(f"\n== 7. training env-steps/s per CPU second (recipes {', '.join(recipes)}; {iterations} rollouts each) ==")
+    import torch
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.config import TrainConfig, algo_class, read_hyperparams, resolve
+    from agents.training import make_vec_env
+
+    torch.set_num_threads(1)
+    for recipe in recipes:
+        hp = read_hyperparams(recipe)
+        cfg = resolve(TrainConfig(hyperparams=recipe), hp)
+        kwargs = dict(hp.algo_kwargs)
+        policy = kwargs.pop("policy")
+        per_rollout = hp.n_envs * int(kwargs.get("n_steps", 1))
+        rates = []
+        for _ in range(repeats):
+            venv = make_vec_env(hp, cfg, hp.n_envs, None)
+            if hp.normalize is not None:
+                venv = VecNormalize(venv, **hp.normalize)
+            model = algo_class(cfg.algo)(policy, venv, seed=0, device="cpu", **kwargs)
+            model.learn(per_rollout)  # warm-up: compilation, first resets
+            update = [0.0]
+            train = model.train
+
+            def timed_train(train=train, update=update):
+                t = time.process_time()
+                train()
+                update[0] += time.process_time() - t
+
+            model.train = timed_train
+            t0 = time.process_time()
+            model.learn(per_rollout * iterations, reset_num_timesteps=False)
+            total = time.process_time() - t0
+            steps = per_rollout * iterations
+            rates.append((steps / total, steps / (total - update[0]), update[0] / total))
+            venv.close()
+        rate, collect, share = (float(np.median([r[k] for r in rates])) for k in range(3))
+        RESULTS[f"training_{recipe}"] = rate
+        print(
+            f"{recipe:14s} {rate:9,.0f} env-steps/s   rollout collection alone {collect:9,.0f} env-steps/s   "
+            f"gradient update {100 * share:4.1f} % of the time   ({hp.n_envs} envs x {kwargs.get('n_steps')} steps, "
+            f"batch {kwargs.get('batch_size')}, {kwargs.get('n_epochs')} epochs)",
+            flush=True,
+        )
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="short run (fewer repeats and steps)")
@@ -499,7 +551,7 @@ def main(argv: list[str] | None = None) -> None:
         "--skip",
         nargs="*",
         default=[],
-        choices=["targets", "single", "vector", "controllers", "ppo", "startup", "evaluation"],
+        choices=["targets", "single", "vector", "controllers", "ppo", "startup", "evaluation", "training"],
     )
     args = parser.parse_args(argv)
     repeats = args.repeats or (3 if args.quick else 7)
@@ -523,6 +575,8 @@ def main(argv: list[str] | None = None) -> None:
         startup()
     if "evaluation" not in args.skip:
         evaluation(repeats, 20 if args.quick else 100)
+    if "training" not in args.skip:
+        training(1 if args.quick else 3, 3 if args.quick else 10)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(RESULTS, f, indent=2)
