@@ -306,3 +306,26 @@ def write_study(
     title = f"{len(runs)} training seeds on {study['training_scenario']}"
     atomic_write(out / "learning_curves.png", curves_figure(curves, refs, title))
     return study
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m quad_attitude_env.evaluation.study DIR ...``: (re)write the report of each study directory from
+    its trained ``seed_*`` runs (e.g. after the reference policy changed); the models are untouched."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("dirs", nargs="+", help="study directories (holding seed_*/meta.json)")
+    parser.add_argument("--reference", default="pid", help="reference policy (default pid)")
+    parser.add_argument("--scenarios", nargs="+", default=["default", "hard"])
+    parser.add_argument("--episodes", type=int, default=20)
+    args = parser.parse_args(argv)
+    for d in args.dirs:
+        runs = sorted(Path(d).glob("seed_*/meta.json"), key=lambda p: int(p.parent.name.split("_")[1]))
+        if not runs:
+            parser.error(f"{d}: no seed_*/meta.json")
+        write_study(d, [p.parent for p in runs], args.reference, tuple(args.scenarios), args.episodes)
+        print((Path(d) / "study.md").read_text())
+
+
+if __name__ == "__main__":
+    main()
