@@ -62,8 +62,8 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
         elif name.endswith("HistoryFeatures"):
             from quad_attitude_env import make_scenario
 
-            from .residual import training_env_kwargs
-            from .wrappers import integral_lambda, lag_coefficient
+            from .features import integral_lambda, lag_coefficient
+            from .residual_policy import training_env_kwargs
 
             env_kwargs = training_env_kwargs(meta)
             scenario = make_scenario(env_kwargs.pop("scenario", "default"), **env_kwargs)
@@ -98,7 +98,7 @@ def load_agent(path_or_name: str | Path, device: str = "cpu"):
         privileged_dims=privileged,
     )
     if meta.get("kind") == "residual":
-        from .residual import ResidualPolicy, residual_kwargs_from_meta
+        from .residual_policy import ResidualPolicy, residual_kwargs_from_meta
 
         return ResidualPolicy.from_config(agent, **residual_kwargs_from_meta(meta))
     return agent

@@ -41,8 +41,12 @@ class LearnedAgent:
         delta_rates: bool = True,
         action_history: int = 0,
         privileged_dims: int = 0,
+        mean_action: MlpMeanAction | None = None,
     ):
+        if model is None and mean_action is None:
+            raise ValueError("LearnedAgent needs a model or a mean_action")
         self.model = model
+        """The SB3 model, or None for an agent loaded from its plain weights (:mod:`agents.export.weights`)."""
         self.privileged_dims = int(privileged_dims)
         """Dims of a training-time :class:`~agents.asymmetric.PrivilegedObservation` (the critic's input, masked
         from the actor): ``predict`` pads the observation with that many zeros."""
@@ -66,9 +70,9 @@ class LearnedAgent:
         else:
             self.obs_mean = self.obs_std = None
         self.clip_obs = float(clip_obs)
-        self.observation_space = model.observation_space
-        self.action_space = model.action_space
-        self.mean_action = MlpMeanAction.from_model(model)
+        self.observation_space = getattr(model, "observation_space", None)
+        self.action_space = getattr(model, "action_space", None)
+        self.mean_action = mean_action if mean_action is not None else MlpMeanAction.from_model(model)
         """The batch-invariant deterministic action of ``model``, or None (then ``model.predict`` is used)."""
 
     def normalize(self, observation: np.ndarray) -> np.ndarray:
@@ -85,7 +89,7 @@ class LearnedAgent:
         obs = np.asarray(observation, dtype=np.float32)
         single = obs.ndim == 1
         if self.history_alpha is not None:
-            from .wrappers import history_features
+            from .features import history_features
 
             batch, state = history_features(
                 obs[None] if single else obs,
@@ -104,10 +108,12 @@ class LearnedAgent:
             x = self.normalize(obs)
             action = self.mean_action(x[None] if single else x)
             action = action[0] if single else action
+        elif self.model is None:
+            raise ValueError("an agent loaded from its plain weights acts deterministically only (deterministic=True)")
         else:
             action, _ = self.model.predict(self.normalize(obs), deterministic=deterministic)
         if self.action_scale is not None:
-            from .wrappers import scale_action
+            from .features import scale_action
 
             return scale_action(action, self.action_scale).astype(np.float32), state
         return np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0).astype(np.float32), state

@@ -1,0 +1,200 @@
+"""Learned policies as C99 (float32, libm only, no allocation), generated from the loaded agent's parameters.
+
+A :class:`~agents.policy.LearnedAgent` (SB3 Gaussian MLP actor, deterministic mean) becomes one :class:`CBlock`
+doing what its ``predict`` does: the training-time history features (lagged action, Δ rates, leaky error
+integral, fine-resolution errors, past actions; :func:`agents.features.history_features`), privileged-input
+padding, ``VecNormalize`` (``clip((x − mean)/sqrt(var + ε), ±clip)``), the MLP (each output ``b_i + Σ_j W_ij x_j``
+summed in ``j`` order, as :class:`~agents.inference.MlpMeanAction`), the clip to the action bounds and the
+``ScaledAction`` factor. A :class:`~agents.residual_policy.ResidualPolicy` adds its classical base
+(:func:`controllers.c_source.law_block`) and the mix ``clip(base + β·clip(residual, ±1), ±1)``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from controllers.c_source import CBlock, c_array, c_float, controller_program, law_block, program
+from controllers.pid import CascadePID
+from controllers.ppn_pi import PPNPICascade
+
+from ..features import FINE_RATE_RATIO
+from ..policy import LearnedAgent
+from ..residual_policy import ResidualPolicy
+
+BLOCK = 16
+"""Outputs computed together in registers by a generated layer (the MLP's inner loop keeps them in FPU registers)."""
+
+
+def _layer_function(name: str, n_in: int, n_out: int, weights: str, bias: str, activation: str) -> str:
+    """``static void name(const float *x, float *y)``: y = act(b + W x), W stored input-major; outputs in blocks of
+    :data:`BLOCK` accumulators, each output summed over the inputs in order."""
+    blocks, code = [], []
+    i0 = 0
+    while i0 < n_out:
+        width = min(BLOCK, n_out - i0)
+        blocks.append((i0, width))
+        i0 += width
+    act = {"Identity": "{v}", "Tanh": "tanhf({v})", "ReLU": "({v} > 0.0f ? {v} : 0.0f)"}[activation]
+    for i0, width in blocks:
+        acc = [f"a{k}" for k in range(width)]
+        decl = ", ".join(f"{a} = {bias}[{i0 + k}]" for k, a in enumerate(acc))
+        body = " ".join(f"{a} += w[{k}] * xj;" for k, a in enumerate(acc))
+        stores = " ".join(f"y[{i0 + k}] = {act.format(v=a)};" for k, a in enumerate(acc))
+        code.append(
+            f"""    {{
+        float {decl};
+        const float *w = &{weights}[0][{i0}];
+        for (int j = 0; j < {n_in}; ++j, w += {n_out}) {{
+            const float xj = x[j];
+            {body}
+        }}
+        {stores}
+    }}"""
+        )
+    return f"static void {name}(const float *x, float *y) {{\n" + "\n".join(code) + "\n}\n"
+
+
+def agent_block(agent: LearnedAgent, prefix: str = "agent", obs_width: int = 19) -> CBlock:
+    """The :class:`CBlock` of a learned agent: ``<prefix>_step(state, fresh, obs, action)`` where ``obs`` has
+    ``obs_width`` entries (the env's 19, or 22 with a residual's base action appended)."""
+    net = agent.mean_action
+    if net is None:
+        raise ValueError(f"{agent!r}: no MLP mean action to export (an SB3 Gaussian MlpPolicy is needed)")
+    p = prefix.upper()
+    consts, fns, state, feats = [], [], [], []
+    n_feat = obs_width
+    if agent.history_alpha is not None:
+        alpha, lam, fs, k = agent.history_alpha, agent.integral_lambda, agent.fine_scale, agent.action_history
+        consts.append(f"static const float {p}_ALPHA = {c_float(alpha)};\n")
+        state += ["    float rates[3];\n", "    float lpf[3];\n"]
+        feats.append("    for (int j = 0; j < 3; ++j) {")
+        feats.append("        const float r = obs[QA_RATES + j], a = obs[QA_PREV_ACTION + j];")
+        feats.append("        const float last = fresh ? r : s->rates[j];")
+        feats.append(f"        const float lpf = fresh ? a : s->lpf[j] + {p}_ALPHA * (a - s->lpf[j]);")
+        col = n_feat
+        if agent.delta_rates:
+            feats.append(f"        x[{col} + j] = r - last;")
+            col += 3
+        feats.append(f"        x[{col} + j] = lpf;")
+        feats.append("        s->rates[j] = r;\n        s->lpf[j] = lpf;\n    }")
+        col += 3
+        if lam is not None:
+            consts.append(f"static const float {p}_LAMBDA = {c_float(lam)};\n")
+            consts.append(f"static const float {p}_ONE_MINUS_LAMBDA = {c_float(1.0 - lam)};\n")
+            state.append("    float z[3];\n")
+            feats.append("    for (int j = 0; j < 3; ++j) {")
+            feats.append(
+                f"        s->z[j] = (fresh ? 0.0f : {p}_LAMBDA * s->z[j]) + {p}_ONE_MINUS_LAMBDA * obs[QA_ANGLE_ERROR + j];"
+            )
+            feats.append(f"        x[{col} + j] = s->z[j];\n    }}")
+            col += 3
+        if fs is not None:
+            consts.append(f"static const float {p}_FINE = {c_float(fs)};\n")
+            consts.append(f"static const float {p}_FINE_RATE = {c_float(FINE_RATE_RATIO * fs)};\n")
+            feats.append("    for (int j = 0; j < 3; ++j) {")
+            feats.append(f"        x[{col} + j] = tanhf(obs[QA_ANGLE_ERROR + j] / {p}_FINE);")
+            feats.append(f"        x[{col + 3} + j] = tanhf((obs[QA_REF_RATES + j] - obs[QA_RATES + j]) / {p}_FINE_RATE);")
+            if lam is not None:
+                feats.append(f"        x[{col + 6} + j] = tanhf(s->z[j] / {p}_FINE);")
+            feats.append("    }")
+            col += 9 if lam is not None else 6
+        if k:
+            state.append(f"    float past[{3 * k}];\n")
+            feats.append(f"    for (int m = 0; m < {3 * k}; ++m) {{")
+            feats.append(f"        x[{col} + m] = fresh ? obs[QA_PREV_ACTION + m % 3] : s->past[m];\n    }}")
+            feats.append(f"    for (int m = {3 * k - 1}; m >= 3; --m) s->past[m] = x[{col} + m - 3];")
+            feats.append("    for (int j = 0; j < 3; ++j) s->past[j] = obs[QA_PREV_ACTION + j];")
+            col += 3 * k
+        n_feat = col
+    n_in = n_feat + agent.privileged_dims
+    if n_in != net.obs_dim:
+        raise ValueError(f"{agent!r}: the features give {n_in} inputs but the network takes {net.obs_dim}")
+    if agent.privileged_dims:
+        feats.append(f"    for (int m = {n_feat}; m < {n_in}; ++m) x[m] = 0.0f;")
+    if agent.obs_mean is not None:
+        consts.append(c_array(f"{p}_OBS_MEAN", agent.obs_mean))
+        consts.append(c_array(f"{p}_OBS_STD", agent.obs_std))  # sqrt(var + epsilon), in float64
+        consts.append(f"static const float {p}_CLIP_OBS = {c_float(agent.clip_obs)};\n")
+        norm = (
+            f"    for (int m = 0; m < {n_in}; ++m) "
+            f"x[m] = qa_clip((x[m] - {p}_OBS_MEAN[m]) / {p}_OBS_STD[m], -{p}_CLIP_OBS, {p}_CLIP_OBS);\n"
+        )
+    else:
+        norm = ""
+    width = max(net.dims)
+    calls = []
+    for i, (wt, b, activation) in enumerate(net._layers):
+        consts.append(c_array(f"{p}_W{i}", wt))
+        consts.append(c_array(f"{p}_B{i}", b))
+        d_in, d_out = wt.shape
+        fns.append(_layer_function(f"{prefix}_layer{i}", d_in, d_out, f"{p}_W{i}", f"{p}_B{i}", activation))
+        src, dst = ("x", "h0") if i == 0 else (f"h{(i - 1) % 2}", f"h{i % 2}")
+        calls.append(f"    {prefix}_layer{i}({src}, {dst});")
+    out = f"h{(len(net._layers) - 1) % 2}"
+    consts.append(c_array(f"{p}_ACT_LOW", net.low))
+    consts.append(c_array(f"{p}_ACT_HIGH", net.high))
+    if agent.action_scale is not None:
+        consts.append(c_array(f"{p}_ACTION_SCALE", np.broadcast_to(agent.action_scale, (3,))))
+        final = (
+            f"        action[j] = qa_clip({p}_ACTION_SCALE[j] * qa_clip(u, -1.0f, 1.0f), -1.0f, 1.0f);"
+        )
+    else:
+        final = "        action[j] = qa_clip(u, -1.0f, 1.0f);"
+    fn = f"""\
+/* Learned policy: features, normalization, MLP {' -> '.join(map(str, net.dims))}, action bounds and scale. */
+static void {prefix}_step({prefix}_state_t *s, int fresh, const float *obs, float action[3]) {{
+    float x[{n_in}];
+    float h0[{width}], h1[{width}];
+    (void)s;
+    (void)fresh;
+    for (int m = 0; m < {obs_width}; ++m) x[m] = obs[m];
+{chr(10).join(feats)}
+{norm}{chr(10).join(calls)}
+    (void)h1;
+    for (int j = 0; j < 3; ++j) {{
+        const float u = qa_clip({out}[j], {p}_ACT_LOW[j], {p}_ACT_HIGH[j]);
+{final}
+    }}
+}}
+"""
+    n_params = sum(wt.size + b.size for wt, b, _ in net._layers)
+    desc = [
+        f"{prefix}: MLP {' -> '.join(map(str, net.dims))} ({n_params} parameters), activations "
+        f"{[a for _, _, a in net._layers]}",
+        f"  history alpha {agent.history_alpha!r}, lambda {agent.integral_lambda!r}, fine scale "
+        f"{agent.fine_scale!r}, delta rates {agent.delta_rates}, past actions {agent.action_history}, "
+        f"privileged pad {agent.privileged_dims}",
+        f"  VecNormalize {'on' if agent.obs_mean is not None else 'off'} (clip {agent.clip_obs}), action scale "
+        f"{None if agent.action_scale is None else list(np.broadcast_to(agent.action_scale, (3,)))}",
+    ]
+    return CBlock(prefix, "".join(consts), "".join(state), "".join(fns) + fn, desc)
+
+
+def policy_program(policy: Any, name: str) -> tuple[str, str]:
+    """(header, source) of any exportable policy object: a classical controller, a learned agent or a residual."""
+    if isinstance(policy, CascadePID | PPNPICascade):
+        return controller_program(policy, name)
+    if isinstance(policy, LearnedAgent):
+        if type(policy) is not LearnedAgent:
+            raise ValueError(f"{policy!r}: only memoryless-network agents export (no recurrent policies)")
+        block = agent_block(policy, "agent")
+        return program(name, [block], "    agent_step(&st->agent, fresh, obs, action);\n")
+    if isinstance(policy, ResidualPolicy):
+        if not isinstance(policy.agent, LearnedAgent) or type(policy.agent) is not LearnedAgent:
+            raise ValueError(f"{policy!r}: the residual's agent must be a memoryless-network LearnedAgent")
+        base = law_block(policy.base, "base")
+        width = 22 if policy.include_base_action else 19
+        agent = agent_block(policy.agent, "agent", obs_width=width)
+        body = f"""\
+    float base[3], aug[22], res[3];
+    base_step(&st->base, fresh, obs, base);
+    for (int m = 0; m < QA_OBS_DIM; ++m) aug[m] = obs[m];
+    for (int j = 0; j < 3; ++j) aug[QA_OBS_DIM + j] = base[j];
+    agent_step(&st->agent, fresh, aug, res);
+    for (int j = 0; j < 3; ++j) action[j] = qa_clip(base[j] + RESIDUAL_BETA * qa_clip(res[j], -1.0f, 1.0f), -1.0f, 1.0f);
+"""
+        base.constants += f"static const float RESIDUAL_BETA = {c_float(policy.beta)};\n"
+        return program(name, [base, agent], body, [f"residual: beta {policy.beta}, base action observed {width == 22}"])
+    raise TypeError(f"no C export for {type(policy).__name__}")
