@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import pickle
+import warnings
 from pathlib import Path
 
 from .policy import BUILTIN, PRETRAINED_DIR, LearnedAgent
@@ -37,14 +38,50 @@ def _resolve(path_or_name: str | Path) -> tuple[Path, Path | None, Path | None]:
     return p, vn, meta
 
 
-def load_agent(path_or_name: str | Path, device: str = "cpu"):
-    """Load a trained agent: ``"ppo"``, ``"residual"`` (the shipped models), a run directory, or a ``.zip``
-    (its ``<stem>_vecnormalize.pkl``/``vecnormalize.pkl`` and ``<stem>.json``/``meta.json`` beside it).
-    Residual runs (``meta["kind"] == "residual"``) come back as a :class:`~agents.residual.ResidualPolicy`
-    with the base controller rebuilt from the recorded configuration."""
+SOURCES = ("auto", "weights", "zip")
+"""What :func:`load_agent` reads: ``"auto"`` the plain weights exported beside the model when they are there and
+match it (else the model), ``"weights"`` only plain weights, ``"zip"`` always the SB3 model."""
+
+
+def _weights_beside(zip_path: Path) -> Path | None:
+    """``<stem>.npz`` beside ``zip_path`` if it and its config exist and were exported from this very file."""
+    from .export import weights
+
+    npz = zip_path.with_suffix(".npz")
+    cfg = weights.config_path(npz)
+    if not (npz.exists() and cfg.exists()):
+        return None
+    source = json.loads(cfg.read_text()).get("source") or {}
+    if source.get("sha256") != weights.sha256(zip_path):
+        warnings.warn(f"{npz} was exported from another {zip_path.name}; loading the model instead", stacklevel=3)
+        return None
+    return npz
+
+
+def load_agent(path_or_name: str | Path, device: str = "cpu", source: str = "auto"):
+    """Load a trained agent: ``"ppo"``, ``"residual"`` (the shipped models), a run directory, a ``.zip``
+    (its ``<stem>_vecnormalize.pkl``/``vecnormalize.pkl`` and ``<stem>.json``/``meta.json`` beside it) or an
+    exported ``.npz`` (:mod:`agents.export.weights`; no torch). With ``source="auto"`` (see :data:`SOURCES`) a
+    model with plain weights exported beside it is loaded from them, without SB3 or torch (deterministic
+    ``predict`` only). Residual runs (``meta["kind"] == "residual"``) come back as a
+    :class:`~agents.residual_policy.ResidualPolicy` with the base controller rebuilt from the recorded
+    configuration."""
+    if source not in SOURCES:
+        raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
+    if str(path_or_name).endswith(".npz"):
+        from .export import weights
+
+        return weights.load(path_or_name)
+    zip_path, vn_path, meta_path = _resolve(path_or_name)
+    npz = _weights_beside(zip_path) if source != "zip" else None
+    if npz is not None:
+        from .export import weights
+
+        return weights.load(npz)
+    if source == "weights":
+        raise FileNotFoundError(f"no plain weights exported beside {zip_path} (scripts/export.py --format npz)")
     from .config import algo_class
 
-    zip_path, vn_path, meta_path = _resolve(path_or_name)
     meta = json.loads(meta_path.read_text()) if meta_path else {}
     custom = {"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": lambda _: 0.2}
     model = algo_class(meta.get("algo", "PPO")).load(zip_path, device=device, custom_objects=custom)
