@@ -75,6 +75,8 @@ class CBlock:
     functions: str
     description: list[str] = field(default_factory=list)
     """Lines for the generated file's header comment (what the block is, from which parameters)."""
+    helpers: str = ""
+    """File-scope helper functions the block needs (emitted once per distinct text, before every block)."""
 
 
 _HELPERS = """\
@@ -249,6 +251,7 @@ def program(name: str, blocks: list[CBlock], step_body: str, notes: list[str] = 
     parts = [_HELPERS]
     if "qa_feedforward" in "".join(b.functions for b in blocks):
         parts.append(_FEEDFORWARD)
+    parts.extend(dict.fromkeys(b.helpers for b in blocks if b.helpers))
     members = ["    unsigned int started;\n"]
     for b in blocks:
         parts.append(b.constants)

@@ -23,6 +23,32 @@ from ..features import FINE_RATE_RATIO
 from ..policy import LearnedAgent
 from ..residual_policy import ResidualPolicy
 
+TANH = """\
+/* tanh in float32: the rational approximation of Eigen's ptanh_float (odd degree-13 numerator, even degree-6
+   denominator, input clamped to +-7.9053111; tanh(x) = x below 4e-4). Max |error| vs exact tanh 3.5e-7 over
+   [-12, 12] (docs/export.md), at a tenth of the instructions of newlib's tanhf on a Cortex-M4. */
+static float qa_tanh(float x) {
+    if (fabsf(x) < 4.0e-4f) return x;
+    const float c = qa_clip(x, -7.90531110763549805f, 7.90531110763549805f);
+    const float x2 = c * c;
+    float p = -2.76076847742355e-16f;
+    p = p * x2 + 2.00018790482477e-13f;
+    p = p * x2 + -8.60467152213735e-11f;
+    p = p * x2 + 5.12229709037114e-08f;
+    p = p * x2 + 1.48572235717979e-05f;
+    p = p * x2 + 6.37261928875436e-04f;
+    p = p * x2 + 4.89352455891786e-03f;
+    float q = 1.19825839466702e-06f;
+    q = q * x2 + 1.18534705686654e-04f;
+    q = q * x2 + 2.26843463243900e-03f;
+    q = q * x2 + 4.89352518554385e-03f;
+    return c * p / q;
+}
+"""
+"""The C tanh of the exported networks and fine features."""
+TANH_MAX_ERROR = 3.5e-7
+"""Max |qa_tanh(x) − tanh(x)| over [−12, 12], measured (float32 evaluation, see tests/test_export.py)."""
+
 BLOCK = 16
 """Outputs computed together in registers by a generated layer (the MLP's inner loop keeps them in FPU registers)."""
 
@@ -36,7 +62,7 @@ def _layer_function(name: str, n_in: int, n_out: int, weights: str, bias: str, a
         width = min(BLOCK, n_out - i0)
         blocks.append((i0, width))
         i0 += width
-    act = {"Identity": "{v}", "Tanh": "tanhf({v})", "ReLU": "({v} > 0.0f ? {v} : 0.0f)"}[activation]
+    act = {"Identity": "{v}", "Tanh": "qa_tanh({v})", "ReLU": "({v} > 0.0f ? {v} : 0.0f)"}[activation]
     for i0, width in blocks:
         acc = [f"a{k}" for k in range(width)]
         decl = ", ".join(f"{a} = {bias}[{i0 + k}]" for k, a in enumerate(acc))
@@ -94,10 +120,10 @@ def agent_block(agent: LearnedAgent, prefix: str = "agent", obs_width: int = 19)
             consts.append(f"static const float {p}_FINE = {c_float(fs)};\n")
             consts.append(f"static const float {p}_FINE_RATE = {c_float(FINE_RATE_RATIO * fs)};\n")
             feats.append("    for (int j = 0; j < 3; ++j) {")
-            feats.append(f"        x[{col} + j] = tanhf(obs[QA_ANGLE_ERROR + j] / {p}_FINE);")
-            feats.append(f"        x[{col + 3} + j] = tanhf((obs[QA_REF_RATES + j] - obs[QA_RATES + j]) / {p}_FINE_RATE);")
+            feats.append(f"        x[{col} + j] = qa_tanh(obs[QA_ANGLE_ERROR + j] / {p}_FINE);")
+            feats.append(f"        x[{col + 3} + j] = qa_tanh((obs[QA_REF_RATES + j] - obs[QA_RATES + j]) / {p}_FINE_RATE);")
             if lam is not None:
-                feats.append(f"        x[{col + 6} + j] = tanhf(s->z[j] / {p}_FINE);")
+                feats.append(f"        x[{col + 6} + j] = qa_tanh(s->z[j] / {p}_FINE);")
             feats.append("    }")
             col += 9 if lam is not None else 6
         if k:
@@ -169,7 +195,7 @@ static void {prefix}_step({prefix}_state_t *s, int fresh, const float *obs, floa
         f"  VecNormalize {'on' if agent.obs_mean is not None else 'off'} (clip {agent.clip_obs}), action scale "
         f"{None if agent.action_scale is None else list(np.broadcast_to(agent.action_scale, (3,)))}",
     ]
-    return CBlock(prefix, "".join(consts), "".join(state), "".join(fns) + fn, desc)
+    return CBlock(prefix, "".join(consts), "".join(state), "".join(fns) + fn, desc, helpers=TANH)
 
 
 def policy_program(policy: Any, name: str) -> tuple[str, str]:
