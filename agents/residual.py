@@ -12,8 +12,6 @@ the controllers' ``predict``.
 
 from __future__ import annotations
 
-from typing import Any
-
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces

@@ -13,7 +13,6 @@ import numpy as np
 
 from controllers import pid, ppn_pi
 
-
 BASES = ("ppn_pi", "pid")
 """Classical controllers a residual can sit on."""
 BASE_PRESETS = {"ppn_pi": tuple(sorted(ppn_pi.PRESETS)), "pid": tuple(sorted(pid.PRESETS))}

@@ -121,7 +121,8 @@ static void {prefix}_step({prefix}_state_t *s, int fresh, const float *obs, floa
         const float wf_prev = fresh ? w : s->wf[j];
         const float wf = wf_prev + {p}_LPF * (w - wf_prev);
         const float err = sp - w;
-        const float u = ({p}_RATE_P[j] * err + s->integ[j] - {p}_RATE_D[j] * (wf - wf_prev) / {p}_DT) * {p}_OUT_SCALE[j];
+        const float d = {p}_RATE_D[j] * (wf - wf_prev) / {p}_DT;
+        const float u = ({p}_RATE_P[j] * err + s->integ[j] - d) * {p}_OUT_SCALE[j];
         const int pushes = (u >= 1.0f && err > 0.0f) || (u <= -1.0f && err < 0.0f);
         const float step = pushes ? 0.0f : {p}_RATE_I[j] * err * {p}_DT;
         s->integ[j] = qa_clip(s->integ[j] + step, -{p}_I_LIMIT[j], {p}_I_LIMIT[j]);
@@ -183,8 +184,12 @@ static void {prefix}_step({prefix}_state_t *s, int fresh, const float *obs, floa
         const float y2 = (alpha - obs[QA_RATES + j]) / ({p}_RHO2_SPAN[j] * e2[j] + {p}_RHO2_INF[j]);
         float g2 = {prefix}_gamma(qa_clip(y2, -clip, clip));
         const float u = ({p}_K_P[j] * g2 + {p}_K_I[j] * s->i2[j]) * {p}_OUT_SCALE[j];
-{'''        if ((u >= 1.0f && g1 > 0.0f) || (u <= -1.0f && g1 < 0.0f)) g1 = 0.0f;
-        if ((u >= 1.0f && g2 > 0.0f) || (u <= -1.0f && g2 < 0.0f)) g2 = 0.0f;''' if aw else ""}
+{
+        '''        if ((u >= 1.0f && g1 > 0.0f) || (u <= -1.0f && g1 < 0.0f)) g1 = 0.0f;
+        if ((u >= 1.0f && g2 > 0.0f) || (u <= -1.0f && g2 < 0.0f)) g2 = 0.0f;'''
+        if aw
+        else ""
+    }
         s->i1[j] += g1 * {p}_DT;
         s->i2[j] += g2 * {p}_DT;
         action[j] = qa_clip(u, -1.0f, 1.0f);

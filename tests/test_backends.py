@@ -68,7 +68,7 @@ def test_mean_action_matches_sb3_predict_within_float32():
     from agents import load_agent
     from agents.inference import MlpMeanAction
 
-    agent = load_agent("ppo")
+    agent = load_agent("ppo", source="zip")  # the SB3 model, to compare with
     assert isinstance(agent.mean_action, MlpMeanAction)
     x = agent.normalize(agent_obs(agent, _observations(37)))
     ours = agent.mean_action(x)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quad_attitude_env.task import OBS_DIM, OBS_SLICES
+from quad_attitude_env.task import OBS_DIM
 
 HOST_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared")
 """Host build: strict C99 with warnings as errors (x86-64 SSE: no fused multiply-add, plain float32 rounding)."""
@@ -106,4 +106,49 @@ class CPolicy:
         return f"CPolicy({self.path.name}, state {self.state_size} B)"
 
 
-TIME_COL = OBS_SLICES["time"].start
+_TIMING_MAIN = """\
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <time.h>
+#include "{name}.h"
+#include "trace.h"
+static double state_buf[1024];
+int main(void) {{
+    float action[3];
+    volatile float sink = 0.0f;
+    struct timespec t0, t1;
+    double best = 1e30;
+    for (int round = 0; round < {rounds}; ++round) {{
+        qa_reset(state_buf);
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        for (int k = 0; k < QA_TRACE_STEPS; ++k) {{
+            qa_step(state_buf, QA_TRACE_OBS[k], action);
+            sink += action[0];
+        }}
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        const double ns = (t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec);
+        if (ns < best) best = ns;
+    }}
+    printf("%.3f\\n", best / QA_TRACE_STEPS);
+    return sink == 12345.0f;
+}}
+"""
+
+
+def host_step_ns(c_path: Path, trace_obs: np.ndarray, out: Path, rounds: int = 20) -> float:
+    """Nanoseconds per ``qa_step`` on this CPU: the host build (``-O2``) replaying ``trace_obs`` (steps, 19),
+    best of ``rounds`` passes, timed in C (no Python or ctypes in the loop)."""
+    from .mcu import write_trace
+
+    c_path, out = Path(c_path), Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_trace(trace_obs, np.zeros((len(trace_obs), 3)), out / "trace.h")
+    main = out / "timing_main.c"
+    main.write_text(_TIMING_MAIN.format(name=c_path.stem, rounds=rounds))
+    exe = out / f"{c_path.stem}_timing"
+    cmd = [compiler() or "cc", "-std=c99", "-O2", "-I", str(c_path.parent), "-I", str(out), str(c_path), str(main),
+           "-o", str(exe), "-lm"]  # fmt: skip
+    run = subprocess.run(cmd, capture_output=True, text=True)
+    if run.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{run.stderr}")
+    return float(subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout)

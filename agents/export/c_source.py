@@ -112,7 +112,8 @@ def agent_block(agent: LearnedAgent, prefix: str = "agent", obs_width: int = 19)
             state.append("    float z[3];\n")
             feats.append("    for (int j = 0; j < 3; ++j) {")
             feats.append(
-                f"        s->z[j] = (fresh ? 0.0f : {p}_LAMBDA * s->z[j]) + {p}_ONE_MINUS_LAMBDA * obs[QA_ANGLE_ERROR + j];"
+                f"        s->z[j] = (fresh ? 0.0f : {p}_LAMBDA * s->z[j])"
+                f" + {p}_ONE_MINUS_LAMBDA * obs[QA_ANGLE_ERROR + j];"
             )
             feats.append(f"        x[{col} + j] = s->z[j];\n    }}")
             col += 3
@@ -121,7 +122,9 @@ def agent_block(agent: LearnedAgent, prefix: str = "agent", obs_width: int = 19)
             consts.append(f"static const float {p}_FINE_RATE = {c_float(FINE_RATE_RATIO * fs)};\n")
             feats.append("    for (int j = 0; j < 3; ++j) {")
             feats.append(f"        x[{col} + j] = qa_tanh(obs[QA_ANGLE_ERROR + j] / {p}_FINE);")
-            feats.append(f"        x[{col + 3} + j] = qa_tanh((obs[QA_REF_RATES + j] - obs[QA_RATES + j]) / {p}_FINE_RATE);")
+            feats.append(
+                f"        x[{col + 3} + j] = qa_tanh((obs[QA_REF_RATES + j] - obs[QA_RATES + j]) / {p}_FINE_RATE);"
+            )
             if lam is not None:
                 feats.append(f"        x[{col + 6} + j] = qa_tanh(s->z[j] / {p}_FINE);")
             feats.append("    }")
@@ -163,13 +166,11 @@ def agent_block(agent: LearnedAgent, prefix: str = "agent", obs_width: int = 19)
     consts.append(c_array(f"{p}_ACT_HIGH", net.high))
     if agent.action_scale is not None:
         consts.append(c_array(f"{p}_ACTION_SCALE", np.broadcast_to(agent.action_scale, (3,))))
-        final = (
-            f"        action[j] = qa_clip({p}_ACTION_SCALE[j] * qa_clip(u, -1.0f, 1.0f), -1.0f, 1.0f);"
-        )
+        final = f"        action[j] = qa_clip({p}_ACTION_SCALE[j] * qa_clip(u, -1.0f, 1.0f), -1.0f, 1.0f);"
     else:
         final = "        action[j] = qa_clip(u, -1.0f, 1.0f);"
     fn = f"""\
-/* Learned policy: features, normalization, MLP {' -> '.join(map(str, net.dims))}, action bounds and scale. */
+/* Learned policy: features, normalization, MLP {" -> ".join(map(str, net.dims))}, action bounds and scale. */
 static void {prefix}_step({prefix}_state_t *s, int fresh, const float *obs, float action[3]) {{
     float x[{n_in}];
     float h0[{width}], h1[{width}];
@@ -213,13 +214,15 @@ def policy_program(policy: Any, name: str) -> tuple[str, str]:
         base = law_block(policy.base, "base")
         width = 22 if policy.include_base_action else 19
         agent = agent_block(policy.agent, "agent", obs_width=width)
-        body = f"""\
+        body = """\
     float base[3], aug[22], res[3];
     base_step(&st->base, fresh, obs, base);
     for (int m = 0; m < QA_OBS_DIM; ++m) aug[m] = obs[m];
     for (int j = 0; j < 3; ++j) aug[QA_OBS_DIM + j] = base[j];
     agent_step(&st->agent, fresh, aug, res);
-    for (int j = 0; j < 3; ++j) action[j] = qa_clip(base[j] + RESIDUAL_BETA * qa_clip(res[j], -1.0f, 1.0f), -1.0f, 1.0f);
+    for (int j = 0; j < 3; ++j) {
+        action[j] = qa_clip(base[j] + RESIDUAL_BETA * qa_clip(res[j], -1.0f, 1.0f), -1.0f, 1.0f);
+    }
 """
         base.constants += f"static const float RESIDUAL_BETA = {c_float(policy.beta)};\n"
         return program(name, [base, agent], body, [f"residual: beta {policy.beta}, base action observed {width == 22}"])

@@ -69,7 +69,12 @@ static int semihost(int op, const void *arg) {
     return r0;
 }
 void qa_print(const char *s) { semihost(0x04, s); }
-void qa_exit(void) { static const uint32_t block[2] = {0x20026u, 0u}; semihost(0x20, block); semihost(0x18, (const void *)0x20026); halt(); }
+void qa_exit(void) {
+    static const uint32_t block[2] = {0x20026u, 0u}; /* ADP_Stopped_ApplicationExit, status 0 */
+    semihost(0x20, block);                           /* SYS_EXIT_EXTENDED */
+    semihost(0x18, (const void *)0x20026);           /* SYS_EXIT */
+    halt();
+}
 void reset_handler(void) {
     memcpy(&_sdata, &_sidata, (size_t)((char *)&_edata - (char *)&_sdata));
     memset(&_sbss, 0, (size_t)((char *)&_ebss - (char *)&_sbss));
@@ -158,7 +163,10 @@ def missing_tools() -> str | None:
     """Why the Cortex-M4 measurement cannot run here, or None."""
     missing = [t for t, path in tools().items() if path is None]
     if missing:
-        return f"{', '.join(missing)} not installed (scripts/setup.sh installs gcc-arm-none-eabi, libnewlib-arm-none-eabi, qemu-system-arm as root)"
+        return (
+            f"{', '.join(missing)} not installed (scripts/setup.sh installs gcc-arm-none-eabi, "
+            "libnewlib-arm-none-eabi and qemu-system-arm as root)"
+        )
     return None
 
 
@@ -195,7 +203,19 @@ def arm_build(c_path: Path, out: Path, trace: tuple[np.ndarray, np.ndarray] | No
     paths = {"object": obj, "stack": obj.with_suffix(".su")}
     (out / "size_main.c").write_text(_SIZE_MAIN.format(name=name))
     paths["size_image"] = out / f"{name}_size.elf"
-    _run([cc, *link, *inc, str(out / "startup.c"), str(out / "size_main.c"), str(obj), "-o", str(paths["size_image"]), "-lm"])
+    _run(
+        [
+            cc,
+            *link,
+            *inc,
+            str(out / "startup.c"),
+            str(out / "size_main.c"),
+            str(obj),
+            "-o",
+            str(paths["size_image"]),
+            "-lm",
+        ]
+    )
     base = out / "startup_only.elf"
     (out / "empty_main.c").write_text("int main(void) { return 0; }\n")
     _run([cc, *link, str(out / "startup.c"), str(out / "empty_main.c"), "-o", str(base)])
@@ -204,7 +224,19 @@ def arm_build(c_path: Path, out: Path, trace: tuple[np.ndarray, np.ndarray] | No
         write_trace(*trace, out / "trace.h")
         (out / "trace_main.c").write_text(_TRACE_MAIN.format(name=name))
         paths["trace_image"] = out / f"{name}_trace.elf"
-        _run([cc, *link, *inc, str(out / "startup.c"), str(out / "trace_main.c"), str(obj), "-o", str(paths["trace_image"]), "-lm"])
+        _run(
+            [
+                cc,
+                *link,
+                *inc,
+                str(out / "startup.c"),
+                str(out / "trace_main.c"),
+                str(obj),
+                "-o",
+                str(paths["trace_image"]),
+                "-lm",
+            ]
+        )
     return paths
 
 

@@ -112,7 +112,9 @@ def _pid(g: _Graph, ctrl: Any, obs: str, st: _State, fresh: str) -> str:
     err = g.op("Sub", sp, w)
     d = g.bin("Div", g.bin("Mul", g.op("Sub", wf, wf_prev), k["rate_d"]), np.float32(ctrl.dt))
     u = g.bin("Mul", g.op("Sub", g.op("Add", g.bin("Mul", err, k["rate_p"]), integ), d), ctrl._out_scale)
-    step = g.op("Where", _pushes(g, u, err), g.const(0.0), g.bin("Mul", g.bin("Mul", err, k["rate_i"]), np.float32(ctrl.dt)))
+    step = g.op(
+        "Where", _pushes(g, u, err), g.const(0.0), g.bin("Mul", g.bin("Mul", err, k["rate_i"]), np.float32(ctrl.dt))
+    )
     st.put(g.clip(g.op("Add", integ, step), -k["i_limit"], k["i_limit"]))
     st.put(wf)
     return g.clip(u, -1.0, 1.0)
@@ -158,7 +160,12 @@ def _agent(g: _Graph, agent: LearnedAgent, x_obs: str, obs: str, st: _State, fre
         rates, prev, err = _block(g, obs, "rates"), _block(g, obs, "prev_action"), _block(g, obs, "angle_error")
         last = g.op("Where", fresh, rates, st.take(3, fresh))
         lpf_old = st.take(3, fresh)
-        lpf = g.op("Where", fresh, prev, g.op("Add", lpf_old, g.bin("Mul", g.op("Sub", prev, lpf_old), np.float32(agent.history_alpha))))
+        lpf = g.op(
+            "Where",
+            fresh,
+            prev,
+            g.op("Add", lpf_old, g.bin("Mul", g.op("Sub", prev, lpf_old), np.float32(agent.history_alpha))),
+        )
         st.put(rates)
         st.put(lpf)
         if agent.delta_rates:

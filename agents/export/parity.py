@@ -4,7 +4,9 @@ Each side flies its own closed loop on identical seeds (:func:`quad_attitude_env
 Python run's observations are then replayed through the C (one state per episode, in step order) and the
 actions compared step by step up to each episode's end. Because a closed loop can amplify any rounding, the
 Python policy is also flown with its actions scaled by ``1 + 1e-7`` (about one float32 ulp): how far that moves
-its own RMSE is the loop's sensitivity, the floor below which no float32 implementation can agree.
+its own episodes is the loop's sensitivity. Where a one-ulp perturbation already moves an episode's RMSE by more
+than the tolerance, or changes a crash, the loop is chaotic (limit cycles, saturation switching): no float32
+implementation can follow the float64 one there, and the check rests on the replayed actions.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ import numpy as np
 from quad_attitude_env.metrics import episode_metrics
 from quad_attitude_env.rollout import METRIC_SIGNALS, REFERENCE_RATE_SIGNALS, rollout_batch
 
+from .writer import Recording
+
 RMSE_TOL_DEG = 1e-3
 """Closed-loop agreement of the mean RMSE [deg]."""
 REPLAY_TOL = 1e-4
@@ -27,20 +31,6 @@ CRASH_STEP_TOL = 5
 PERTURBATION = 1e-7
 """Relative action perturbation of the sensitivity run (≈ one float32 ulp)."""
 _RECORD = (*METRIC_SIGNALS, *REFERENCE_RATE_SIGNALS, "action")
-
-
-class _Recording:
-    """A policy that records the observation batches it is given and the actions it returns."""
-
-    def __init__(self, policy: Any):
-        self.policy, self.obs, self.actions, self.starts = policy, [], [], []
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        action, state = self.policy.predict(observation, state, episode_start, deterministic)
-        self.obs.append(np.array(observation, dtype=np.float32))
-        self.actions.append(np.array(action, dtype=np.float64).reshape(-1, 3))
-        self.starts.append(np.array(episode_start, dtype=bool).reshape(-1))
-        return action, state
 
 
 class _Perturbed:
@@ -65,7 +55,9 @@ class Parity:
     """Mean over seeds of the episode's mean-axis RMSE, Python policy [deg]."""
     c_rmse_deg: float
     sensitivity_deg: float
-    """|mean RMSE of the Python policy with its actions × (1 + 1e-7) − its own| [deg]."""
+    """Max over seeds of |RMSE of the Python policy with its actions × (1 + 1e-7) − its own RMSE| [deg]."""
+    sensitivity_crashes: bool
+    """The perturbed Python run crashes in other episodes, or more than :data:`CRASH_STEP_TOL` steps apart."""
     python_crashes: int
     c_crashes: int
     crash_step_gap: int
@@ -81,26 +73,41 @@ class Parity:
 
     @property
     def chaotic(self) -> bool:
-        """The Python loop itself moves by more than the tolerance under a one-ulp perturbation."""
-        return self.sensitivity_deg > RMSE_TOL_DEG
+        """The Python loop itself, perturbed by one ulp, moves an episode's RMSE by more than the tolerance or
+        changes a crash: no float32 implementation can then match it in closed loop, and only the replay is
+        checked."""
+        return self.sensitivity_deg > RMSE_TOL_DEG or self.sensitivity_crashes
+
+    @property
+    def closed_loop_ok(self) -> bool:
+        """Mean RMSE within :data:`RMSE_TOL_DEG` and the same crashes (within :data:`CRASH_STEP_TOL` steps)."""
+        same_crashes = self.python_crashes == self.c_crashes and self.crash_step_gap <= CRASH_STEP_TOL
+        return same_crashes and self.rmse_gap_deg <= RMSE_TOL_DEG
 
     @property
     def passed(self) -> bool:
-        same_crashes = self.python_crashes == self.c_crashes and self.crash_step_gap <= CRASH_STEP_TOL
-        rmse_ok = self.rmse_gap_deg <= RMSE_TOL_DEG or self.chaotic
-        return same_crashes and rmse_ok and self.replay_action_diff <= REPLAY_TOL
+        """Replayed actions within :data:`REPLAY_TOL`, and the closed loop agrees unless the loop is chaotic."""
+        return self.replay_action_diff <= REPLAY_TOL and (self.closed_loop_ok or self.chaotic)
 
     def row(self) -> dict[str, Any]:
-        return {**asdict(self), "rmse_gap_deg": self.rmse_gap_deg, "chaotic": self.chaotic, "passed": self.passed}
+        extra = {"rmse_gap_deg": self.rmse_gap_deg, "chaotic": self.chaotic, "closed_loop_ok": self.closed_loop_ok}
+        return {**asdict(self), **extra, "passed": self.passed}
 
 
-def _rmse_and_crashes(trajs) -> tuple[float, np.ndarray]:
-    rmse = float(np.mean([episode_metrics(t)["rmse_mean_deg"] for t in trajs]))
+def _rmse_and_crashes(trajs) -> tuple[np.ndarray, np.ndarray]:
+    """Per episode: mean-axis RMSE [deg], and the crash step (−1 for no crash)."""
+    rmse = np.array([episode_metrics(t)["rmse_mean_deg"] for t in trajs])
     crash = np.array([len(t.time) if t.terminated else -1 for t in trajs])
     return rmse, crash
 
 
-def replay(cpolicy: Any, rec: _Recording, lengths: Sequence[int]) -> float:
+def _crash_gap(a: np.ndarray, b: np.ndarray) -> tuple[bool, int]:
+    """(same episodes crash, largest crash-step difference of the episodes both crash in)."""
+    both = (a >= 0) & (b >= 0)
+    return bool(np.array_equal(a >= 0, b >= 0)), int(np.abs(a[both] - b[both]).max()) if both.any() else 0
+
+
+def replay(cpolicy: Any, rec: Recording, lengths: Sequence[int]) -> float:
     """Max |C − Python| action over the recorded observation batches, each row up to its episode's length."""
     state, worst = None, 0.0
     for k, (obs, action, start) in enumerate(zip(rec.obs, rec.actions, rec.starts)):
@@ -116,29 +123,32 @@ def check(
 ) -> Parity:
     """Fly ``policy`` and its compiled C ``cpolicy`` on ``scenario`` for ``seeds``; compare (see the module)."""
     seeds = list(seeds)
-    rec = _Recording(policy)
+    rec = Recording(policy)
     py = rollout_batch(rec, seeds=seeds, scenario=scenario, record=_RECORD)
     c = rollout_batch(cpolicy, seeds=seeds, scenario=scenario, record=_RECORD)
     py_rmse, py_crash = _rmse_and_crashes(py)
     c_rmse, c_crash = _rmse_and_crashes(c)
-    both = (py_crash >= 0) & (c_crash >= 0)
-    gap = int(np.abs(py_crash[both] - c_crash[both]).max()) if both.any() else 0
+    _, gap = _crash_gap(py_crash, c_crash)
     diff = 0.0
     for a, b in zip(py, c):
         n = min(len(a.action), len(b.action))
         if n:
             diff = max(diff, float(np.abs(a.action[:n] - b.action[:n]).max()))
-    sens = 0.0
+    sens, sens_crash = 0.0, False
     if sensitivity:
         pert = rollout_batch(_Perturbed(policy, PERTURBATION), seeds=seeds, scenario=scenario, record="metrics")
-        sens = abs(_rmse_and_crashes(pert)[0] - py_rmse)
+        pert_rmse, pert_crash = _rmse_and_crashes(pert)
+        sens = float(np.abs(pert_rmse - py_rmse).max())
+        same, pert_gap = _crash_gap(py_crash, pert_crash)
+        sens_crash = not same or pert_gap > CRASH_STEP_TOL
     return Parity(
         policy=name,
         scenario=scenario,
         seeds=len(seeds),
-        python_rmse_deg=py_rmse,
-        c_rmse_deg=c_rmse,
+        python_rmse_deg=float(py_rmse.mean()),
+        c_rmse_deg=float(c_rmse.mean()),
         sensitivity_deg=sens,
+        sensitivity_crashes=sens_crash,
         python_crashes=int((py_crash >= 0).sum()),
         c_crashes=int((c_crash >= 0).sum()),
         crash_step_gap=gap,

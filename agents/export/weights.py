@@ -45,6 +45,9 @@ def _atomic_write(path: Path, write) -> None:
     os.close(fd)
     try:
         write(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -158,7 +161,9 @@ def _build_controller(cfg: dict[str, Any]) -> Any:
     if cfg["class"] not in classes:
         raise ValueError(f"unknown base controller class {cfg['class']!r}; valid: {sorted(classes)}")
     cls = classes[cfg["class"]]
-    return cls(cls.PARAMS.from_dict(cfg["params"]), dt=cfg["dt"], torque_scale=cfg["torque_scale"], inertia=cfg["inertia"])
+    return cls(
+        cls.PARAMS.from_dict(cfg["params"]), dt=cfg["dt"], torque_scale=cfg["torque_scale"], inertia=cfg["inertia"]
+    )
 
 
 def config_path(npz: str | Path) -> Path:
