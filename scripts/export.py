@@ -167,7 +167,7 @@ def verify(names: list[str], scenarios: list[str], seeds: int, out: str | None) 
 
 def measure(names: list[str], steps: int, out: str | None) -> None:
     from agents.export.build import host_step_ns
-    from agents.export.mcu import CLOCK_HZ, CPI_ASSUMED, missing_tools
+    from agents.export.mcu import CLOCK_HZ, missing_tools
     from agents.export.mcu import measure as mcu_measure
     from agents.export.writer import trace
 
@@ -177,9 +177,9 @@ def measure(names: list[str], steps: int, out: str | None) -> None:
         return
     rows = []
     print("| policy | flash, object [B] | flash, with libm [B] | RAM: state + stack + static [B] | instructions per "
-          f"qa_step, mean (max) | cycles at CPI {CPI_ASSUMED} | µs at {CLOCK_HZ / 1e6:.0f} MHz | ARM vs Python max "
-          "action diff | host C µs/step | Python predict µs/step |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          f"qa_step, mean (max) | CPI (model) | cycles | µs at {CLOCK_HZ / 1e6:.0f} MHz | share of a 1 kHz loop "
+          "| ARM vs Python max action diff | host C µs/step | Python predict µs/step |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
             policy = _load(name)
@@ -192,12 +192,14 @@ def measure(names: list[str], steps: int, out: str | None) -> None:
             rows.append({**r.__dict__, "ram": r.ram, "host_c_us": host_us, "python_predict_us": py_us})
             print(
                 f"| {stem} | {r.object_flash} | {r.image_flash} | {r.state_bytes} + {r.stack_bytes} + {r.ram_static} "
-                f"= {r.ram} | {r.mean_instructions:.0f} ({r.max_instructions:.0f}) | {r.cycles():.0f} "
-                f"| {r.us_at_clock():.1f} | {r.max_action_diff:.1e} | {host_us:.2f} | {py_us:.1f} |",
+                f"= {r.ram} | {r.mean_instructions:.0f} ({r.max_instructions:.0f}) | {r.cpi:.2f} | {r.cycles():.0f} "
+                f"| {r.us_at_clock():.1f} | {r.us_at_clock() / 10:.1f} % | {r.max_action_diff:.1e} "
+                f"| {host_us:.2f} | {py_us:.1f} |",
                 flush=True,
             )
     print(f"\ninstructions: QEMU {'mps2-an386'} -icount, replaying {steps} steps of the default seed-0 episode; "
-          f"cycles = instructions x {CPI_ASSUMED} (an assumption, docs/export.md)")  # fmt: skip
+          "cycles = instructions x CPI, the CPI of a few profiled steps under the Cortex-M4 TRM's cycle counts with "
+          "zero-wait-state memory (an estimate, docs/export.md)")  # fmt: skip
     if out is not None:
         _write_json(Path(out) / "measure.json", rows)
 

@@ -10,7 +10,9 @@
   calibrates ticks per instruction on a block of 1000 ``nop``s and subtracts the cost of reading the timer.
   The harness also compares the ARM build's actions with the Python policy's on the same observations.
 
-QEMU counts instructions, not cycles: :data:`CPI_ASSUMED` turns them into a cycle estimate (docs/export.md).
+QEMU counts instructions, not cycles: :func:`cycle_estimate` weights the instructions a few steps execute (QEMU's
+execution log, one instruction per block) with the Cortex-M4 TRM's cycle counts, zero-wait-state memory assumed,
+and the resulting cycles per instruction turn the measured instruction count into a cycle estimate.
 """
 
 from __future__ import annotations
@@ -32,9 +34,6 @@ ICOUNT_SHIFT = 10
 """``-icount shift``: 1024 virtual ns per instruction, ≈ 25.6 SysTick ticks at the board's 25 MHz clock."""
 CLOCK_HZ = 168e6
 """The flight controller clock the time estimates are for (STM32F405/F407 class)."""
-CPI_ASSUMED = 1.5
-"""Cycles per instruction assumed for the estimate: single-cycle ALU and FPU add/mul, 2-cycle loads (1 when
-pipelined), 3-cycle fused multiply-add, 14-cycle divide, zero-wait-state flash (ART accelerator hits)."""
 
 _LINKER = """\
 MEMORY {
@@ -101,7 +100,6 @@ int main(void) {{
 """
 
 _TRACE_MAIN = """\
-#include <math.h>
 #include <stdint.h>
 #include "{name}.h"
 #include "trace.h"
@@ -140,7 +138,11 @@ int main(void) {{
         total_lo += d;
         if (total_lo < d) ++total_hi;
         if (d > worst) worst = d;
-        for (int j = 0; j < 3; ++j) diff = fmaxf(diff, fabsf(action[j] - QA_TRACE_ACTION[k][j]));
+        for (int j = 0; j < 3; ++j) {{ /* no libm calls here: the cycle profile counts libm as the policy's */
+            float e = action[j] - QA_TRACE_ACTION[k][j];
+            e = e < 0.0f ? -e : e;
+            diff = e > diff ? e : diff;
+        }}
     }}
     put("state_bytes", (uint32_t)qa_state_size());
     put("steps", QA_TRACE_STEPS);
@@ -277,6 +279,8 @@ class McuReport:
     max_instructions: float
     max_action_diff: float
     """Max |ARM action − Python action| on the trace."""
+    cpi: float
+    """Estimated cycles per instruction of ``qa_step`` (:func:`cycle_estimate`)."""
 
     @property
     def ram(self) -> int:
@@ -284,7 +288,7 @@ class McuReport:
         return self.ram_static + self.state_bytes + self.stack_bytes
 
     def cycles(self, which: str = "mean") -> float:
-        return (self.mean_instructions if which == "mean" else self.max_instructions) * CPI_ASSUMED
+        return (self.mean_instructions if which == "mean" else self.max_instructions) * self.cpi
 
     def us_at_clock(self, which: str = "mean") -> float:
         return self.cycles(which) / CLOCK_HZ * 1e6
@@ -293,6 +297,7 @@ class McuReport:
 def measure(name: str, c_path: Path, out: Path, trace: tuple[np.ndarray, np.ndarray]) -> McuReport:
     """Build (:func:`arm_build`), size and run the trace under QEMU; the :class:`McuReport`."""
     paths = arm_build(c_path, out, trace)
+    cpi = cycle_estimate(c_path, out / "profile", trace)["cpi"]
     text, data, bss = _size(paths["object"])
     img, base = _size(paths["size_image"]), _size(paths["startup_image"])
     cmd = ["qemu-system-arm", "-M", QEMU_MACHINE, "-cpu", "cortex-m4", "-icount", f"shift={ICOUNT_SHIFT}",
@@ -315,4 +320,114 @@ def measure(name: str, c_path: Path, out: Path, trace: tuple[np.ndarray, np.ndar
         mean_instructions=total / vals["steps"] / per_insn,
         max_instructions=vals["max_ticks"] / per_insn,
         max_action_diff=vals["max_action_diff_e9"] * 1e-9,
+        cpi=cpi,
     )
+
+
+# ---- cycle estimate ---------------------------------------------------------------------------------------------
+
+_FP_MAC = ("vmla", "vmls", "vnmla", "vnmls", "vfma", "vfms", "vfnma", "vfnms")
+_BRANCHES = ("b", "bl", "bx", "blx", "cbz", "cbnz")
+HARNESS = ("main", "reset_handler", "put", "qa_print", "qa_exit", "halt", "semihost", "elapsed", "strlen")
+"""Functions of the trace image that are not the policy (their instructions are not counted)."""
+
+
+def _n_regs(operands: str) -> int:
+    """Registers in a ``{...}`` list (ranges like s16-s31 counted)."""
+    inside = operands[operands.find("{") + 1 : operands.find("}")]
+    n = 0
+    for part in inside.split(","):
+        part = part.strip()
+        if "-" in part:
+            lo, hi = part.split("-")
+            n += int(hi.strip()[1:]) - int(lo.strip()[1:]) + 1
+        elif part:
+            n += 1
+    return n
+
+
+def instruction_cycles(mnemonic: str, operands: str, taken: bool, after_load: bool = False) -> int:
+    """Cycles of one executed instruction under the Cortex-M4 TRM's timings, zero-wait-state memory: ALU and
+    single-precision add/mul 1, loads and stores 2 (1 right after another single load or store: the pipelined
+    case), LDM/STM/PUSH/POP/VLDM/VSTM/VPUSH/VPOP 1 + N, VFMA-class 3, VDIV/VSQRT 14, integer divide 7 (2-12),
+    MLA/MLS 2, a taken branch 3 (1 + a 2-cycle refill), untaken 1."""
+    if is_single_load_store(mnemonic):
+        return 1 if after_load else 2
+    base = mnemonic.split(".")[0]
+    core = base[:-2] if len(base) > 3 and base[-2:] in _COND else base
+    if core.startswith("v"):
+        if core in ("vldm", "vldmia", "vstm", "vstmia", "vstmdb", "vpush", "vpop"):
+            return 1 + _n_regs(operands)
+        if core in _FP_MAC:
+            return 3
+        return 14 if core in ("vdiv", "vsqrt") else 1
+    if core in ("ldm", "ldmia", "stm", "stmia", "stmdb", "push", "pop"):
+        return 1 + _n_regs(operands) + (2 if "pc" in operands and core in ("pop", "ldm", "ldmia") else 0)
+    if core in ("ldrd", "strd"):
+        return 3
+    if core in ("sdiv", "udiv"):
+        return 7
+    if core in ("mla", "mls"):
+        return 2
+    if core in _BRANCHES or base in _BRANCHES or (core == "b" or base.startswith("b") and base[1:3] in _COND):
+        return 3 if taken else 1
+    return 1
+
+
+def is_single_load_store(mnemonic: str) -> bool:
+    """LDR/STR (any width, not doubleword) and VLDR/VSTR."""
+    base = mnemonic.split(".")[0]
+    return base.startswith(("ldr", "str", "vldr", "vstr")) and not base.startswith(("ldrd", "strd"))
+
+
+_COND = ("eq", "ne", "cs", "cc", "hs", "lo", "mi", "pl", "vs", "vc", "hi", "ls", "ge", "lt", "gt", "le")
+
+
+def _disassembly(image: Path) -> dict[int, tuple[str, str, str, int]]:
+    """Address → (function, mnemonic, operands, size in bytes) of every instruction of ``image``."""
+    table, func = {}, ""
+    for line in _run(["arm-none-eabi-objdump", "-d", str(image)]).splitlines():
+        head = re.match(r"^([0-9a-f]+) <(.+)>:$", line)
+        if head:
+            func = head.group(2)
+            continue
+        m = re.match(r"^\s+([0-9a-f]+):\t([0-9a-f ]+)\t(\S+)\s*(.*)$", line)
+        if m:
+            size = len(m.group(2).replace(" ", "")) // 2
+            table[int(m.group(1), 16)] = (func, m.group(3), m.group(4), size)
+    return table
+
+
+def cycle_estimate(c_path: Path, out: Path, trace: tuple[np.ndarray, np.ndarray], steps: int = 3) -> dict[str, float]:
+    """Estimated Cortex-M4 cycles per ``qa_step``: QEMU runs ``steps`` steps one instruction per block with its
+    execution log on; every executed policy instruction is weighted by :func:`instruction_cycles`. Returns the
+    instructions and cycles per step (means over the steps after the first) and the resulting CPI."""
+    obs, act = trace
+    paths = arm_build(c_path, out, (obs[:steps], act[:steps]))
+    log = out / "exec.log"
+    cmd = ["qemu-system-arm", "-M", QEMU_MACHINE, "-cpu", "cortex-m4", "-nographic", "-monitor", "none",
+           "-serial", "none", "-semihosting-config", "enable=on,target=native", "-singlestep", "-d", "exec,nochain",
+           "-D", str(log), "-kernel", str(paths["trace_image"])]  # fmt: skip
+    _run(cmd, timeout=900)
+    table = _disassembly(paths["trace_image"])
+    entry = next(a for a, (f, *_rest) in table.items() if f == "qa_step")
+    pcs = [int(m, 16) for m in re.findall(r"^Trace \d+: \S+ \[[0-9a-f]+/([0-9a-f]+)/", log.read_text(), flags=re.M)]
+    log.unlink()
+    starts = [i for i, pc in enumerate(pcs) if pc == entry]
+    per_step = []
+    for k in range(1, len(starts) - 1 if len(starts) > 2 else len(starts)):
+        end = starts[k + 1] if k + 1 < len(starts) else len(pcs)
+        insns = cycles = 0
+        after_load = False
+        for i in range(starts[k], end):
+            func, mnemonic, operands, size = table.get(pcs[i], ("?", "", "", 2))
+            if func in HARNESS:
+                after_load = False
+                continue
+            taken = i + 1 < len(pcs) and pcs[i + 1] != pcs[i] + size
+            insns += 1
+            cycles += instruction_cycles(mnemonic, operands, taken, after_load)
+            after_load = is_single_load_store(mnemonic)
+        per_step.append((insns, cycles))
+    insns, cycles = (float(np.mean([p[j] for p in per_step])) for j in (0, 1))
+    return {"instructions": insns, "cycles": cycles, "cpi": cycles / insns}
