@@ -204,29 +204,42 @@ def test_cortex_m4_budget(name, policies, compiled, tmp_path):
     from agents.export.mcu import measure
 
     obs, act = trace(policies[name], "default", 0, steps=50)
-    r = measure(name, compiled[name][0], tmp_path, (obs, act))
+    r = measure(name, compiled[name][0], tmp_path, (obs, act), cycles=False)
     budget = 25_000 if is_learned(policies[name]) else 1_500
     assert 0 < r.mean_instructions <= r.max_instructions <= budget, r
     assert r.image_flash <= 64 * 1024 and r.ram <= 16 * 1024, r
     assert r.max_action_diff <= parity.REPLAY_TOL, r
 
 
-def test_cli_mistakes_are_one_line_before_any_work(tmp_path):
-    script = [sys.executable, str(ROOT / "scripts" / "export.py")]
+def _export_main():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("export_script", ROOT / "scripts" / "export.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclass resolves annotations through sys.modules
+    spec.loader.exec_module(module)
+    return module.main
+
+
+def test_cli_mistakes_are_one_line_before_any_work(tmp_path, capsys):
+    main = _export_main()
     for args, expect in (
         (["--policy", "nope", "--format", "c", "--out", str(tmp_path)], "valid: ppn_pi, "),
         (["--policy", "pid", "--format", "cc", "--out", str(tmp_path)], "choose from 'c', 'onnx', 'npz'"),
         (["--policy", "pid", "--format", "onnx", "--out", str(tmp_path)], "pid export to --format c"),
         (["--policy", "pid", "--format", "c"], "--format needs --out"),
     ):
-        run = subprocess.run([*script, *args], capture_output=True, text=True, cwd=ROOT)
-        assert run.returncode == 2 and len(run.stderr.strip().splitlines()) == 1 and expect in run.stderr, run.stderr
+        with pytest.raises(SystemExit) as exit_:
+            main(args)
+        err = capsys.readouterr().err
+        assert exit_.value.code == 2 and len(err.strip().splitlines()) == 1 and expect in err, err
     assert list(tmp_path.iterdir()) == []
 
 
 @needs_cc
 def test_cli_writes_c(tmp_path):
-    args = ["--policy", "pid", "--format", "c", "--out", str(tmp_path)]
-    run = subprocess.run([sys.executable, str(ROOT / "scripts" / "export.py"), *args], capture_output=True, text=True)
+    from script_runs import run_script
+
+    run = run_script("export.py", "--policy", "pid", "--format", "c", "--out", str(tmp_path))
     assert run.returncode == 0, run.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pid.c", "pid.h"]

@@ -63,11 +63,14 @@ def _layer_function(name: str, n_in: int, n_out: int, weights: str, bias: str, a
         blocks.append((i0, width))
         i0 += width
     act = {"Identity": "{v}", "Tanh": "qa_tanh({v})", "ReLU": "({v} > 0.0f ? {v} : 0.0f)"}[activation]
+    def rows(items: list[str], sep: str, indent: str) -> str:
+        return f"{sep.rstrip()}\n{indent}".join(sep.join(items[k : k + 4]) for k in range(0, len(items), 4))
+
     for i0, width in blocks:
         acc = [f"a{k}" for k in range(width)]
-        decl = ", ".join(f"{a} = {bias}[{i0 + k}]" for k, a in enumerate(acc))
-        body = " ".join(f"{a} += w[{k}] * xj;" for k, a in enumerate(acc))
-        stores = " ".join(f"y[{i0 + k}] = {act.format(v=a)};" for k, a in enumerate(acc))
+        decl = rows([f"{a} = {bias}[{i0 + k}]" for k, a in enumerate(acc)], ", ", "              ")
+        body = rows([f"{a} += w[{k}] * xj;" for k, a in enumerate(acc)], " ", "            ")
+        stores = rows([f"y[{i0 + k}] = {act.format(v=a)};" for k, a in enumerate(acc)], " ", "        ")
         code.append(
             f"""    {{
         float {decl};

@@ -294,10 +294,13 @@ class McuReport:
         return self.cycles(which) / CLOCK_HZ * 1e6
 
 
-def measure(name: str, c_path: Path, out: Path, trace: tuple[np.ndarray, np.ndarray]) -> McuReport:
-    """Build (:func:`arm_build`), size and run the trace under QEMU; the :class:`McuReport`."""
+def measure(
+    name: str, c_path: Path, out: Path, trace: tuple[np.ndarray, np.ndarray], cycles: bool = True
+) -> McuReport:
+    """Build (:func:`arm_build`), size and run the trace under QEMU; the :class:`McuReport` (``cpi`` from
+    :func:`cycle_estimate`, or NaN without ``cycles``)."""
     paths = arm_build(c_path, out, trace)
-    cpi = cycle_estimate(c_path, out / "profile", trace)["cpi"]
+    cpi = cycle_estimate(c_path, out / "profile", trace)["cpi"] if cycles else float("nan")
     text, data, bss = _size(paths["object"])
     img, base = _size(paths["size_image"]), _size(paths["startup_image"])
     cmd = ["qemu-system-arm", "-M", QEMU_MACHINE, "-cpu", "cortex-m4", "-icount", f"shift={ICOUNT_SHIFT}",
