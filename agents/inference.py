@@ -12,7 +12,9 @@ It covers the policy SB3's ``MlpPolicy`` builds for a 1-D ``Box`` observation an
 - the features extractor is ``FlattenExtractor`` (the observation as float, flattened);
 - ``mlp_extractor.policy_net`` is a sequence of ``Linear`` layers and ``Tanh``/``ReLU`` activations;
 - ``action_net`` is a ``Linear`` layer giving the Gaussian mean (``DiagGaussianDistribution``, no squashing);
-- the action is clipped to the action space's bounds, as SB3's ``predict`` does.
+- the action is clipped to the action space's bounds, as SB3's ``predict`` does;
+- or SAC's / TQC's actor (``latent_pi`` layers, ``mu``, no gSDE): the mean squashed by ``tanh`` and mapped from
+  [−1, 1] to the action bounds (``low + (a + 1)·(high − low)/2``, SB3's ``unscale_action``).
 
 :meth:`MlpMeanAction.from_model` returns None for anything else (other extractors, activations, distributions,
 squashed outputs, non-SB3 models); the caller then uses the model's own (torch) ``predict``.
@@ -58,12 +60,15 @@ class MlpMeanAction:
     """The deterministic action of an SB3 ``ActorCriticPolicy`` MLP, row by row in float64 (see the module).
 
     ``layers`` are ``(W, b, activation)`` with ``W`` of shape (out, in) as torch stores it and ``activation`` a
-    key of :data:`ACTIVATIONS`; ``low``/``high`` the action bounds the result is clipped to.
+    key of :data:`ACTIVATIONS`; ``low``/``high`` the action bounds the result is clipped to; ``squash``: the output
+    goes through ``tanh`` and is mapped from [−1, 1] onto [low, high] first (SAC, TQC).
     ``__call__(obs)`` maps a batch ``(n, obs_dim)`` of (already normalized) observations to ``(n, act_dim)``
     float64 actions. The observation is first rounded to float32, as SB3 feeds it to torch.
     """
 
-    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray, str]], low: np.ndarray, high: np.ndarray):
+    def __init__(
+        self, layers: list[tuple[np.ndarray, np.ndarray, str]], low: np.ndarray, high: np.ndarray, squash: bool = False
+    ):
         if not layers:
             raise ValueError("layers must not be empty")
         self._layers: list[tuple[np.ndarray, np.ndarray, str]] = []
@@ -82,6 +87,7 @@ class MlpMeanAction:
         self.obs_dim, self.act_dim = dims[0], dims[-1]
         self.low = np.broadcast_to(np.asarray(low, dtype=np.float64), (self.act_dim,)).copy()
         self.high = np.broadcast_to(np.asarray(high, dtype=np.float64), (self.act_dim,)).copy()
+        self.squash = bool(squash)
 
     @classmethod
     def from_model(cls, model: Any) -> MlpMeanAction | None:
@@ -94,18 +100,23 @@ class MlpMeanAction:
         except ImportError:
             return None
         policy = getattr(model, "policy", None)
-        if not isinstance(policy, ActorCriticPolicy) or policy.squash_output:
+        actor = getattr(policy, "actor", None)
+        if _is_squashed_actor(actor):
+            modules, extractor, squash = [*actor.latent_pi, actor.mu], actor.features_extractor, True
+        elif isinstance(policy, ActorCriticPolicy) and not policy.squash_output:
+            if type(policy.action_dist) is not DiagGaussianDistribution:
+                return None
+            modules = [*policy.mlp_extractor.policy_net, policy.action_net]
+            extractor, squash = policy.pi_features_extractor, False
+        else:
             return None
         obs_space, act_space = policy.observation_space, policy.action_space
         if not (isinstance(obs_space, spaces.Box) and len(obs_space.shape) == 1):
             return None
         if not (isinstance(act_space, spaces.Box) and len(act_space.shape) == 1):
             return None
-        if type(policy.action_dist) is not DiagGaussianDistribution:
+        if type(extractor) is not FlattenExtractor:
             return None
-        if type(policy.pi_features_extractor) is not FlattenExtractor:
-            return None
-        modules = [*policy.mlp_extractor.policy_net, policy.action_net]
         layers: list[tuple[np.ndarray, np.ndarray, str]] = []
         for module in modules:
             kind = type(module).__name__
@@ -123,7 +134,7 @@ class MlpMeanAction:
                 return None
         if layers[-1][2] != "Identity" or layers[-1][0].shape[0] != act_space.shape[0]:
             return None
-        return cls(layers, act_space.low, act_space.high)
+        return cls(layers, act_space.low, act_space.high, squash)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float32)
@@ -139,7 +150,20 @@ class MlpMeanAction:
             elif activation == "ReLU":
                 np.maximum(out, 0.0, out=out)
             h = out
+        if self.squash:
+            h = self.low + 0.5 * (np.tanh(h) + 1.0) * (self.high - self.low)
         return np.clip(h, self.low, self.high)
 
     def __repr__(self) -> str:
-        return f"MlpMeanAction({' → '.join(str(d) for d in self.dims)})"
+        return f"MlpMeanAction({' → '.join(str(d) for d in self.dims)}{', tanh-squashed' if self.squash else ''})"
+
+
+def _is_squashed_actor(actor: Any) -> bool:
+    """SAC's or TQC's actor without gSDE (``latent_pi`` MLP, ``mu`` mean layer, ``tanh`` squashing)."""
+    return (
+        actor is not None
+        and hasattr(actor, "latent_pi")
+        and hasattr(actor, "mu")
+        and not getattr(actor, "use_sde", True)
+        and type(actor.mu).__name__ == "Linear"
+    )

@@ -260,11 +260,9 @@ def program(name: str, blocks: list[CBlock], step_body: str, notes: list[str] = 
     members = ["    unsigned int started;\n"]
     for b in blocks:
         parts.append(b.constants)
-        if b.state:
-            parts.append(f"typedef struct {{\n{b.state}}} {b.prefix}_state_t;\n")
-            members.append(f"    {b.prefix}_state_t {b.prefix};\n")
-        else:
-            parts.append(f"typedef struct {{\n    char unused;\n}} {b.prefix}_state_t;\n")
+        state = b.state or "    char unused; /* no memory */\n"
+        parts.append(f"typedef struct {{\n{state}}} {b.prefix}_state_t;\n")
+        members.append(f"    {b.prefix}_state_t {b.prefix};\n")
         parts.append(b.functions)
     lines = [f"   {line}" for b in blocks for line in b.description] + [f"   {n}" for n in notes]
     comment = "\n".join(lines).replace("*/", "* /")

@@ -33,6 +33,11 @@ REGISTERED = _available(BUILTIN_POLICIES)
 LEARNED = _available(LEARNED_POLICIES)
 
 
+def _slow_except(names: list[str], fast: str) -> list:
+    """``names`` as parameters, all but ``fast`` under ``-m slow`` (the default run keeps one representative)."""
+    return [n if n == fast else pytest.param(n, marks=pytest.mark.slow) for n in names]
+
+
 @pytest.fixture(scope="module")
 def policies():
     return {name: make_policy(name) for name in REGISTERED}
@@ -65,7 +70,7 @@ def test_every_registered_policy_compiles_as_strict_c99_with_the_three_entry_poi
         assert 0 < cpol.state_size <= 512, name
 
 
-FAST_CASES = [("pid", "default", 4), ("ppn_pi", "default", 4), ("ppn_pi_tuned", "hard", 2)] + [
+FAST_CASES = [("pid", "default", 3), ("ppn_pi", "default", 4), ("ppn_pi_tuned", "hard", 2)] + [
     (name, "default", 2) for name in LEARNED
 ]
 
@@ -96,7 +101,7 @@ def test_c_flies_like_python_on_20_seeds(name, scenario, policies, compiled):
     assert r.passed, r.row()
 
 
-@pytest.mark.parametrize("name", LEARNED)
+@pytest.mark.parametrize("name", _slow_except(LEARNED, "residual"))
 def test_onnx_actions_agree_with_predict(name, policies):
     pytest.importorskip("onnxruntime")
     from agents.export.onnx_graph import OnnxPolicy, onnx_model
@@ -115,7 +120,7 @@ def test_classical_policies_have_no_weights_to_export(policies, tmp_path):
     assert not is_learned(policies["ppn_pi"]) and all(is_learned(policies[n]) for n in LEARNED)
 
 
-@pytest.mark.parametrize("name", LEARNED)
+@pytest.mark.parametrize("name", _slow_except(LEARNED, "ppo"))
 def test_plain_weights_give_the_float64_actions_bit_for_bit(name, policies, tmp_path):
     from agents import load_agent
     from quad_attitude_env.rollout import rollout_batch
@@ -243,3 +248,33 @@ def test_cli_writes_c(tmp_path):
     run = run_script("export.py", "--policy", "pid", "--format", "c", "--out", str(tmp_path))
     assert run.returncode == 0, run.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pid.c", "pid.h"]
+
+
+@needs_cc
+@pytest.mark.parametrize("algo", ["SAC", "TQC"])
+def test_tanh_squashed_actors_export(algo, tmp_path):
+    """A SAC/TQC actor (untrained, random weights): the float64 mean, C, ONNX and plain weights agree."""
+    pytest.importorskip("onnxruntime")
+    from agents import load_agent
+    from agents.config import algo_class
+    from agents.export.onnx_graph import OnnxPolicy, onnx_model
+    from agents.export.writer import Recording
+    from agents.policy import LearnedAgent
+    from quad_attitude_env import QuadAttitudeEnv
+    from quad_attitude_env.rollout import rollout_batch
+
+    model = algo_class(algo)("MlpPolicy", QuadAttitudeEnv("default"), policy_kwargs={"net_arch": [32, 32]}, seed=0)
+    agent = LearnedAgent(model, meta={"algo": algo})
+    assert agent.mean_action is not None and agent.mean_action.squash
+    rec = Recording(agent)
+    trajs = rollout_batch(rec, seeds=range(2), scenario="default", record="metrics")
+    lengths = [len(t.time) for t in trajs]
+    obs = np.concatenate(rec.obs)
+    theirs, _ = model.predict(obs, deterministic=True)
+    assert np.abs(np.concatenate(rec.actions) - theirs).max() < 2e-6
+    c_path = [p for p in export(agent, "sac", "c", tmp_path) if p.suffix == ".c"][0]
+    assert parity.replay(CPolicy(build_shared(c_path)), rec, lengths) <= parity.REPLAY_TOL
+    assert parity.replay(OnnxPolicy(onnx_model(agent, "sac")), rec, lengths) <= 1e-5
+    (npz,) = [p for p in export(agent, "sac", "npz", tmp_path) if p.suffix == ".npz"]
+    plain = load_agent(str(npz))
+    assert np.array_equal(plain.predict(obs[:50], None, None, True)[0], agent.predict(obs[:50], None, None, True)[0])

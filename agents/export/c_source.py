@@ -165,6 +165,13 @@ def agent_block(agent: LearnedAgent, prefix: str = "agent", obs_width: int = 19)
         src, dst = ("x", "h0") if i == 0 else (f"h{(i - 1) % 2}", f"h{i % 2}")
         calls.append(f"    {prefix}_layer{i}({src}, {dst});")
     out = f"h{(len(net._layers) - 1) % 2}"
+    squash, out_value = "", f"{out}[j]"
+    if net.squash:  # SAC/TQC: tanh, then [-1, 1] onto the action bounds
+        squash = (
+            f"        const float t = qa_tanh({out}[j]);\n"
+            f"        const float m = {p}_ACT_LOW[j] + 0.5f * (t + 1.0f) * ({p}_ACT_HIGH[j] - {p}_ACT_LOW[j]);\n"
+        )
+        out_value = "m"
     consts.append(c_array(f"{p}_ACT_LOW", net.low))
     consts.append(c_array(f"{p}_ACT_HIGH", net.high))
     if agent.action_scale is not None:
@@ -184,7 +191,7 @@ static void {prefix}_step({prefix}_state_t *s, int fresh, const float *obs, floa
 {norm}{chr(10).join(calls)}
     (void)h1;
     for (int j = 0; j < 3; ++j) {{
-        const float u = qa_clip({out}[j], {p}_ACT_LOW[j], {p}_ACT_HIGH[j]);
+{squash}        const float u = qa_clip({out_value}, {p}_ACT_LOW[j], {p}_ACT_HIGH[j]);
 {final}
     }}
 }}
@@ -192,7 +199,7 @@ static void {prefix}_step({prefix}_state_t *s, int fresh, const float *obs, floa
     n_params = sum(wt.size + b.size for wt, b, _ in net._layers)
     desc = [
         f"{prefix}: MLP {' -> '.join(map(str, net.dims))} ({n_params} parameters), activations "
-        f"{[a for _, _, a in net._layers]}",
+        f"{[a for _, _, a in net._layers]}{', tanh-squashed' if net.squash else ''}",
         f"  history alpha {agent.history_alpha!r}, lambda {agent.integral_lambda!r}, fine scale "
         f"{agent.fine_scale!r}, delta rates {agent.delta_rates}, past actions {agent.action_history}, "
         f"privileged pad {agent.privileged_dims}",

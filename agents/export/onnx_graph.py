@@ -198,6 +198,10 @@ def _agent(g: _Graph, agent: LearnedAgent, x_obs: str, obs: str, st: _State, fre
         x = g.bin("Add", g.bin("MatMul", x, wt), b)
         if activation != "Identity":
             x = g.op(activation.replace("ReLU", "Relu"), x)
+    if net.squash:  # SAC/TQC: tanh, then [-1, 1] onto the action bounds
+        x = g.bin(
+            "Add", g.bin("Mul", g.bin("Add", g.op("Tanh", x), np.float32(1.0)), 0.5 * (net.high - net.low)), net.low
+        )
     u = g.clip(x, net.low, net.high)
     if agent.action_scale is not None:
         return g.clip(g.bin("Mul", g.clip(u, -1.0, 1.0), np.broadcast_to(agent.action_scale, (3,))), -1.0, 1.0)

@@ -69,6 +69,7 @@ def _agent_part(agent: LearnedAgent, arrays: dict[str, np.ndarray], prefix: str)
     return {
         "layers": len(net._layers),
         "activations": [a for _, _, a in net._layers],
+        "squash": net.squash,
         "dims": list(net.dims),
         "normalize": None if agent.obs_mean is None else {"clip_obs": agent.clip_obs},
         "history": None
@@ -131,7 +132,7 @@ def _build_agent(cfg: dict[str, Any], arrays: Any, meta: dict[str, Any]) -> Lear
         (arrays[f"agent/layer{i}_weight"], arrays[f"agent/layer{i}_bias"], cfg["activations"][i])
         for i in range(cfg["layers"])
     ]
-    net = MlpMeanAction(layers, arrays["agent/action_low"], arrays["agent/action_high"])
+    net = MlpMeanAction(layers, arrays["agent/action_low"], arrays["agent/action_high"], cfg.get("squash", False))
     hist = cfg["history"] or {}
     norm = cfg["normalize"]
     agent = LearnedAgent(
