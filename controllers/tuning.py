@@ -34,8 +34,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import socket
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -55,6 +53,16 @@ from .base import TUNED_GAINS_PATH
 from .margins import AXES, stability_margins
 from .pid import CascadePID, PIDParams
 from .ppn_pi import PPNPICascade, PPNPIParams
+from .study_workers import (
+    Heartbeat,
+    ask,
+    grace_period,
+    heartbeat_interval,
+    heartbeat_storage,
+    reap,
+    room,
+    worker_id,
+)
 
 SPAN = 30.0
 """Each log-gain ranges over [start/SPAN, start·SPAN]."""
@@ -260,13 +268,14 @@ def code_commit() -> str:
     return "unknown" if state["commit"] is None else state["commit"] + ("+dirty" if state["dirty"] else "")
 
 
-def make_storage(url: str, attempts: int = 5) -> optuna.storages.BaseStorage:
-    """Optuna storage for ``url``. Workers started together race to create an empty database's schema (the
-    loser's ``CREATE TYPE``/``CREATE TABLE`` fails); a failed initialization is retried after a short wait,
-    by which time the winner has created the tables."""
+def make_storage(url: str, attempts: int = 5, **heartbeat: int) -> optuna.storages.BaseStorage:
+    """Optuna storage for ``url`` with heartbeats (:func:`~controllers.study_workers.heartbeat_storage`;
+    ``heartbeat`` may set ``heartbeat_interval`` and ``grace_period`` [s]). Workers started together race to
+    create an empty database's schema (the loser's ``CREATE TYPE``/``CREATE TABLE`` fails); a failed
+    initialization is retried after a short wait, by which time the winner has created the tables."""
     for attempt in range(attempts):
         try:
-            return optuna.storages.RDBStorage(url)
+            return heartbeat_storage(url, **heartbeat)
         except Exception:  # sqlalchemy's IntegrityError/ProgrammingError from the concurrent schema creation
             if attempt == attempts - 1:
                 raise
@@ -278,7 +287,9 @@ def open_study(
     storage: str | optuna.storages.BaseStorage, study_name: str, config: TuningConfig, seed: int
 ) -> optuna.Study:
     """Create the study or join it (``load_if_exists``); the creator records ``config`` and the commit and
-    enqueues the start gains as the first trial. Joining with another configuration raises ``ValueError``."""
+    enqueues the start gains as the first trial. Joining with another configuration raises ``ValueError``. A
+    study found without its configuration (its creator was killed right after creating it) is repaired: the
+    joiner records its own and, if the study has no trial yet, enqueues the start gains."""
     sampler = make_sampler(config, seed)
     storage = make_storage(storage) if isinstance(storage, str) else storage
     try:
@@ -288,16 +299,14 @@ def open_study(
         study = optuna.load_study(storage=storage, study_name=study_name, sampler=sampler)
         created = False
     recorded = json.dumps(config.to_dict(), sort_keys=True)
-    if created:
+    if created or "config" not in study.user_attrs:
         study.set_user_attr("config", recorded)
         study.set_user_attr("git_commit", code_commit())
         study.set_user_attr("created_utc", time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
-        study.enqueue_trial(SPACES[config.controller].start_values())
-        return study
-    for _ in range(50):  # the creator records its config right after creating the study
-        if "config" in study.user_attrs:
-            break
-        time.sleep(0.2)
+        if created or not study.get_trials(deepcopy=False):
+            study.enqueue_trial(SPACES[config.controller].start_values())
+        study = optuna.load_study(storage=storage, study_name=study_name, sampler=sampler)  # a concurrent
+        # creator or repairer may have recorded another configuration at the same time: the check below sees it
     if study.user_attrs.get("config") != recorded:
         raise ValueError(
             f"study {study_name!r} was created with config {study.user_attrs.get('config')}, not {recorded}"
@@ -317,9 +326,14 @@ def run_trials(
     worker: str | None = None,
     rollout: Callable = rollout_costs,
     log: Callable[[str], None] = print,
+    total_trials: int | None = None,
 ) -> None:
     """Run ``n_trials`` trials of ``study`` in batches of ``batch``: ask, check margins, roll the feasible ones
-    out in one ``rollout`` call, tell. ``worker`` (default host:pid) is recorded on each trial."""
+    out in one ``rollout`` call, tell. ``worker`` (default host:pid) is recorded on each trial. Before each
+    batch the RUNNING trials of dead workers are failed and enqueued again (:func:`~.study_workers.reap`),
+    and while a batch runs its trials send heartbeats. With ``total_trials`` this process stops early once
+    the study's COMPLETE trials over every worker reach it (:func:`~.study_workers.room`), so a rerun after a
+    kill finishes exactly ``total_trials``."""
     space = SPACES[config.controller]
     scenario = config.make_scenario()
     env_args = {
@@ -327,42 +341,61 @@ def run_trials(
         "torque_scale": AttitudeTask(scenario).torque_scale,
         "inertia": scenario.params.inertia,
     }
-    worker = worker or f"{socket.gethostname()}:{os.getpid()}"
+    worker = worker or worker_id()
     commit = code_commit()
     distributions = space.distributions()
-    done, t0 = 0, time.time()
+    done, waited, t0 = 0, 0, time.time()
     while done < n_trials:
-        trials = [study.ask(distributions) for _ in range(min(batch, n_trials - done))]
-        feasible, values = [], {}
-        for trial in trials:
-            ctrl = space.controller(space.params_of(trial.params), **env_args)
-            margins = stability_margins(ctrl, scenario)
-            violations = margin_violations(margins, config.constraints)
-            trial.set_user_attr("constraints", violations)
-            if config.sampler == "tpe":  # TPE reads Optuna's trial constraints; CMA-ES ignores them (and warns)
-                for name, value in zip(CONSTRAINT_NAMES, violations):
-                    trial.set_constraint(name, value)
-            trial.set_user_attr("margins", _flat_margins(margins))
-            trial.set_user_attr("worker", worker)
-            trial.set_user_attr("git_commit", commit)
-            if max(violations) <= 0:
-                feasible.append((trial, ctrl))
-            else:
-                values[trial.number] = INFEASIBLE_COST + float(np.sum(np.maximum(violations, 0.0)))
-        if feasible:
-            res = rollout([c for _, c in feasible], scenario, config.seeds, config.crash_penalty)
-            for i, (trial, _) in enumerate(feasible):
-                trial.set_user_attr("rmse_deg", res["rmse_deg"][i].mean(axis=0).round(5).tolist())
-                trial.set_user_attr("crashes", int(res["terminated"][i].sum()))
-                values[trial.number] = float(res["cost"][i].mean())
-        for trial in trials:
-            study.tell(trial, values[trial.number])
+        want = min(batch, n_trials - done)
+        if reap(study):
+            log(f"[{study.study_name}] failed the RUNNING trials of a dead worker; they run again")
+        if total_trials is not None:
+            free, running = room(study, total_trials)
+            interval = heartbeat_interval(study)
+            if free == 0 and running and interval and waited < 3 * grace_period(study):
+                time.sleep(interval)  # other workers' trials: they complete, or fail and run again
+                waited += interval
+                continue
+            want, waited = min(want, free), 0
+            if want == 0:
+                break
+        trials = ask(study, distributions, want, worker)
+        with Heartbeat(study, trials):
+            feasible, values = _run_batch(study, trials, space, scenario, env_args, config, worker, commit, rollout)
         done += len(trials)
         best = min(values.values())
         log(
             f"[{study.study_name}] {done}/{n_trials} trials ({worker}): {len(feasible)}/{len(trials)} feasible, "
             f"batch best {best:.4f}; {time.time() - t0:.0f} s"
         )
+
+
+def _run_batch(study, trials, space, scenario, env_args, config, worker, commit, rollout):
+    """One batch of :func:`run_trials`: margins, the feasible trials' rollouts, tell; ``(feasible, values)``."""
+    feasible, values = [], {}
+    for trial in trials:
+        ctrl = space.controller(space.params_of(trial.params), **env_args)
+        margins = stability_margins(ctrl, scenario)
+        violations = margin_violations(margins, config.constraints)
+        trial.set_user_attr("constraints", violations)
+        if config.sampler == "tpe":  # TPE reads Optuna's trial constraints; CMA-ES ignores them (and warns)
+            for name, value in zip(CONSTRAINT_NAMES, violations):
+                trial.set_constraint(name, value)
+        trial.set_user_attr("margins", _flat_margins(margins))
+        trial.set_user_attr("git_commit", commit)
+        if max(violations) <= 0:
+            feasible.append((trial, ctrl))
+        else:
+            values[trial.number] = INFEASIBLE_COST + float(np.sum(np.maximum(violations, 0.0)))
+    if feasible:
+        res = rollout([c for _, c in feasible], scenario, config.seeds, config.crash_penalty)
+        for i, (trial, _) in enumerate(feasible):
+            trial.set_user_attr("rmse_deg", res["rmse_deg"][i].mean(axis=0).round(5).tolist())
+            trial.set_user_attr("crashes", int(res["terminated"][i].sum()))
+            values[trial.number] = float(res["cost"][i].mean())
+    for trial in trials:
+        study.tell(trial, values[trial.number])
+    return feasible, values
 
 
 def feasible_trials(study: optuna.Study) -> list[optuna.trial.FrozenTrial]:

@@ -143,14 +143,26 @@ def parse(
 
 def check_writable_dir(path: str | os.PathLike, flag: str = "--out") -> None:
     """``ValueError`` naming ``flag`` unless ``path`` is (or can be created as) a directory we can write in.
-    Creates the directory; writes and removes a probe file."""
+    Writes and removes a probe file; directories it had to create for that are removed again (the run creates
+    its output directory when it starts writing, so a run refused later leaves none behind)."""
     path = os.fspath(path)
+    created = []
+    head = os.path.abspath(path)
+    while not os.path.exists(head) and os.path.dirname(head) != head:
+        created.append(head)
+        head = os.path.dirname(head)
     try:
         os.makedirs(path, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=path, prefix=".write-probe-"):
             pass
     except OSError as exc:
         raise ValueError(f"{flag} {path!r} is not a writable directory ({exc.strerror or exc})") from None
+    finally:
+        for directory in created:
+            try:
+                os.rmdir(directory)
+            except OSError:
+                break
 
 
 def fail(message: str, prog: str | None = None) -> NoReturn:

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import math
 import os
+import shlex
 import sys
 import time
 from dataclasses import dataclass
 
-from quad_attitude_env.cli import check_writable_dir, option, parse
+from quad_attitude_env.cli import check_writable_dir, fail, option, parse
 from quad_attitude_env.evaluation import BACKENDS, BUILTIN_POLICIES
+from quad_attitude_env.evaluation.outputs import OutputInUse, claim
 from quad_attitude_env.evaluation.registry import check_spec
 from quad_attitude_env.evaluation.robustness import SUITES
 from quad_attitude_env.scenarios import SCENARIOS, make_scenario
@@ -129,7 +131,6 @@ def _checks(a: EvaluateArgs) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = parse(EvaluateArgs, argv, DESCRIPTION, prog="evaluate.py", checks=[_checks])
     from quad_attitude_env import evaluation as E
-    from quad_attitude_env.evaluation import reports as R
 
     skipped: dict[str, str] = {}
     policies = args.policies or E.available_policies(skipped)
@@ -137,8 +138,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"note: built-in policy {name!r} not available, skipped ({why})", file=sys.stderr)
     if not policies:
         raise SystemExit("evaluate.py: error: no policies available (controllers/agents not installed?)")
-    if args.suite:
-        return run_suite(args, list(policies))
+    full_argv = ["scripts/evaluate.py", *(sys.argv[1:] if argv is None else argv)]
+    try:
+        with claim(args.out, shlex.join(full_argv)):
+            if args.suite:
+                return run_suite(args, list(policies))
+            return run_scenario(args, list(policies), full_argv)
+    except OutputInUse as exc:
+        fail(str(exc), "evaluate.py")
+
+
+def run_scenario(args: EvaluateArgs, policies: list[str], full_argv: list[str]) -> int:
+    """One scenario: evaluate, then write ``episodes.csv``, the summary and the figures into ``--out``."""
+    from quad_attitude_env import evaluation as E
+    from quad_attitude_env.evaluation import reports as R
+
     overrides = _overrides(args)
     start = time.perf_counter()
     try:
@@ -156,7 +170,6 @@ def main(argv: list[str] | None = None) -> int:
         )
     except (ValueError, E.PolicyError) as exc:
         raise SystemExit(f"evaluate.py: error: {exc}") from exc
-    full_argv = ["scripts/evaluate.py", *(sys.argv[1:] if argv is None else argv)]
     summary = R.summarize(results, n_boot=args.n_boot)
     paths = R.write_outputs(
         results,
@@ -179,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def run_suite(args: EvaluateArgs, policies: list[str]) -> int:
     """``--suite``: run (or resume) the sweep, then write its tables, JSON and figures into ``--out``."""
+    from quad_attitude_env.evaluation import PolicyError
     from quad_attitude_env.evaluation import robustness as S
 
     axes = S.SUITES[args.suite]
@@ -188,7 +202,7 @@ def run_suite(args: EvaluateArgs, policies: list[str]) -> int:
     log = None if args.quiet else (lambda line: print(f"  {line}", flush=True))
     try:
         done = S.run_suite(policies, args.out, base=args.scenario, axes=axes, seeds=seeds, progress=log)
-    except (ValueError, S.PolicyError) as exc:
+    except (ValueError, PolicyError) as exc:
         raise SystemExit(f"evaluate.py: error: {exc}") from exc
     config = S.suite_configuration(policies, args.scenario, seeds, "vector")
     paths = S.write_suite(

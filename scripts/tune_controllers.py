@@ -11,9 +11,11 @@ Usage::
 
     # one process; storage defaults to an SQLite file in --out
     .venv/bin/python scripts/tune_controllers.py --controller pid --n-trials 200 --episodes 16 --out runs/tune-pid
-    # many processes or machines: the same command with one PostgreSQL URL (give each worker its own --seed)
+    # many processes or machines: the same command with one PostgreSQL URL (give each worker its own --seed);
+    # --total-trials is the study's target over every worker: a killed worker's trials run again, and a rerun
+    # of the same command stops at exactly 200 COMPLETE trials
     .venv/bin/python scripts/tune_controllers.py --controller pid --storage postgresql://user@host/db \\
-        --study-name pid-robust --n-trials 100 --seed 1 --out runs/tune-pid
+        --study-name pid-robust --n-trials 100 --total-trials 200 --seed 1 --out runs/tune-pid
     # write the best feasible trial into controllers/tuned_gains.json (entry pid_tuned) with its provenance
     .venv/bin/python scripts/tune_controllers.py --export --storage sqlite:///runs/tune-pid/optuna.db \\
         --study-name pid-default-cmaes
@@ -24,6 +26,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import sys
@@ -34,8 +37,11 @@ import numpy as np
 import optuna
 
 from controllers.base import TUNED_GAINS_PATH
-from controllers.tuning import SAMPLERS, SPACES, TuningConfig, export_best, open_study, run_trials
+from controllers.study_workers import GRACE_PERIOD_S, HEARTBEAT_INTERVAL_S
+from controllers.tuning import SAMPLERS, SPACES, TuningConfig, export_best, make_storage, open_study, run_trials
+from quad_attitude_env.evaluation.outputs import OutputInUse, claim
 from quad_attitude_env.evaluation.reports import margins_markdown, stability_margins_of
+from quad_attitude_env.provenance import atomic_write
 from quad_attitude_env.scenarios import SCENARIOS
 from quad_attitude_env.serialization import json_dumps
 
@@ -50,6 +56,20 @@ class Args:
     study_name: str = field(default="", metadata={"help": "Study name; default <controller>-<scenario>-<sampler>."})
     n_trials: int = field(
         default=200, metadata={"help": "Trials this process runs (every worker of a study adds its own)."}
+    )
+    total_trials: int = field(
+        default=0,
+        metadata={
+            "help": "Target of the whole study: stop once it has this many COMPLETE trials over every worker "
+            "(0: no target). A rerun after a kill then finishes exactly this many."
+        },
+    )
+    heartbeat_interval: int = field(
+        default=HEARTBEAT_INTERVAL_S, metadata={"help": "Seconds between heartbeats of the trials in flight."}
+    )
+    grace_period: int = field(
+        default=GRACE_PERIOD_S,
+        metadata={"help": "Seconds without heartbeat after which a RUNNING trial fails and runs again."},
     )
     episodes: int = field(
         default=16, metadata={"help": "Tuning episodes per trial (seeds seed_base … seed_base + episodes − 1)."}
@@ -95,8 +115,13 @@ def parse_args(argv=None) -> Args:
             kind = Path if isinstance(default, Path) else type(default)
             parser.add_argument(flag, type=kind, default=default, choices=CHOICES.get(f.name), help=doc)
     args = Args(**vars(parser.parse_args(argv)))
-    if args.n_trials < 1 or args.episodes < 1 or args.batch < 1:
-        parser.error("--n-trials, --episodes and --batch must be >= 1")
+    if args.n_trials < 1 or args.episodes < 1 or args.batch < 1 or args.heartbeat_interval < 1:
+        parser.error("--n-trials, --episodes, --batch and --heartbeat-interval must be >= 1")
+    if args.total_trials < 0:
+        parser.error(f"--total-trials must be >= 0, got {args.total_trials}")
+    if args.grace_period <= args.heartbeat_interval:
+        parser.error(f"--grace-period must be > --heartbeat-interval ({args.heartbeat_interval}), "
+                     f"got {args.grace_period}")
     return args
 
 
@@ -179,19 +204,33 @@ def main(argv=None) -> int:
         print(json.dumps({k: entry[k] for k in ("trials", "objective", "margins")}, indent=1))
         print(f"wrote {args.gains_out} entry {entry['config']['controller']}_{args.preset}")
         return 0
-    if args.trade_off:
-        args.out.mkdir(parents=True, exist_ok=True)
-        text, data = trade_off(args.scenario, args.episodes)
-        (args.out / "trade_off.md").write_text(text)
-        (args.out / "trade_off.json").write_text(json_dumps(data, indent=1) + "\n")
-        print(text)
-        return 0
-    if not args.storage:
-        args.out.mkdir(parents=True, exist_ok=True)
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = open_study(storage, study_name, config, seed=args.seed)
-    run_trials(study, config, args.n_trials, batch=args.batch, log=lambda msg: print(msg, flush=True))
+    try:
+        if args.trade_off:
+            with claim(args.out):
+                text, data = trade_off(args.scenario, args.episodes)
+                atomic_write(args.out / "trade_off.md", text)
+                atomic_write(args.out / "trade_off.json", json_dumps(data, indent=1) + "\n")
+            print(text)
+            return 0
+        with claim(args.out) if not args.storage else contextlib.nullcontext():  # the SQLite file lives in --out
+            tune(args, config, storage, study_name)
+    except OutputInUse as e:
+        sys.exit(f"tune_controllers.py: error: {e}")
     return 0
+
+
+def tune(args: Args, config: TuningConfig, storage: str, study_name: str) -> None:
+    """Open (or join, or repair) the study and run this worker's trials."""
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        heartbeat = {"heartbeat_interval": args.heartbeat_interval, "grace_period": args.grace_period}
+        study = open_study(make_storage(storage, **heartbeat), study_name, config, seed=args.seed)
+    except ValueError as e:
+        sys.exit(f"tune_controllers.py: error: {e}")
+    run_trials(
+        study, config, args.n_trials, batch=args.batch, log=lambda msg: print(msg, flush=True),
+        total_trials=args.total_trials or None,
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -86,3 +86,10 @@ def test_two_workers_fill_one_study(postgres_url, tmp_path):
         per_worker[t.user_attrs["worker"]] = per_worker.get(t.user_attrs["worker"], 0) + 1
     assert sorted(per_worker.values()) == [n_trials, n_trials], per_worker
     assert len({t.number for t in trials}) == 2 * n_trials
+
+
+def test_a_killed_worker_leaves_nothing_running_and_the_rerun_finishes_the_total(postgres_url, tmp_path):
+    from tuning_runs import check_exact_total, kill_one_and_rerun
+
+    result = kill_one_and_rerun(postgres_url, "killed-worker", tmp_path, total=8)
+    check_exact_total(result, 8)

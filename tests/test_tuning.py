@@ -7,6 +7,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import gymnasium as gym
@@ -25,6 +26,7 @@ from controllers.tuning import (
     TuningConfig,
     export_best,
     feasible_trials,
+    make_storage,
     margin_violations,
     open_study,
     rollout_costs,
@@ -201,3 +203,64 @@ def test_tune_script_tunes_then_exports(tmp_path):
     entry = json.loads(gains.read_text())["controllers"]["pid_tuned"]
     assert entry["trials"]["complete"] == 3 and entry["budget"]["episodes_total"] == 3
     assert PIDParams.tuned(gains) == SPACES["pid"].params_of(FEASIBLE_PID)
+
+
+# ---- dead workers, the study's target, a study without its config ----------------------------------------------
+def test_a_killed_worker_on_sqlite_leaves_nothing_running_and_the_rerun_finishes_the_total(tmp_path):
+    from tuning_runs import check_exact_total, kill_one_and_rerun
+
+    result = kill_one_and_rerun(f"sqlite:///{tmp_path / 'shared.db'}", "killed", tmp_path / "out", total=8)
+    check_exact_total(result, 8)
+
+
+def test_a_trial_without_heartbeat_for_the_grace_period_fails_and_runs_again(tmp_path):
+    from controllers.study_workers import Heartbeat, ask, reap
+
+    config = TuningConfig(controller="pid", episodes=1)
+    storage = make_storage(f"sqlite:///{tmp_path}/s.db", heartbeat_interval=1, grace_period=2)
+    study = open_study(storage, "s", config, seed=0)
+    (trial,) = ask(study, SPACES["pid"].distributions(), 1, "another-machine:1")  # only its heartbeat tells
+    with Heartbeat(study, [trial]):
+        time.sleep(2.5)
+        assert reap(study) == 0  # alive: its heartbeat goes on
+    time.sleep(3.5)  # its worker is gone
+    assert reap(study) == 1
+    states = [t.state for t in study.get_trials()]
+    assert states == [optuna.trial.TrialState.FAIL, optuna.trial.TrialState.WAITING]
+    assert study.get_trials()[1].params == trial.params
+    run_trials(study, config, n_trials=1, batch=1, rollout=FakeRollout(), log=lambda _: None)
+    assert study.get_trials()[1].state == optuna.trial.TrialState.COMPLETE  # the retry ran first
+
+
+def test_total_trials_counts_complete_trials_over_every_worker(tmp_path):
+    config = TuningConfig(controller="pid", episodes=1)
+    url = f"sqlite:///{tmp_path}/s.db"
+    for seed, n_trials in ((0, 3), (1, 100), (2, 100)):
+        study = open_study(url, "s", config, seed=seed)
+        run_trials(study, config, n_trials=n_trials, batch=2, rollout=FakeRollout(), log=lambda _: None,
+                   total_trials=7)  # fmt: skip
+    complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+    assert len(complete) == len(study.trials) == 7
+
+
+def test_a_study_left_without_its_config_is_repaired_at_once(tmp_path):
+    url = f"sqlite:///{tmp_path}/s.db"
+    optuna.create_study(storage=url, study_name="s")  # its creator was killed here
+    config = TuningConfig(controller="pid", episodes=1)
+    start = time.perf_counter()
+    study = open_study(url, "s", config, seed=0)
+    assert time.perf_counter() - start < 5.0
+    assert json.loads(study.user_attrs["config"]) == json.loads(json.dumps(config.to_dict()))
+    run_trials(study, config, n_trials=1, batch=1, rollout=FakeRollout(), log=lambda _: None)
+    assert study.trials[0].params == SPACES["pid"].start_values()  # the start gains were enqueued
+    with pytest.raises(ValueError, match="config"):
+        open_study(url, "s", TuningConfig(controller="pid", episodes=2), seed=0)
+
+
+def test_the_tune_script_refuses_another_config_in_one_line(tmp_path):
+    url = f"sqlite:///{tmp_path / 'optuna.db'}"
+    open_study(url, "pid-default-cmaes", TuningConfig(controller="pid", episodes=2), seed=0)
+    cmd = [sys.executable, str(REPO / "scripts" / "tune_controllers.py"), "--controller", "pid", "--n-trials", "1",
+           "--episodes", "1", "--out", str(tmp_path)]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert proc.returncode != 0 and proc.stderr.count("\n") == 1 and "was created with config" in proc.stderr

@@ -164,6 +164,19 @@ def _cell_key(scenario: Scenario, seeds: Sequence[int], configs: Mapping[str, An
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
+def _load_cell(path: str) -> dict[str, Any] | None:
+    """A cell file as written by :func:`run_suite`, or None if it is missing or not a complete cell (a file
+    that does not parse, or lacks its key or rows, is run again and overwritten)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            cell = json.load(f)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(cell, dict) or not isinstance(cell.get("rows"), list) or "key" not in cell:
+        return None
+    return cell
+
+
 def run_suite(
     policies: Sequence[str],
     out_dir: str | os.PathLike,
@@ -177,7 +190,8 @@ def run_suite(
     """Run (or resume) the suite and return ``{cell: {"rows": [...], "key", "scenario", "wall_s", "cached"}}``.
 
     Policies are built once from their specs on the base scenario and reused in every cell. Each finished cell
-    is written atomically to ``out_dir/cells/<cell>.json``; a cell file whose key matches is loaded, not rerun.
+    is written atomically to ``out_dir/cells/<cell>.json``; a cell file whose key matches is loaded, not rerun
+    (one that does not parse, or whose key differs, is rerun).
     """
     base_scn = make_scenario(base)
     env = QuadAttitudeEnv(base_scn)
@@ -191,12 +205,10 @@ def run_suite(
         scenario = base_scn if axis is None else axis.scenario(base_scn, level)
         key = _cell_key(scenario, seeds, configs)
         path = os.path.join(cell_dir, f"{name}.json")
-        if os.path.exists(path):
-            with open(path, encoding="utf-8") as f:
-                cell = json.load(f)
-            if cell.get("key") == key:
-                done[name] = {**cell, "cached": True}
-                continue
+        cell = _load_cell(path)
+        if cell is not None and cell.get("key") == key:
+            done[name] = {**cell, "cached": True}
+            continue
         start = time.perf_counter()
         results = evaluate(dict(built), scenario=scenario, seeds=seeds, backend=backend, keep_trajectories=False)
         cell = {"key": key, "cell": name, "scenario": scenario.name, "wall_s": time.perf_counter() - start,

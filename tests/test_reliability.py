@@ -1,0 +1,144 @@
+"""Nothing lost, nothing mixed: a corrupt suite cell, concurrent writers of one ``--out``, a killed training run."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from script_runs import ROOT, run_script
+
+from quad_attitude_env.evaluation import robustness as S
+from quad_attitude_env.evaluation.outputs import LOCK_NAME, OutputInUse, claim
+from quad_attitude_env.scenarios import make_scenario
+
+BASE = make_scenario("default", episode_seconds=0.3)
+GUST = next(a for a in S.ROBUSTNESS_AXES if a.name == "gust")
+
+
+def _evaluate_module():
+    spec = importlib.util.spec_from_file_location("evaluate_script", ROOT / "scripts" / "evaluate.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+# ---- the suite -----------------------------------------------------------------------------------------------
+def test_a_truncated_or_foreign_cell_file_is_rerun(tmp_path):
+    done = S.run_suite(["zero"], tmp_path, base=BASE, axes=(GUST,), seeds=(0, 1))
+    path = tmp_path / "cells" / "gust=4.json"
+    path.write_bytes(path.read_bytes()[:500])  # a copy cut short
+    (tmp_path / "cells" / "gust=8.json").write_text("[1, 2]\n")  # valid JSON, not a cell
+    again = S.run_suite(["zero"], tmp_path, base=BASE, axes=(GUST,), seeds=(0, 1))
+    assert sorted(n for n, c in again.items() if not c["cached"]) == ["gust=4", "gust=8"]
+    assert [c["rows"] for c in again.values()] == [c["rows"] for c in done.values()]
+    assert json.loads(path.read_text())["rows"] == done["gust=4"]["rows"]  # rewritten whole
+
+
+def test_an_error_inside_the_suite_is_reported_as_itself(tmp_path, monkeypatch, capsys):
+    evaluate = _evaluate_module()
+
+    def broken(*args, **kwargs):
+        raise ValueError("cell gust=4 is broken")
+
+    monkeypatch.setattr(S, "run_suite", broken)
+    with pytest.raises(SystemExit) as exit_:
+        evaluate.main(["--suite", "robustness", "--policies", "zero", "--episodes", "1", "--quiet",
+                       "--out", str(tmp_path / "suite")])  # fmt: skip
+    assert str(exit_.value) == "evaluate.py: error: cell gust=4 is broken"
+
+
+# ---- one writer per --out ------------------------------------------------------------------------------------
+HOLD = """
+import sys, time
+from quad_attitude_env.evaluation.outputs import claim
+with claim(sys.argv[1], command="holder-of-the-lock"):
+    print("held", flush=True)
+    time.sleep(60)
+"""
+
+
+def _holder(out: Path) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-c", HOLD, str(out)], env=env, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_second_writer_is_refused_naming_the_holder_and_a_dead_holders_lock_is_taken_over(tmp_path):
+    out = tmp_path / "out"
+    holder = _holder(out)
+    try:
+        with pytest.raises(OutputInUse, match=f"pid {holder.pid} .*holder-of-the-lock"):
+            with claim(out):
+                pass
+        proc = run_script("evaluate.py", "--policies", "zero", "--episodes", "1", "--no-plots", "--quiet",
+                          "--out", str(out))  # fmt: skip
+        assert proc.returncode == 2 and proc.stdout == ""
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and f"in use by pid {holder.pid}" in lines[0], proc.stderr
+        assert not (out / "episodes.csv").exists()
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    assert (out / LOCK_NAME).exists()  # left behind by the killed holder: stale
+    proc = run_script("evaluate.py", "--policies", "zero", "--episodes", "1", "--no-plots", "--quiet",
+                      "--out", str(out))  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "episodes.csv").exists() and not (out / LOCK_NAME).exists()
+
+
+def test_two_evaluations_into_one_out_never_mix(tmp_path):
+    out = tmp_path / "out"
+    args = ("--episodes", "2", "--no-plots", "--quiet", "--out", str(out))
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    script = str(ROOT / "scripts" / "evaluate.py")
+    runs = [
+        subprocess.Popen([sys.executable, script, "--policies", *pair, *args], env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+        for pair in (("zero", "pid"), ("ppn_pi", "pid_nominal"))
+    ]  # fmt: skip
+    results = [(r.wait(timeout=300), r.stderr.read()) for r in runs]
+    codes = sorted(code for code, _ in results)
+    if codes == [0, 0]:  # the second one started after the first had finished: each wrote whole outputs
+        pytest.skip("the two runs did not overlap on this machine")
+    assert codes == [0, 2], results
+    refused = next(err for code, err in results if code == 2)
+    assert len(refused.strip().splitlines()) == 1 and "in use by pid" in refused
+    winner = runs[[code for code, _ in results].index(0)]
+    header = (out / "episodes.csv").read_text().splitlines()[1:]
+    summary = json.loads((out / "summary.json").read_text())
+    names = set(summary["policies"]) if isinstance(summary.get("policies"), dict) else None
+    expected = {"zero", "pid"} if "zero" in winner.args else {"ppn_pi", "pid_nominal"}
+    assert {row.split(",")[0] for row in header} == expected
+    if names is not None:
+        assert names == expected
+
+
+def test_a_refused_run_leaves_no_empty_out(tmp_path):
+    out = tmp_path / "new" / "out"
+    proc = run_script("evaluate.py", "--policies", "zero", "--episodes", "1", "--quiet", "--out", str(out),
+                      "--disturbances", '{"gust": {"std": "x"}}')  # fmt: skip
+    assert proc.returncode == 2 and "gust.std" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "new").exists()
+    with pytest.raises(RuntimeError):
+        with claim(out):
+            raise RuntimeError("failed before writing anything")
+    assert not (tmp_path / "new").exists()
+    with claim(out):
+        (out / "result.txt").write_text("kept")
+    assert (out / "result.txt").read_text() == "kept" and not (out / LOCK_NAME).exists()
+
+
+def test_lock_file_names_this_process(tmp_path):
+    with claim(tmp_path, command="my command"):
+        info = json.loads((tmp_path / LOCK_NAME).read_text())
+        assert info["pid"] == os.getpid() and info["command"] == "my command" and info["host"]
+        assert time.strptime(info["started_utc"], "%Y-%m-%dT%H:%M:%SZ")
