@@ -7,6 +7,7 @@ import dataclasses
 import shlex
 import sys
 from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,11 +50,15 @@ def main(
     prog: str,
     residual: bool = False,
     after: Callable[[TrainConfig, Path], None] | None = None,
+    hold: Callable[[str, str], AbstractContextManager] | None = None,
     **defaults,
 ) -> Path:
-    """Parse, train, then ``after(cfg, model_path)`` (the scripts pass the shipping step); returns the model path."""
+    """Parse, train, then ``after(cfg, model_path)`` (the scripts pass the shipping step); returns the model path.
+    ``hold(out, command)`` (the scripts pass the evaluation layer's output lock) is held on ``--out`` while the
+    run trains."""
     cfg = parse_args(argv, description, prog, residual, **defaults)
-    path = train(cfg)
+    with hold(cfg.out, cfg.command) if hold is not None else nullcontext():
+        path = train(cfg)
     print(f"saved {path}")
     if after is not None:
         after(cfg, path)

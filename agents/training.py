@@ -11,7 +11,9 @@ Run layout under ``out``::
     learning_curve.csv                            periodic deterministic evaluation (RMSE on fixed seeds)
 
 A killed run restarted with ``resume=True`` continues from the newest checkpoint with the step count kept
-(``reset_num_timesteps=False``), so at most one checkpoint interval is lost.
+(``reset_num_timesteps=False``), so at most one checkpoint interval is lost; its monitor logs and learning curve
+are first cut back to where the checkpoint was (:func:`rewind_logs`) and then appended to, so no row is
+repeated and no episode finished before the checkpoint is lost.
 """
 
 from __future__ import annotations
@@ -52,11 +54,17 @@ class EnvFactory:
     """Picklable env constructor (for SubprocVecEnv): ``gym.make(ENV_ID, **env_kwargs)`` + wrappers + Monitor."""
 
     def __init__(
-        self, env_kwargs: dict[str, Any], wrappers: list[tuple[str, dict[str, Any]]], monitor_path: str | None = None
+        self,
+        env_kwargs: dict[str, Any],
+        wrappers: list[tuple[str, dict[str, Any]]],
+        monitor_path: str | None = None,
+        monitor_start: float | None = None,
     ):
         self.env_kwargs = dict(env_kwargs)
         self.wrappers = list(wrappers)
         self.monitor_path = monitor_path
+        self.monitor_start = monitor_start
+        """Resumed run: the existing monitor log's ``t_start``; rows are appended to it (times keep counting)."""
 
     def __call__(self) -> gym.Env:
         from stable_baselines3.common.monitor import Monitor
@@ -64,7 +72,9 @@ class EnvFactory:
         import quad_attitude_env  # noqa: F401  (registers the id in subprocesses)
 
         env = gym.make(ENV_ID, **self.env_kwargs)
-        env = Monitor(env, self.monitor_path)
+        env = Monitor(env, self.monitor_path, override_existing=self.monitor_start is None)
+        if self.monitor_start is not None:
+            env.t_start = self.monitor_start
         for name, kwargs in self.wrappers:
             env = import_by_name(name)(env, **kwargs)
         return env
@@ -86,7 +96,9 @@ def block_kwargs(env_kwargs: dict[str, Any], cfg: TrainConfig, k: int, scenario:
     return {**env_kwargs, "scenario": scenario, **extra}
 
 
-def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Path | None):
+def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Path | None, append: bool = False):
+    """The run's VecEnv with its monitor logs in ``monitor_dir``; ``append`` (a resumed run) continues existing
+    logs instead of starting them afresh."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     env_kwargs = env_kwargs_for(hp, cfg)
@@ -110,7 +122,13 @@ def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Pa
                     for k, (s, n) in enumerate(blocks)
                 ]
             )
-        venv = VecMonitor(venv, str(monitor_dir / "vec") if monitor_dir else None)
+        start = _monitor_start(monitor_dir / "vec.monitor.csv") if (append and monitor_dir) else None
+        venv = VecMonitor(venv, str(monitor_dir / "vec") if monitor_dir and start is None else None)
+        if start is not None:
+            from stable_baselines3.common.monitor import ResultsWriter
+
+            venv.t_start = start
+            venv.results_writer = ResultsWriter(str(monitor_dir / "vec"), override_existing=False)
         for name, kwargs in hp.env_wrapper:
             cls = import_by_name(name)
             vec_cls = getattr(cls, "vec_wrapper", None)
@@ -120,15 +138,51 @@ def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Pa
         return venv
     if monitor_dir is not None:
         monitor_dir.mkdir(parents=True, exist_ok=True)
+    paths = [monitor_dir / str(i) if monitor_dir else None for i in range(n_envs)]
     fns = [
-        EnvFactory(env_kwargs, hp.env_wrapper, str(monitor_dir / str(i)) if monitor_dir else None)
-        for i in range(n_envs)
-    ]
+        EnvFactory(env_kwargs, hp.env_wrapper, path and str(path),
+                   _monitor_start(path.with_suffix(".monitor.csv")) if (append and path) else None)
+        for path in paths
+    ]  # fmt: skip
     if cfg.vec == "dummy":
         return DummyVecEnv(fns)
     if cfg.vec == "subproc":
         return SubprocVecEnv(fns, start_method="fork" if sys.platform.startswith("linux") else None)
     raise ValueError(f"vec must be one of {VEC_BACKENDS}, got {cfg.vec!r}")
+
+
+# ---- monitor logs and the learning curve on resume -----------------------------------------------------------
+def _monitor_start(path: Path) -> float | None:
+    """``t_start`` of an existing monitor log (its JSON header line), None if there is none to continue."""
+    try:
+        with open(path) as f:
+            return float(json.loads(f.readline().lstrip("#"))["t_start"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _log_sizes(out: Path) -> dict[str, int]:
+    """Sizes [bytes] of the run's monitor logs (every row is flushed as it is written)."""
+    return {str(p.relative_to(out)): p.stat().st_size for p in sorted((out / "monitor").glob("*.monitor.csv"))}
+
+
+def rewind_logs(out: Path, state: dict[str, Any]) -> None:
+    """Put the logs of a run back where its checkpoint ``state`` was: each monitor log cut to its size at the
+    checkpoint (the episodes finished after it are run again) and ``learning_curve.csv`` to its rows up to the
+    checkpoint's step, so the resumed run neither repeats nor loses a row."""
+    for name, size in state.get("log_bytes", {}).items():
+        path = out / name
+        if path.exists() and path.stat().st_size > size:
+            with open(path, "r+b") as f:
+                f.truncate(size)
+    curve = out / "learning_curve.csv"
+    if curve.exists():
+        steps = int(state["num_timesteps"])
+        lines = curve.read_text().splitlines(keepends=True)
+        kept = lines[:1] + [line for line in lines[1:] if line.split(",", 1)[0].isdigit()
+                            and int(line.split(",", 1)[0]) <= steps]  # fmt: skip
+        if kept != lines:
+            atomic_write(curve, "".join(kept))
 
 
 # ---- checkpoints ---------------------------------------------------------------------------------------------
@@ -149,7 +203,8 @@ def save_checkpoint(model, out: Path, wall_s: float | None = None, keep: int = 2
     vn = model.get_vec_normalize_env()
     if vn is not None:
         vn.save(str(tmp / "vecnormalize.pkl"))
-    _write_json_atomic(tmp / "state.json", {"num_timesteps": steps, "time": time.time(), "wall_s": wall_s})
+    state = {"num_timesteps": steps, "time": time.time(), "wall_s": wall_s, "log_bytes": _log_sizes(out)}
+    _write_json_atomic(tmp / "state.json", state)
     shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)
     _write_json_atomic(ckdir / "latest.json", {"dir": final.name, "num_timesteps": steps})
@@ -272,11 +327,13 @@ def train(cfg: TrainConfig) -> Path:
         policy = import_by_name(policy)
 
     ckpt = latest_checkpoint(out) if cfg.resume else None
-    set_random_seed(cfg.seed)
-    venv = make_vec_env(hp, cfg, n_envs, out / "monitor")
-    wall_offset = 0.0
     if ckpt is not None:
         state = json.loads((ckpt / "state.json").read_text())
+        rewind_logs(out, state)
+    set_random_seed(cfg.seed)
+    venv = make_vec_env(hp, cfg, n_envs, out / "monitor", append=ckpt is not None)
+    wall_offset = 0.0
+    if ckpt is not None:
         if (ckpt / "vecnormalize.pkl").exists():
             venv = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
         wall_offset = float(state.get("wall_s") or 0.0)  # training wall time up to the checkpoint

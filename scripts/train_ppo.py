@@ -13,6 +13,8 @@ from pathlib import Path
 
 from agents.cli import main
 from agents.config import TrainConfig
+from quad_attitude_env.cli import fail
+from quad_attitude_env.evaluation.outputs import OutputInUse, claim
 
 DESCRIPTION = """\
 Train a PPO agent on QuadAttitude-v0 with the hyperparameters of an rl-zoo3 file (agents/hyperparams/). Writes
@@ -31,4 +33,8 @@ def ship_after_training(cfg: TrainConfig, model: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:], DESCRIPTION, "train_ppo.py", after=ship_after_training, hyperparams="ppo", out="runs/ppo")
+    try:
+        main(sys.argv[1:], DESCRIPTION, "train_ppo.py", after=ship_after_training, hold=claim, hyperparams="ppo",
+             out="runs/ppo")  # fmt: skip
+    except OutputInUse as exc:
+        fail(str(exc), "train_ppo.py")

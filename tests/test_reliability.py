@@ -142,3 +142,49 @@ def test_lock_file_names_this_process(tmp_path):
         info = json.loads((tmp_path / LOCK_NAME).read_text())
         assert info["pid"] == os.getpid() and info["command"] == "my command" and info["host"]
         assert time.strptime(info["started_utc"], "%Y-%m-%dT%H:%M:%SZ")
+
+
+# ---- a killed training run resumes its logs ------------------------------------------------------------------
+TRAIN = ["--n-envs", "2", "--env-kwargs", '{"episode_seconds": 1}', "--eval-freq", "1024", "--eval-episodes", "1",
+         "--checkpoint-freq", "2048", "--no-progress", "--seed", "3"]  # fmt: skip
+
+
+def _monitor_rows(path: Path) -> tuple[list[str], list[list[float]]]:
+    lines = path.read_text().splitlines()
+    return lines[:2], [[float(v) for v in line.split(",")] for line in lines[2:]]
+
+
+def test_resume_after_kill_keeps_every_curve_row_once_and_every_logged_episode(tmp_path):
+    out = tmp_path / "run"
+    command = [sys.executable, str(ROOT / "scripts" / "train_ppo.py"), "--timesteps", "6144", "--out", str(out), *TRAIN]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    curve, monitor = out / "learning_curve.csv", out / "monitor" / "vec.monitor.csv"
+    deadline = time.time() + 300
+    try:
+        while time.time() < deadline and proc.poll() is None:  # kill after row 3072: past checkpoint 2048
+            if curve.exists() and any(line.startswith("3072,") for line in curve.read_text().splitlines()):
+                proc.send_signal(signal.SIGKILL)
+                break
+            time.sleep(0.02)
+    finally:
+        proc.kill()
+        proc.wait()
+    latest = json.loads((out / "checkpoints" / "latest.json").read_text())
+    if latest["num_timesteps"] != 2048:
+        pytest.skip(f"the run was not killed between checkpoints 2048 and 4096 ({latest})")
+    header, before = _monitor_rows(monitor)
+    state = json.loads((out / "checkpoints" / latest["dir"] / "state.json").read_text())
+    kept = monitor.read_bytes()[: state["log_bytes"]["monitor/vec.monitor.csv"]]
+
+    proc = subprocess.run([*command, "--resume"], env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    steps = [int(line.split(",")[0]) for line in curve.read_text().splitlines()[1:]]
+    assert steps == [1024, 2048, 3072, 4096, 5120, 6144]  # each row once, from the run that reached it
+    assert monitor.read_bytes().startswith(kept)  # the episodes logged up to the checkpoint are all there
+    header_after, rows = _monitor_rows(monitor)
+    assert header_after == header and not any(line.startswith("#") for line in monitor.read_text().splitlines()[1:])
+    lengths = sum(r[1] for r in rows)
+    assert 6144 - 2 * 2 * 100 <= lengths <= 6144  # every env step in a logged episode, but the two in flight
+    times = [r[2] for r in rows]
+    assert times == sorted(times)  # the times go on from the first run's start
