@@ -20,7 +20,7 @@ from typing import Any
 import yaml
 
 from quad_attitude_env.cli import check_writable_dir, option
-from quad_attitude_env.scenarios import SCENARIOS
+from quad_attitude_env.scenarios import SCENARIOS, make_scenario
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 ENV_ID = "QuadAttitude-v0"
@@ -299,7 +299,26 @@ def check_config(cfg: TrainConfig) -> None:
         )
     if cfg.mix and cfg.vec != "native":
         raise ValueError(f"--mix needs --vec native (the batched vector env), got --vec {cfg.vec}")
+    _check_env_kwargs(hp, cfg)
     check_writable_dir(cfg.out)
+
+
+def _check_env_kwargs(hp: Hyperparams, cfg: TrainConfig) -> None:
+    """Build the scenario of the run's env keyword arguments (the file's ``env_kwargs``, ``--scenario``,
+    ``--env-kwargs``) and of each ``--mix`` block (with its ``--mix-kwargs``): a bad field fails here, named."""
+    base = {**hp.env_kwargs, "scenario": cfg.scenario, **cfg.env_overrides}
+    blocks = [("--env-kwargs", base)]
+    for k, entry in enumerate(cfg.mix):
+        extra = {}
+        if cfg.mix_overrides:
+            extra = cfg.mix_overrides[k] if len(cfg.mix_overrides) > 1 else cfg.mix_overrides[0]
+        blocks.append(("--mix-kwargs", {**base, "scenario": entry.partition(":")[0], **extra}))
+    for flag, kwargs in blocks:
+        kwargs = {key: value for key, value in kwargs.items() if key != "render_mode"}
+        try:
+            make_scenario(kwargs.pop("scenario"), **kwargs)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{flag}: {exc}") from None
 
 
 def mix_counts(cfg: TrainConfig, n_envs: int) -> list[tuple[str, int]]:

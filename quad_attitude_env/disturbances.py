@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from .params import QuadParams, replace_validated
+from .validation import check_fields
 
 
 def _check_nonneg(name: str, values: Any) -> None:
@@ -50,6 +51,7 @@ class SinusoidNoiseTorque:
     randomize: bool = True
 
     def __post_init__(self) -> None:
+        check_fields(self, "disturbances.sinusoid_noise")
         for name in ("amplitude", "frequency", "noise_std"):
             _check_nonneg(f"sinusoid_noise.{name}", getattr(self, name))
 
@@ -66,7 +68,8 @@ class GustTorque:
     """Correlation time [s]."""
 
     def __post_init__(self) -> None:
-        _check_nonneg("gust.std", self.std)
+        check_fields(self, "disturbances.gust")
+        _check_nonneg("disturbances.gust.std", self.std)
         if not self.tau > 0:
             raise ValueError(f"gust.tau must be > 0, got {self.tau!r}")
 
@@ -92,6 +95,7 @@ class ParameterRandomization:
     """True c_T of every rotor over the nominal, before the spread: a model mismatch (robustness suite)."""
 
     def __post_init__(self) -> None:
+        check_fields(self, "disturbances.parameter_randomization")
         for name in ("inertia", "thrust_coef", "drag_coef", "motor_tau"):
             value = getattr(self, name)
             if not 0 <= value < 1:
@@ -117,6 +121,7 @@ class SensorNoise:
     """Largest gyro bias [rad/s]."""
 
     def __post_init__(self) -> None:
+        check_fields(self, "disturbances.sensor_noise")
         for name in ("angle_std", "rate_std", "angle_bias", "rate_bias"):
             _check_nonneg(f"sensor_noise.{name}", getattr(self, name))
 
@@ -132,6 +137,7 @@ class RotorFailure:
     """Range of the remaining fraction of thrust and drag torque."""
 
     def __post_init__(self) -> None:
+        check_fields(self, "disturbances.rotor_failure")
         if not 0 <= self.probability <= 1:
             raise ValueError(f"rotor_failure.probability must be in [0, 1], got {self.probability!r}")
         lo, hi = self.effectiveness
@@ -150,8 +156,8 @@ def _latency_range(name: str, value: Any) -> tuple[float, float]:
     if arr.size == 1:
         arr = np.array([arr[0], arr[0]])
     if arr.size != 2 or not np.all(np.isfinite(arr)) or arr[0] < 0 or arr[1] < arr[0]:
-        raise ValueError(f"latency.{name} must be a number >= 0 or a range (low, high) with 0 <= low <= high [s], "
-                         f"got {value!r}")  # fmt: skip
+        raise ValueError(f"disturbances.latency.{name} must be a number >= 0 or a range (low, high) with "
+                         f"0 <= low <= high [s], got {value!r}")  # fmt: skip
     return float(arr[0]), float(arr[1])
 
 
@@ -180,6 +186,7 @@ class Latency:
     3-11 ms with the actuation delay)."""
 
     def __post_init__(self) -> None:
+        check_fields(self, "disturbances.latency")
         _latency_range("actuation_s", self.actuation_s)
         _latency_range("sensing_s", self.sensing_s)
 
@@ -212,6 +219,7 @@ class DisturbanceConfig:
     latency: Latency = field(default_factory=Latency)
 
     def __post_init__(self) -> None:
+        check_fields(self, "disturbances")
         for name, cls in _MODELS.items():
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"disturbances.{name} must be a {cls.__name__}")
@@ -254,6 +262,7 @@ class InitialStateConfig:
     """Largest initial body rate per axis [rad/s] (random kind)."""
 
     def __post_init__(self) -> None:
+        check_fields(self, "initial")
         if self.kind not in ("fixed", "random"):
             raise ValueError(f"initial kind must be 'fixed' or 'random', got {self.kind!r}")
         _check_nonneg("initial.angle_offset_deg", self.angle_offset_deg)

@@ -10,16 +10,17 @@ from gymnasium import spaces
 
 from .kernel import OUT, REWARD_TERMS, UNIFORMS
 from .scenarios import Scenario, make_scenario
-from .task import INFO_KEYS, OBS_DIM, OBS_SLICES, AttitudeTask, fingerprint, validate_action
+from .task import INFO_KEYS, OBS_DIM, OBS_SLICES, AttitudeTask, fingerprint, termination_reason, validate_action
 
 _INFO_SLICES = tuple((key, OUT.slice(key)) for key in INFO_KEYS)
 _AT = OUT.at
-_SCALARS = ("time", "nonfinite", "tilted", *(f"reward_{term}" for term in REWARD_TERMS), "reward", "terminated")
+_SCALARS = ("time", "nonfinite", "tilted", "spinning", *(f"reward_{term}" for term in REWARD_TERMS), "reward",
+            "terminated")  # fmt: skip
 _TAIL = min(getattr(_AT, f) for f in _SCALARS)
 """Start of the output row's scalar fields (read at once as Python floats, ``out[_TAIL:].tolist()``)."""
 _TERMS = tuple((f"reward/{term}", getattr(_AT, f"reward_{term}") - _TAIL) for term in REWARD_TERMS)
-_NONFINITE, _TILTED, _TERMINATED, _REWARD = (
-    getattr(_AT, f) - _TAIL for f in ("nonfinite", "tilted", "terminated", "reward")
+_NONFINITE, _TILTED, _SPINNING, _TERMINATED, _REWARD = (
+    getattr(_AT, f) - _TAIL for f in ("nonfinite", "tilted", "spinning", "terminated", "reward")
 )
 _BOOL = (np.False_, np.True_)
 
@@ -57,8 +58,11 @@ class QuadAttitudeEnv(gym.Env):
     offset. ``reset(options={"initial_angles": [rad]*3, "initial_rates": [rad/s]*3})`` overrides it.
 
     ## Episode End
-    Terminated when |φ| or |θ| exceeds ``max_tilt_deg`` (60° by default) or the state is not finite
-    (``info["termination"]`` says which). Truncated by the time limit (``episode_seconds``, 10 s).
+    Terminated when |φ| or |θ| exceeds ``max_tilt_deg`` (60° by default, ``"tilt"``) or the true body-rate norm
+    exceeds :data:`~quad_attitude_env.task.SPIN_LIMIT` (50 rad/s, ``"spin"``); ``"nonfinite"`` remains as a guard
+    should the state ever stop being finite (``info["termination"]`` says which; ``info["tilted"]`` and
+    ``info["spinning"]`` flag the conditions). The reward of every step, the terminal one included, is the sum
+    of its ``info["reward/<term>"]`` terms. Truncated by the time limit (``episode_seconds``, 10 s).
 
     ## Arguments
     ``gym.make("QuadAttitude-v0", scenario="default", **overrides)`` with the presets ``seed``, ``default``
@@ -129,12 +133,13 @@ class QuadAttitudeEnv(gym.Env):
         info: dict[str, Any] = {key: o[sl] for key, sl in _INFO_SLICES}
         info["time"] = o[_AT.time]
         info["nonfinite"] = nonfinite = _BOOL[vals[_NONFINITE] != 0.0]
-        info["tilted"] = _BOOL[vals[_TILTED] != 0.0]
+        info["tilted"] = tilted = _BOOL[vals[_TILTED] != 0.0]
+        info["spinning"] = _BOOL[vals[_SPINNING] != 0.0]
         for key, j in _TERMS:
             info[key] = vals[j]
         terminated = vals[_TERMINATED] != 0.0
         if terminated:
-            info["termination"] = "nonfinite" if nonfinite else "tilt"
+            info["termination"] = termination_reason(nonfinite, tilted)
         truncated = not terminated and steps >= task.n_steps
         if self.render_mode == "human":
             self.render()

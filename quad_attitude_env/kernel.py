@@ -63,6 +63,7 @@ CONST = Layout(
         ("smoothness_weight", 1),
         ("crash_penalty", 1),
         ("max_tilt", 1),  # [rad]
+        ("max_rate", 1),  # [rad/s] true body-rate norm beyond which the episode ends ("spin")
         ("obs_low", OBS.width),
         ("obs_high", OBS.width),
         ("torque_noise_std", 3),  # white disturbance torque [N·m]
@@ -141,6 +142,7 @@ OUT = Layout(
         ("time", 1),
         ("nonfinite", 1),
         ("tilted", 1),
+        ("spinning", 1),
         *[(f"reward_{term}", 1) for term in REWARD_TERMS],
         ("reward", 1),
         ("terminated", 1),
@@ -457,7 +459,11 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
         finite = finite & np.isfinite(s[j])
     tilt = c[_C.max_tilt]
     tilted = (np.abs(roll) > tilt) | (np.abs(pitch) > tilt)
-    terminated = np.logical_not(finite) | tilted
+    spinning = s[4] * s[4] + s[5] * s[5] + s[6] * s[6] > c[_C.max_rate] * c[_C.max_rate]
+    terminated = np.logical_not(finite) | tilted | spinning
+    # a non-finite state (a guard: the rate limit ends a runaway long before) reads as zero errors
+    e0, e1, e2 = select(finite, e0, 0.0), select(finite, e1, 0.0), select(finite, e2, 0.0)
+    re0, re1, re2 = select(finite, re0, 0.0), select(finite, re1, 0.0), select(finite, re2, 0.0)
     crash = c[_C.crash_penalty]
     r_alive = c[_C.alive] + 0.0 * t
     r_track = -(np.abs(e0) + np.abs(e1) + np.abs(e2)) / c[_C.angle_scale]
@@ -465,7 +471,7 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
     r_effort = -c[_C.effort_weight] * (a0 * a0 + a1 * a1 + a2 * a2)
     r_smooth = -c[_C.smoothness_weight] * ((a0 - p0) * (a0 - p0) + (a1 - p1) * (a1 - p1) + (a2 - p2) * (a2 - p2))
     r_crash = select(terminated, -crash, 0.0)
-    reward = select(finite, r_alive + r_track + r_rate + r_effort + r_smooth + r_crash, -crash)
+    reward = r_alive + r_track + r_rate + r_effort + r_smooth + r_crash  # always the sum of its terms
 
     # keep the arrays finite for the observation; the episode is over anyway
     s = (
@@ -510,6 +516,7 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
     out[i, _O.time] = t
     out[i, _O.nonfinite] = select(finite, 0.0, 1.0)
     out[i, _O.tilted] = select(tilted, 1.0, 0.0)
+    out[i, _O.spinning] = select(spinning, 1.0, 0.0)
     out[i, _O.reward_alive] = r_alive
     out[i, _O.reward_tracking] = r_track
     out[i, _O.reward_rate] = r_rate

@@ -74,6 +74,9 @@ class QuadParams:
     """Rotor layout, "+" (rotor 1 front, 2 right, 3 back, 4 left) or "x" (1 front-right, then clockwise)."""
 
     def __post_init__(self) -> None:
+        from .validation import check_fields
+
+        check_fields(self, "params")
         for name in ("mass", "gravity", "arm", "thrust_coef", "drag_coef", "motor_tau", "rpm_max"):
             _positive(name, getattr(self, name))
         inertia = tuple(float(v) for v in np.ravel(self.inertia))

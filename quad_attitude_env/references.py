@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .jit import jitable, select
+from .validation import check_fields
 
 KINDS = ("paper", "random", "steps", "chirp", "custom", "mix")
 """Valid ``ReferenceConfig.kind`` values; a row's ``kind`` header field is the index in this tuple."""
@@ -113,6 +114,7 @@ class ReferenceConfig:
     """Kinds a ``mix`` reference draws from, uniformly per episode (mix kind)."""
 
     def __post_init__(self) -> None:
+        check_fields(self, "reference")
         if self.kind not in KINDS:
             raise ValueError(f"reference kind must be one of {list(KINDS)}, got {self.kind!r}")
         amp = tuple(float(a) for a in np.ravel(self.amplitude_deg))

@@ -19,7 +19,19 @@ from .disturbances import (
     SinusoidNoiseTorque,
 )
 from .params import QuadParams, replace_validated
-from .references import ReferenceConfig
+from .references import MIXABLE, ReferenceConfig
+from .validation import check_fields
+
+SPIN_LIMIT = 50.0
+"""True body-rate norm ‖ω‖ [rad/s] beyond which an episode terminates as ``"spin"``.
+
+Why 50 rad/s (2,865 °/s, 8 rev/s): above the observation's rate bound (30 rad/s, within the ±2000 °/s = 34.9
+rad/s full scale of a typical MEMS gyro) the rate reading is saturated, so no policy can tell how fast it turns
+and the vehicle is out of control; 50 rad/s leaves room above that bound for a recovery from a brief overshoot.
+The integration is still exact there: at the default physics step h = 2.5 ms one RK4 substep turns the body by
+h·‖ω‖ = 0.125 rad, where RK4's error on a rotation (~(h‖ω‖)⁵/120 per substep) is ~3e-7, while RK4 on a pure
+rotation is unstable past h·‖ω‖ ≈ 2.8 (~1,100 rad/s at 2.5 ms), the divergence a yaw runaway (a failed rotor's
+yaw torque, nothing to damp it) reached before this limit existed. No reference asks for such rates."""
 
 
 @dataclass(frozen=True)
@@ -45,6 +57,7 @@ class RewardConfig:
     crash_penalty: float = 100.0
 
     def __post_init__(self) -> None:
+        check_fields(self, "reward")
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if not np.isfinite(value) or value < 0:
@@ -70,9 +83,10 @@ class Scenario:
     episode_seconds: float = 10.0
     """Episode length [s]; the time limit truncates."""
     max_tilt_deg: float = 60.0
-    """Termination when |φ| or |θ| exceeds this [deg]."""
+    """Termination when |φ| or |θ| exceeds this [deg] (and when the true body rate exceeds :data:`SPIN_LIMIT`)."""
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if not np.isfinite(self.control_hz) or self.control_hz <= 0:
             raise ValueError(f"control_hz must be > 0, got {self.control_hz!r}")
         if int(self.substeps) != self.substeps or self.substeps < 1:
@@ -83,6 +97,57 @@ class Scenario:
             raise ValueError(f"max_tilt_deg must be in (0, 90), got {self.max_tilt_deg!r}")
         if self.n_steps < 1:
             raise ValueError("episode_seconds * control_hz must give at least one step")
+        self._check_ranges()
+
+    def _check_ranges(self) -> None:
+        """The physical ranges that involve several fields (``ValueError`` naming the field at fault)."""
+        if self.episode_seconds < self.dt * (1.0 - 1e-9):
+            raise ValueError(f"episode_seconds must be at least one control step (1/control_hz = {self.dt:g} s), "
+                             f"got {self.episode_seconds!r}")  # fmt: skip
+        pr = self.disturbances.parameter_randomization
+        tau_min = self.params.motor_tau * (1.0 - (pr.motor_tau if pr.enabled else 0.0))
+        if self.physics_dt > tau_min:
+            raise ValueError(
+                f"control_hz = {self.control_hz:g} with {self.substeps} substeps gives a physics step of "
+                f"{self.physics_dt:.3g} s, longer than the fastest rotor time constant ({tau_min:.3g} s, "
+                "params.motor_tau less its randomization): raise control_hz or substeps"
+            )
+        for name, (_, high) in zip(("actuation_s", "sensing_s"), self.disturbances.latency.ranges()):
+            if high > self.episode_seconds:
+                given = getattr(self.disturbances.latency, name)
+                raise ValueError(f"disturbances.latency.{name} must be at most episode_seconds = "
+                                 f"{self.episode_seconds:g} s, got {given!r}")  # fmt: skip
+        ref, nyquist = self.reference, 0.5 * self.control_hz
+        kinds = set(ref.mix_kinds) if ref.kind == "mix" else {ref.kind}
+        if "chirp" in kinds and ref.chirp_hz[1] > nyquist:
+            raise ValueError(f"reference.chirp_hz must end at most at the control Nyquist frequency "
+                             f"(control_hz/2 = {nyquist:g} Hz), got {ref.chirp_hz!r}")  # fmt: skip
+        if "random" in kinds and ref.frequency_hz[1] > nyquist:
+            raise ValueError(f"reference.frequency_hz must be at most the control Nyquist frequency "
+                             f"(control_hz/2 = {nyquist:g} Hz), got {ref.frequency_hz!r}")  # fmt: skip
+        if kinds & set(MIXABLE) and max(ref.amplitude_deg[:2]) > self.max_tilt_deg:
+            raise ValueError(f"reference.amplitude_deg of roll and pitch must be at most max_tilt_deg = "
+                             f"{self.max_tilt_deg:g}, got {ref.amplitude_deg!r}")  # fmt: skip
+        tilt = np.deg2rad(self.max_tilt_deg)
+        if ref.kind == "custom":
+            angles = np.asarray(ref.angles, dtype=float)
+            if np.max(np.abs(angles[:, :2])) > tilt:
+                raise ValueError(f"reference.angles of roll and pitch must be within max_tilt_deg = "
+                                 f"{self.max_tilt_deg:g}° ({tilt:.4g} rad), got up to "
+                                 f"{np.max(np.abs(angles[:, :2])):.4g} rad")  # fmt: skip
+            if np.max(np.abs(angles[:, 2])) > 2 * np.pi:
+                raise ValueError(f"reference.angles of yaw must be within ±2π rad, got up to "
+                                 f"{np.max(np.abs(angles[:, 2])):.4g} rad")  # fmt: skip
+        init = self.initial
+        if init.kind == "fixed" and max(abs(a) for a in init.angles_deg[:2]) > self.max_tilt_deg:
+            raise ValueError(f"initial.angles_deg of roll and pitch must be within max_tilt_deg = "
+                             f"{self.max_tilt_deg:g}, got {init.angles_deg!r}")  # fmt: skip
+        if init.kind == "fixed" and float(np.linalg.norm(init.rates)) > SPIN_LIMIT:
+            raise ValueError(f"initial.rates must have a norm of at most SPIN_LIMIT = {SPIN_LIMIT:g} rad/s, "
+                             f"got {init.rates!r}")  # fmt: skip
+        if init.kind == "random" and np.sqrt(3.0) * init.rate_range > SPIN_LIMIT:
+            raise ValueError(f"initial.rate_range must be at most SPIN_LIMIT/√3 = {SPIN_LIMIT / np.sqrt(3):.4g} "
+                             f"rad/s, got {init.rate_range!r}")  # fmt: skip
 
     @property
     def dt(self) -> float:

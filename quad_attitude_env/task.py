@@ -19,10 +19,11 @@ from . import kernel as kern
 from .disturbances import episode_ranges, noise_constants
 from .dynamics import Plant
 from .jit import BACKENDS, default_backend
-from .scenarios import Scenario
+from .scenarios import SPIN_LIMIT, Scenario
 
 RATE_BOUND = 30.0
-"""Bound of observed body and reference rates [rad/s]; observations are clipped to it."""
+"""Bound of observed body and reference rates [rad/s]; observations are clipped to it (within the ±2000 °/s =
+34.9 rad/s full scale of a typical MEMS gyro)."""
 
 OBS_SLICES: dict[str, slice] = {name: kern.OBS.slice(name) for name in kern.OBS.names}
 """Named slices of the observation vector. ``angles`` measured (φ, θ, ψ) [rad]; ``rates`` measured
@@ -114,6 +115,12 @@ INFO_KEYS = (
 """Array-valued step-info keys (fields of the kernel's output layout :data:`~quad_attitude_env.kernel.OUT`)."""
 
 
+def termination_reason(nonfinite: bool, tilted: bool) -> str:
+    """Why a terminated episode ended: ``"nonfinite"`` (a guard: the state stopped being finite), else
+    ``"tilt"`` (|φ| or |θ| beyond the tilt limit), else ``"spin"`` (true body rate beyond :data:`SPIN_LIMIT`)."""
+    return "nonfinite" if nonfinite else ("tilt" if tilted else "spin")
+
+
 def split_outputs(out: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
     """``(reward, terminated, terms, info)`` views of a batch of kernel output rows ``out`` (N, OUT.width)."""
     v = kern.OUT.views(out)
@@ -121,6 +128,7 @@ def split_outputs(out: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, np
     info["time"] = v["time"]
     info["nonfinite"] = v["nonfinite"] != 0.0
     info["tilted"] = v["tilted"] != 0.0
+    info["spinning"] = v["spinning"] != 0.0
     terms = {key: v[f"reward_{key}"] for key in kern.REWARD_TERMS}
     return v["reward"], v["terminated"] != 0.0, terms, info
 
@@ -199,6 +207,7 @@ class AttitudeTask:
             smoothness_weight=r.smoothness_weight,
             crash_penalty=r.crash_penalty,
             max_tilt=self._tilt,
+            max_rate=SPIN_LIMIT,
             obs_low=self.obs_low,
             obs_high=self.obs_high,
             sensor_noise_on=float(np.any(noise["sensor_std"] != 0.0)),

@@ -40,7 +40,7 @@ from gymnasium.vector.utils import batch_space
 from . import kernel as kern
 from .kernel import UNIFORMS
 from .scenarios import Scenario, make_scenario
-from .task import OBS_DIM, OBS_SLICES, AttitudeTask, fingerprint, split_outputs
+from .task import OBS_DIM, OBS_SLICES, AttitudeTask, fingerprint, split_outputs, termination_reason
 
 
 def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
@@ -247,7 +247,9 @@ class QuadAttitudeVectorEnv(VectorEnv):
         if terminated.any():
             ended = np.flatnonzero(terminated)
             termination = np.zeros(n, dtype="<U9")  # "" where the episode goes on
-            termination[ended] = np.where(info["nonfinite"][ended], "nonfinite", "tilt")
+            termination[ended] = [
+                termination_reason(f, t) for f, t in zip(info["nonfinite"][ended], info["tilted"][ended])
+            ]
             infos["termination"] = termination
             infos["_termination"] = _readonly(terminated.copy())
         if next_step:

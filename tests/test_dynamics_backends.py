@@ -7,6 +7,7 @@ import pytest
 import quad_attitude_env  # noqa: F401
 from quad_attitude_env import dynamics as dyn
 from quad_attitude_env import jit
+from quad_attitude_env.kernel import REWARD_TERMS
 from quad_attitude_env.task import AttitudeTask
 from quad_attitude_env.vector_env import QuadAttitudeVectorEnv
 
@@ -96,8 +97,10 @@ def test_nonfinite_state_terminates_with_a_finite_observation(backend):
     env.unwrapped._x[0, dyn.RATES] = 1e300  # overflows within the step
     obs, r, te, tr, info = env.step(np.zeros(3))
     assert te and not tr and info["termination"] == "nonfinite" and info["nonfinite"]
-    assert r == -env.unwrapped.scenario.reward.crash_penalty
-    assert np.all(np.isfinite(obs)) and np.all(np.isfinite(info["euler"]))
+    crash = env.unwrapped.scenario.reward.crash_penalty
+    assert info["reward/crash"] == -crash and info["reward/tracking"] == info["reward/rate"] == 0.0
+    assert r == sum(info[f"reward/{term}"] for term in REWARD_TERMS)  # the sum of its terms, as on every step
+    assert np.all(np.isfinite(obs)) and np.all(np.isfinite(info["euler"])) and np.all(np.isfinite(info["angle_error"]))
     np.testing.assert_array_equal(info["quaternion"], [1.0, 0.0, 0.0, 0.0])
 
 
