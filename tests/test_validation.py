@@ -81,7 +81,8 @@ def test_the_evaluate_script_refuses_a_bad_gust_std_before_any_work(tmp_path):
         proc = run_script("evaluate.py", "--policies", "zero", "--episodes", "1", "--out", str(out),
                           "--disturbances", f'{{"gust": {{"std": {std}}}}}')  # fmt: skip
         assert proc.returncode == 2 and proc.stdout == "", proc.stderr
-        assert proc.stderr.startswith("evaluate.py: error: disturbances.gust.std must be") and proc.stderr.count("\n") == 1
+        assert proc.stderr.startswith("evaluate.py: error: disturbances.gust.std must be")
+        assert proc.stderr.count("\n") == 1
         assert not out.exists()  # no empty --out left behind
 
 
