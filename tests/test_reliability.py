@@ -97,29 +97,29 @@ def test_a_second_writer_is_refused_naming_the_holder_and_a_dead_holders_lock_is
 
 def test_two_evaluations_into_one_out_never_mix(tmp_path):
     out = tmp_path / "out"
-    args = ("--episodes", "2", "--no-plots", "--quiet", "--out", str(out))
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     script = str(ROOT / "scripts" / "evaluate.py")
-    runs = [
-        subprocess.Popen([sys.executable, script, "--policies", *pair, *args], env=env, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
-        for pair in (("zero", "pid"), ("ppn_pi", "pid_nominal"))
-    ]  # fmt: skip
-    results = [(r.wait(timeout=300), r.stderr.read()) for r in runs]
-    codes = sorted(code for code, _ in results)
-    if codes == [0, 0]:  # the second one started after the first had finished: each wrote whole outputs
-        pytest.skip("the two runs did not overlap on this machine")
-    assert codes == [0, 2], results
-    refused = next(err for code, err in results if code == 2)
-    assert len(refused.strip().splitlines()) == 1 and "in use by pid" in refused
-    winner = runs[[code for code, _ in results].index(0)]
-    header = (out / "episodes.csv").read_text().splitlines()[1:]
+
+    def start(*policies: str) -> subprocess.Popen:
+        return subprocess.Popen([sys.executable, script, "--policies", *policies, "--episodes", "2", "--quiet",
+                                 "--out", str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)  # fmt: skip
+
+    first = start("pid", "pid_nominal")
+    deadline = time.time() + 20
+    while not (out / LOCK_NAME).exists() and time.time() < deadline and first.poll() is None:
+        time.sleep(0.02)
+    if first.poll() is not None:
+        pytest.skip("the first run ended before the second could start")
+    second = start("ppn_pi_tuned", "ppn_pi_nominal")  # while the first one writes
+    assert second.wait(timeout=300) == 2, second.stderr.read()
+    refused = second.stderr.read()
+    assert len(refused.strip().splitlines()) == 1 and f"in use by pid {first.pid}" in refused
+    assert first.wait(timeout=300) == 0, first.stderr.read()
+    rows = (out / "episodes.csv").read_text().splitlines()[1:]
+    assert {row.split(",")[0] for row in rows} == {"pid", "pid_nominal"}
     summary = json.loads((out / "summary.json").read_text())
-    names = set(summary["policies"]) if isinstance(summary.get("policies"), dict) else None
-    expected = {"zero", "pid"} if "zero" in winner.args else {"ppn_pi", "pid_nominal"}
-    assert {row.split(",")[0] for row in header} == expected
-    if names is not None:
-        assert names == expected
+    assert "ppn_pi_tuned" not in json.dumps(summary)
 
 
 def test_a_refused_run_leaves_no_empty_out(tmp_path):
@@ -145,8 +145,8 @@ def test_lock_file_names_this_process(tmp_path):
 
 
 # ---- a killed training run resumes its logs ------------------------------------------------------------------
-TRAIN = ["--n-envs", "2", "--env-kwargs", '{"episode_seconds": 1}', "--eval-freq", "1024", "--eval-episodes", "1",
-         "--checkpoint-freq", "2048", "--no-progress", "--seed", "3"]  # fmt: skip
+TRAIN = ["--n-envs", "2", "--env-kwargs", '{"episode_seconds": 1}', "--eval-freq", "512", "--eval-episodes", "1",
+         "--checkpoint-freq", "1024", "--no-progress", "--seed", "3"]  # fmt: skip
 
 
 def _monitor_rows(path: Path) -> tuple[list[str], list[list[float]]]:
@@ -156,14 +156,14 @@ def _monitor_rows(path: Path) -> tuple[list[str], list[list[float]]]:
 
 def test_resume_after_kill_keeps_every_curve_row_once_and_every_logged_episode(tmp_path):
     out = tmp_path / "run"
-    command = [sys.executable, str(ROOT / "scripts" / "train_ppo.py"), "--timesteps", "6144", "--out", str(out), *TRAIN]
+    command = [sys.executable, str(ROOT / "scripts" / "train_ppo.py"), "--timesteps", "3072", "--out", str(out), *TRAIN]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     curve, monitor = out / "learning_curve.csv", out / "monitor" / "vec.monitor.csv"
     deadline = time.time() + 300
     try:
-        while time.time() < deadline and proc.poll() is None:  # kill after row 3072: past checkpoint 2048
-            if curve.exists() and any(line.startswith("3072,") for line in curve.read_text().splitlines()):
+        while time.time() < deadline and proc.poll() is None:  # kill after row 1536: past checkpoint 1024
+            if curve.exists() and any(line.startswith("1536,") for line in curve.read_text().splitlines()):
                 proc.send_signal(signal.SIGKILL)
                 break
             time.sleep(0.02)
@@ -171,8 +171,8 @@ def test_resume_after_kill_keeps_every_curve_row_once_and_every_logged_episode(t
         proc.kill()
         proc.wait()
     latest = json.loads((out / "checkpoints" / "latest.json").read_text())
-    if latest["num_timesteps"] != 2048:
-        pytest.skip(f"the run was not killed between checkpoints 2048 and 4096 ({latest})")
+    if latest["num_timesteps"] != 1024:
+        pytest.skip(f"the run was not killed between checkpoints 1024 and 2048 ({latest})")
     header, before = _monitor_rows(monitor)
     state = json.loads((out / "checkpoints" / latest["dir"] / "state.json").read_text())
     kept = monitor.read_bytes()[: state["log_bytes"]["monitor/vec.monitor.csv"]]
@@ -180,11 +180,11 @@ def test_resume_after_kill_keeps_every_curve_row_once_and_every_logged_episode(t
     proc = subprocess.run([*command, "--resume"], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     steps = [int(line.split(",")[0]) for line in curve.read_text().splitlines()[1:]]
-    assert steps == [1024, 2048, 3072, 4096, 5120, 6144]  # each row once, from the run that reached it
+    assert steps == [512, 1024, 1536, 2048, 2560, 3072]  # each row once, from the run that reached it
     assert monitor.read_bytes().startswith(kept)  # the episodes logged up to the checkpoint are all there
     header_after, rows = _monitor_rows(monitor)
     assert header_after == header and not any(line.startswith("#") for line in monitor.read_text().splitlines()[1:])
     lengths = sum(r[1] for r in rows)
-    assert 6144 - 2 * 2 * 100 <= lengths <= 6144  # every env step in a logged episode, but the two in flight
+    assert 3072 - 2 * 2 * 100 <= lengths <= 3072  # every env step in a logged episode, but the two in flight
     times = [r[2] for r in rows]
     assert times == sorted(times)  # the times go on from the first run's start

@@ -206,6 +206,7 @@ def test_tune_script_tunes_then_exports(tmp_path):
 
 
 # ---- dead workers, the study's target, a study without its config ----------------------------------------------
+@pytest.mark.slow  # ~20-40 s of worker processes; the same path runs by default on PostgreSQL
 def test_a_killed_worker_on_sqlite_leaves_nothing_running_and_the_rerun_finishes_the_total(tmp_path):
     from tuning_runs import check_exact_total, kill_one_and_rerun
 
