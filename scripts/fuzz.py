@@ -14,7 +14,8 @@ latencies, 8x gusts, a rotor at 50 %, inertia and thrust mismatch with 4x sensor
 including a 20 Hz chirp and a custom table at ±55°, 50 Hz and 400 Hz control). Action modes
 (:data:`ACTION_MODES`): zero; uniform in [-1, 1]; bang-bang (±1 per axis at random); yaw saturated at +1 and at
 -1 with roll and pitch zero; huge values (±1e9, clipped by the env); a sweep (per env and axis a sine of random
-frequency up to the control Nyquist frequency). The table goes to stdout and, with ``--out``, atomically to that
+frequency up to the control Nyquist frequency); the cascade PID in closed loop with ±0.3 of uniform noise (long
+episodes). The table goes to stdout and, with ``--out``, atomically to that
 file. Exit status 1 if any exception, non-finite value, reward mismatch or ``nonfinite`` end was found.
 """
 
@@ -64,30 +65,57 @@ CONFIGS: dict[str, tuple[str, dict]] = {
 """Configuration name → (preset, ``gym.make`` overrides)."""
 
 
-def _sweep(rng: np.random.Generator, n: int, dt: float) -> Callable[[int], np.ndarray]:
-    omega = 2 * np.pi * rng.uniform(0.05, 0.5 / dt, size=(n, 3))
-    phase = rng.uniform(0, 2 * np.pi, size=(n, 3))
-    return lambda k: np.sin(omega * k * dt + phase)
+Action = Callable[[int, np.ndarray, np.ndarray], np.ndarray]
+"""``action(step, obs, episode_start) -> (num_envs, 3)``."""
 
 
-def _constant(action: tuple[float, float, float]) -> Callable:
-    def make(rng: np.random.Generator, n: int, dt: float) -> Callable[[int], np.ndarray]:
-        a = np.tile(np.asarray(action, dtype=float), (n, 1))
-        return lambda k: a
+def _sweep(rng: np.random.Generator, env: QuadAttitudeVectorEnv) -> Action:
+    dt = env.task.dt
+    omega = 2 * np.pi * rng.uniform(0.05, 0.5 / dt, size=(env.num_envs, 3))
+    phase = rng.uniform(0, 2 * np.pi, size=(env.num_envs, 3))
+    return lambda k, obs, start: np.sin(omega * k * dt + phase)
+
+
+def _constant(action: tuple[float, float, float]) -> Callable[[np.random.Generator, QuadAttitudeVectorEnv], Action]:
+    def make(rng: np.random.Generator, env: QuadAttitudeVectorEnv) -> Action:
+        a = np.tile(np.asarray(action, dtype=float), (env.num_envs, 1))
+        return lambda k, obs, start: a
 
     return make
 
 
-ACTION_MODES: dict[str, Callable[[np.random.Generator, int, float], Callable[[int], np.ndarray]]] = {
+def _random(values: Callable[[np.random.Generator, int], np.ndarray]) -> Callable:
+    def make(rng: np.random.Generator, env: QuadAttitudeVectorEnv) -> Action:
+        return lambda k, obs, start: values(rng, env.num_envs)
+
+    return make
+
+
+def _noisy_pid(rng: np.random.Generator, env: QuadAttitudeVectorEnv) -> Action:
+    """The cascade PID in closed loop with uniform noise of ±0.3 on every axis: long episodes near and beyond
+    the controller's limits."""
+    from controllers import CascadePID
+
+    pid, state = CascadePID.from_env(env), [None]
+
+    def act(k: int, obs: np.ndarray, start: np.ndarray) -> np.ndarray:
+        a, state[0] = pid.predict(obs, state[0], start, deterministic=True)
+        return a + rng.uniform(-0.3, 0.3, size=a.shape)
+
+    return act
+
+
+ACTION_MODES: dict[str, Callable[[np.random.Generator, QuadAttitudeVectorEnv], Action]] = {
     "zero": _constant((0.0, 0.0, 0.0)),
-    "uniform": lambda rng, n, dt: (lambda k: rng.uniform(-1.0, 1.0, size=(n, 3))),
-    "bang-bang": lambda rng, n, dt: (lambda k: rng.choice([-1.0, 1.0], size=(n, 3))),
+    "uniform": _random(lambda rng, n: rng.uniform(-1.0, 1.0, size=(n, 3))),
+    "bang-bang": _random(lambda rng, n: rng.choice([-1.0, 1.0], size=(n, 3))),
     "yaw +1": _constant((0.0, 0.0, 1.0)),
     "yaw -1": _constant((0.0, 0.0, -1.0)),
-    "huge ±1e9": lambda rng, n, dt: (lambda k: rng.choice([-1e9, 1e9], size=(n, 3))),
+    "huge ±1e9": _random(lambda rng, n: rng.choice([-1e9, 1e9], size=(n, 3))),
     "sweep": _sweep,
+    "noisy PID": _noisy_pid,
 }
-"""Action mode → ``make(rng, num_envs, dt)`` returning ``action(step) -> (num_envs, 3)``."""
+"""Action mode → ``make(rng, env)`` returning its :data:`Action`."""
 
 ENDS = ("truncated", "tilt", "spin", "nonfinite")
 
@@ -121,10 +149,12 @@ def fuzz_cell(config: str, mode: str, num_envs: int, vector_steps: int, seed: in
     try:
         env = QuadAttitudeVectorEnv(num_envs, preset, **overrides)
         rng = np.random.default_rng(seed)
-        action = ACTION_MODES[mode](rng, num_envs, env.task.dt)
-        env.reset(seed=seed)
+        action = ACTION_MODES[mode](rng, env)
+        obs, _ = env.reset(seed=seed)
+        start, done = np.ones(num_envs, dtype=bool), np.zeros(num_envs, dtype=bool)
         for k in range(vector_steps):
-            obs, reward, terminated, truncated, info = env.step(action(k))
+            obs, reward, terminated, truncated, info = env.step(action(k, obs, start))
+            start, done = done, terminated | truncated  # the step after an end is the autoreset
             cell.steps += num_envs
             floats = [v for v in info.values() if isinstance(v, np.ndarray) and v.dtype.kind == "f"]
             cell.nonfinite_values += _count_nonfinite(obs, reward, *floats)

@@ -175,14 +175,16 @@ def test_resume_after_kill_keeps_every_curve_row_once_and_every_logged_episode(t
         pytest.skip(f"the run was not killed between checkpoints 1024 and 2048 ({latest})")
     header, before = _monitor_rows(monitor)
     state = json.loads((out / "checkpoints" / latest["dir"] / "state.json").read_text())
-    kept = monitor.read_bytes()[: state["log_bytes"]["monitor/vec.monitor.csv"]]
+    t_start = json.loads(header[0][1:])["t_start"]
+    logged = [row for row in before if row[2] <= state["time"] - t_start]  # episodes that ended before the checkpoint
+    assert logged
 
     proc = subprocess.run([*command, "--resume"], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     steps = [int(line.split(",")[0]) for line in curve.read_text().splitlines()[1:]]
     assert steps == [512, 1024, 1536, 2048, 2560, 3072]  # each row once, from the run that reached it
-    assert monitor.read_bytes().startswith(kept)  # the episodes logged up to the checkpoint are all there
     header_after, rows = _monitor_rows(monitor)
+    assert rows[: len(logged)] == logged  # the episodes logged up to the checkpoint are all there
     assert header_after == header and not any(line.startswith("#") for line in monitor.read_text().splitlines()[1:])
     lengths = sum(r[1] for r in rows)
     assert 3072 - 2 * 2 * 100 <= lengths <= 3072  # every env step in a logged episode, but the two in flight

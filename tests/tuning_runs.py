@@ -83,6 +83,7 @@ def check_exact_total(result: dict[str, Any], total: int) -> None:
     """The rerun finished exactly ``total`` COMPLETE trials, left none RUNNING or WAITING, and every trial the
     killed worker left RUNNING failed and ran again with the same parameters."""
     final, trials = result["final"], result["trials"]
+    print(f"trial states at the kill {result['killed']}, after the rerun {final}")  # shown with pytest -s
     assert final.get("COMPLETE") == total, final
     assert final.get("RUNNING", 0) == 0 and final.get("WAITING", 0) == 0, final
     assert result["killed"].get("RUNNING", 0) >= 1 and result["killed_running"], result["killed"]
