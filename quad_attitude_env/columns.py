@@ -27,7 +27,8 @@ COLUMN_DOCS: dict[str, str] = {
     "rate_reference": "'alpha1' (the policy's desired rates) or 'reference' "
     "(reference Euler rates mapped to body rates)",
     "return": "sum of the env's rewards over the episode",
-    "terminated": "1 if the episode ended by a crash (tilt beyond the limit or non-finite state), else 0",
+    "terminated": "1 if the episode ended by a crash (tilt beyond the limit, body rate beyond the spin limit, or "
+    "non-finite state), else 0",
     "steps": "number of control steps taken",
 }
 for _axis in ("roll", "pitch", "yaw"):
