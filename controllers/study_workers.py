@@ -17,6 +17,7 @@ directly:
 
 from __future__ import annotations
 
+import copy
 import datetime
 import os
 import socket
@@ -48,12 +49,25 @@ def heartbeat_storage(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         if hasattr(optuna.storages, "RetryHeartbeatStaleTrialCallback"):  # Optuna >= 4.9's names
-            retry = {"heartbeat_stale_trial_callback": optuna.storages.RetryHeartbeatStaleTrialCallback(MAX_RETRY)}
+            retry = {"heartbeat_stale_trial_callback": _Retry(optuna.storages.RetryHeartbeatStaleTrialCallback)}
         else:
-            retry = {"failed_trial_callback": optuna.storages.RetryFailedTrialCallback(MAX_RETRY)}
+            retry = {"failed_trial_callback": _Retry(optuna.storages.RetryFailedTrialCallback)}
         return optuna.storages.RDBStorage(
             url, heartbeat_interval=int(heartbeat_interval), grace_period=int(grace_period), **retry
         )
+
+
+class _Retry:
+    """Optuna's retry callback, enqueueing the failed trial without its dead ``worker`` attribute (so that the
+    copy, once asked and until its new worker marks it, is not taken for a trial of the dead worker)."""
+
+    def __init__(self, callback: type):
+        self.callback = callback(max_retry=MAX_RETRY)
+
+    def __call__(self, study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+        trial = copy.deepcopy(trial)
+        trial.user_attrs = {k: v for k, v in trial.user_attrs.items() if k != "worker"}
+        self.callback(study, trial)
 
 
 def ask(study: optuna.Study, distributions: dict, n: int, worker: str) -> list[optuna.Trial]:

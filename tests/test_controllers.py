@@ -260,10 +260,11 @@ def test_ppn_pi_paper_gains_idealized_rotor_keeps_angle_envelope():
 
 
 def test_ppn_pi_paper_gains_diverge_on_realistic_plant():
-    """Paper gains at the default 100 Hz with the 30 ms rotor lag: tilt > 60° after 70 steps (accel units) and
-    51 steps (torque units); measured on ``seed`` (seed 0, counter-based noise streams)."""
+    """Paper gains at the default 100 Hz with the 30 ms rotor lag: the episode ends after 70 steps (accel units)
+    and 40 steps (torque units; a spin beyond 50 rad/s, 11 steps before its tilt beyond 60°); measured on ``seed``
+    (seed 0, counter-based noise streams)."""
     env = make_env("seed", episode_seconds=2.0)
-    for units, steps in (("accel", 70), ("torque", 51)):
+    for units, steps in (("accel", 70), ("torque", 40)):
         errs, _, terminated = run_episode(env, PPNPICascade.from_env(env, units=units))
         assert terminated and abs(len(errs) - steps) <= 10
 

@@ -42,16 +42,14 @@ def kill_one_and_rerun(url: str, study: str, out: Path, total: int = 8, timeout:
     b = _worker(url, study, out, 1, total // 2, total)
     tag = f":{a.pid}"
     start = time.time()
-    killed_running: list[int] = []
     try:
         while time.time() - start < timeout:
             trials = _states(url, study)["trials"]
             mine = [t for t in trials if str(t.user_attrs.get("worker", "")).endswith(tag)]
             done = [t for t in mine if t.state == TrialState.COMPLETE]
-            running = [t for t in mine if t.state == TrialState.RUNNING]
-            if len(done) >= 2 and running:  # A is in its second batch
+            fresh = [t for t in mine if t.state == TrialState.RUNNING and "constraints" not in t.user_attrs]
+            if len(done) >= 2 and fresh:  # A is in its second batch, before its margins: a second of work ahead
                 a.send_signal(signal.SIGKILL)
-                killed_running = [t.number for t in running]
                 break
             if a.poll() is not None:
                 raise AssertionError(f"worker A ended before it could be killed: {a.stdout.read()}")
@@ -61,7 +59,10 @@ def kill_one_and_rerun(url: str, study: str, out: Path, total: int = 8, timeout:
     finally:
         a.kill()
         a.wait()
-    killed = _count(_states(url, study)["trials"])
+    at_kill = _states(url, study)["trials"]
+    killed = _count(at_kill)
+    killed_running = [t.number for t in at_kill if t.state != TrialState.COMPLETE
+                      and str(t.user_attrs.get("worker", "")).endswith(tag)]  # A's, RUNNING (or failed by B already)
     b_out = b.communicate(timeout=timeout)[0]
     assert b.returncode == 0, b_out
     rerun = _worker(url, study, out, 0, 100, total)
@@ -86,7 +87,7 @@ def check_exact_total(result: dict[str, Any], total: int) -> None:
     print(f"trial states at the kill {result['killed']}, after the rerun {final}")  # shown with pytest -s
     assert final.get("COMPLETE") == total, final
     assert final.get("RUNNING", 0) == 0 and final.get("WAITING", 0) == 0, final
-    assert result["killed"].get("RUNNING", 0) >= 1 and result["killed_running"], result["killed"]
+    assert result["killed_running"], result["killed"]
     by_number = {t.number: t for t in trials}
     complete = [t for t in trials if t.state == TrialState.COMPLETE]
     for number in result["killed_running"]:
