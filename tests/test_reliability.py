@@ -95,6 +95,7 @@ def test_a_second_writer_is_refused_naming_the_holder_and_a_dead_holders_lock_is
     assert (out / "episodes.csv").exists() and not (out / LOCK_NAME).exists()
 
 
+@pytest.mark.slow  # ~10-20 s; the refusal itself runs by default in the lock-holder test above
 def test_two_evaluations_into_one_out_never_mix(tmp_path):
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
