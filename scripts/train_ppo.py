@@ -14,6 +14,8 @@ from pathlib import Path
 
 from agents.cli import main
 from agents.config import TrainConfig
+from quad_attitude_env.cli import fail
+from quad_attitude_env.evaluation.outputs import OutputInUse, claim
 
 DESCRIPTION = """\
 Train a PPO agent on QuadAttitude-v0 with the hyperparameters of an rl-zoo3 file (agents/hyperparams/). Writes
@@ -45,12 +47,16 @@ def study_after_training(cfg: TrainConfig, runs: list[Path]) -> None:
 
 
 if __name__ == "__main__":
-    main(
-        sys.argv[1:],
-        DESCRIPTION,
-        "train_ppo.py",
-        after=ship_after_training,
-        after_study=study_after_training,
-        hyperparams="ppo",
-        out="runs/ppo",
-    )
+    try:
+        main(
+            sys.argv[1:],
+            DESCRIPTION,
+            "train_ppo.py",
+            after=ship_after_training,
+            after_study=study_after_training,
+            hold=claim,
+            hyperparams="ppo",
+            out="runs/ppo",
+        )
+    except OutputInUse as exc:
+        fail(str(exc), "train_ppo.py")
