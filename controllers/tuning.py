@@ -46,6 +46,7 @@ import numpy as np
 import optuna
 
 from quad_attitude_env.metrics import episode_metrics
+from quad_attitude_env.perturbations import AXES_BY_NAME, Perturbation, stress_cells
 from quad_attitude_env.provenance import atomic_write, git_state
 from quad_attitude_env.rollout import METRICS, rollout_batch
 from quad_attitude_env.scenarios import Scenario, make_scenario
@@ -59,8 +60,12 @@ from .ppn_pi import PPNPICascade, PPNPIParams
 SPAN = 30.0
 """Each log-gain ranges over [start/SPAN, start·SPAN]."""
 INFEASIBLE_COST = 1000.0
-"""Objective floor of a trial that violates a margin constraint (a crash costs at most 2·crash_penalty)."""
+"""Objective floor of an infeasible trial (a margin violation, or under the simulation criterion a crash or an
+RMSE ratio above k in any cell; a crash under the margin criterion costs at most 2·crash_penalty)."""
 SAMPLERS = ("cmaes", "tpe")
+CRITERIA = ("simulation", "margins")
+"""What a trial measures: the simulation criterion (:data:`TUNING_CELLS`) or linear margins
+(:class:`MarginConstraints`)."""
 
 
 # ---- constraints ------------------------------------------------------------------------------------------
@@ -96,6 +101,101 @@ CONSTRAINT_NAMES = tuple(
     f"{axis}.{key}" for axis in AXES for key in ("phase_margin_deg", "gain_margin_db", "delay_margin_s")
 )
 """Names of the values of :func:`margin_violations`, in order."""
+
+
+# ---- the simulation criterion -----------------------------------------------------------------------------
+TUNING_SEED_BASE = 30_000
+"""First tuning seed of the simulation criterion: tuning uses 30000+, disjoint from the evaluation (0..19), the
+validation (10000+) and the held-out check (20000+)."""
+TUNING_STRESS_SEED = 30_000
+"""Seed of the tuner's own stress cells (a different draw from the published stress list)."""
+
+
+def _cell(name: str, **levels: Any) -> Perturbation:
+    return Perturbation(name, tuple(levels.items()))
+
+
+TUNING_CELLS: tuple[Perturbation, ...] = (
+    _cell("nominal"),
+    _cell("actuation_latency=10", actuation_latency=10),
+    _cell("actuation_latency=20", actuation_latency=20),
+    _cell("inertia_mismatch=0.7", inertia_mismatch=0.7),
+    _cell("inertia_mismatch=1.3", inertia_mismatch=1.3),
+    _cell("rotor_loss=0.8", rotor_loss=0.8),
+    _cell("gust=4", gust=4),
+    _cell("reference_kind=steps", reference_kind="steps"),
+    *stress_cells(4, seed=TUNING_STRESS_SEED, spread=0.5, prefix="tune-stress"),
+)
+"""The cells of the simulation criterion, every one on the tuning scenario (``default``): nominal; actuation
+latency +10/+20 ms; inertia ×0.7/×1.3; one rotor at 80 %; gusts ×4; steps; and 4 combinations of every axis
+drawn like the stress suite but within the inner half of each range (:func:`stress_cells` with
+``spread=0.5``, seed :data:`TUNING_STRESS_SEED`; not the published stress list)."""
+
+
+def cell_role(cell: Perturbation) -> str:
+    """``"nominal"`` (no move), ``"bounded"`` (only plant moves: no crash and RMSE ≤ k × nominal),
+    ``"objective"`` (only reference moves: no crash, and counted in the objective) or ``"survive"`` (anything
+    else, e.g. gusts or a combination: no crash)."""
+    moved = [AXES_BY_NAME[a] for a, lv in cell.levels if lv != AXES_BY_NAME[a].nominal]
+    if not moved:
+        return "nominal"
+    if all(a.moves_plant for a in moved):
+        return "bounded"
+    if all(a.name.startswith("reference_") for a in moved):
+        return "objective"
+    return "survive"
+
+
+def criterion_scores(
+    results: dict[str, dict[str, np.ndarray]], k: float
+) -> tuple[np.ndarray, list[list[float]], dict[str, np.ndarray]]:
+    """Score controllers under the simulation criterion from per-cell rollouts (``results[cell name]`` as
+    returned by :func:`rollout_costs`, one row per controller, cells of :data:`TUNING_CELLS`).
+
+    Per controller: the objective [deg] (the geometric mean over the nominal and reference-only cells of the
+    cell's mean RMSE, so that a relative improvement counts the same in each: the steps' RMSE is 10-20× the
+    nominal one and would outweigh it in an arithmetic mean), its constraint values (Optuna's convention,
+    ≤ 0 feasible: per cell the mean over episodes of ``terminated · (2 − survived fraction)``, then per
+    bounded cell ``RMSE/(k · nominal RMSE) − 1``), and the per-cell mean RMSE [deg] and crash counts.
+    Returns (objective, constraints, {"rmse", "crashes"} with one column per cell)."""
+    roles = {c.name: cell_role(c) for c in TUNING_CELLS if c.name in results}
+    names = list(roles)
+    rmse = np.stack([results[n]["rmse_deg"].mean(axis=(1, 2)) for n in names], axis=1)
+    crashes = np.stack([results[n]["terminated"].sum(axis=1) for n in names], axis=1)
+    crash_term = np.stack(
+        [
+            np.mean(results[n]["terminated"] * (2.0 - results[n].get("survived", 1.0 - results[n]["terminated"])),
+                    axis=1)
+            for n in names
+        ],
+        axis=1,
+    )  # fmt: skip
+    nominal = rmse[:, names.index("nominal")]
+    scored = [i for i, n in enumerate(names) if roles[n] in ("nominal", "objective")]
+    objective = np.exp(np.log(np.maximum(rmse[:, scored], 1e-9)).mean(axis=1))
+    bounded = [i for i, n in enumerate(names) if roles[n] == "bounded"]
+    constraints = []
+    for row in range(rmse.shape[0]):
+        ratio = rmse[row, bounded] / (k * max(nominal[row], 1e-9)) - 1.0
+        constraints.append([float(v) for v in (*crash_term[row], *ratio)])
+    return objective, constraints, {"rmse": rmse, "crashes": crashes}
+
+
+def criterion_constraint_names() -> list[str]:
+    """Names of the values of :func:`criterion_scores`' constraints, in order."""
+    names = [f"{c.name}.crash" for c in TUNING_CELLS]
+    return names + [f"{c.name}.rmse_ratio" for c in TUNING_CELLS if cell_role(c) == "bounded"]
+
+
+def run_criterion(
+    controllers: Sequence, config: TuningConfig, seeds: Sequence[int], rollout: Callable | None = None
+) -> tuple[np.ndarray, list[list[float]], dict[str, np.ndarray]]:
+    """Every controller in every cell of :data:`TUNING_CELLS` on ``seeds`` (``rollout``, default
+    :func:`rollout_costs`), scored by :func:`criterion_scores` with ``config.k``."""
+    rollout = rollout or rollout_costs
+    base = config.make_scenario()
+    results = {c.name: rollout(controllers, c.scenario(base), seeds, config.crash_penalty) for c in TUNING_CELLS}
+    return criterion_scores(results, config.k)
 
 
 # ---- search spaces ----------------------------------------------------------------------------------------
@@ -189,9 +289,9 @@ def rollout_costs(
     in chunks of at most :data:`CHUNK_ROWS` episodes; row ``i·len(seeds) + m`` runs controller i on seed m.
 
     Returns per (controller, seed): ``rmse_deg`` (…, 3) [deg] (the ``rmse_<axis>_deg`` columns), ``terminated``,
-    and ``cost`` [deg] — the tuner's objective on top of the rows: ``rmse_mean_deg`` for an episode that ran to
-    its time limit, ``crash_penalty · (2 − steps/n_steps)`` for a terminated one (any crash costs more than
-    any survivor)."""
+    ``survived`` (fraction of the episode flown) and ``cost`` [deg] — the margin criterion's objective on top
+    of the rows: ``rmse_mean_deg`` for an episode that ran to its time limit, ``crash_penalty · (2 −
+    steps/n_steps)`` for a terminated one (any crash costs more than any survivor)."""
     n_c, n_s = len(controllers), len(seeds)
     pairs = [(c, int(s)) for c in controllers for s in seeds]
     rows = []
@@ -210,6 +310,7 @@ def rollout_costs(
         "cost": cost.reshape(n_c, n_s),
         "rmse_deg": rmse.reshape(n_c, n_s, 3),
         "terminated": terminated.reshape(n_c, n_s),
+        "survived": survived.reshape(n_c, n_s),
     }
 
 
@@ -217,24 +318,44 @@ def rollout_costs(
 @dataclass(frozen=True)
 class TuningConfig:
     """Everything that defines a study's objective (recorded in the study; a worker joining a study with a
-    different configuration is refused)."""
+    different configuration is refused).
+
+    ``criterion="simulation"`` (default): a trial is every :data:`TUNING_CELLS` cell on ``episodes`` seeds
+    from ``seed_base`` (:data:`TUNING_SEED_BASE`), scored by :func:`criterion_scores` with ratio bound ``k``;
+    the margins are recorded as a diagnostic and, with ``prefilter``, a closed-loop-unstable linearization is
+    rejected before any rollout. ``criterion="margins"``: :class:`MarginConstraints` on the margins, then the
+    mean cost of ``rollout_costs`` on the tuning scenario (the method of the ``*_margins`` presets, which used
+    ``seed_base=10000``, 16 episodes of 10 s)."""
 
     controller: str = "pid"
     scenario: str = "default"
-    episodes: int = 16
-    seed_base: int = 10_000
+    episodes: int = 6
+    seed_base: int = TUNING_SEED_BASE
     episode_seconds: float = 10.0
     crash_penalty: float = 100.0
     sampler: str = "cmaes"
     constraints: MarginConstraints = MarginConstraints()
+    criterion: str = "simulation"
+    k: float = 2.0
+    prefilter: bool = False
 
     def __post_init__(self) -> None:
         if self.controller not in SPACES:
             raise ValueError(f"controller must be one of {sorted(SPACES)}, got {self.controller!r}")
         if self.sampler not in SAMPLERS:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if self.criterion not in CRITERIA:
+            raise ValueError(f"criterion must be one of {CRITERIA}, got {self.criterion!r}")
         if self.episodes < 1:
             raise ValueError(f"episodes must be >= 1, got {self.episodes!r}")
+        if not (np.isfinite(self.k) and self.k >= 1):
+            raise ValueError(f"k must be a finite number >= 1, got {self.k!r}")
+
+    @classmethod
+    def from_dict(cls, raw: dict[str, Any]) -> TuningConfig:
+        """A recorded configuration; one recorded before the simulation criterion existed is a margins study."""
+        raw = {"criterion": "margins", **raw}
+        return cls(**{**raw, "constraints": MarginConstraints(**raw["constraints"])})
 
     @property
     def seeds(self) -> list[int]:
@@ -318,8 +439,10 @@ def run_trials(
     rollout: Callable = rollout_costs,
     log: Callable[[str], None] = print,
 ) -> None:
-    """Run ``n_trials`` trials of ``study`` in batches of ``batch``: ask, check margins, roll the feasible ones
-    out in one ``rollout`` call, tell. ``worker`` (default host:pid) is recorded on each trial."""
+    """Run ``n_trials`` trials of ``study`` in batches of ``batch``: ask, compute the margins (the margin
+    criterion's constraints, the simulation criterion's diagnostic or pre-filter), roll the candidates out
+    together (``rollout``: once under the margin criterion, once per :data:`TUNING_CELLS` cell under the
+    simulation criterion), tell. ``worker`` (default host:pid) is recorded on each trial."""
     space = SPACES[config.controller]
     scenario = config.make_scenario()
     env_args = {
@@ -337,24 +460,49 @@ def run_trials(
         for trial in trials:
             ctrl = space.controller(space.params_of(trial.params), **env_args)
             margins = stability_margins(ctrl, scenario)
+            trial.set_user_attr("margins", _flat_margins(margins))
+            trial.set_user_attr("worker", worker)
+            trial.set_user_attr("git_commit", commit)
+            if config.criterion == "simulation":
+                if config.prefilter and not all(m["closed_loop_stable"] for m in margins.values()):
+                    violations = [1.0 + float(np.clip(m.get("spectral_radius", 1.0) - 1.0, 0.0, 1.0))
+                                  for m in margins.values()]  # fmt: skip
+                    trial.set_user_attr("constraints", violations)
+                    values[trial.number] = INFEASIBLE_COST + 100.0 + float(np.sum(violations))
+                else:
+                    feasible.append((trial, ctrl))
+                continue
             violations = margin_violations(margins, config.constraints)
             trial.set_user_attr("constraints", violations)
             if config.sampler == "tpe":  # TPE reads Optuna's trial constraints; CMA-ES ignores them (and warns)
                 for name, value in zip(CONSTRAINT_NAMES, violations):
                     trial.set_constraint(name, value)
-            trial.set_user_attr("margins", _flat_margins(margins))
-            trial.set_user_attr("worker", worker)
-            trial.set_user_attr("git_commit", commit)
             if max(violations) <= 0:
                 feasible.append((trial, ctrl))
             else:
                 values[trial.number] = INFEASIBLE_COST + float(np.sum(np.maximum(violations, 0.0)))
-        if feasible:
+        if feasible and config.criterion == "simulation":
+            objective, constraints, cells = run_criterion([c for _, c in feasible], config, config.seeds, rollout)
+            names = [c.name for c in TUNING_CELLS]
+            for i, (trial, _) in enumerate(feasible):
+                trial.set_user_attr("constraints", constraints[i])
+                if config.sampler == "tpe":
+                    for name, value in zip(criterion_constraint_names(), constraints[i]):
+                        trial.set_constraint(name, value)
+                trial.set_user_attr("cell_rmse_deg", dict(zip(names, cells["rmse"][i].round(5).tolist())))
+                trial.set_user_attr("cell_crashes", dict(zip(names, cells["crashes"][i].astype(int).tolist())))
+                trial.set_user_attr("crashes", int(cells["crashes"][i].sum()))
+                trial.set_user_attr("objective", float(objective[i]))
+                ok = max(constraints[i]) <= 0
+                values[trial.number] = float(objective[i]) if ok else INFEASIBLE_COST + float(
+                    np.sum(np.maximum(constraints[i], 0.0)))  # fmt: skip
+        elif feasible:
             res = rollout([c for _, c in feasible], scenario, config.seeds, config.crash_penalty)
             for i, (trial, _) in enumerate(feasible):
                 trial.set_user_attr("rmse_deg", res["rmse_deg"][i].mean(axis=0).round(5).tolist())
                 trial.set_user_attr("crashes", int(res["terminated"][i].sum()))
                 values[trial.number] = float(res["cost"][i].mean())
+        feasible = [t for t, _ in feasible if values[t.number] < INFEASIBLE_COST]
         for trial in trials:
             study.tell(trial, values[trial.number])
         done += len(trials)
@@ -399,7 +547,7 @@ def export_best(
     held-out validation, git commit. Returns the entry. ``ValueError`` if the study has no feasible trial."""
     study = optuna.load_study(storage=storage, study_name=study_name)
     raw = json.loads(study.user_attrs["config"])
-    config = TuningConfig(**{**raw, "constraints": MarginConstraints(**raw["constraints"])})
+    config = TuningConfig.from_dict(raw)
     ok = feasible_trials(study)
     if not ok:
         raise ValueError(f"study {study_name!r} has no feasible trial (every trial violates a margin constraint)")

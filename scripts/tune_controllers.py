@@ -34,7 +34,16 @@ import numpy as np
 import optuna
 
 from controllers.base import TUNED_GAINS_PATH
-from controllers.tuning import SAMPLERS, SPACES, TuningConfig, export_best, open_study, run_trials
+from controllers.tuning import (
+    CRITERIA,
+    SAMPLERS,
+    SPACES,
+    TUNING_SEED_BASE,
+    TuningConfig,
+    export_best,
+    open_study,
+    run_trials,
+)
 from quad_attitude_env.evaluation.reports import margins_markdown, stability_margins_of
 from quad_attitude_env.scenarios import SCENARIOS
 from quad_attitude_env.serialization import json_dumps
@@ -47,12 +56,29 @@ class Args:
         default="",
         metadata={"help": "Optuna storage URL (sqlite:///… or postgresql://…); default: sqlite:///<out>/optuna.db."},
     )
-    study_name: str = field(default="", metadata={"help": "Study name; default <controller>-<scenario>-<sampler>."})
+    study_name: str = field(
+        default="", metadata={"help": "Study name; default <controller>-<criterion>-<scenario>-<sampler>."}
+    )
     n_trials: int = field(
         default=200, metadata={"help": "Trials this process runs (every worker of a study adds its own)."}
     )
     episodes: int = field(
-        default=16, metadata={"help": "Tuning episodes per trial (seeds seed_base … seed_base + episodes − 1)."}
+        default=6,
+        metadata={"help": "Tuning episodes per trial and cell (seeds seed_base … seed_base + episodes − 1)."},
+    )
+    episode_seconds: float = field(default=10.0, metadata={"help": "Length of a tuning episode [s]."})
+    criterion: str = field(
+        default="simulation",
+        metadata={"help": "What a trial measures: the simulation criterion (controllers.tuning.TUNING_CELLS) or "
+                  "linear margins (the method of the *_margins presets: --seed-base 10000 --episodes 16 "
+                  "--episode-seconds 10)."},
+    )  # fmt: skip
+    k: float = field(
+        default=2.0, metadata={"help": "Simulation criterion: RMSE bound in plant-perturbing cells, x nominal."}
+    )
+    prefilter: bool = field(
+        default=False,
+        metadata={"help": "Simulation criterion: reject a closed-loop-unstable linearization before rolling out."},
     )
     out: Path = field(
         default=Path("runs/tune"), metadata={"help": "Output directory (the default SQLite storage lives here)."}
@@ -60,7 +86,10 @@ class Args:
     sampler: str = field(default="cmaes", metadata={"help": "Optuna sampler."})
     seed: int = field(default=0, metadata={"help": "Sampler seed (give each worker of one study its own)."})
     scenario: str = field(default="default", metadata={"help": "Tuning scenario."})
-    seed_base: int = field(default=10_000, metadata={"help": "First tuning seed (the evaluation uses seeds 0..19)."})
+    seed_base: int = field(
+        default=TUNING_SEED_BASE,
+        metadata={"help": "First tuning seed (evaluation 0..19, validation 10000+, held-out 20000+)."},
+    )
     batch: int = field(default=8, metadata={"help": "Trials asked together and rolled out as one batch."})
     export: bool = field(
         default=False, metadata={"help": "Instead of tuning: write the study's best feasible trial to --gains-out."}
@@ -78,7 +107,12 @@ class Args:
     )
 
 
-CHOICES = {"controller": sorted(SPACES), "sampler": list(SAMPLERS), "scenario": sorted(SCENARIOS)}
+CHOICES = {
+    "controller": sorted(SPACES),
+    "sampler": list(SAMPLERS),
+    "scenario": sorted(SCENARIOS),
+    "criterion": list(CRITERIA),
+}
 
 
 def parse_args(argv=None) -> Args:
@@ -97,6 +131,8 @@ def parse_args(argv=None) -> Args:
     args = Args(**vars(parser.parse_args(argv)))
     if args.n_trials < 1 or args.episodes < 1 or args.batch < 1:
         parser.error("--n-trials, --episodes and --batch must be >= 1")
+    if not args.episode_seconds > 0 or not args.k >= 1:
+        parser.error("--episode-seconds must be > 0 and --k >= 1")
     return args
 
 
@@ -165,10 +201,11 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     config = TuningConfig(
         controller=args.controller, scenario=args.scenario, episodes=args.episodes, seed_base=args.seed_base,
-        sampler=args.sampler,
+        episode_seconds=args.episode_seconds, sampler=args.sampler, criterion=args.criterion, k=args.k,
+        prefilter=args.prefilter,
     )  # fmt: skip
     storage = args.storage or f"sqlite:///{(args.out / 'optuna.db').resolve()}"
-    study_name = args.study_name or f"{args.controller}-{args.scenario}-{args.sampler}"
+    study_name = args.study_name or f"{args.controller}-{args.criterion}-{args.scenario}-{args.sampler}"
     if args.export:
         if study_name not in optuna.get_all_study_names(storage):
             sys.exit(f"error: no study {study_name!r} in {storage}; studies: {optuna.get_all_study_names(storage)}")
