@@ -7,6 +7,7 @@ Examples::
     python scripts/evaluate.py --policies ppn_pi pid ppo --scenario default --episodes 20 --out results/default
     python scripts/evaluate.py --policies ppn_pi ppn_pi_tuned pid --scenario seed --paper-table --out results/seed
     python scripts/evaluate.py --suite robustness --episodes 20 --out results/robustness   # the robustness suite
+    python scripts/evaluate.py --suite stress --episodes 20 --out results/stress           # 64 combined cells
 
 The logic lives in :mod:`quad_attitude_env.evaluation`; this file declares the options (:class:`EvaluateArgs`)
 and calls it.
@@ -48,6 +49,13 @@ bandwidth and kind), every policy on the same seeds in each cell. Writes robustn
 policy x axis x level tables: mean RMSE [95 % CI], crashes), robustness.json, robustness_<axis>.png, and each
 finished cell to cells/<cell>.json as it finishes; a rerun with the same arguments loads finished cells, so a
 killed suite resumes where it stopped.
+
+With --suite stress: the nominal cell and K cells (--stress-k, default: the published list of 64) that move
+every axis at once (a Latin hypercube over the robustness axes' ranges with a published seed, the reference kind
+as an equal-count stratum; docs/suites.md). Writes stress.md (leaderboard and one row per cell), stress.json
+(with the cell list), stress.png and cells/<cell>.json, resumable the same way. Both suites' leaderboards give
+per policy the worst cell, crashes, CVaR10 and the cells worse than --reference-policy (paired CI above 0)
+after a Holm-Bonferroni correction over the suite's cells, with the uncorrected count beside it.
 """
 
 
@@ -103,6 +111,7 @@ class EvaluateArgs:
     reference_policy: str = option(
         "pid", "with --suite: the policy every other one is compared with, paired per seed (skipped if not evaluated)"
     )
+    stress_k: int = option(64, "with --suite stress: number of combined cells (64: the published list)")
 
 
 def _overrides(a: EvaluateArgs) -> dict:
@@ -112,7 +121,8 @@ def _overrides(a: EvaluateArgs) -> dict:
 
 
 def _checks(a: EvaluateArgs) -> None:
-    for flag, value in (("--episodes", a.episodes), ("--jobs", a.jobs), ("--n-boot", a.n_boot)):
+    for flag, value in (("--episodes", a.episodes), ("--jobs", a.jobs), ("--n-boot", a.n_boot),
+                        ("--stress-k", a.stress_k)):  # fmt: skip
         if value < 1:
             raise ValueError(f"{flag} must be >= 1, got {value}")
     if not 0 <= a.plot_episode < a.episodes:
@@ -181,23 +191,27 @@ def run_suite(args: EvaluateArgs, policies: list[str]) -> int:
     """``--suite``: run (or resume) the sweep, then write its tables, JSON and figures into ``--out``."""
     from quad_attitude_env.evaluation import robustness as S
 
-    axes = S.SUITES[args.suite]
+    suite = S.stress_suite(args.stress_k) if args.suite == "stress" else S.SUITES[args.suite]
     seeds = list(range(args.seed_offset, args.seed_offset + args.episodes))
     reference = args.reference_policy if args.reference_policy in policies else None
     start = time.perf_counter()
     log = None if args.quiet else (lambda line: print(f"  {line}", flush=True))
     try:
-        done = S.run_suite(policies, args.out, base=args.scenario, axes=axes, seeds=seeds, progress=log)
+        done = S.run_suite(policies, args.out, base=args.scenario, axes=suite.axes, seeds=seeds, progress=log,
+                           combinations=suite.combinations)  # fmt: skip
     except (ValueError, S.PolicyError) as exc:
         raise SystemExit(f"evaluate.py: error: {exc}") from exc
     config = S.suite_configuration(policies, args.scenario, seeds, "vector")
+    if suite.combinations:
+        config["stress"] = {"version": S.STRESS_VERSION, "seed": S.STRESS_SEED, "k": args.stress_k,
+                            "digest": S.list_digest(suite.combinations)}  # fmt: skip
     paths = S.write_suite(
-        done, args.out, policies, axes, episodes=args.episodes, reference=reference, configuration=config,
-        plots=not args.no_plots, n_boot=args.n_boot,
+        done, args.out, policies, suite.axes, episodes=args.episodes, reference=reference, configuration=config,
+        plots=not args.no_plots, n_boot=args.n_boot, combinations=suite.combinations,
     )  # fmt: skip
     if not args.quiet:
         cached = sum(c["cached"] for c in done.values())
-        print(S.leaderboard_markdown(S.aggregate(done, policies, axes, reference, n_boot=args.n_boot)))
+        print(S.leaderboard_markdown(S.aggregate(done, policies, suite.axes, reference, n_boot=args.n_boot)))
         print(
             f"{len(done)} cells ({cached} loaded from {args.out}/cells), wrote {len(paths)} files "
             f"in {time.perf_counter() - start:.1f} s"

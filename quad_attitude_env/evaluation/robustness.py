@@ -1,11 +1,21 @@
-"""The robustness suite: every policy on a standard sweep away from a base scenario, one axis at a time.
+"""The suites: every policy on a standard set of perturbed copies of a base scenario, identical seeds per cell.
 
-Each *axis* moves one exogenous factor over a few *levels* while everything else stays at the base scenario
-(``default``): extra actuation and sensing latency on top of the preset's own, inertia and thrust-coefficient
-mismatch between the true plant and the nominal model every policy and the mixer were built with, loss of
-effectiveness of one rotor, gust strength, sensor noise, reference bandwidth and reference kind. A *cell* is one
-(axis, level); within a cell every policy runs the same seeds, so per-seed differences between policies are
-paired. Every axis has one level equal to the base scenario; those levels share one cell, ``nominal``.
+- ``robustness``: one axis at a time. Each *axis* (:data:`~quad_attitude_env.perturbations.ROBUSTNESS_AXES`)
+  moves one exogenous factor over a few *levels* while everything else stays at the base scenario
+  (``default``): extra actuation and sensing latency on top of the preset's own, inertia and thrust-coefficient
+  mismatch between the true plant and the nominal model every policy and the mixer were built with, loss of
+  effectiveness of one rotor, gust strength, sensor noise, reference bandwidth and reference kind. A *cell* is
+  one (axis, level). Every axis has one level equal to the base scenario; those levels share one cell,
+  ``nominal``.
+- ``stress``: the nominal cell and K combined cells, each moving every axis at once
+  (:func:`~quad_attitude_env.perturbations.stress_cells`: a Latin hypercube over the axes' ranges, the
+  reference kind as an equal-count stratum; the default K = 64 list is the published, versioned one).
+
+Within a cell every policy runs the same seeds, so per-seed differences between policies are paired. A policy
+is *worse* than the reference policy in a cell when the paired bootstrap CI of the difference lies above 0;
+the leaderboard counts such cells uncorrected and after a Holm–Bonferroni correction over the suite's cells
+(:func:`~quad_attitude_env.evaluation.statistics.holm` on the one-sided bootstrap p-values), and gives each
+policy's CVaR₁₀ over all episodes of the suite.
 
 Policies are built once, on the base scenario, and reused in every cell: a controller keeps the nominal inertia
 and rotor model it was built with while the true plant moves (that is what "mismatch" means here).
@@ -14,12 +24,12 @@ Cells are written atomically to ``OUT/cells/<cell>.json`` as they finish, keyed 
 determines their rows (policies and their parameters, seeds, the cell's scenario); a rerun with the same
 arguments loads finished cells instead of running them, and a killed suite resumes at the first missing cell.
 :func:`write_suite` then writes ``robustness.md`` (the leaderboard and policy × axis × level tables),
-``robustness.json`` and one ``robustness_<axis>.png`` per axis.
+``robustness.json`` and one ``robustness_<axis>.png`` per axis (``stress.md``, ``stress.json`` and
+``stress.png`` for the stress suite).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import os
@@ -31,119 +41,49 @@ from typing import Any
 import numpy as np
 
 from ..env import QuadAttitudeEnv
+from ..perturbations import (  # noqa: F401  (re-exported: the suite's axes)
+    ROBUSTNESS_AXES,
+    STRESS_K,
+    STRESS_SEED,
+    STRESS_VERSION,
+    SUITE_CHIRP,
+    Axis,
+    Level,
+    Perturbation,
+    describe_list,
+    list_digest,
+    stress_cells,
+)
 from ..provenance import atomic_write, git_state
 from ..scenarios import Scenario, make_scenario
 from ..serialization import json_dumps, jsonable
 from .registry import make_policy, policy_config
 from .run import evaluate
-from .statistics import describe, paired_difference
+from .statistics import CI_LEVEL, cvar, describe, holm, paired_difference
 
 METRIC = "rmse_mean_deg"
 """The suite's figure of merit: the mean of the three per-axis tracking RMSEs [deg] (``episodes.csv``)."""
 
-Level = float | str
 
 
 @dataclass(frozen=True)
-class Axis:
-    """One robustness axis: ``apply(base, level)`` is the base scenario moved to ``level`` along this axis."""
+class Suite:
+    """A named set of cells: one per non-nominal level of each of ``axes`` (one axis at a time), or the
+    ``combinations`` (each moving several axes), after the shared nominal cell."""
 
     name: str
-    label: str
-    """Axis title with unit, for tables and figures."""
-    levels: tuple[Level, ...]
-    nominal: Level
-    """The level at which the scenario is the base scenario itself."""
-    apply: Callable[[Scenario, Level], Scenario]
-    description: str
-
-    def scenario(self, base: Scenario, level: Level) -> Scenario:
-        """The cell's scenario, named ``<base>/<axis>=<level>`` (the base itself at the nominal level)."""
-        if level == self.nominal:
-            return base
-        return dataclasses.replace(self.apply(base, level), name=f"{base.name}/{self.name}={level}")
+    axes: tuple[Axis, ...] = ()
+    combinations: tuple[Perturbation, ...] = ()
 
 
-def _disturbances(base: Scenario, **models: Any) -> Scenario:
-    return dataclasses.replace(base, disturbances=dataclasses.replace(base.disturbances, **models))
+def stress_suite(k: int = STRESS_K) -> Suite:
+    """The stress suite with ``k`` combined cells (:func:`stress_cells` with the published seed; the default
+    ``k`` is the published list)."""
+    return Suite("stress", combinations=stress_cells(k))
 
 
-def _extra_latency(which: str) -> Callable[[Scenario, Level], Scenario]:
-    def apply(base: Scenario, extra_ms: Level) -> Scenario:
-        lat = base.disturbances.latency
-        actuation, sensing = lat.ranges()
-        shift = float(extra_ms) / 1000.0
-        ranges = {"actuation_s": actuation, "sensing_s": sensing}
-        lo, hi = ranges[which]
-        ranges[which] = (lo + shift, hi + shift)
-        return _disturbances(base, latency=dataclasses.replace(lat, enabled=True, **ranges))
-
-    return apply
-
-
-def _mismatch(field: str) -> Callable[[Scenario, Level], Scenario]:
-    def apply(base: Scenario, scale: Level) -> Scenario:
-        pr = base.disturbances.parameter_randomization
-        return _disturbances(base, parameter_randomization=dataclasses.replace(pr, **{field: float(scale)}))
-
-    return apply
-
-
-def _rotor_loss(base: Scenario, effectiveness: Level) -> Scenario:
-    e = float(effectiveness)
-    rf = dataclasses.replace(base.disturbances.rotor_failure, enabled=True, probability=1.0, effectiveness=(e, e))
-    return _disturbances(base, rotor_failure=rf)
-
-
-def _gust(base: Scenario, factor: Level) -> Scenario:
-    g = base.disturbances.gust
-    f = float(factor)
-    return _disturbances(base, gust=dataclasses.replace(g, enabled=f > 0, std=tuple(f * s for s in g.std)))
-
-
-def _sensor_noise(base: Scenario, factor: Level) -> Scenario:
-    s = base.disturbances.sensor_noise
-    f = float(factor)
-    scaled = {k: f * getattr(s, k) for k in ("angle_std", "rate_std", "angle_bias", "rate_bias")}
-    return _disturbances(base, sensor_noise=dataclasses.replace(s, enabled=f > 0, **scaled))
-
-
-def _bandwidth(base: Scenario, scale: Level) -> Scenario:
-    return dataclasses.replace(base, reference=base.reference.with_bandwidth(float(scale)))
-
-
-SUITE_CHIRP = {"amplitude_deg": (5.0, 5.0, 10.0), "chirp_hz": (0.1, 3.0)}
-"""The chirp of the reference-kind axis: 5°/5°/10° (roll/pitch/yaw), swept logarithmically over 0.1–3 Hz in the
-episode (the default amplitudes of 15°/15°/30° at several Hz would ask for rates no airframe of this size flies)."""
-
-
-def _reference_kind(base: Scenario, kind: Level) -> Scenario:
-    extra = SUITE_CHIRP if kind == "chirp" else {}
-    return dataclasses.replace(base, reference=dataclasses.replace(base.reference, kind=str(kind), **extra))
-
-
-ROBUSTNESS_AXES: tuple[Axis, ...] = (
-    Axis("actuation_latency", "extra actuation latency [ms]", (0, 5, 10, 15, 20), 0, _extra_latency("actuation_s"),
-         "added to both ends of the preset's actuation-latency range"),
-    Axis("sensing_latency", "extra sensing latency [ms]", (0, 5, 10, 15, 20), 0, _extra_latency("sensing_s"),
-         "added to both ends of the preset's sensing-latency range"),
-    Axis("inertia_mismatch", "true inertia / nominal", (0.7, 0.85, 1.0, 1.15, 1.3), 1.0, _mismatch("inertia_scale"),
-         "true Jx, Jy, Jz scaled (around which the preset's randomization still spreads); policies keep the nominal"),
-    Axis("thrust_mismatch", "true c_T / nominal", (0.8, 0.9, 1.0, 1.1, 1.2), 1.0, _mismatch("thrust_coef_scale"),
-         "true thrust coefficient of every rotor scaled; the mixer and the policies keep the nominal"),
-    Axis("rotor_loss", "effectiveness of one rotor", (1.0, 0.9, 0.8, 0.7, 0.6), 1.0, _rotor_loss,
-         "one random rotor keeps this fraction of its thrust and drag"),
-    Axis("gust", "gust strength / preset", (0, 1, 2, 4, 8), 1, _gust, "gust torque standard deviation scaled"),
-    Axis("sensor_noise", "sensor noise / preset", (0, 1, 2, 4), 1, _sensor_noise,
-         "angle and gyro noise and bias scaled together"),
-    Axis("reference_bandwidth", "reference bandwidth / preset", (0.5, 1.0, 1.5, 2.0, 3.0), 1.0, _bandwidth,
-         "upper frequency of the reference sines scaled"),
-    Axis("reference_kind", "reference kind", ("random", "steps", "chirp"), "random", _reference_kind,
-         "sums of sines (the preset), steps and doublets, a log chirp (SUITE_CHIRP)"),
-)  # fmt: skip
-"""The standard suite, one axis at a time from the base scenario."""
-
-SUITES = {"robustness": ROBUSTNESS_AXES}
+SUITES = {"robustness": Suite("robustness", axes=ROBUSTNESS_AXES), "stress": stress_suite()}
+"""The standard suites by name (``scripts/evaluate.py --suite``)."""
 
 NOMINAL = "nominal"
 """The name of the cell every axis shares at its nominal level (the base scenario)."""
@@ -155,6 +95,15 @@ def cells(axes: Sequence[Axis]) -> list[tuple[str, Axis | None, Level | None]]:
     for axis in axes:
         out += [(f"{axis.name}={level}", axis, level) for level in axis.levels if level != axis.nominal]
     return out
+
+
+def _cell_scenarios(
+    base: Scenario, axes: Sequence[Axis], combinations: Sequence[Perturbation]
+) -> list[tuple[str, Scenario]]:
+    """``(cell name, scenario)`` in run order: the nominal cell, then the axes' levels or the combinations."""
+    if not combinations:
+        return [(name, base if axis is None else axis.scenario(base, level)) for name, axis, level in cells(axes)]
+    return [(NOMINAL, base), *((p.name, p.scenario(base)) for p in combinations)]
 
 
 def _cell_key(scenario: Scenario, seeds: Sequence[int], configs: Mapping[str, Any]) -> str:
@@ -173,8 +122,11 @@ def run_suite(
     seeds: Sequence[int] = range(20),
     backend: str = "vector",
     progress: Callable[[str], None] | None = None,
+    combinations: Sequence[Perturbation] = (),
 ) -> dict[str, Any]:
     """Run (or resume) the suite and return ``{cell: {"rows": [...], "key", "scenario", "wall_s", "cached"}}``.
+    The cells are the nominal cell and every non-nominal level of ``axes``, or, given ``combinations``, the
+    nominal cell and one per combination.
 
     Policies are built once from their specs on the base scenario and reused in every cell. Each finished cell
     is written atomically to ``out_dir/cells/<cell>.json``; a cell file whose key matches is loaded, not rerun.
@@ -187,8 +139,7 @@ def run_suite(
     cell_dir = os.path.join(os.fspath(out_dir), "cells")
     os.makedirs(cell_dir, exist_ok=True)
     done: dict[str, Any] = {}
-    for name, axis, level in cells(axes):
-        scenario = base_scn if axis is None else axis.scenario(base_scn, level)
+    for name, scenario in _cell_scenarios(base_scn, axes, combinations):
         key = _cell_key(scenario, seeds, configs)
         path = os.path.join(cell_dir, f"{name}.json")
         if os.path.exists(path):
@@ -213,11 +164,20 @@ def _column(rows: Sequence[Mapping[str, Any]], policy: str, column: str) -> np.n
     return np.asarray([r[column] for r in rows if r["policy"] == policy], dtype=float)
 
 
+ALPHA = (1.0 - CI_LEVEL) / 2.0
+"""One-sided level of "worse than the reference" (a paired 95 % CI above 0), family-wise under Holm."""
+CVAR_FRACTION = 0.10
+"""Tail of the leaderboard's CVaR: the mean RMSE of the worst 10 % of a policy's episodes in the suite."""
+
+
 def aggregate(
     done: Mapping[str, Any], policies: Sequence[str], axes: Sequence[Axis], reference: str | None, n_boot: int = 2000
 ) -> dict[str, Any]:
     """Per cell and policy: mean RMSE with its 95 % bootstrap interval, crash count, and the paired difference to
-    ``reference`` (a policy name, or None); per policy the leaderboard line (nominal RMSE, worst cell, crashes)."""
+    ``reference`` (a policy name, or None) with its one-sided bootstrap p-value; per policy the leaderboard line:
+    nominal RMSE, worst cell, CVaR₁₀ over every episode of the suite, crashes, and the cells where it is worse
+    than the reference — ``worse_than_reference`` (paired CI above 0) and ``worse_than_reference_holm`` (the
+    same after a Holm–Bonferroni correction over the suite's cells, :func:`holm` at :data:`ALPHA`)."""
     stats: dict[str, dict[str, Any]] = {}
     for name, cell in done.items():
         rows = cell["rows"]
@@ -232,8 +192,13 @@ def aggregate(
                 )
             stats[name][p] = entry
     leaderboard = []
+    names = list(stats)
     for p in policies:
         worst_cell = max(stats, key=lambda c: stats[c][p]["mean"])
+        uncorrected = [c for c in names if stats[c][p].get("vs_reference", {}).get("ci", [np.nan])[0] > 0]
+        p_values = [stats[c][p].get("vs_reference", {}).get("p_greater", np.nan) for c in names]
+        corrected = [c for c, r in zip(names, holm(p_values, ALPHA)) if r and c in uncorrected]
+        episodes = np.concatenate([_column(done[c]["rows"], p, METRIC) for c in names])
         leaderboard.append(
             {
                 "policy": p,
@@ -241,18 +206,20 @@ def aggregate(
                 "nominal_ci": stats[NOMINAL][p]["ci"],
                 "worst": stats[worst_cell][p]["mean"],
                 "worst_cell": worst_cell,
+                "cvar10": cvar(episodes, CVAR_FRACTION),
                 "crashes": sum(stats[c][p]["crashes"] for c in stats),
+                "crashed_cells": sorted(c for c in stats if stats[c][p]["crashes"]),
                 "episodes": sum(stats[c][p]["n"] for c in stats),
-                "worse_than_reference": sorted(
-                    c for c in stats if stats[c][p].get("vs_reference", {}).get("ci", [np.nan])[0] > 0
-                ),
+                "worse_than_reference": sorted(uncorrected),
+                "worse_than_reference_holm": sorted(corrected),
             }
         )
     axes_info = [
         {"name": a.name, "label": a.label, "levels": list(a.levels), "nominal": a.nominal, "description": a.description}
         for a in axes
     ]
-    return {"metric": METRIC, "reference": reference, "axes": axes_info, "cells": stats, "leaderboard": leaderboard}
+    return {"metric": METRIC, "reference": reference, "axes": axes_info, "cells": stats, "leaderboard": leaderboard,
+            "alpha": ALPHA, "cvar_fraction": CVAR_FRACTION}  # fmt: skip
 
 
 def cell_name(axis: Axis, level: Level) -> str:
@@ -265,50 +232,99 @@ def _fmt(x: float) -> str:
 
 
 def leaderboard_markdown(agg: Mapping[str, Any]) -> str:
-    """The leaderboard table: per policy the nominal RMSE [95 % CI], the worst cell's mean RMSE, total crashes,
-    and (with a reference policy) the number of cells where it is worse than the reference (paired CI above 0)."""
+    """The leaderboard table: per policy the nominal RMSE [95 % CI], the worst cell's mean RMSE, CVaR₁₀, total
+    crashes (and crashed cells), and (with a reference policy) the number of cells where it is worse than the
+    reference after the Holm correction over the suite's cells, with the uncorrected count (paired CI > 0)."""
     ref = agg["reference"]
-    head = "| policy | nominal RMSE [°] | worst-case RMSE [°] (cell) | crashes |"
+    n_cells = len(agg["cells"])
+    head = "| policy | nominal RMSE [°] | worst-case RMSE [°] (cell) | CVaR₁₀ [°] | crashes (cells) |"
     lines = [
-        head + (f" cells worse than `{ref}` (paired CI > 0) |" if ref else ""),
-        "|---|---|---|---|" + "---|" * bool(ref),
+        head + (f" cells worse than `{ref}` of {n_cells}, Holm (uncorrected) |" if ref else ""),
+        "|---|---|---|---|---|" + "---|" * bool(ref),
     ]
     for e in agg["leaderboard"]:
         lo, hi = e["nominal_ci"]
         row = (f"| {e['policy']} | {_fmt(e['nominal'])} [{_fmt(lo)}, {_fmt(hi)}] | {_fmt(e['worst'])} "
-               f"({e['worst_cell']}) | {e['crashes']}/{e['episodes']} |")  # fmt: skip
+               f"({e['worst_cell']}) | {_fmt(e.get('cvar10', np.nan))} | {e['crashes']}/{e['episodes']} "
+               f"({len(e.get('crashed_cells', []))}) |")  # fmt: skip
         if ref:
-            row += " — |" if e["policy"] == ref else f" {len(e['worse_than_reference'])} |"
+            holm_n = len(e.get("worse_than_reference_holm", []))
+            row += " — |" if e["policy"] == ref else f" {holm_n} ({len(e['worse_than_reference'])}) |"
         lines.append(row)
     return "\n".join(lines)
 
 
-def markdown(agg: Mapping[str, Any], axes: Sequence[Axis], policies: Sequence[str], episodes: int) -> str:
-    """``robustness.md``: how to read it, the leaderboard, then one policy × level table per axis."""
+def _cell_text(s: Mapping[str, Any], with_ci: bool = True) -> str:
+    txt = f"{_fmt(s['mean'])} [{_fmt(s['ci'][0])}, {_fmt(s['ci'][1])}]" if with_ci else _fmt(s["mean"])
+    return txt + (f" ✗{s['crashes']}" if s["crashes"] else "")
+
+
+def markdown(
+    agg: Mapping[str, Any],
+    axes: Sequence[Axis],
+    policies: Sequence[str],
+    episodes: int,
+    combinations: Sequence[Perturbation] = (),
+) -> str:
+    """``robustness.md`` (the leaderboard, then one policy × level table per axis) or, with ``combinations``,
+    ``stress.md`` (the leaderboard, then one row per cell: its levels and every policy's mean RMSE)."""
+    title = "Stress suite" if combinations else "Robustness suite"
     lines = [
-        "# Robustness suite",
+        f"# {title}",
         "",
         f"Metric: `{METRIC}` (mean of the per-axis tracking RMSEs [deg]), mean over {episodes} episodes per cell "
         "with its 95 % bootstrap interval; identical seeds for every policy within a cell. ✗n = n crashed episodes "
-        "(their RMSE covers the time up to the crash, so read it together with the count).",
+        "(their RMSE covers the time up to the crash, so read it together with the count). CVaR₁₀: the mean RMSE "
+        "of the worst 10 % of the policy's episodes over every cell. \"Worse\": the paired bootstrap CI of the "
+        "difference to the reference lies above 0, counted after a Holm–Bonferroni correction over the suite's "
+        "cells (one-sided bootstrap p-values, family-wise α = 0.025) and, in parentheses, uncorrected.",
         "",
         "## Leaderboard",
         "",
         leaderboard_markdown(agg),
     ]
+    if combinations:
+        order = ", ".join(f"{a.name} ({a.label})" for a in ROBUSTNESS_AXES)
+        lines += ["", "## Cells", "", f"Levels, in order: {order}.", ""]
+        lines += ["| cell | levels | " + " | ".join(policies) + " |", "|---|---|" + "---|" * len(policies)]
+        levels = {p.name: " / ".join(str(v) for _, v in p.levels) for p in combinations}
+        for cell in agg["cells"]:
+            row = [_cell_text(agg["cells"][cell][p], with_ci=False) for p in policies]
+            lines.append(f"| {cell} | {levels.get(cell, 'base scenario')} | " + " | ".join(row) + " |")
+        return "\n".join(lines) + "\n"
     for axis in axes:
         lines += ["", f"## {axis.label}", "", f"{axis.description}.", ""]
         lines.append("| policy | " + " | ".join(str(lv) + (" (nominal)" if lv == axis.nominal else "")
                                                 for lv in axis.levels) + " |")  # fmt: skip
         lines.append("|---|" + "---|" * len(axis.levels))
         for p in policies:
-            cells_txt = []
-            for lv in axis.levels:
-                s = agg["cells"][cell_name(axis, lv)][p]
-                txt = f"{_fmt(s['mean'])} [{_fmt(s['ci'][0])}, {_fmt(s['ci'][1])}]"
-                cells_txt.append(txt + (f" ✗{s['crashes']}" if s["crashes"] else ""))
+            cells_txt = [_cell_text(agg["cells"][cell_name(axis, lv)][p]) for lv in axis.levels]
             lines.append(f"| {p} | " + " | ".join(cells_txt) + " |")
     return "\n".join(lines) + "\n"
+
+
+def stress_figure(agg: Mapping[str, Any], policies: Sequence[str]) -> bytes:
+    """PNG: per policy its cells' mean RMSE sorted ascending (a quantile curve over the suite's cells), cells
+    with a crash marked ✗."""
+    from .plots import _colors, _plt, _png
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    colors = _colors(policies)
+    for p in policies:
+        cells_p = sorted(agg["cells"].values(), key=lambda c: c[p]["mean"])
+        mean = np.array([c[p]["mean"] for c in cells_p], dtype=float)
+        x = np.arange(1, mean.size + 1) / mean.size
+        ax.plot(x, mean, "-", color=colors[p], label=p, lw=1.5)
+        crashed = np.array([c[p]["crashes"] > 0 for c in cells_p])
+        ax.plot(x[crashed], mean[crashed], "x", color=colors[p], ms=6)
+    ax.set_xlabel("fraction of cells")
+    ax.set_ylabel(f"cell mean {METRIC} [deg]")
+    ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("Stress suite: cells sorted by mean RMSE (x = a crash in the cell)")
+    return _png(fig)
 
 
 def axis_figure(agg: Mapping[str, Any], axis: Axis, policies: Sequence[str]) -> bytes:
@@ -353,19 +369,27 @@ def write_suite(
     configuration: Mapping[str, Any],
     plots: bool = True,
     n_boot: int = 2000,
+    combinations: Sequence[Perturbation] = (),
 ) -> dict[str, str]:
-    """Write ``robustness.md``, ``robustness.json`` and ``robustness_<axis>.png`` (each atomically)."""
+    """Write ``robustness.md``, ``robustness.json`` and ``robustness_<axis>.png`` (each atomically); with
+    ``combinations`` (the stress suite), ``stress.md``, ``stress.json`` (with the cell list) and ``stress.png``."""
     agg = aggregate(done, policies, axes, reference, n_boot=n_boot)
     out = os.fspath(out_dir)
     paths: dict[str, str] = {}
+    stem = "stress" if combinations else "robustness"
 
     def put(name: str, data: str | bytes) -> None:
         paths[name] = os.path.join(out, name)
         atomic_write(paths[name], data)
 
-    put("robustness.md", markdown(agg, axes, policies, episodes))
-    put("robustness.json", json_dumps({**agg, "configuration": dict(configuration)}, indent=1) + "\n")
-    if plots:
+    put(f"{stem}.md", markdown(agg, axes, policies, episodes, combinations))
+    extra = {}
+    if combinations:
+        extra = {"stress_cells": describe_list(combinations), "stress_digest": list_digest(combinations)}
+    put(f"{stem}.json", json_dumps({**agg, **extra, "configuration": dict(configuration)}, indent=1) + "\n")
+    if plots and combinations:
+        put("stress.png", stress_figure(agg, policies))
+    elif plots:
         for axis in axes:
             put(f"robustness_{axis.name}.png", axis_figure(agg, axis, policies))
     return paths
