@@ -257,3 +257,90 @@ def stability_margins(controller, env) -> dict[str, dict[str, Any]]:
     closed_loop_stable}`` of ``controller`` (a :class:`CascadePID` or :class:`PPNPICascade`) on ``env`` (a gym
     env, vector env or :class:`Scenario`: nominal plant, control rate and latency). See the module docstring."""
     return {name: loop_margins(loop_transfer(controller, env, j)) for j, name in enumerate(AXES)}
+
+
+# ---- PPN-PI at its operating point ------------------------------------------------------------------------
+LOOPS = ("outer", "inner")
+"""PPN-PI's loops: ``outer`` (angles, Υ1 = z1/ρ1) and ``inner`` (rates, Υ2 = z2/ρ2)."""
+REPRESENTATIVE_FRACTION = 0.5
+"""Below this fraction of steps in its linear regime (|Υ| ≤ 1), a PPN-PI loop's zero-error margins are marked
+"not representative" (it spends most of its flight where Γ is not its linearization)."""
+
+
+def describing_gain(amplitude: float, upsilon_max: float, n: int = 512) -> float:
+    """The sinusoidal-input describing function of the law's nonlinearity Γ(clip(Υ, ±upsilon_max)) at
+    ``amplitude`` A: ``N(A) = (1/(π·A))·∫₀^{2π} Γ(clip(A·sin θ))·sin θ dθ`` (midpoint rule on ``n`` points), the
+    equivalent linear gain a sinusoid of amplitude A sees (N → Γ'(0) = 1 as A → 0; below 1/A·Γ(clip) far past
+    the clip)."""
+    if not amplitude > 0:
+        return 1.0
+    theta = (np.arange(n) + 0.5) * (2.0 * np.pi / n)
+    s = np.sin(theta)
+    y = np.clip(amplitude * s, -upsilon_max, upsilon_max)
+    g = y * (1.0 + y * y * (1.0 / 3.0 + y * y / 5.0))
+    return float(np.mean(g * s) * 2.0 / amplitude)
+
+
+class _UpsilonProbe:
+    """A PPN-PI cascade that also keeps (Υ1, Υ2) of every ``predict`` call (its state's last normalized errors)."""
+
+    def __init__(self, controller: PPNPICascade):
+        self.controller = controller
+        self.upsilon: list[np.ndarray] = []
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        action, state = self.controller.predict(observation, state, episode_start, deterministic)
+        self.upsilon.append(np.stack(self.controller.normalized_errors(state)))  # (2, n, 3)
+        return action, state
+
+
+def operating_point(controller: PPNPICascade, scenario: Scenario, seeds) -> dict[str, Any]:
+    """PPN-PI's loops as they fly: ``controller`` on one episode of ``scenario`` per seed (the env core's
+    ``rollout_batch``), Υ1 and Υ2 of every step until each episode ends. Per loop (:data:`LOOPS`) and axis:
+
+    - ``linear_fraction``: the fraction of steps with |Υ| ≤ 1 (where Γ is near its linearization Γ'(0) = 1);
+    - ``clip_fraction``: the fraction at the Υ clip (|Υ| ≥ ``upsilon_max``; 0 without a clip);
+    - ``rms``: the RMS of Υ, and ``gain``: the describing-function gain N(√2·rms) (:func:`describing_gain`) a
+      sinusoid of that RMS sees;
+
+    and ``margins``: per axis the margins of the loop with each PI scaled by its loop's ``gain``
+    (:func:`stability_margins` of that effective-gain linearization, same plant and nominal latency), next to
+    which the zero-error margins can be read; ``representative``: per loop and axis whether
+    ``linear_fraction ≥`` :data:`REPRESENTATIVE_FRACTION`."""
+    from quad_attitude_env.rollout import METRICS, rollout_batch
+
+    if not isinstance(controller, PPNPICascade):
+        raise TypeError(f"operating_point needs a PPNPICascade, got {type(controller).__name__}")
+    seeds = [int(s) for s in seeds]
+    probe = _UpsilonProbe(controller)
+    trajectories = rollout_batch(probe, None, seeds, scenario=scenario, fingerprints=False, record=METRICS)
+    ups = np.stack(probe.upsilon)  # (T, 2, n, 3)
+    clip = min(float(controller.params.upsilon_max), 1e6)
+    per_loop: dict[str, dict[str, list[float]]] = {}
+    for li, loop in enumerate(LOOPS):
+        rows = np.concatenate([ups[: len(t.time), li, i, :] for i, t in enumerate(trajectories)])  # (steps, 3)
+        mag = np.abs(rows)
+        rms = np.sqrt(np.mean(rows**2, axis=0))
+        per_loop[loop] = {
+            "linear_fraction": np.mean(mag <= 1.0, axis=0).tolist(),
+            "clip_fraction": (np.mean(mag >= clip * (1 - 1e-9), axis=0) if clip < 1e6 else np.zeros(3)).tolist(),
+            "rms": rms.tolist(),
+            "gain": [describing_gain(float(np.sqrt(2.0) * r), clip) for r in rms],
+        }
+    p = controller.params
+    n1, n2 = np.asarray(per_loop["outer"]["gain"]), np.asarray(per_loop["inner"]["gain"])
+    scaled = p.replace(
+        lambda_p=tuple(np.asarray(p.lambda_p) * n1), lambda_i=tuple(np.asarray(p.lambda_i) * n1),
+        k_p=tuple(np.asarray(p.k_p) * n2), k_i=tuple(np.asarray(p.k_i) * n2),
+    )  # fmt: skip
+    effective = PPNPICascade(scaled, dt=controller.dt, torque_scale=controller.torque_scale,
+                             inertia=controller.inertia)  # fmt: skip
+    return {
+        "loops": per_loop,
+        "representative": {
+            loop: [f >= REPRESENTATIVE_FRACTION for f in per_loop[loop]["linear_fraction"]] for loop in LOOPS
+        },
+        "margins": stability_margins(effective, scenario),
+        "seeds": seeds,
+        "steps": int(sum(len(t.time) for t in trajectories)),
+    }

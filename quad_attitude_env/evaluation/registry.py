@@ -145,6 +145,21 @@ def controller_margins(config: Mapping[str, Any], env: QuadAttitudeEnv) -> dict[
     return None
 
 
+def controller_operating_point(config: Mapping[str, Any], env: QuadAttitudeEnv, seeds) -> dict[str, Any] | None:
+    """For a :func:`policy_config` of a PPN-PI cascade (the policy itself, not a residual's base): its loops as
+    they fly on ``env``'s scenario over ``seeds`` (:func:`controllers.margins.operating_point`: linear-regime
+    fractions, describing-function gains and the margins at that operating point). ``None`` otherwise."""
+    import controllers
+    from controllers.margins import operating_point
+
+    module, _, name = str(config.get("class", "")).rpartition(".")
+    if module.split(".")[0] != "controllers" or name != "PPNPICascade" or "params" not in config:
+        return None
+    cls = controllers.PPNPICascade
+    ctrl = cls.from_env(env, cls.PARAMS.from_dict(dict(config["params"])))
+    return operating_point(ctrl, env.unwrapped.scenario, seeds)
+
+
 def nominal_latency_s(env: QuadAttitudeEnv) -> float:
     """The loop latency [s] the margins hold (:func:`controllers.margins.nominal_latency_s`: actuation +
     sensing, a range counted as its midpoint)."""

@@ -61,7 +61,7 @@ def stability_margins_of(results: Results) -> dict[str, Any] | None:
     custom :class:`~quad_attitude_env.scenarios.Scenario`)."""
     from ..env import QuadAttitudeEnv
     from ..serialization import jsonable
-    from .registry import controller_margins, nominal_latency_s
+    from .registry import controller_margins, controller_operating_point, nominal_latency_s
 
     policies = results.config.get("policies", {})
     try:
@@ -76,7 +76,15 @@ def stability_margins_of(results: Results) -> dict[str, Any] | None:
     if not found:
         return None
     base_only = [n for n in found if str(policies[n].get("class", "")).partition(".")[0] != "controllers"]
-    return {"nominal_latency_s": nominal_latency_s(env), "policies": found, "base_only": base_only}
+    seeds = list(results.seeds)[:OPERATING_POINT_EPISODES]
+    operating = {n: controller_operating_point(policies[n], env, seeds) for n in found if n not in base_only}
+    operating = {n: op for n, op in operating.items() if op is not None}
+    return {"nominal_latency_s": nominal_latency_s(env), "policies": found, "base_only": base_only,
+            "operating_point": operating}  # fmt: skip
+
+
+OPERATING_POINT_EPISODES = 20
+"""Episodes (the evaluation's first seeds) over which a PPN-PI policy's operating point is measured."""
 
 
 MARGIN_COLUMNS = (
@@ -104,10 +112,39 @@ def margins_markdown(margins: dict[str, Any]) -> list[str]:
         *_header("policy", ["axis", *(h for h, _, _ in MARGIN_COLUMNS), "closed loop"]),
     ]
     for name, axes in margins["policies"].items():
-        for axis, m in axes.items():
+        op = margins.get("operating_point", {}).get(name)
+        for j, (axis, m) in enumerate(axes.items()):
             cells = [_fmt(m[key] * factor) for _, key, factor in MARGIN_COLUMNS]
             label = f"`{name}` (base only)" if name in margins.get("base_only", ()) else f"`{name}`"
-            lines.append(_row(label, [axis, *cells, "stable" if m["closed_loop_stable"] else "UNSTABLE"]))
+            state = "stable" if m["closed_loop_stable"] else "UNSTABLE"
+            if op is not None and not all(op["representative"][loop][j] for loop in op["representative"]):
+                state += " — not representative"
+            lines.append(_row(label, [axis, *cells, state]))
+    operating = margins.get("operating_point", {})
+    if operating:
+        lines += [
+            "",
+            "### PPN-PI at its operating point",
+            "",
+            "The zero-error margins above hold while |Υ| ≤ 1 (Γ'(0) = 1). Linear-regime fraction: the share of "
+            "steps with |Υ| ≤ 1 in the outer (angle, Υ1) and inner (rate, Υ2) loop over the first "
+            f"{OPERATING_POINT_EPISODES} episodes; at clip: the share with |Υ| at `upsilon_max`. Operating-point "
+            "margins: the same loop with each PI scaled by its describing-function gain N at a sinusoid of the "
+            "measured RMS of Υ (`controllers.margins.operating_point`). A row whose fraction is below one half "
+            "in either loop is marked \"not representative\" above.",
+            "",
+            *_header("policy", ["axis", "linear fraction outer / inner", "at clip inner", "N outer / inner",
+                                *(h for h, _, _ in MARGIN_COLUMNS), "closed loop"]),  # fmt: skip
+        ]
+        for name, op in operating.items():
+            loops = op["loops"]
+            for j, (axis, m) in enumerate(op["margins"].items()):
+                frac = f"{loops['outer']['linear_fraction'][j]:.2f} / {loops['inner']['linear_fraction'][j]:.2f}"
+                gains = f"{_fmt(loops['outer']['gain'][j])} / {_fmt(loops['inner']['gain'][j])}"
+                cells = [_fmt(m[key] * factor) for _, key, factor in MARGIN_COLUMNS]
+                state = "stable" if m["closed_loop_stable"] else "UNSTABLE"
+                clip = f"{loops['inner']['clip_fraction'][j]:.2f}"
+                lines.append(_row(f"`{name}`", [axis, frac, clip, gains, *cells, state]))
     return lines
 
 
