@@ -176,9 +176,15 @@ class PPNPIParams(ParamsMixin):
 
     @classmethod
     def tuned(cls, path=None, **overrides: Any) -> PPNPIParams:
-        """Robust parameters: retuned on ``default`` with stability-margin constraints by
+        """Robust parameters: retuned on ``default`` under the simulation criterion by
         ``scripts/tune_controllers.py`` (entry ``ppn_pi_tuned`` of ``controllers/tuned_gains.json``)."""
         return cls.from_dict(load_tuned("ppn_pi_tuned", path)).replace(**overrides)
+
+    @classmethod
+    def margins(cls, path=None, **overrides: Any) -> PPNPIParams:
+        """Parameters retuned on ``default`` under stability-margin constraints at zero error (entry
+        ``ppn_pi_margins`` of ``controllers/tuned_gains.json``)."""
+        return cls.from_dict(load_tuned("ppn_pi_margins", path)).replace(**overrides)
 
     @classmethod
     def nominal(cls, path=None, **overrides: Any) -> PPNPIParams:
@@ -187,7 +193,12 @@ class PPNPIParams(ParamsMixin):
         return cls.from_dict(load_tuned("ppn_pi_nominal", path)).replace(**overrides)
 
 
-PRESETS = {"paper": PPNPIParams.paper, "tuned": PPNPIParams.tuned, "nominal": PPNPIParams.nominal}
+PRESETS = {
+    "paper": PPNPIParams.paper,
+    "tuned": PPNPIParams.tuned,
+    "margins": PPNPIParams.margins,
+    "nominal": PPNPIParams.nominal,
+}
 
 
 class PPNPICascade(BatchController):
@@ -199,7 +210,8 @@ class PPNPICascade(BatchController):
     state_dim = 12
     GAINS = (*PPNPIParams.VECTOR_FIELDS, "upsilon_max")
     PARAMS, PRESETS, DEFAULT_PRESET, LABEL = PPNPIParams, PRESETS, "paper", "PPN-PI"
-    """``from_env`` presets: "paper" (default), "tuned" (robust) or "nominal" (nominal-only)."""
+    """``from_env`` presets: "paper" (default), "tuned" (simulation criterion), "margins" (margin constraints)
+    or "nominal" (nominal-only)."""
 
     def __init__(self, params: PPNPIParams | None = None, *, dt: float, torque_scale, inertia=None):
         self.params = params if params is not None else PPNPIParams.paper()

@@ -46,7 +46,7 @@ import numpy as np
 import optuna
 
 from quad_attitude_env.metrics import episode_metrics
-from quad_attitude_env.perturbations import AXES_BY_NAME, Perturbation, stress_cells
+from quad_attitude_env.perturbations import AXES_BY_NAME, Perturbation, describe_list, stress_cells
 from quad_attitude_env.provenance import atomic_write, git_state
 from quad_attitude_env.rollout import METRICS, rollout_batch
 from quad_attitude_env.scenarios import Scenario, make_scenario
@@ -543,8 +543,10 @@ def export_best(
 ) -> dict[str, Any]:
     """Write the best feasible trial of a study as entry ``<controller>_<preset>`` of the tuned-gains JSON
     ``out`` (other entries kept; an entry ``<controller>_tuned`` not made by this exporter is first kept as
-    ``<controller>_nominal``), with provenance: study, storage, sampler, trial counts, budget, seeds, margins,
-    held-out validation, git commit. Returns the entry. ``ValueError`` if the study has no feasible trial."""
+    ``<controller>_nominal``; a ``<controller>_tuned`` made under the other criterion is first kept as
+    ``<controller>_<its criterion>``, e.g. ``pid_margins``), with provenance: study, storage, sampler, trial
+    counts, budget, seeds, margins, held-out validation (and the criterion's cells), git commit.
+    Returns the entry. ``ValueError`` if the study has no feasible trial."""
     study = optuna.load_study(storage=storage, study_name=study_name)
     raw = json.loads(study.user_attrs["config"])
     config = TuningConfig.from_dict(raw)
@@ -559,6 +561,21 @@ def export_best(
                             inertia=scenario.params.inertia)  # fmt: skip
     val_seeds = list(range(validation_seed_base, validation_seed_base + validation_episodes))
     val = rollout_costs([ctrl], scenario, val_seeds, config.crash_penalty)
+    criterion: dict[str, Any] = {}
+    if config.criterion == "simulation":
+        v_obj, v_cons, v_cells = run_criterion([ctrl], config, val_seeds)
+        names = [c.name for c in TUNING_CELLS]
+        criterion = {
+            "cells": describe_list(TUNING_CELLS),
+            "roles": {c.name: cell_role(c) for c in TUNING_CELLS},
+            "k": config.k,
+            "objective": "geometric mean of the nominal and steps cells' mean RMSE [deg]",
+            "best_tuning_cell_rmse_deg": best.user_attrs.get("cell_rmse_deg"),
+            "validation_objective": float(v_obj[0]),
+            "validation_feasible": bool(max(v_cons[0]) <= 0),
+            "validation_cell_rmse_deg": dict(zip(names, v_cells["rmse"][0].round(5).tolist())),
+            "validation_cell_crashes": dict(zip(names, v_cells["crashes"][0].astype(int).tolist())),
+        }
     trials = study.get_trials(deepcopy=False)
     complete = [t for t in trials if t.state == optuna.trial.TrialState.COMPLETE]
     entry = {
@@ -566,8 +583,10 @@ def export_best(
         "params": params.to_dict(),
         "start_params": space.start.replace(**space.fixed).to_dict(),
         "search_space": space.describe(),
-        "method": f"Optuna {optuna.__version__} {config.sampler} over log-gains with margin constraints "
-        "(controllers/tuning.py)",
+        "method": f"Optuna {optuna.__version__} {config.sampler} over log-gains, "
+        + ("simulation criterion (no crash in any tuning cell, RMSE <= k x nominal in plant cells)"
+           if config.criterion == "simulation" else "margin constraints")
+        + " (controllers/tuning.py)",
         "study": {"name": study_name, "storage": _redact(storage), "git_commit": study.user_attrs.get("git_commit")},
         "config": config.to_dict(),
         "trials": {
@@ -587,6 +606,7 @@ def export_best(
             "best_validation_rmse_deg": val["rmse_deg"][0].mean(axis=0).round(5).tolist(),
             "best_validation_crashes": int(val["terminated"].sum()),
         },
+        **({"criterion": criterion} if criterion else {}),
         "margins": stability_margins(ctrl, scenario),
         "git_commit": best.user_attrs.get("git_commit"),
         "exported_with_commit": code_commit(),
@@ -599,11 +619,16 @@ def export_best(
     nominal = f"{config.controller}_nominal"
     if preset == "tuned" and key in entries and "study" not in entries[key] and nominal not in entries:
         entries[nominal] = entries[key]
+    old = entries.get(key, {})
+    old_criterion = TuningConfig.from_dict(old["config"]).criterion if "study" in old and "config" in old else None
+    if preset == "tuned" and old_criterion not in (None, config.criterion):
+        entries.setdefault(f"{config.controller}_{old_criterion}", old)  # kept under its criterion's name
     entries[key] = entry
     data["description"] = (
-        "Controller gains with provenance. <controller>_tuned: robust gains (Optuna, margin constraints, "
-        "controllers/tuning.py); <controller>_nominal: the earlier nominal-only gains. Load with "
-        "PIDParams.tuned() / PPNPIParams.tuned()."
+        "Controller gains with provenance. <controller>_tuned: robust gains (Optuna, the simulation criterion, "
+        "controllers/tuning.py); <controller>_margins: the earlier gains tuned under linear-margin constraints; "
+        "<controller>_nominal: the earlier nominal-only gains. Load with PIDParams.tuned() / PPNPIParams.tuned() "
+        "(.margins(), .nominal())."
     )
     atomic_write(out, json.dumps(data, indent=1) + "\n")
     return entry

@@ -189,3 +189,35 @@ def test_every_evaluation_summary_shows_the_controllers_margins():
     md = summary_markdown(results, summary, run_configuration(results))
     pm = section["policies"]["pid"]["yaw"]["phase_margin_deg"]
     assert "## Stability margins" in md and f"| `pid` | yaw | {pm:.3g} |" in md
+
+
+@pytest.mark.parametrize("amplitude", [0.1, 0.5, 1.0, 2.0])
+def test_describing_gain_of_the_quintic_matches_the_fourier_coefficients(amplitude):
+    from controllers.margins import describing_gain
+
+    # sin³ → (3/4)·sin, sin⁵ → (5/8)·sin: N(A) = 1 + A²/4 + A⁴/8 without a clip
+    assert describing_gain(amplitude, math.inf) == pytest.approx(1 + amplitude**2 / 4 + amplitude**4 / 8, rel=1e-9)
+    clipped = describing_gain(10.0 * amplitude, amplitude)  # far past the clip: Γ(clip)·4/π / A
+    g_clip = amplitude + amplitude**3 / 3 + amplitude**5 / 5
+    assert clipped == pytest.approx(4 / math.pi * g_clip / (10.0 * amplitude), rel=0.02)
+
+
+def test_operating_point_of_a_loop_that_stays_linear_is_its_zero_error_linearization():
+    from controllers import PPNPIParams
+    from controllers.margins import operating_point
+    from quad_attitude_env.scenarios import make_scenario
+
+    scenario = make_scenario("default", episode_seconds=1.0)
+    env = gym.make("QuadAttitude-v0", scenario=scenario)
+    p = PPNPIParams.margins()  # envelopes and gains both 100x: the same linear loop, |Υ| 100x smaller
+    wide = p.replace(**{f: tuple(100.0 * np.asarray(getattr(p, f))) for f in
+                        ("rho1_0", "rho1_inf", "rho2_0", "rho2_inf", "lambda_p", "lambda_i", "k_p", "k_i")})  # fmt: skip
+    ctrl = PPNPICascade.from_env(env, wide)
+    op = operating_point(ctrl, scenario, [0, 1])
+    for loop in ("outer", "inner"):
+        assert op["loops"][loop]["linear_fraction"] == [1.0, 1.0, 1.0] and all(op["representative"][loop])
+        assert all(abs(g - 1.0) < 1e-2 for g in op["loops"][loop]["gain"])
+    zero = stability_margins(ctrl, scenario)
+    for axis in AXES:
+        assert op["margins"][axis]["phase_margin_deg"] == pytest.approx(zero[axis]["phase_margin_deg"], abs=1.0)
+    assert op["steps"] == 200

@@ -70,6 +70,7 @@ def test_two_workers_fill_one_study(postgres_url, tmp_path):
     n_trials = 4
     cmd = [sys.executable, str(REPO / "scripts" / "tune_controllers.py"), "--controller", "pid", "--storage",
            postgres_url, "--study-name", "two-workers", "--n-trials", str(n_trials), "--episodes", "1",
+           "--episode-seconds", "2",
            "--batch", "2", "--out", str(tmp_path)]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     workers = [

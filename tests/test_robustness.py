@@ -90,3 +90,31 @@ def test_write_suite_tables_json_and_figures(tmp_path):
     md = (tmp_path / "robustness.md").read_text()
     assert "## Leaderboard" in md and "| zero |" in md and "gust strength" in md
     assert (tmp_path / "robustness_gust.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_stress_suite_runs_combined_cells_writes_its_files_and_resumes(tmp_path):
+    combos = S.stress_cells(2, seed=1)
+    done = S.run_suite(["zero", "pid"], tmp_path, base=BASE, seeds=(0, 1), combinations=combos)
+    assert list(done) == [S.NOMINAL, "stress-00", "stress-01"]
+    assert done["stress-00"]["scenario"] == "default/stress-00"
+    again = S.run_suite(["zero", "pid"], tmp_path, base=BASE, seeds=(0, 1), combinations=combos)
+    assert all(c["cached"] for c in again.values())
+    paths = S.write_suite(done, tmp_path, ["zero", "pid"], (), episodes=2, reference="pid", configuration={},
+                          combinations=combos)  # fmt: skip
+    assert set(paths) == {"stress.md", "stress.json", "stress.png"}
+    data = json.loads((tmp_path / "stress.json").read_text())
+    assert [c["name"] for c in data["stress_cells"]] == ["stress-00", "stress-01"]
+    zero = {e["policy"]: e for e in data["leaderboard"]}["zero"]
+    assert set(zero["worse_than_reference_holm"]) <= set(zero["worse_than_reference"])
+    rmse = np.concatenate([[r["rmse_mean_deg"] for r in c["rows"] if r["policy"] == "zero"] for c in done.values()])
+    assert zero["cvar10"] == pytest.approx(np.sort(rmse)[-1])  # ceil(0.1 * 6) = 1: the worst episode
+    md = (tmp_path / "stress.md").read_text()
+    assert "## Cells" in md and "| stress-01 |" in md and "Holm" in md
+
+
+def test_holm_count_never_exceeds_the_uncorrected_one(tmp_path):
+    done = _run(tmp_path)
+    agg = S.aggregate(done, ["zero", "pid"], (AXES["gust"], AXES["reference_kind"]), "pid", n_boot=200)
+    zero = {e["policy"]: e for e in agg["leaderboard"]}["zero"]
+    assert set(zero["worse_than_reference_holm"]) <= set(zero["worse_than_reference"])
+    assert all("p_greater" in agg["cells"][c]["zero"]["vs_reference"] for c in agg["cells"])

@@ -21,8 +21,12 @@ from controllers.tuning import (
     INFEASIBLE_COST,
     SPACES,
     SPAN,
+    TUNING_CELLS,
     MarginConstraints,
     TuningConfig,
+    cell_role,
+    criterion_constraint_names,
+    criterion_scores,
     export_best,
     feasible_trials,
     margin_violations,
@@ -99,7 +103,7 @@ class FakeRollout:
 
 @pytest.mark.parametrize("sampler", ["cmaes", "tpe"])
 def test_study_rolls_out_only_feasible_trials_and_is_reproducible(tmp_path, sampler):
-    config = TuningConfig(controller="pid", episodes=2, sampler=sampler)
+    config = TuningConfig(controller="pid", episodes=2, sampler=sampler, criterion="margins")
     params = []
     for run in range(2):
         study = open_study(f"sqlite:///{tmp_path}/s{run}.db", "s", config, seed=3)
@@ -157,7 +161,7 @@ def test_a_crash_costs_more_than_any_survivor():
 
 
 def test_export_writes_the_best_feasible_trial_with_provenance(tmp_path):
-    config = TuningConfig(controller="pid", episodes=1, episode_seconds=1.0)
+    config = TuningConfig(controller="pid", episodes=1, episode_seconds=1.0, criterion="margins", seed_base=10_000)
     url = f"sqlite:///{tmp_path}/s.db"
     study = open_study(url, "pid-test", config, seed=0)
     study.enqueue_trial(FEASIBLE_PID)
@@ -179,10 +183,13 @@ def test_tune_script_tunes_then_exports(tmp_path):
     script = [sys.executable, str(REPO / "scripts" / "tune_controllers.py")]
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     url = f"sqlite:///{tmp_path / 'optuna.db'}"
-    study = open_study(url, "pid-default-cmaes", TuningConfig(controller="pid", episodes=1), seed=0)  # as the CLI
+    config = TuningConfig(controller="pid", episodes=1, criterion="margins")  # as the CLI below
+    study = open_study(url, "pid-margins-default-cmaes", config, seed=0)
     study.enqueue_trial(FEASIBLE_PID)
     tune = [
         *script,
+        "--criterion",
+        "margins",
         "--controller",
         "pid",
         "--n-trials",
@@ -196,8 +203,88 @@ def test_tune_script_tunes_then_exports(tmp_path):
     ]
     subprocess.run(tune, check=True, capture_output=True, timeout=300, env=env)  # joins: start, FEASIBLE_PID, 1 more
     gains = tmp_path / "gains.json"
-    export = [*script, "--export", "--storage", url, "--study-name", "pid-default-cmaes", "--gains-out", str(gains)]
+    export = [*script, "--export", "--storage", url, "--study-name", "pid-margins-default-cmaes", "--gains-out",
+              str(gains)]  # fmt: skip
     subprocess.run(export, check=True, capture_output=True, timeout=300, env=env)
     entry = json.loads(gains.read_text())["controllers"]["pid_tuned"]
     assert entry["trials"]["complete"] == 3 and entry["budget"]["episodes_total"] == 3
     assert PIDParams.tuned(gains) == SPACES["pid"].params_of(FEASIBLE_PID)
+
+
+# ---- the simulation criterion ------------------------------------------------------------------------------
+def _cell_results(rmse: dict[str, float], crashed: dict[str, int] | None = None, n_seeds: int = 4):
+    """Per-cell rollout results of one controller with the given mean RMSE [deg] and crashed episodes."""
+    crashed = crashed or {}
+    out = {}
+    for cell in TUNING_CELLS:
+        term = np.zeros((1, n_seeds))
+        term[0, : crashed.get(cell.name, 0)] = 1.0
+        out[cell.name] = {
+            "rmse_deg": np.full((1, n_seeds, 3), rmse.get(cell.name, rmse["nominal"])),
+            "terminated": term,
+            "survived": 1.0 - 0.5 * term,
+        }
+    return out
+
+
+def test_tuning_cells_and_their_roles():
+    roles = {c.name: cell_role(c) for c in TUNING_CELLS}
+    assert roles["nominal"] == "nominal" and roles["reference_kind=steps"] == "objective"
+    for name in ("actuation_latency=10", "actuation_latency=20", "inertia_mismatch=0.7", "inertia_mismatch=1.3",
+                 "rotor_loss=0.8"):  # fmt: skip
+        assert roles[name] == "bounded"
+    assert roles["gust=4"] == "survive"
+    stress = [c for c in TUNING_CELLS if c.name.startswith("tune-stress")]
+    assert len(stress) == 4 and all(roles[c.name] == "survive" for c in stress)
+    assert len(criterion_constraint_names()) == len(TUNING_CELLS) + 5
+
+
+def test_criterion_feasibility_ratio_bound_and_geometric_objective():
+    base = {"nominal": 0.5, "reference_kind=steps": 8.0}
+    objective, cons, cells = criterion_scores(_cell_results(base), k=2.0)
+    assert objective[0] == pytest.approx(math.sqrt(0.5 * 8.0)) and max(cons[0]) <= 0
+    assert cells["crashes"].sum() == 0
+    # a plant cell at 2.1x the nominal RMSE violates k = 2 by 0.05; a gust cell at 10x does not count
+    _, cons, _ = criterion_scores(_cell_results({**base, "rotor_loss=0.8": 1.05, "gust=4": 5.0}), k=2.0)
+    names = criterion_constraint_names()
+    violated = {n: v for n, v in zip(names, cons[0]) if v > 0}
+    assert list(violated) == ["rotor_loss=0.8.rmse_ratio"] and violated["rotor_loss=0.8.rmse_ratio"] == pytest.approx(
+        0.05
+    )
+    # one crashed episode of four in the steps cell (half the episode flown): infeasible by 1.5/4
+    _, cons, cells = criterion_scores(_cell_results(base, {"reference_kind=steps": 1}), k=2.0)
+    assert dict(zip(names, cons[0]))["reference_kind=steps.crash"] == pytest.approx(1.5 / 4)
+    assert cells["crashes"][0, [c.name for c in TUNING_CELLS].index("reference_kind=steps")] == 1
+
+
+def test_simulation_study_scores_every_cell_and_records_it(tmp_path):
+    config = TuningConfig(controller="pid", episodes=2)
+    assert config.criterion == "simulation" and config.seeds == [30_000, 30_001]
+    study = open_study(f"sqlite:///{tmp_path}/s.db", "s", config, seed=0)
+    calls: list[str] = []
+
+    def rollout(controllers, scenario, seeds, crash_penalty):
+        calls.append(scenario.name)
+        n = len(controllers)
+        rmse = 2.0 if "steps" in scenario.name else 1.0
+        return {"rmse_deg": np.full((n, len(seeds), 3), rmse), "terminated": np.zeros((n, len(seeds))),
+                "survived": np.ones((n, len(seeds))), "cost": np.full((n, len(seeds)), rmse)}  # fmt: skip
+
+    run_trials(study, config, n_trials=2, batch=2, rollout=rollout, log=lambda _: None)
+    assert len(calls) == len(TUNING_CELLS) and calls[0] == "default"  # one call per cell, both trials at once
+    trials = study.get_trials()
+    for t in trials:
+        assert t.value == pytest.approx(math.sqrt(2.0)) and max(t.user_attrs["constraints"]) <= 0
+        assert set(t.user_attrs["cell_rmse_deg"]) == {c.name for c in TUNING_CELLS}
+        assert "margins" in t.user_attrs  # the margins stay a diagnostic
+    assert len(feasible_trials(study)) == 2
+
+
+def test_tuning_config_rejects_bad_criterion_and_k():
+    with pytest.raises(ValueError, match="criterion"):
+        TuningConfig(criterion="margin")
+    with pytest.raises(ValueError, match="k must"):
+        TuningConfig(k=0.5)
+    old = TuningConfig(criterion="margins").to_dict()
+    del old["criterion"]
+    assert TuningConfig.from_dict(old).criterion == "margins"  # a study recorded before the criterion existed
