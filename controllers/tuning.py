@@ -10,21 +10,34 @@
   ln(SPAN²)/6 ≈ ln 3.1) is then the spread the former CEM tuner started with.
 - **Samplers** (seeded): ``"cmaes"`` (:class:`optuna.samplers.CmaEsSampler`) or ``"tpe"``
   (:class:`optuna.samplers.TPESampler`, multivariate). The start gains are the study's first trial.
-- **Constraints**, every axis (:func:`margin_violations`): phase margin ≥ 45°, gain margin ≥ 6 dB, delay
-  margin ≥ 15 ms (the margins of :func:`controllers.margins.stability_margins`, whose loop already holds the
-  scenario's nominal latency, so the 15 ms come on top of it), closed loop stable. TPE takes them as
-  Optuna trial constraints (``Trial.set_constraint``); CMA-ES cannot, so for both samplers an infeasible
-  trial's objective is the documented penalty ``INFEASIBLE_COST + Σ normalized violations`` (above any
-  feasible or crashing value, and decreasing toward the feasible set, unstable loops graded by their
-  closed-loop spectral radius). Infeasible trials are not rolled out.
-- **Objective** of a feasible trial: mean over ``episodes`` episodes of the tuning scenario (seeds
-  ``seed_base …``, the same for every trial: common random numbers, disjoint from the evaluation seeds 0..19)
-  of the per-episode mean over the axes of the RMSE of the true angle error [deg]; a terminated episode costs
-  ``crash_penalty · (2 − survived fraction)`` instead (any crash costs more than any survivor).
+- **Criterion** (``TuningConfig.criterion``), the same for every controller:
+
+  - ``"simulation"`` (default; the shipped ``*_tuned`` sets): every trial flies every cell of
+    :data:`TUNING_CELLS` (nominal ``default``; actuation latency +10/+20 ms; inertia ×0.7/×1.3; one rotor
+    at 80 %; gusts ×4; steps; 4 combined cells drawn like the stress suite within the inner half of each
+    range) on the same ``episodes`` seeds from :data:`TUNING_SEED_BASE` (30000+: disjoint from evaluation
+    0..19, validation 10000+ and held-out 20000+). Feasible: no crash in any cell and, in each cell that
+    only perturbs the plant (latency, inertia, rotor loss), mean RMSE ≤ ``k`` × the controller's own
+    nominal RMSE (k = 2). Objective: the geometric mean of the nominal and steps cells' mean RMSE [deg].
+    An infeasible trial costs ``INFEASIBLE_COST + Σ violations`` (crash terms, RMSE-ratio excesses:
+    :func:`criterion_scores`), so the sampler is led toward the feasible set. The zero-error margins are
+    recorded on every trial as a diagnostic; ``prefilter`` rejects closed-loop-unstable linearizations
+    before any rollout (off by default: PPN-PI flies outside its linearization).
+  - ``"margins"`` (the ``*_margins`` sets): every axis (:func:`margin_violations`) phase margin ≥ 45°, gain
+    margin ≥ 6 dB, delay margin ≥ 15 ms (the margins of :func:`controllers.margins.stability_margins`, whose
+    loop already holds the scenario's nominal latency, so the 15 ms come on top of it), closed loop stable.
+    TPE takes them as Optuna trial constraints (``Trial.set_constraint``); CMA-ES cannot, so for both
+    samplers an infeasible trial's objective is the documented penalty ``INFEASIBLE_COST + Σ normalized
+    violations`` (unstable loops graded by their closed-loop spectral radius); infeasible trials are not
+    rolled out. Objective of a feasible trial: mean over ``episodes`` episodes of the tuning scenario of the
+    per-episode mean over the axes of the RMSE of the true angle error [deg]; a terminated episode costs
+    ``crash_penalty · (2 − survived fraction)`` instead (any crash costs more than any survivor).
 - **Storage** by URL: an SQLite file (embedded) or ``postgresql://…``, where processes on many machines join
   one study (``load_if_exists``). Batches of trials are asked together and rolled out as one batch.
 
-Layers: this module uses the env core and the controllers only. Episodes run through the env core's one
+Every trial of a study uses the same seeds (common random numbers). Layers: this module uses the env core
+(its cells come from :mod:`quad_attitude_env.perturbations`, which the suites read too) and the controllers
+only. Episodes run through the env core's one
 episode loop (:func:`quad_attitude_env.rollout.rollout_batch`) and are scored by its one metrics definition
 (:func:`quad_attitude_env.metrics.episode_metrics`); the crash penalty is the tuner's cost on top of those
 rows (:func:`rollout_costs`, swappable in :func:`run_trials`).
@@ -34,6 +47,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import socket
 import time
@@ -521,6 +535,28 @@ def feasible_trials(study: optuna.Study) -> list[optuna.trial.FrozenTrial]:
         if max(t.user_attrs.get("constraints", [1.0])) <= 0
     ]
     return sorted(ok, key=lambda t: t.value)
+
+
+def convergence(study: optuna.Study) -> dict[str, Any]:
+    """The search's history: per complete trial in trial order its ``number``, ``value`` and ``best_feasible``
+    (the best feasible value so far, NaN before the first), and ``last_quarter_change``: the relative change
+    of the best feasible value over the last quarter of the trials, ``(b(¾·n) − b(n))/b(n)`` (NaN without a
+    feasible trial at ¾·n). A search has converged when it is below 0.02."""
+    trials = sorted(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)),
+                    key=lambda t: t.number)  # fmt: skip
+    best, rows = math.inf, []
+    for t in trials:
+        if max(t.user_attrs.get("constraints", [1.0])) <= 0:
+            best = min(best, float(t.value))
+        so_far = best if best < math.inf else math.nan
+        rows.append({"number": t.number, "value": float(t.value), "best_feasible": so_far})
+    n = len(rows)
+    change = math.nan
+    if n >= 4:
+        at, end = rows[int(math.ceil(0.75 * n)) - 1]["best_feasible"], rows[-1]["best_feasible"]
+        change = (at - end) / end if np.isfinite(at) and np.isfinite(end) else math.nan
+    return {"trials": rows, "n": n, "last_quarter_change": change,
+            "feasible": sum(1 for t in trials if max(t.user_attrs.get("constraints", [1.0])) <= 0)}  # fmt: skip
 
 
 # ---- export -----------------------------------------------------------------------------------------------

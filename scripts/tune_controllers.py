@@ -40,6 +40,7 @@ from controllers.tuning import (
     SPACES,
     TUNING_SEED_BASE,
     TuningConfig,
+    convergence,
     export_best,
     open_study,
     run_trials,
@@ -98,6 +99,11 @@ class Args:
         default_factory=lambda: TUNED_GAINS_PATH, metadata={"help": "Tuned-gains JSON written by --export."}
     )
     preset: str = field(default="tuned", metadata={"help": "Entry written by --export: <controller>_<preset>."})
+    convergence: bool = field(
+        default=False,
+        metadata={"help": "Instead of tuning: write convergence.csv/.png (best feasible value vs trial) of the "
+                  "study to --out."},
+    )  # fmt: skip
     trade_off: bool = field(
         default=False,
         metadata={
@@ -197,6 +203,36 @@ def trade_off(scenario: str, episodes: int) -> tuple[str, dict]:
     return "\n".join(lines) + "\n", {"margins": margins, "rmse": {str(e): r for e, r in runs.items()}}
 
 
+def write_convergence(history: dict, title: str, out: Path) -> None:
+    """``convergence.csv`` (trial number, value, best feasible so far) and ``convergence.png`` (the best feasible
+    value against the trial, the last quarter shaded) in ``out``, each written atomically."""
+    from quad_attitude_env.evaluation.plots import _plt, _png
+    from quad_attitude_env.provenance import atomic_write
+
+    rows = history["trials"]
+    csv = "number,value,best_feasible\n" + "".join(
+        f"{r['number']},{r['value']:.6g},{r['best_feasible']:.6g}\n" for r in rows
+    )
+    atomic_write(out / "convergence.csv", csv)
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    x = np.arange(1, len(rows) + 1)
+    ax.plot(x, [r["best_feasible"] for r in rows], "-", lw=1.8, label="best feasible")
+    feasible = [(i + 1, r["value"]) for i, r in enumerate(rows) if r["value"] < 1000]
+    if feasible:
+        ax.plot(*zip(*feasible), ".", ms=2, alpha=0.4, label="feasible trials")
+    ax.axvspan(0.75 * len(rows), len(rows), color="0.9", zorder=0, label="last quarter")
+    ax.set_yscale("log")
+    ax.set_xlabel("trial")
+    ax.set_ylabel("objective [deg]")
+    change = history["last_quarter_change"]
+    ax.set_title(f"{title}: {history['feasible']} feasible of {len(rows)}, last-quarter change {100 * change:.2f} %",
+                 fontsize=9)  # fmt: skip
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    atomic_write(out / "convergence.png", _png(fig))
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     config = TuningConfig(
@@ -215,6 +251,16 @@ def main(argv=None) -> int:
             sys.exit(f"error: {e}")
         print(json.dumps({k: entry[k] for k in ("trials", "objective", "margins")}, indent=1))
         print(f"wrote {args.gains_out} entry {entry['config']['controller']}_{args.preset}")
+        return 0
+    if args.convergence:
+        if study_name not in optuna.get_all_study_names(storage):
+            sys.exit(f"error: no study {study_name!r} in {storage}; studies: {optuna.get_all_study_names(storage)}")
+        args.out.mkdir(parents=True, exist_ok=True)
+        history = convergence(optuna.load_study(storage=storage, study_name=study_name))
+        write_convergence(history, study_name, args.out)
+        print(f"{study_name}: {history['n']} trials, {history['feasible']} feasible, best feasible "
+              f"{history['trials'][-1]['best_feasible']:.4f}, change over the last quarter "
+              f"{100 * history['last_quarter_change']:.2f} %; wrote {args.out}/convergence.csv/.png")  # fmt: skip
         return 0
     if args.trade_off:
         args.out.mkdir(parents=True, exist_ok=True)

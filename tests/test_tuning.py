@@ -288,3 +288,20 @@ def test_tuning_config_rejects_bad_criterion_and_k():
     old = TuningConfig(criterion="margins").to_dict()
     del old["criterion"]
     assert TuningConfig.from_dict(old).criterion == "margins"  # a study recorded before the criterion existed
+
+
+def test_convergence_is_the_running_best_feasible_value(tmp_path):
+    from controllers.tuning import convergence
+
+    study = optuna.create_study(storage=f"sqlite:///{tmp_path}/c.db", study_name="c")
+    values = [(1005.0, [0.5]), (4.0, [-1.0]), (1001.0, [0.1]), (3.0, [-0.2]), (3.5, [-0.1]), (2.97, [-1.0]),
+              (2.5, [0.3]), (2.96, [-1.0])]  # (value, constraints): 2.5 is infeasible  # fmt: skip
+    for value, cons in values:
+        t = study.ask({"x": optuna.distributions.FloatDistribution(0, 1)})
+        t.set_user_attr("constraints", cons)
+        study.tell(t, value)
+    h = convergence(study)
+    best = [r["best_feasible"] for r in h["trials"]]
+    assert math.isnan(best[0]) and best[1:] == [4.0, 4.0, 3.0, 3.0, 2.97, 2.97, 2.96]
+    assert h["feasible"] == 5 and h["n"] == 8
+    assert h["last_quarter_change"] == pytest.approx((2.97 - 2.96) / 2.96)  # best at trial 6 of 8 vs at 8
