@@ -109,6 +109,8 @@ def test_scripts_check_names_and_out_before_any_work(tmp_path):
     assert "invalid choice" in _one_line_error(_run("evaluate.py", "--scenario", "nope"))
     assert "'robustness'" in _one_line_error(_run("evaluate.py", "--suite", "robust"))
     assert "--out" in _one_line_error(_run("evaluate.py", "--suite", "robustness", "--out", str(blocked / "x")))
+    assert "'stress'" in _one_line_error(_run("evaluate.py", "--suite", "stres"))
+    assert "--stress-k" in _one_line_error(_run("evaluate.py", "--suite", "stress", "--stress-k", "0"))
     err = _one_line_error(_run("train_ppo.py", "--hyperparams", "nope", "--out", str(tmp_path / "r")))
     assert "ppo, ppo_finetune, ppo_imitation, ppo_integral, recurrent_ppo, residual" in err
     assert "--out" in _one_line_error(_run("train_ppo.py", "--out", str(blocked / "x")))
