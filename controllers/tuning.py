@@ -10,21 +10,34 @@
   ln(SPAN²)/6 ≈ ln 3.1) is then the spread the former CEM tuner started with.
 - **Samplers** (seeded): ``"cmaes"`` (:class:`optuna.samplers.CmaEsSampler`) or ``"tpe"``
   (:class:`optuna.samplers.TPESampler`, multivariate). The start gains are the study's first trial.
-- **Constraints**, every axis (:func:`margin_violations`): phase margin ≥ 45°, gain margin ≥ 6 dB, delay
-  margin ≥ 15 ms (the margins of :func:`controllers.margins.stability_margins`, whose loop already holds the
-  scenario's nominal latency, so the 15 ms come on top of it), closed loop stable. TPE takes them as
-  Optuna trial constraints (``Trial.set_constraint``); CMA-ES cannot, so for both samplers an infeasible
-  trial's objective is the documented penalty ``INFEASIBLE_COST + Σ normalized violations`` (above any
-  feasible or crashing value, and decreasing toward the feasible set, unstable loops graded by their
-  closed-loop spectral radius). Infeasible trials are not rolled out.
-- **Objective** of a feasible trial: mean over ``episodes`` episodes of the tuning scenario (seeds
-  ``seed_base …``, the same for every trial: common random numbers, disjoint from the evaluation seeds 0..19)
-  of the per-episode mean over the axes of the RMSE of the true angle error [deg]; a terminated episode costs
-  ``crash_penalty · (2 − survived fraction)`` instead (any crash costs more than any survivor).
+- **Criterion** (``TuningConfig.criterion``), the same for every controller:
+
+  - ``"simulation"`` (default; the shipped ``*_tuned`` sets): every trial flies every cell of
+    :data:`TUNING_CELLS` (nominal ``default``; actuation latency +10/+20 ms; inertia ×0.7/×1.3; one rotor
+    at 80 %; gusts ×4; steps; 4 combined cells drawn like the stress suite within the inner half of each
+    range) on the same ``episodes`` seeds from :data:`TUNING_SEED_BASE` (30000+: disjoint from evaluation
+    0..19, validation 10000+ and held-out 20000+). Feasible: no crash in any cell and, in each cell that
+    only perturbs the plant (latency, inertia, rotor loss), mean RMSE ≤ ``k`` × the controller's own
+    nominal RMSE (k = 2). Objective: the geometric mean of the nominal and steps cells' mean RMSE [deg].
+    An infeasible trial costs ``INFEASIBLE_COST + Σ violations`` (crash terms, RMSE-ratio excesses:
+    :func:`criterion_scores`), so the sampler is led toward the feasible set. The zero-error margins are
+    recorded on every trial as a diagnostic; ``prefilter`` rejects closed-loop-unstable linearizations
+    before any rollout (off by default: PPN-PI flies outside its linearization).
+  - ``"margins"`` (the ``*_margins`` sets): every axis (:func:`margin_violations`) phase margin ≥ 45°, gain
+    margin ≥ 6 dB, delay margin ≥ 15 ms (the margins of :func:`controllers.margins.stability_margins`, whose
+    loop already holds the scenario's nominal latency, so the 15 ms come on top of it), closed loop stable.
+    TPE takes them as Optuna trial constraints (``Trial.set_constraint``); CMA-ES cannot, so for both
+    samplers an infeasible trial's objective is the documented penalty ``INFEASIBLE_COST + Σ normalized
+    violations`` (unstable loops graded by their closed-loop spectral radius); infeasible trials are not
+    rolled out. Objective of a feasible trial: mean over ``episodes`` episodes of the tuning scenario of the
+    per-episode mean over the axes of the RMSE of the true angle error [deg]; a terminated episode costs
+    ``crash_penalty · (2 − survived fraction)`` instead (any crash costs more than any survivor).
 - **Storage** by URL: an SQLite file (embedded) or ``postgresql://…``, where processes on many machines join
   one study (``load_if_exists``). Batches of trials are asked together and rolled out as one batch.
 
-Layers: this module uses the env core and the controllers only. Episodes run through the env core's one
+Every trial of a study uses the same seeds (common random numbers). Layers: this module uses the env core
+(its cells come from :mod:`quad_attitude_env.perturbations`, which the suites read too) and the controllers
+only. Episodes run through the env core's one
 episode loop (:func:`quad_attitude_env.rollout.rollout_batch`) and are scored by its one metrics definition
 (:func:`quad_attitude_env.metrics.episode_metrics`); the crash penalty is the tuner's cost on top of those
 rows (:func:`rollout_costs`, swappable in :func:`run_trials`).
@@ -34,6 +47,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -44,6 +58,7 @@ import numpy as np
 import optuna
 
 from quad_attitude_env.metrics import episode_metrics
+from quad_attitude_env.perturbations import AXES_BY_NAME, Perturbation, describe_list, stress_cells
 from quad_attitude_env.provenance import atomic_write, git_state
 from quad_attitude_env.rollout import METRICS, rollout_batch
 from quad_attitude_env.scenarios import Scenario, make_scenario
@@ -67,8 +82,12 @@ from .study_workers import (
 SPAN = 30.0
 """Each log-gain ranges over [start/SPAN, start·SPAN]."""
 INFEASIBLE_COST = 1000.0
-"""Objective floor of a trial that violates a margin constraint (a crash costs at most 2·crash_penalty)."""
+"""Objective floor of an infeasible trial (a margin violation, or under the simulation criterion a crash or an
+RMSE ratio above k in any cell; a crash under the margin criterion costs at most 2·crash_penalty)."""
 SAMPLERS = ("cmaes", "tpe")
+CRITERIA = ("simulation", "margins")
+"""What a trial measures: the simulation criterion (:data:`TUNING_CELLS`) or linear margins
+(:class:`MarginConstraints`)."""
 
 
 # ---- constraints ------------------------------------------------------------------------------------------
@@ -104,6 +123,101 @@ CONSTRAINT_NAMES = tuple(
     f"{axis}.{key}" for axis in AXES for key in ("phase_margin_deg", "gain_margin_db", "delay_margin_s")
 )
 """Names of the values of :func:`margin_violations`, in order."""
+
+
+# ---- the simulation criterion -----------------------------------------------------------------------------
+TUNING_SEED_BASE = 30_000
+"""First tuning seed of the simulation criterion: tuning uses 30000+, disjoint from the evaluation (0..19), the
+validation (10000+) and the held-out check (20000+)."""
+TUNING_STRESS_SEED = 30_000
+"""Seed of the tuner's own stress cells (a different draw from the published stress list)."""
+
+
+def _cell(name: str, **levels: Any) -> Perturbation:
+    return Perturbation(name, tuple(levels.items()))
+
+
+TUNING_CELLS: tuple[Perturbation, ...] = (
+    _cell("nominal"),
+    _cell("actuation_latency=10", actuation_latency=10),
+    _cell("actuation_latency=20", actuation_latency=20),
+    _cell("inertia_mismatch=0.7", inertia_mismatch=0.7),
+    _cell("inertia_mismatch=1.3", inertia_mismatch=1.3),
+    _cell("rotor_loss=0.8", rotor_loss=0.8),
+    _cell("gust=4", gust=4),
+    _cell("reference_kind=steps", reference_kind="steps"),
+    *stress_cells(4, seed=TUNING_STRESS_SEED, spread=0.5, prefix="tune-stress"),
+)
+"""The cells of the simulation criterion, every one on the tuning scenario (``default``): nominal; actuation
+latency +10/+20 ms; inertia ×0.7/×1.3; one rotor at 80 %; gusts ×4; steps; and 4 combinations of every axis
+drawn like the stress suite but within the inner half of each range (:func:`stress_cells` with
+``spread=0.5``, seed :data:`TUNING_STRESS_SEED`; not the published stress list)."""
+
+
+def cell_role(cell: Perturbation) -> str:
+    """``"nominal"`` (no move), ``"bounded"`` (only plant moves: no crash and RMSE ≤ k × nominal),
+    ``"objective"`` (only reference moves: no crash, and counted in the objective) or ``"survive"`` (anything
+    else, e.g. gusts or a combination: no crash)."""
+    moved = [AXES_BY_NAME[a] for a, lv in cell.levels if lv != AXES_BY_NAME[a].nominal]
+    if not moved:
+        return "nominal"
+    if all(a.moves_plant for a in moved):
+        return "bounded"
+    if all(a.name.startswith("reference_") for a in moved):
+        return "objective"
+    return "survive"
+
+
+def criterion_scores(
+    results: dict[str, dict[str, np.ndarray]], k: float
+) -> tuple[np.ndarray, list[list[float]], dict[str, np.ndarray]]:
+    """Score controllers under the simulation criterion from per-cell rollouts (``results[cell name]`` as
+    returned by :func:`rollout_costs`, one row per controller, cells of :data:`TUNING_CELLS`).
+
+    Per controller: the objective [deg] (the geometric mean over the nominal and reference-only cells of the
+    cell's mean RMSE, so that a relative improvement counts the same in each: the steps' RMSE is 10-20× the
+    nominal one and would outweigh it in an arithmetic mean), its constraint values (Optuna's convention,
+    ≤ 0 feasible: per cell the mean over episodes of ``terminated · (2 − survived fraction)``, then per
+    bounded cell ``RMSE/(k · nominal RMSE) − 1``), and the per-cell mean RMSE [deg] and crash counts.
+    Returns (objective, constraints, {"rmse", "crashes"} with one column per cell)."""
+    roles = {c.name: cell_role(c) for c in TUNING_CELLS if c.name in results}
+    names = list(roles)
+    rmse = np.stack([results[n]["rmse_deg"].mean(axis=(1, 2)) for n in names], axis=1)
+    crashes = np.stack([results[n]["terminated"].sum(axis=1) for n in names], axis=1)
+    crash_term = np.stack(
+        [
+            np.mean(results[n]["terminated"] * (2.0 - results[n].get("survived", 1.0 - results[n]["terminated"])),
+                    axis=1)
+            for n in names
+        ],
+        axis=1,
+    )  # fmt: skip
+    nominal = rmse[:, names.index("nominal")]
+    scored = [i for i, n in enumerate(names) if roles[n] in ("nominal", "objective")]
+    objective = np.exp(np.log(np.maximum(rmse[:, scored], 1e-9)).mean(axis=1))
+    bounded = [i for i, n in enumerate(names) if roles[n] == "bounded"]
+    constraints = []
+    for row in range(rmse.shape[0]):
+        ratio = rmse[row, bounded] / (k * max(nominal[row], 1e-9)) - 1.0
+        constraints.append([float(v) for v in (*crash_term[row], *ratio)])
+    return objective, constraints, {"rmse": rmse, "crashes": crashes}
+
+
+def criterion_constraint_names() -> list[str]:
+    """Names of the values of :func:`criterion_scores`' constraints, in order."""
+    names = [f"{c.name}.crash" for c in TUNING_CELLS]
+    return names + [f"{c.name}.rmse_ratio" for c in TUNING_CELLS if cell_role(c) == "bounded"]
+
+
+def run_criterion(
+    controllers: Sequence, config: TuningConfig, seeds: Sequence[int], rollout: Callable | None = None
+) -> tuple[np.ndarray, list[list[float]], dict[str, np.ndarray]]:
+    """Every controller in every cell of :data:`TUNING_CELLS` on ``seeds`` (``rollout``, default
+    :func:`rollout_costs`), scored by :func:`criterion_scores` with ``config.k``."""
+    rollout = rollout or rollout_costs
+    base = config.make_scenario()
+    results = {c.name: rollout(controllers, c.scenario(base), seeds, config.crash_penalty) for c in TUNING_CELLS}
+    return criterion_scores(results, config.k)
 
 
 # ---- search spaces ----------------------------------------------------------------------------------------
@@ -197,9 +311,9 @@ def rollout_costs(
     in chunks of at most :data:`CHUNK_ROWS` episodes; row ``i·len(seeds) + m`` runs controller i on seed m.
 
     Returns per (controller, seed): ``rmse_deg`` (…, 3) [deg] (the ``rmse_<axis>_deg`` columns), ``terminated``,
-    and ``cost`` [deg] — the tuner's objective on top of the rows: ``rmse_mean_deg`` for an episode that ran to
-    its time limit, ``crash_penalty · (2 − steps/n_steps)`` for a terminated one (any crash costs more than
-    any survivor)."""
+    ``survived`` (fraction of the episode flown) and ``cost`` [deg] — the margin criterion's objective on top
+    of the rows: ``rmse_mean_deg`` for an episode that ran to its time limit, ``crash_penalty · (2 −
+    steps/n_steps)`` for a terminated one (any crash costs more than any survivor)."""
     n_c, n_s = len(controllers), len(seeds)
     pairs = [(c, int(s)) for c in controllers for s in seeds]
     rows = []
@@ -218,6 +332,7 @@ def rollout_costs(
         "cost": cost.reshape(n_c, n_s),
         "rmse_deg": rmse.reshape(n_c, n_s, 3),
         "terminated": terminated.reshape(n_c, n_s),
+        "survived": survived.reshape(n_c, n_s),
     }
 
 
@@ -225,24 +340,44 @@ def rollout_costs(
 @dataclass(frozen=True)
 class TuningConfig:
     """Everything that defines a study's objective (recorded in the study; a worker joining a study with a
-    different configuration is refused)."""
+    different configuration is refused).
+
+    ``criterion="simulation"`` (default): a trial is every :data:`TUNING_CELLS` cell on ``episodes`` seeds
+    from ``seed_base`` (:data:`TUNING_SEED_BASE`), scored by :func:`criterion_scores` with ratio bound ``k``;
+    the margins are recorded as a diagnostic and, with ``prefilter``, a closed-loop-unstable linearization is
+    rejected before any rollout. ``criterion="margins"``: :class:`MarginConstraints` on the margins, then the
+    mean cost of ``rollout_costs`` on the tuning scenario (the method of the ``*_margins`` presets, which used
+    ``seed_base=10000``, 16 episodes of 10 s)."""
 
     controller: str = "pid"
     scenario: str = "default"
-    episodes: int = 16
-    seed_base: int = 10_000
+    episodes: int = 6
+    seed_base: int = TUNING_SEED_BASE
     episode_seconds: float = 10.0
     crash_penalty: float = 100.0
     sampler: str = "cmaes"
     constraints: MarginConstraints = MarginConstraints()
+    criterion: str = "simulation"
+    k: float = 2.0
+    prefilter: bool = False
 
     def __post_init__(self) -> None:
         if self.controller not in SPACES:
             raise ValueError(f"controller must be one of {sorted(SPACES)}, got {self.controller!r}")
         if self.sampler not in SAMPLERS:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if self.criterion not in CRITERIA:
+            raise ValueError(f"criterion must be one of {CRITERIA}, got {self.criterion!r}")
         if self.episodes < 1:
             raise ValueError(f"episodes must be >= 1, got {self.episodes!r}")
+        if not (np.isfinite(self.k) and self.k >= 1):
+            raise ValueError(f"k must be a finite number >= 1, got {self.k!r}")
+
+    @classmethod
+    def from_dict(cls, raw: dict[str, Any]) -> TuningConfig:
+        """A recorded configuration; one recorded before the simulation criterion existed is a margins study."""
+        raw = {"criterion": "margins", **raw}
+        return cls(**{**raw, "constraints": MarginConstraints(**raw["constraints"])})
 
     @property
     def seeds(self) -> list[int]:
@@ -328,8 +463,10 @@ def run_trials(
     log: Callable[[str], None] = print,
     total_trials: int | None = None,
 ) -> None:
-    """Run ``n_trials`` trials of ``study`` in batches of ``batch``: ask, check margins, roll the feasible ones
-    out in one ``rollout`` call, tell. ``worker`` (default host:pid) is recorded on each trial. Before each
+    """Run ``n_trials`` trials of ``study`` in batches of ``batch``: ask, compute the margins (the margin
+    criterion's constraints, the simulation criterion's diagnostic or pre-filter), roll the candidates out
+    together (``rollout``: once under the margin criterion, once per :data:`TUNING_CELLS` cell under the
+    simulation criterion), tell. ``worker`` (default host:pid) is recorded on each trial. Before each
     batch the RUNNING trials of dead workers are failed and enqueued again (:func:`~.study_workers.reap`),
     and while a batch runs its trials send heartbeats. With ``total_trials`` this process stops early once
     the study's COMPLETE trials over every worker reach it (:func:`~.study_workers.room`), so a rerun after a
@@ -371,28 +508,54 @@ def run_trials(
 
 
 def _run_batch(study, trials, space, scenario, env_args, config, worker, commit, rollout):
-    """One batch of :func:`run_trials`: margins, the feasible trials' rollouts, tell; ``(feasible, values)``."""
+    """One batch of :func:`run_trials`: margins (the margin criterion's constraints, the simulation criterion's
+    diagnostic or pre-filter), the candidates' rollouts, tell; ``(feasible trials, values)``."""
     feasible, values = [], {}
     for trial in trials:
         ctrl = space.controller(space.params_of(trial.params), **env_args)
         margins = stability_margins(ctrl, scenario)
+        trial.set_user_attr("margins", _flat_margins(margins))
+        trial.set_user_attr("git_commit", commit)
+        if config.criterion == "simulation":
+            if config.prefilter and not all(m["closed_loop_stable"] for m in margins.values()):
+                violations = [1.0 + float(np.clip(m.get("spectral_radius", 1.0) - 1.0, 0.0, 1.0))
+                              for m in margins.values()]  # fmt: skip
+                trial.set_user_attr("constraints", violations)
+                values[trial.number] = INFEASIBLE_COST + 100.0 + float(np.sum(violations))
+            else:
+                feasible.append((trial, ctrl))
+            continue
         violations = margin_violations(margins, config.constraints)
         trial.set_user_attr("constraints", violations)
         if config.sampler == "tpe":  # TPE reads Optuna's trial constraints; CMA-ES ignores them (and warns)
             for name, value in zip(CONSTRAINT_NAMES, violations):
                 trial.set_constraint(name, value)
-        trial.set_user_attr("margins", _flat_margins(margins))
-        trial.set_user_attr("git_commit", commit)
         if max(violations) <= 0:
             feasible.append((trial, ctrl))
         else:
             values[trial.number] = INFEASIBLE_COST + float(np.sum(np.maximum(violations, 0.0)))
-    if feasible:
+    if feasible and config.criterion == "simulation":
+        objective, constraints, cells = run_criterion([c for _, c in feasible], config, config.seeds, rollout)
+        names = [c.name for c in TUNING_CELLS]
+        for i, (trial, _) in enumerate(feasible):
+            trial.set_user_attr("constraints", constraints[i])
+            if config.sampler == "tpe":
+                for name, value in zip(criterion_constraint_names(), constraints[i]):
+                    trial.set_constraint(name, value)
+            trial.set_user_attr("cell_rmse_deg", dict(zip(names, cells["rmse"][i].round(5).tolist())))
+            trial.set_user_attr("cell_crashes", dict(zip(names, cells["crashes"][i].astype(int).tolist())))
+            trial.set_user_attr("crashes", int(cells["crashes"][i].sum()))
+            trial.set_user_attr("objective", float(objective[i]))
+            ok = max(constraints[i]) <= 0
+            values[trial.number] = float(objective[i]) if ok else INFEASIBLE_COST + float(
+                np.sum(np.maximum(constraints[i], 0.0)))  # fmt: skip
+    elif feasible:
         res = rollout([c for _, c in feasible], scenario, config.seeds, config.crash_penalty)
         for i, (trial, _) in enumerate(feasible):
             trial.set_user_attr("rmse_deg", res["rmse_deg"][i].mean(axis=0).round(5).tolist())
             trial.set_user_attr("crashes", int(res["terminated"][i].sum()))
             values[trial.number] = float(res["cost"][i].mean())
+    feasible = [t for t, _ in feasible if values[t.number] < INFEASIBLE_COST]
     for trial in trials:
         study.tell(trial, values[trial.number])
     return feasible, values
@@ -406,6 +569,28 @@ def feasible_trials(study: optuna.Study) -> list[optuna.trial.FrozenTrial]:
         if max(t.user_attrs.get("constraints", [1.0])) <= 0
     ]
     return sorted(ok, key=lambda t: t.value)
+
+
+def convergence(study: optuna.Study) -> dict[str, Any]:
+    """The search's history: per complete trial in trial order its ``number``, ``value`` and ``best_feasible``
+    (the best feasible value so far, NaN before the first), and ``last_quarter_change``: the relative change
+    of the best feasible value over the last quarter of the trials, ``(b(¾·n) − b(n))/b(n)`` (NaN without a
+    feasible trial at ¾·n). A search has converged when it is below 0.02."""
+    trials = sorted(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)),
+                    key=lambda t: t.number)  # fmt: skip
+    best, rows = math.inf, []
+    for t in trials:
+        if max(t.user_attrs.get("constraints", [1.0])) <= 0:
+            best = min(best, float(t.value))
+        so_far = best if best < math.inf else math.nan
+        rows.append({"number": t.number, "value": float(t.value), "best_feasible": so_far})
+    n = len(rows)
+    change = math.nan
+    if n >= 4:
+        at, end = rows[int(math.ceil(0.75 * n)) - 1]["best_feasible"], rows[-1]["best_feasible"]
+        change = (at - end) / end if np.isfinite(at) and np.isfinite(end) else math.nan
+    return {"trials": rows, "n": n, "last_quarter_change": change,
+            "feasible": sum(1 for t in trials if max(t.user_attrs.get("constraints", [1.0])) <= 0)}  # fmt: skip
 
 
 # ---- export -----------------------------------------------------------------------------------------------
@@ -428,11 +613,13 @@ def export_best(
 ) -> dict[str, Any]:
     """Write the best feasible trial of a study as entry ``<controller>_<preset>`` of the tuned-gains JSON
     ``out`` (other entries kept; an entry ``<controller>_tuned`` not made by this exporter is first kept as
-    ``<controller>_nominal``), with provenance: study, storage, sampler, trial counts, budget, seeds, margins,
-    held-out validation, git commit. Returns the entry. ``ValueError`` if the study has no feasible trial."""
+    ``<controller>_nominal``; a ``<controller>_tuned`` made under the other criterion is first kept as
+    ``<controller>_<its criterion>``, e.g. ``pid_margins``), with provenance: study, storage, sampler, trial
+    counts, budget, seeds, margins, held-out validation (and the criterion's cells), git commit.
+    Returns the entry. ``ValueError`` if the study has no feasible trial."""
     study = optuna.load_study(storage=storage, study_name=study_name)
     raw = json.loads(study.user_attrs["config"])
-    config = TuningConfig(**{**raw, "constraints": MarginConstraints(**raw["constraints"])})
+    config = TuningConfig.from_dict(raw)
     ok = feasible_trials(study)
     if not ok:
         raise ValueError(f"study {study_name!r} has no feasible trial (every trial violates a margin constraint)")
@@ -444,6 +631,21 @@ def export_best(
                             inertia=scenario.params.inertia)  # fmt: skip
     val_seeds = list(range(validation_seed_base, validation_seed_base + validation_episodes))
     val = rollout_costs([ctrl], scenario, val_seeds, config.crash_penalty)
+    criterion: dict[str, Any] = {}
+    if config.criterion == "simulation":
+        v_obj, v_cons, v_cells = run_criterion([ctrl], config, val_seeds)
+        names = [c.name for c in TUNING_CELLS]
+        criterion = {
+            "cells": describe_list(TUNING_CELLS),
+            "roles": {c.name: cell_role(c) for c in TUNING_CELLS},
+            "k": config.k,
+            "objective": "geometric mean of the nominal and steps cells' mean RMSE [deg]",
+            "best_tuning_cell_rmse_deg": best.user_attrs.get("cell_rmse_deg"),
+            "validation_objective": float(v_obj[0]),
+            "validation_feasible": bool(max(v_cons[0]) <= 0),
+            "validation_cell_rmse_deg": dict(zip(names, v_cells["rmse"][0].round(5).tolist())),
+            "validation_cell_crashes": dict(zip(names, v_cells["crashes"][0].astype(int).tolist())),
+        }
     trials = study.get_trials(deepcopy=False)
     complete = [t for t in trials if t.state == optuna.trial.TrialState.COMPLETE]
     entry = {
@@ -451,8 +653,10 @@ def export_best(
         "params": params.to_dict(),
         "start_params": space.start.replace(**space.fixed).to_dict(),
         "search_space": space.describe(),
-        "method": f"Optuna {optuna.__version__} {config.sampler} over log-gains with margin constraints "
-        "(controllers/tuning.py)",
+        "method": f"Optuna {optuna.__version__} {config.sampler} over log-gains, "
+        + ("simulation criterion (no crash in any tuning cell, RMSE <= k x nominal in plant cells)"
+           if config.criterion == "simulation" else "margin constraints")
+        + " (controllers/tuning.py)",
         "study": {"name": study_name, "storage": _redact(storage), "git_commit": study.user_attrs.get("git_commit")},
         "config": config.to_dict(),
         "trials": {
@@ -472,6 +676,7 @@ def export_best(
             "best_validation_rmse_deg": val["rmse_deg"][0].mean(axis=0).round(5).tolist(),
             "best_validation_crashes": int(val["terminated"].sum()),
         },
+        **({"criterion": criterion} if criterion else {}),
         "margins": stability_margins(ctrl, scenario),
         "git_commit": best.user_attrs.get("git_commit"),
         "exported_with_commit": code_commit(),
@@ -484,11 +689,16 @@ def export_best(
     nominal = f"{config.controller}_nominal"
     if preset == "tuned" and key in entries and "study" not in entries[key] and nominal not in entries:
         entries[nominal] = entries[key]
+    old = entries.get(key, {})
+    old_criterion = TuningConfig.from_dict(old["config"]).criterion if "study" in old and "config" in old else None
+    if preset == "tuned" and old_criterion not in (None, config.criterion):
+        entries.setdefault(f"{config.controller}_{old_criterion}", old)  # kept under its criterion's name
     entries[key] = entry
     data["description"] = (
-        "Controller gains with provenance. <controller>_tuned: robust gains (Optuna, margin constraints, "
-        "controllers/tuning.py); <controller>_nominal: the earlier nominal-only gains. Load with "
-        "PIDParams.tuned() / PPNPIParams.tuned()."
+        "Controller gains with provenance. <controller>_tuned: robust gains (Optuna, the simulation criterion, "
+        "controllers/tuning.py); <controller>_margins: the earlier gains tuned under linear-margin constraints; "
+        "<controller>_nominal: the earlier nominal-only gains. Load with PIDParams.tuned() / PPNPIParams.tuned() "
+        "(.margins(), .nominal())."
     )
     atomic_write(out, json.dumps(data, indent=1) + "\n")
     return entry

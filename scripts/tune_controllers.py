@@ -38,7 +38,18 @@ import optuna
 
 from controllers.base import TUNED_GAINS_PATH
 from controllers.study_workers import GRACE_PERIOD_S, HEARTBEAT_INTERVAL_S
-from controllers.tuning import SAMPLERS, SPACES, TuningConfig, export_best, make_storage, open_study, run_trials
+from controllers.tuning import (
+    CRITERIA,
+    SAMPLERS,
+    SPACES,
+    TUNING_SEED_BASE,
+    TuningConfig,
+    convergence,
+    export_best,
+    make_storage,
+    open_study,
+    run_trials,
+)
 from quad_attitude_env.evaluation.outputs import OutputInUse, claim
 from quad_attitude_env.evaluation.reports import margins_markdown, stability_margins_of
 from quad_attitude_env.provenance import atomic_write
@@ -53,7 +64,9 @@ class Args:
         default="",
         metadata={"help": "Optuna storage URL (sqlite:///… or postgresql://…); default: sqlite:///<out>/optuna.db."},
     )
-    study_name: str = field(default="", metadata={"help": "Study name; default <controller>-<scenario>-<sampler>."})
+    study_name: str = field(
+        default="", metadata={"help": "Study name; default <controller>-<criterion>-<scenario>-<sampler>."}
+    )
     n_trials: int = field(
         default=200, metadata={"help": "Trials this process runs (every worker of a study adds its own)."}
     )
@@ -72,7 +85,22 @@ class Args:
         metadata={"help": "Seconds without heartbeat after which a RUNNING trial fails and runs again."},
     )
     episodes: int = field(
-        default=16, metadata={"help": "Tuning episodes per trial (seeds seed_base … seed_base + episodes − 1)."}
+        default=6,
+        metadata={"help": "Tuning episodes per trial and cell (seeds seed_base … seed_base + episodes − 1)."},
+    )
+    episode_seconds: float = field(default=10.0, metadata={"help": "Length of a tuning episode [s]."})
+    criterion: str = field(
+        default="simulation",
+        metadata={"help": "What a trial measures: the simulation criterion (controllers.tuning.TUNING_CELLS) or "
+                  "linear margins (the method of the *_margins presets: --seed-base 10000 --episodes 16 "
+                  "--episode-seconds 10)."},
+    )  # fmt: skip
+    k: float = field(
+        default=2.0, metadata={"help": "Simulation criterion: RMSE bound in plant-perturbing cells, x nominal."}
+    )
+    prefilter: bool = field(
+        default=False,
+        metadata={"help": "Simulation criterion: reject a closed-loop-unstable linearization before rolling out."},
     )
     out: Path = field(
         default=Path("runs/tune"), metadata={"help": "Output directory (the default SQLite storage lives here)."}
@@ -80,7 +108,10 @@ class Args:
     sampler: str = field(default="cmaes", metadata={"help": "Optuna sampler."})
     seed: int = field(default=0, metadata={"help": "Sampler seed (give each worker of one study its own)."})
     scenario: str = field(default="default", metadata={"help": "Tuning scenario."})
-    seed_base: int = field(default=10_000, metadata={"help": "First tuning seed (the evaluation uses seeds 0..19)."})
+    seed_base: int = field(
+        default=TUNING_SEED_BASE,
+        metadata={"help": "First tuning seed (evaluation 0..19, validation 10000+, held-out 20000+)."},
+    )
     batch: int = field(default=8, metadata={"help": "Trials asked together and rolled out as one batch."})
     export: bool = field(
         default=False, metadata={"help": "Instead of tuning: write the study's best feasible trial to --gains-out."}
@@ -89,6 +120,11 @@ class Args:
         default_factory=lambda: TUNED_GAINS_PATH, metadata={"help": "Tuned-gains JSON written by --export."}
     )
     preset: str = field(default="tuned", metadata={"help": "Entry written by --export: <controller>_<preset>."})
+    convergence: bool = field(
+        default=False,
+        metadata={"help": "Instead of tuning: write convergence.csv/.png (best feasible value vs trial) of the "
+                  "study to --out."},
+    )  # fmt: skip
     trade_off: bool = field(
         default=False,
         metadata={
@@ -98,7 +134,12 @@ class Args:
     )
 
 
-CHOICES = {"controller": sorted(SPACES), "sampler": list(SAMPLERS), "scenario": sorted(SCENARIOS)}
+CHOICES = {
+    "controller": sorted(SPACES),
+    "sampler": list(SAMPLERS),
+    "scenario": sorted(SCENARIOS),
+    "criterion": list(CRITERIA),
+}
 
 
 def parse_args(argv=None) -> Args:
@@ -122,6 +163,8 @@ def parse_args(argv=None) -> Args:
     if args.grace_period <= args.heartbeat_interval:
         parser.error(f"--grace-period must be > --heartbeat-interval ({args.heartbeat_interval}), "
                      f"got {args.grace_period}")
+    if not args.episode_seconds > 0 or not args.k >= 1:
+        parser.error("--episode-seconds must be > 0 and --k >= 1")
     return args
 
 
@@ -186,14 +229,45 @@ def trade_off(scenario: str, episodes: int) -> tuple[str, dict]:
     return "\n".join(lines) + "\n", {"margins": margins, "rmse": {str(e): r for e, r in runs.items()}}
 
 
+def write_convergence(history: dict, title: str, out: Path) -> None:
+    """``convergence.csv`` (trial number, value, best feasible so far) and ``convergence.png`` (the best feasible
+    value against the trial, the last quarter shaded) in ``out``, each written atomically."""
+    from quad_attitude_env.evaluation.plots import _plt, _png
+    from quad_attitude_env.provenance import atomic_write
+
+    rows = history["trials"]
+    csv = "number,value,best_feasible\n" + "".join(
+        f"{r['number']},{r['value']:.6g},{r['best_feasible']:.6g}\n" for r in rows
+    )
+    atomic_write(out / "convergence.csv", csv)
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    x = np.arange(1, len(rows) + 1)
+    ax.plot(x, [r["best_feasible"] for r in rows], "-", lw=1.8, label="best feasible")
+    feasible = [(i + 1, r["value"]) for i, r in enumerate(rows) if r["value"] < 1000]
+    if feasible:
+        ax.plot(*zip(*feasible), ".", ms=2, alpha=0.4, label="feasible trials")
+    ax.axvspan(0.75 * len(rows), len(rows), color="0.9", zorder=0, label="last quarter")
+    ax.set_yscale("log")
+    ax.set_xlabel("trial")
+    ax.set_ylabel("objective [deg]")
+    change = history["last_quarter_change"]
+    ax.set_title(f"{title}: {history['feasible']} feasible of {len(rows)}, last-quarter change {100 * change:.2f} %",
+                 fontsize=9)  # fmt: skip
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    atomic_write(out / "convergence.png", _png(fig))
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     config = TuningConfig(
         controller=args.controller, scenario=args.scenario, episodes=args.episodes, seed_base=args.seed_base,
-        sampler=args.sampler,
+        episode_seconds=args.episode_seconds, sampler=args.sampler, criterion=args.criterion, k=args.k,
+        prefilter=args.prefilter,
     )  # fmt: skip
     storage = args.storage or f"sqlite:///{(args.out / 'optuna.db').resolve()}"
-    study_name = args.study_name or f"{args.controller}-{args.scenario}-{args.sampler}"
+    study_name = args.study_name or f"{args.controller}-{args.criterion}-{args.scenario}-{args.sampler}"
     if args.export:
         if study_name not in optuna.get_all_study_names(storage):
             sys.exit(f"error: no study {study_name!r} in {storage}; studies: {optuna.get_all_study_names(storage)}")
@@ -203,6 +277,16 @@ def main(argv=None) -> int:
             sys.exit(f"error: {e}")
         print(json.dumps({k: entry[k] for k in ("trials", "objective", "margins")}, indent=1))
         print(f"wrote {args.gains_out} entry {entry['config']['controller']}_{args.preset}")
+        return 0
+    if args.convergence:
+        if study_name not in optuna.get_all_study_names(storage):
+            sys.exit(f"error: no study {study_name!r} in {storage}; studies: {optuna.get_all_study_names(storage)}")
+        args.out.mkdir(parents=True, exist_ok=True)
+        history = convergence(optuna.load_study(storage=storage, study_name=study_name))
+        write_convergence(history, study_name, args.out)
+        print(f"{study_name}: {history['n']} trials, {history['feasible']} feasible, best feasible "
+              f"{history['trials'][-1]['best_feasible']:.4f}, change over the last quarter "
+              f"{100 * history['last_quarter_change']:.2f} %; wrote {args.out}/convergence.csv/.png")  # fmt: skip
         return 0
     try:
         if args.trade_off:

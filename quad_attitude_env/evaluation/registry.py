@@ -21,11 +21,14 @@ CONTROLLER_PRESETS = {
     "ppn_pi": ("PPNPICascade", "paper"),
     "ppn_pi_tuned": ("PPNPICascade", "tuned"),
     "ppn_pi_nominal": ("PPNPICascade", "nominal"),
+    "ppn_pi_margins": ("PPNPICascade", "margins"),
     "pid": ("CascadePID", "tuned"),
     "pid_nominal": ("CascadePID", "nominal"),
+    "pid_margins": ("CascadePID", "margins"),
 }
 """Built-in controller names → (class in ``controllers``, ``from_env`` preset): the paper's PPN-PI, the robust
-tuned gains (``tuned``, margin-constrained) and the nominal-only tuned gains (``nominal``)."""
+tuned gains (``tuned``, the simulation criterion), the gains tuned under linear-margin constraints (``margins``)
+and the nominal-only tuned gains (``nominal``)."""
 CONTROLLER_POLICIES = tuple(CONTROLLER_PRESETS)
 """Built-in names that build a classical controller from ``controllers``."""
 LEARNED_POLICIES = ("ppo", "residual", "residual_pid")
@@ -143,6 +146,21 @@ def controller_margins(config: Mapping[str, Any], env: QuadAttitudeEnv) -> dict[
             return controllers.stability_margins(ctrl, env)
         config = config.get("base") or {}
     return None
+
+
+def controller_operating_point(config: Mapping[str, Any], env: QuadAttitudeEnv, seeds) -> dict[str, Any] | None:
+    """For a :func:`policy_config` of a PPN-PI cascade (the policy itself, not a residual's base): its loops as
+    they fly on ``env``'s scenario over ``seeds`` (:func:`controllers.margins.operating_point`: linear-regime
+    fractions, describing-function gains and the margins at that operating point). ``None`` otherwise."""
+    import controllers
+    from controllers.margins import operating_point
+
+    module, _, name = str(config.get("class", "")).rpartition(".")
+    if module.split(".")[0] != "controllers" or name != "PPNPICascade" or "params" not in config:
+        return None
+    cls = controllers.PPNPICascade
+    ctrl = cls.from_env(env, cls.PARAMS.from_dict(dict(config["params"])))
+    return operating_point(ctrl, env.unwrapped.scenario, seeds)
 
 
 def nominal_latency_s(env: QuadAttitudeEnv) -> float:
