@@ -95,15 +95,17 @@ class PIDParams(ParamsMixin):
 
     @classmethod
     def tuned(cls, path=None, **overrides: Any) -> PIDParams:
-        """Robust gains: tuned on ``default`` under the simulation criterion by ``scripts/tune_controllers.py``
-        (entry ``pid_tuned`` of ``controllers/tuned_gains.json``)."""
+        """Robust gains: tuned on ``default`` under stability-margin constraints (PM ≥ 45°, GM ≥ 6 dB, DM ≥ 15 ms)
+        by ``scripts/tune_controllers.py --criterion margins`` (entry ``pid_tuned`` of
+        ``controllers/tuned_gains.json``)."""
         return cls.from_dict(load_tuned("pid_tuned", path)).replace(**overrides)
 
     @classmethod
-    def margins(cls, path=None, **overrides: Any) -> PIDParams:
-        """Gains tuned on ``default`` under stability-margin constraints (PM ≥ 45°, GM ≥ 6 dB, DM ≥ 15 ms; entry
-        ``pid_margins`` of ``controllers/tuned_gains.json``)."""
-        return cls.from_dict(load_tuned("pid_margins", path)).replace(**overrides)
+    def simulation(cls, path=None, **overrides: Any) -> PIDParams:
+        """Gains tuned on ``default`` under the simulation criterion (``scripts/tune_controllers.py --criterion
+        simulation``, k = 2; entry ``pid_simulation`` of ``controllers/tuned_gains.json``): relay-like loops, kept
+        as a measured alternative, not the default."""
+        return cls.from_dict(load_tuned("pid_simulation", path)).replace(**overrides)
 
     @classmethod
     def nominal(cls, path=None, **overrides: Any) -> PIDParams:
@@ -112,7 +114,12 @@ class PIDParams(ParamsMixin):
         return cls.from_dict(load_tuned("pid_nominal", path)).replace(**overrides)
 
 
-PRESETS = {"tuned": PIDParams.tuned, "margins": PIDParams.margins, "nominal": PIDParams.nominal, "hand": PIDParams}
+PRESETS = {
+    "tuned": PIDParams.tuned,
+    "simulation": PIDParams.simulation,
+    "nominal": PIDParams.nominal,
+    "hand": PIDParams,
+}
 """Named parameter sets of :meth:`CascadePID.from_env`: the robust tuned gains, the nominal-only tuned gains and
 the hand-set defaults."""
 

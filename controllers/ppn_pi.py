@@ -176,15 +176,16 @@ class PPNPIParams(ParamsMixin):
 
     @classmethod
     def tuned(cls, path=None, **overrides: Any) -> PPNPIParams:
-        """Robust parameters: retuned on ``default`` under the simulation criterion by
-        ``scripts/tune_controllers.py`` (entry ``ppn_pi_tuned`` of ``controllers/tuned_gains.json``)."""
+        """Robust parameters: retuned on ``default`` under stability-margin constraints at zero error by
+        ``scripts/tune_controllers.py --criterion margins`` (entry ``ppn_pi_tuned`` of
+        ``controllers/tuned_gains.json``)."""
         return cls.from_dict(load_tuned("ppn_pi_tuned", path)).replace(**overrides)
 
     @classmethod
-    def margins(cls, path=None, **overrides: Any) -> PPNPIParams:
-        """Parameters retuned on ``default`` under stability-margin constraints at zero error (entry
-        ``ppn_pi_margins`` of ``controllers/tuned_gains.json``)."""
-        return cls.from_dict(load_tuned("ppn_pi_margins", path)).replace(**overrides)
+    def simulation(cls, path=None, **overrides: Any) -> PPNPIParams:
+        """Parameters tuned on ``default`` under the simulation criterion (k = 2; entry ``ppn_pi_simulation`` of
+        ``controllers/tuned_gains.json``): kept as a measured alternative, not the default."""
+        return cls.from_dict(load_tuned("ppn_pi_simulation", path)).replace(**overrides)
 
     @classmethod
     def nominal(cls, path=None, **overrides: Any) -> PPNPIParams:
@@ -196,7 +197,7 @@ class PPNPIParams(ParamsMixin):
 PRESETS = {
     "paper": PPNPIParams.paper,
     "tuned": PPNPIParams.tuned,
-    "margins": PPNPIParams.margins,
+    "simulation": PPNPIParams.simulation,
     "nominal": PPNPIParams.nominal,
 }
 
@@ -210,8 +211,8 @@ class PPNPICascade(BatchController):
     state_dim = 12
     GAINS = (*PPNPIParams.VECTOR_FIELDS, "upsilon_max")
     PARAMS, PRESETS, DEFAULT_PRESET, LABEL = PPNPIParams, PRESETS, "paper", "PPN-PI"
-    """``from_env`` presets: "paper" (default), "tuned" (simulation criterion), "margins" (margin constraints)
-    or "nominal" (nominal-only)."""
+    """``from_env`` presets: "paper" (default), "tuned" (margin constraints, the shipped robust set), "simulation"
+    (the simulation criterion) or "nominal" (nominal-only)."""
 
     def __init__(self, params: PPNPIParams | None = None, *, dt: float, torque_scale, inertia=None):
         self.params = params if params is not None else PPNPIParams.paper()

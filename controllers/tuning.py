@@ -12,7 +12,7 @@
   (:class:`optuna.samplers.TPESampler`, multivariate). The start gains are the study's first trial.
 - **Criterion** (``TuningConfig.criterion``), the same for every controller:
 
-  - ``"simulation"`` (default; the shipped ``*_tuned`` sets): every trial flies every cell of
+  - ``"simulation"`` (default; the ``*_simulation`` sets): every trial flies every cell of
     :data:`TUNING_CELLS` (nominal ``default``; actuation latency +10/+20 ms; inertia ×0.7/×1.3; one rotor
     at 80 %; gusts ×4; steps; 4 combined cells drawn like the stress suite within the inner half of each
     range) on the same ``episodes`` seeds from :data:`TUNING_SEED_BASE` (30000+: disjoint from evaluation
@@ -23,7 +23,7 @@
     :func:`criterion_scores`), so the sampler is led toward the feasible set. The zero-error margins are
     recorded on every trial as a diagnostic; ``prefilter`` rejects closed-loop-unstable linearizations
     before any rollout (off by default: PPN-PI flies outside its linearization).
-  - ``"margins"`` (the ``*_margins`` sets): every axis (:func:`margin_violations`) phase margin ≥ 45°, gain
+  - ``"margins"`` (the shipped ``*_tuned`` sets): every axis (:func:`margin_violations`) phase margin ≥ 45°, gain
     margin ≥ 6 dB, delay margin ≥ 15 ms (the margins of :func:`controllers.margins.stability_margins`, whose
     loop already holds the scenario's nominal latency, so the 15 ms come on top of it), closed loop stable.
     TPE takes them as Optuna trial constraints (``Trial.set_constraint``); CMA-ES cannot, so for both
@@ -695,10 +695,10 @@ def export_best(
         entries.setdefault(f"{config.controller}_{old_criterion}", old)  # kept under its criterion's name
     entries[key] = entry
     data["description"] = (
-        "Controller gains with provenance. <controller>_tuned: robust gains (Optuna, the simulation criterion, "
-        "controllers/tuning.py); <controller>_margins: the earlier gains tuned under linear-margin constraints; "
-        "<controller>_nominal: the earlier nominal-only gains. Load with PIDParams.tuned() / PPNPIParams.tuned() "
-        "(.margins(), .nominal())."
+        "Controller gains with provenance. <controller>_tuned: the shipped robust gains; <controller>_simulation "
+        "and <controller>_margins: the gains of each tuning criterion (controllers/tuning.py) where exported under "
+        "that name; <controller>_nominal: the earlier nominal-only gains. Load with PIDParams.tuned() / "
+        "PPNPIParams.tuned() (.simulation(), .nominal())."
     )
     atomic_write(out, json.dumps(data, indent=1) + "\n")
     return entry

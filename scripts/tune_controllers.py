@@ -92,7 +92,7 @@ class Args:
     criterion: str = field(
         default="simulation",
         metadata={"help": "What a trial measures: the simulation criterion (controllers.tuning.TUNING_CELLS) or "
-                  "linear margins (the method of the *_margins presets: --seed-base 10000 --episodes 16 "
+                  "linear margins (the method of the shipped *_tuned presets: --seed-base 10000 --episodes 16 "
                   "--episode-seconds 10)."},
     )  # fmt: skip
     k: float = field(

@@ -20,8 +20,8 @@ MAKERS = {
     "ppn_pi": lambda env: PPNPICascade.from_env(env),
     "ppn_pi_tuned": lambda env: PPNPICascade.from_env(env, "tuned"),
     "pid": lambda env: CascadePID.from_env(env),
-    "ppn_pi_margins": lambda env: PPNPICascade.from_env(env, "margins"),
-    "pid_margins": lambda env: CascadePID.from_env(env, "margins"),
+    "ppn_pi_simulation": lambda env: PPNPICascade.from_env(env, "simulation"),
+    "pid_simulation": lambda env: CascadePID.from_env(env, "simulation"),
 }
 
 
@@ -240,7 +240,7 @@ def test_from_env_defaults_and_presets():
 # ---- closed loop ----------------------------------------------------------------------------------------------------
 # The margin-tuned sets; the shipped simulation-criterion sets stay upright but do not track within 5° in the last
 # second (PPN-PI: its yaw loop sits at the Υ clip; docs/findings.md), so they are not held to it.
-@pytest.mark.parametrize("name", ["ppn_pi_margins", "pid_margins"])
+@pytest.mark.parametrize("name", ["ppn_pi_tuned", "pid"])
 def test_keeps_upright_from_10_degree_tilt(name):
     env = make_env(episode_seconds=3.0)
     ctrl = MAKERS[name](env)

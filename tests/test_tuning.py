@@ -268,7 +268,7 @@ def test_a_study_left_without_its_config_is_repaired_at_once(tmp_path):
 
 def test_the_tune_script_refuses_another_config_in_one_line(tmp_path):
     url = f"sqlite:///{tmp_path / 'optuna.db'}"
-    open_study(url, "pid-default-cmaes", TuningConfig(controller="pid", episodes=2), seed=0)
+    open_study(url, "pid-simulation-default-cmaes", TuningConfig(controller="pid", episodes=2), seed=0)
     cmd = [sys.executable, str(REPO / "scripts" / "tune_controllers.py"), "--controller", "pid", "--n-trials", "1",
            "--episodes", "1", "--out", str(tmp_path)]  # fmt: skip
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(REPO)})

@@ -21,14 +21,14 @@ CONTROLLER_PRESETS = {
     "ppn_pi": ("PPNPICascade", "paper"),
     "ppn_pi_tuned": ("PPNPICascade", "tuned"),
     "ppn_pi_nominal": ("PPNPICascade", "nominal"),
-    "ppn_pi_margins": ("PPNPICascade", "margins"),
+    "ppn_pi_simulation": ("PPNPICascade", "simulation"),
     "pid": ("CascadePID", "tuned"),
     "pid_nominal": ("CascadePID", "nominal"),
-    "pid_margins": ("CascadePID", "margins"),
+    "pid_simulation": ("CascadePID", "simulation"),
 }
 """Built-in controller names → (class in ``controllers``, ``from_env`` preset): the paper's PPN-PI, the robust
-tuned gains (``tuned``, the simulation criterion), the gains tuned under linear-margin constraints (``margins``)
-and the nominal-only tuned gains (``nominal``)."""
+tuned gains (``tuned``, tuned under linear-margin constraints), the gains of the simulation criterion
+(``simulation``) and the nominal-only tuned gains (``nominal``)."""
 CONTROLLER_POLICIES = tuple(CONTROLLER_PRESETS)
 """Built-in names that build a classical controller from ``controllers``."""
 LEARNED_POLICIES = ("ppo", "residual", "residual_pid")
