@@ -226,10 +226,10 @@ def latest_checkpoint(out: Path) -> Path | None:
     return d if (d / "model.zip").exists() else None
 
 
-def _callbacks(cfg: TrainConfig, out: Path, hp: Hyperparams, start_wall: float, wall_offset: float, algo: str):
+def _callbacks(cfg: TrainConfig, out: Path, start_wall: float, wall_offset: float, curve_meta: dict[str, Any]):
+    """Checkpoints, the learning curve (the agent :func:`agents.loading.agent_from` builds from ``curve_meta``,
+    :func:`run_meta`) and the wall-clock stop."""
     from stable_baselines3.common.callbacks import BaseCallback
-
-    curve_meta = run_meta(hp, cfg, algo)
 
     class Checkpoint(BaseCallback):
         def __init__(self):
@@ -370,8 +370,9 @@ def train(cfg: TrainConfig) -> Path:
         commands = [*json.loads((out / "commands.json").read_text())["commands"], cfg.command]
     _write_json_atomic(out / "commands.json", {"commands": commands})
     remaining = max(0, total - int(model.num_timesteps))
+    core = run_meta(hp, cfg, algo.__name__)
     start = time.time()
-    callbacks = _callbacks(cfg, out, hp, start, wall_offset, algo.__name__)
+    callbacks = _callbacks(cfg, out, start, wall_offset, core)
     try:
         if remaining > 0:
             model.learn(
@@ -388,7 +389,7 @@ def train(cfg: TrainConfig) -> Path:
         callbacks[1].evaluate()
 
     meta = {
-        **run_meta(hp, cfg, algo.__name__),
+        **core,
         "command": commands[0],
         "commands": commands,
         "config": _jsonable(dataclasses.asdict(cfg)),

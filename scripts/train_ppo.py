@@ -46,17 +46,22 @@ def study_after_training(cfg: TrainConfig, runs: list[Path]) -> None:
         print(f"shipped {ship(run, cfg.ship, scenarios=tuple(cfg.ship_scenarios))} (seed {study['selected_seed']})")
 
 
-if __name__ == "__main__":
+def run(description: str, prog: str, **defaults) -> None:
+    """A training script's entry point: :func:`agents.cli.main` with the shipping and study steps and the ``--out``
+    lock; a held ``--out`` ends the script with one line."""
     try:
         main(
             sys.argv[1:],
-            DESCRIPTION,
-            "train_ppo.py",
+            description,
+            prog,
             after=ship_after_training,
             after_study=study_after_training,
             hold=claim,
-            hyperparams="ppo",
-            out="runs/ppo",
+            **defaults,
         )
     except OutputInUse as exc:
-        fail(str(exc), "train_ppo.py")
+        fail(str(exc), prog)
+
+
+if __name__ == "__main__":
+    run(DESCRIPTION, "train_ppo.py", hyperparams="ppo", out="runs/ppo")

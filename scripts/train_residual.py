@@ -13,11 +13,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from train_ppo import ship_after_training, study_after_training  # noqa: E402
-
-from agents.cli import main  # noqa: E402
-from quad_attitude_env.cli import fail  # noqa: E402
-from quad_attitude_env.evaluation.outputs import OutputInUse, claim  # noqa: E402
+from train_ppo import run  # noqa: E402
 
 DESCRIPTION = """\
 Train a residual agent: PPO learns a bounded correction beta * residual on top of a classical base controller
@@ -27,17 +23,4 @@ them. Writes the same run directory as train_ppo.py; with --ship also agents/pre
 """
 
 if __name__ == "__main__":
-    try:
-        main(
-            sys.argv[1:],
-            DESCRIPTION,
-            "train_residual.py",
-            residual=True,
-            after=ship_after_training,
-            after_study=study_after_training,
-            hold=claim,
-            hyperparams="residual",
-            out="runs/residual",
-        )
-    except OutputInUse as exc:
-        fail(str(exc), "train_residual.py")
+    run(DESCRIPTION, "train_residual.py", residual=True, hyperparams="residual", out="runs/residual")

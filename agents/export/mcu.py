@@ -203,42 +203,21 @@ def arm_build(c_path: Path, out: Path, trace: tuple[np.ndarray, np.ndarray] | No
     link = [*ARM_FLAGS, "-ffunction-sections", "-fdata-sections", "-nostartfiles", "--specs=nano.specs",
             "--specs=nosys.specs", "-Wl,--gc-sections", "-T", str(out / "an386.ld")]  # fmt: skip
     paths = {"object": obj, "stack": obj.with_suffix(".su")}
-    (out / "size_main.c").write_text(_SIZE_MAIN.format(name=name))
-    paths["size_image"] = out / f"{name}_size.elf"
-    _run(
-        [
-            cc,
-            *link,
-            *inc,
-            str(out / "startup.c"),
-            str(out / "size_main.c"),
-            str(obj),
-            "-o",
-            str(paths["size_image"]),
-            "-lm",
-        ]
-    )
+
+    def image(main_name: str, main_source: str, elf: Path) -> Path:
+        """Link ``startup.c``, the ``main_source`` written as ``main_name`` and the policy's object into ``elf``."""
+        (out / main_name).write_text(main_source)
+        _run([cc, *link, *inc, str(out / "startup.c"), str(out / main_name), str(obj), "-o", str(elf), "-lm"])
+        return elf
+
+    paths["size_image"] = image("size_main.c", _SIZE_MAIN.format(name=name), out / f"{name}_size.elf")
     base = out / "startup_only.elf"
     (out / "empty_main.c").write_text("int main(void) { return 0; }\n")
     _run([cc, *link, str(out / "startup.c"), str(out / "empty_main.c"), "-o", str(base)])
     paths["startup_image"] = base
     if trace is not None:
         write_trace(*trace, out / "trace.h")
-        (out / "trace_main.c").write_text(_TRACE_MAIN.format(name=name))
-        paths["trace_image"] = out / f"{name}_trace.elf"
-        _run(
-            [
-                cc,
-                *link,
-                *inc,
-                str(out / "startup.c"),
-                str(out / "trace_main.c"),
-                str(obj),
-                "-o",
-                str(paths["trace_image"]),
-                "-lm",
-            ]
-        )
+        paths["trace_image"] = image("trace_main.c", _TRACE_MAIN.format(name=name), out / f"{name}_trace.elf")
     return paths
 
 

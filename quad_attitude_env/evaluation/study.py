@@ -103,7 +103,7 @@ def evaluate_study(
     }
     policies = {names[r]: str(r) for r in runs}
     val = evaluate(
-        policies,
+        {**policies, reference: reference},
         scenario=train_scenario,
         seeds=range(VALIDATION_SEED, VALIDATION_SEED + validation_episodes),
         keep_trajectories=False,
@@ -111,6 +111,7 @@ def evaluate_study(
     validation = {seeds[r]: S.mean(val.column("rmse_mean_deg", names[r])) for r in runs}
     for r in runs:
         per_run[names[r]]["validation_rmse_deg"] = validation[seeds[r]]
+    out["reference_validation_rmse_deg"] = S.mean(val.column("rmse_mean_deg", reference))
     for scenario in scenarios:
         res = evaluate(
             {**policies, reference: reference}, scenario=scenario, seeds=range(episodes), keep_trajectories=False
@@ -293,13 +294,7 @@ def write_study(
     out = Path(out)
     study = evaluate_study(runs, reference, scenarios, episodes)
     curves = learning_curves(runs)
-    val = evaluate(
-        [reference],
-        scenario=study["training_scenario"],
-        seeds=range(VALIDATION_SEED, VALIDATION_SEED + 20),
-        keep_trajectories=False,
-    )
-    refs = {f"{reference} (same validation seeds)": S.mean(val.column("rmse_mean_deg", reference))}
+    refs = {f"{reference} (same validation seeds)": study["reference_validation_rmse_deg"]}
     atomic_write(out / "study.json", json.dumps(study, indent=2, default=float))
     atomic_write(out / "study.md", markdown(study))
     atomic_write(out / "learning_curves.csv", curves_csv(curves))
