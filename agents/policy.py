@@ -11,7 +11,12 @@ import numpy as np
 from .inference import MlpMeanAction
 
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
-BUILTIN = {"ppo": "ppo_default", "residual": "residual_default", "residual_pid": "residual_pid_default"}
+BUILTIN = {
+    "ppo": "ppo_default",
+    "residual": "residual_default",
+    "residual_pid": "residual_pid_default",
+    "residual_dagger": "residual_dagger_default",
+}
 """Names of the shipped models in ``agents/pretrained/``."""
 
 

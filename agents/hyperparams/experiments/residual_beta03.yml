@@ -1,4 +1,4 @@
-# residual.yml with beta 0.3 (three times the correction authority), for the issue-15 comparison.
+# residual.yml with beta 0.3 (three times the correction authority) (the beta comparison of docs/learning.md).
 QuadAttitude-v0:
   env_kwargs:
     scenario: train        # the domain-randomized preset (quad_attitude_env.scenarios._train)
