@@ -365,10 +365,13 @@ def begin_episode(i, u, key, c, x, z, prev, k, model, obs):
 
 @jitable
 def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
-    """One control step of rows ``i``: updates ``x[i]``, ``z[i]`` (filter state), ``prev[i]`` (the clipped
-    action) and ``k[i]`` in place, writes the step's outputs to ``out[i]`` (layout :data:`OUT`) and the
-    observation at ``k + 1`` to ``obs[i]``. ``act`` is the raw (finite) normalized action, clipped here to
-    [−1, 1].
+    """One control step of rows ``i``, as five stages: :func:`actuate` (clip, mix, actuation ring),
+    :func:`integrate` (disturbance torque, RK4 substeps on the delayed commands), :func:`score` (errors,
+    termination, reward terms, on the true state), :func:`measure` (this step's measurement into the sensing
+    ring) and :func:`emit` (state write-back, outputs, observation). Updates ``x[i]``, ``z[i]`` (filter
+    state), ``prev[i]`` (the clipped action) and ``k[i]`` in place, writes the step's outputs to ``out[i]``
+    (layout :data:`OUT`) and the observation at ``k + 1`` to ``obs[i]``. ``act`` is the raw (finite)
+    normalized action, clipped here to [−1, 1].
 
     Latency, at the resolution of the physics substep h (S substeps per control step, delays in substeps):
 
@@ -384,12 +387,25 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
     the end of the step.
     """
     kk = k[i]
+    a, tc = actuate(i, z, act, kk, c)
+    td = _disturbance_torque(i, key, kk, z, model, c)
+    pl, geo = _plant(i, model), _geometry(c)
+    s, cmd, meas, take = integrate(i, x, z, kk, key, td, pl, geo, model, c)
+    t = (kk + 1) * c[_C.dt]
+    ref, ref_rate = reference_at(i, model, REFERENCE, t)
+    s, euler, err, flags, rewards = score(s, a, (prev[i, 0], prev[i, 1], prev[i, 2]), t, ref, ref_rate, c)
+    measure(i, z, kk, key, s, euler, meas, take, model, c)
+    emit(i, x, z, prev, k, out, obs, model, c, s, euler, ref, ref_rate, err, a, tc, cmd, td, flags, rewards, pl, geo)
+
+
+@jitable
+def actuate(i, z, act, kk, c):
+    """Actuation stage of step ``kk``: the action clipped to [−1, 1], the commanded torque [N·m], the mixer's
+    rotor commands (nominal allocation, per-rotor saturation) [rpm] into the command ring of ``z[i]``.
+    Returns ``(clipped action, commanded torque)``."""
     a0, a1, a2 = clamp(act[i, 0], -1.0, 1.0), clamp(act[i, 1], -1.0, 1.0), clamp(act[i, 2], -1.0, 1.0)
-    p0, p1, p2 = prev[i, 0], prev[i, 1], prev[i, 2]
     ts = _C.torque_scale
     tc0, tc1, tc2 = a0 * c[ts], a1 * c[ts + 1], a2 * c[ts + 2]
-
-    # mixer (nominal allocation, per-rotor saturation); the command enters the actuation ring
     w0 = c[_C.thrust]
     lo2, hi2 = c[_C.n2_min], c[_C.n2_max]
     ai = _C.allocation_inverse
@@ -397,36 +413,47 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
     n2 = _mix_rotor(w0, tc0, tc1, tc2, c[ai + 4], c[ai + 5], c[ai + 6], c[ai + 7], lo2, hi2)
     n3 = _mix_rotor(w0, tc0, tc1, tc2, c[ai + 8], c[ai + 9], c[ai + 10], c[ai + 11], lo2, hi2)
     n4 = _mix_rotor(w0, tc0, tc1, tc2, c[ai + 12], c[ai + 13], c[ai + 14], c[ai + 15], lo2, hi2)
-    ring, slots = np.int64(c[_C.command_ring]), np.int64(c[_C.command_slots])
-    here = ring + 4 * (kk % slots)
+    here = np.int64(c[_C.command_ring]) + 4 * (kk % np.int64(c[_C.command_slots]))
     z[i, here], z[i, here + 1], z[i, here + 2], z[i, here + 3] = n1, n2, n3, n4
-    td0, td1, td2 = _disturbance_torque(i, key, kk, z, model, c)
+    return (a0, a1, a2), (tc0, tc1, tc2)
 
-    # physics
+
+@jitable
+def _plant(i, model):
+    """Env ``i``'s true plant: Jx, Jy, Jz [kg·m²], their inverses, 1/τ_m [1/s], c_T (4) [N/rpm²], c_M (4)."""
     mj, mi, mct, mcm = _M.inertia, _M.inv_inertia, _M.thrust_coef, _M.drag_coef
-    pl = (
+    return (
         model[i, mj], model[i, mj + 1], model[i, mj + 2],
         model[i, mi], model[i, mi + 1], model[i, mi + 2], model[i, _M.inv_motor_tau],
         model[i, mct], model[i, mct + 1], model[i, mct + 2], model[i, mct + 3],
         model[i, mcm], model[i, mcm + 1], model[i, mcm + 2], model[i, mcm + 3],
     )  # fmt: skip
+
+
+@jitable
+def _geometry(c):
+    """Rotor x (4) [m], rotor y (4) [m], spin sign (4)."""
     g = _C.rotor_geometry
-    geo = (
+    return (
         c[g], c[g + 1], c[g + 2], c[g + 3], c[g + 4], c[g + 5],
         c[g + 6], c[g + 7], c[g + 8], c[g + 9], c[g + 10], c[g + 11],
     )  # fmt: skip
-    s = (
-        x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5], x[i, 6], x[i, 7], x[i, 8], x[i, 9], x[i, 10],
-    )  # fmt: skip
+
+
+@jitable
+def integrate(i, x, z, kk, key, td, pl, geo, model, c):
+    """Integration stage of step ``kk``: the RK4 substeps from ``x[i]`` under the disturbance torque ``td``
+    [N·m], substep ``j`` on the command of step ``⌊(kS + j − d_a)/S⌋`` read from the command ring (see
+    :func:`env_step`). Returns ``(state, the last substep's rotor commands [rpm], the measurement taken
+    mid-step (zeros unless), the substep after which this step's measurement is taken (1..S))``."""
+    s = (x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5], x[i, 6], x[i, 7], x[i, 8], x[i, 9], x[i, 10])
     h = c[_C.physics_dt]
     nsub = np.int64(c[_C.substeps])
     d_act = np.int64(model[i, _M.actuation_delay])
-    d_sense = np.int64(model[i, _M.sensing_delay])
-    take = nsub - d_sense % nsub  # substep after which this step's measurement is taken (1..S)
-    m0 = kk * nsub
+    take = nsub - np.int64(model[i, _M.sensing_delay]) % nsub
     meas = (0.0 * h, 0.0 * h, 0.0 * h, 0.0 * h, 0.0 * h, 0.0 * h)
-    # substep j integrates the command of step ⌊(kS + j − d_a)/S⌋: step k − ⌊d_a/S⌋ − 1 while j < d_a mod S,
-    # then step k − ⌊d_a/S⌋
+    # substep j integrates the command of step k − ⌊d_a/S⌋ − 1 while j < d_a mod S, then step k − ⌊d_a/S⌋
+    ring, slots = np.int64(c[_C.command_ring]), np.int64(c[_C.command_slots])
     late = d_act % nsub
     new = ring + 4 * ((kk - d_act // nsub) % slots)
     old = ring + 4 * ((kk - d_act // nsub - 1) % slots)
@@ -436,21 +463,31 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
     for j in range(nsub):
         early = j < late
         c1, c2, c3, c4 = select(early, o1, q1), select(early, o2, q2), select(early, o3, q3), select(early, o4, q4)
-        s = _rk4_substep(s, (c1, c2, c3, c4, td0, td1, td2), pl, geo, h)
+        s = _rk4_substep(s, (c1, c2, c3, c4, td[0], td[1], td[2]), pl, geo, h)
         now = (j + 1 == take) & (take < nsub)
         if any_(now):
             e = _quat_to_euler(s[0], s[1], s[2], s[3])
-            mid = _measure(i, key, m0 + j + 1, e, (s[4], s[5], s[6]), model, c)
-            meas = (
-                select(now, mid[0], meas[0]), select(now, mid[1], meas[1]), select(now, mid[2], meas[2]),
-                select(now, mid[3], meas[3]), select(now, mid[4], meas[4]), select(now, mid[5], meas[5]),
-            )  # fmt: skip
-    k1 = kk + 1
-    t = k1 * c[_C.dt]
+            meas = _keep(now, _measure(i, key, kk * nsub + j + 1, e, (s[4], s[5], s[6]), model, c), meas)
+    return s, (c1, c2, c3, c4), meas, take
 
-    # task: errors, termination, reward (on the true state)
+
+@jitable
+def _keep(cond, a, b):
+    """The 6-vector ``a`` where ``cond`` else ``b``."""
+    return (
+        select(cond, a[0], b[0]), select(cond, a[1], b[1]), select(cond, a[2], b[2]),
+        select(cond, a[3], b[3]), select(cond, a[4], b[4]), select(cond, a[5], b[5]),
+    )  # fmt: skip
+
+
+@jitable
+def score(s, a, p, t, ref, ref_rate, c):
+    """Task stage at time ``t`` [s], on the true state ``s``: tracking errors, termination and the reward
+    terms. Returns ``(state, Euler angles [rad], angle errors [rad], (finite, tilted, spinning, terminated),
+    reward terms in the order of :data:`REWARD_TERMS`)``; a non-finite state (a guard: the rate limit ends a
+    runaway long before) reads as zero errors, and state and angles are made finite (identity attitude, zero
+    rates and rotor speeds) for the observation: the episode is over anyway."""
     roll, pitch, yaw = _quat_to_euler(s[0], s[1], s[2], s[3])
-    ref, ref_rate = reference_at(i, model, REFERENCE, t)
     e0, e1, e2 = wrap(ref[0] - roll), wrap(ref[1] - pitch), wrap(ref[2] - yaw)
     b0, b1, b2 = _euler_rates_to_body(roll, pitch, ref_rate[0], ref_rate[1], ref_rate[2])
     re0, re1, re2 = b0 - s[4], b1 - s[5], b2 - s[6]
@@ -461,71 +498,83 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
     tilted = (np.abs(roll) > tilt) | (np.abs(pitch) > tilt)
     spinning = s[4] * s[4] + s[5] * s[5] + s[6] * s[6] > c[_C.max_rate] * c[_C.max_rate]
     terminated = np.logical_not(finite) | tilted | spinning
-    # a non-finite state (a guard: the rate limit ends a runaway long before) reads as zero errors
     e0, e1, e2 = select(finite, e0, 0.0), select(finite, e1, 0.0), select(finite, e2, 0.0)
     re0, re1, re2 = select(finite, re0, 0.0), select(finite, re1, 0.0), select(finite, re2, 0.0)
-    crash = c[_C.crash_penalty]
-    r_alive = c[_C.alive] + 0.0 * t
-    r_track = -(np.abs(e0) + np.abs(e1) + np.abs(e2)) / c[_C.angle_scale]
-    r_rate = -c[_C.rate_weight] * (np.abs(re0) + np.abs(re1) + np.abs(re2))
-    r_effort = -c[_C.effort_weight] * (a0 * a0 + a1 * a1 + a2 * a2)
-    r_smooth = -c[_C.smoothness_weight] * ((a0 - p0) * (a0 - p0) + (a1 - p1) * (a1 - p1) + (a2 - p2) * (a2 - p2))
-    r_crash = select(terminated, -crash, 0.0)
-    reward = r_alive + r_track + r_rate + r_effort + r_smooth + r_crash  # always the sum of its terms
-
-    # keep the arrays finite for the observation; the episode is over anyway
+    rewards = _reward_terms((e0, e1, e2), (re0, re1, re2), a, p, terminated, t, c)
     s = (
         select(finite, s[0], 1.0), select(finite, s[1], 0.0), select(finite, s[2], 0.0),
         select(finite, s[3], 0.0), select(finite, s[4], 0.0), select(finite, s[5], 0.0),
         select(finite, s[6], 0.0), select(finite, s[7], 0.0), select(finite, s[8], 0.0),
         select(finite, s[9], 0.0), select(finite, s[10], 0.0),
     )  # fmt: skip
-    roll, pitch, yaw = select(finite, roll, 0.0), select(finite, pitch, 0.0), select(finite, yaw, 0.0)
-    _, tq0, tq1, tq2 = _wrench(s[7], s[8], s[9], s[10], (pl[7], pl[8], pl[9], pl[10]), (pl[11], pl[12], pl[13], pl[14]),
-                               geo)  # fmt: skip
+    euler = (select(finite, roll, 0.0), select(finite, pitch, 0.0), select(finite, yaw, 0.0))
+    return s, euler, (e0, e1, e2), (finite, tilted, spinning, terminated), rewards
 
-    # sensing: this step's measurement (at the end unless taken mid-step) enters the ring; observe
+
+@jitable
+def _reward_terms(e, re, a, p, terminated, t, c):
+    """The reward terms (:data:`REWARD_TERMS`) of angle errors ``e`` [rad], body-rate errors ``re`` [rad/s],
+    the clipped action ``a`` and the previous one ``p``; the reward is their sum."""
+    a0, a1, a2, p0, p1, p2 = a[0], a[1], a[2], p[0], p[1], p[2]
+    r_alive = c[_C.alive] + 0.0 * t
+    r_track = -(np.abs(e[0]) + np.abs(e[1]) + np.abs(e[2])) / c[_C.angle_scale]
+    r_rate = -c[_C.rate_weight] * (np.abs(re[0]) + np.abs(re[1]) + np.abs(re[2]))
+    r_effort = -c[_C.effort_weight] * (a0 * a0 + a1 * a1 + a2 * a2)
+    r_smooth = -c[_C.smoothness_weight] * ((a0 - p0) * (a0 - p0) + (a1 - p1) * (a1 - p1) + (a2 - p2) * (a2 - p2))
+    r_crash = select(terminated, -c[_C.crash_penalty], 0.0)
+    return r_alive, r_track, r_rate, r_effort, r_smooth, r_crash
+
+
+@jitable
+def measure(i, z, kk, key, s, euler, meas, take, model, c):
+    """Sensing stage of step ``kk``: this step's measurement (the one taken mid-step by :func:`integrate`, or
+    now, after the last substep, when ``take == S``) into the measurement ring of ``z[i]``."""
+    nsub = np.int64(c[_C.substeps])
     end = take == nsub
     if any_(end):
-        last = _measure(i, key, m0 + nsub, (roll, pitch, yaw), (s[4], s[5], s[6]), model, c)
-        meas = (
-            select(end, last[0], meas[0]), select(end, last[1], meas[1]), select(end, last[2], meas[2]),
-            select(end, last[3], meas[3]), select(end, last[4], meas[4]), select(end, last[5], meas[5]),
-        )  # fmt: skip
+        meas = _keep(end, _measure(i, key, kk * nsub + nsub, euler, (s[4], s[5], s[6]), model, c), meas)
     _store_measurement(i, z, kk % np.int64(c[_C.measurement_slots]), meas, c)
 
-    # write back
+
+@jitable
+def emit(i, x, z, prev, k, out, obs, model, c, s, euler, ref, ref_rate, err, a, tc, cmd, td, flags, rewards, pl, geo):
+    """Output stage: the state, previous action and step count written back, the step's outputs into
+    ``out[i]`` (layout :data:`OUT`) and the observation at the new step into ``obs[i]``."""
     for j in range(11):
         x[i, j] = s[j]
-    prev[i, 0], prev[i, 1], prev[i, 2] = a0, a1, a2
+    prev[i, 0], prev[i, 1], prev[i, 2] = a[0], a[1], a[2]
+    k1 = k[i] + 1
     k[i] = k1
-    _put3(out, i, _O.euler, roll, pitch, yaw)
+    t = k1 * c[_C.dt]
+    _, tq0, tq1, tq2 = _wrench(s[7], s[8], s[9], s[10], (pl[7], pl[8], pl[9], pl[10]), (pl[11], pl[12], pl[13], pl[14]),
+                               geo)  # fmt: skip
+    _put3(out, i, _O.euler, euler[0], euler[1], euler[2])
     _put3(out, i, _O.rates, s[4], s[5], s[6])
     _put3(out, i, _O.quaternion, s[0], s[1], s[2])
     out[i, _O.quaternion + 3] = s[3]
     _put3(out, i, _O.reference, ref[0], ref[1], ref[2])
     _put3(out, i, _O.reference_rates, ref_rate[0], ref_rate[1], ref_rate[2])
-    _put3(out, i, _O.angle_error, e0, e1, e2)
+    _put3(out, i, _O.angle_error, err[0], err[1], err[2])
     _put3(out, i, _O.torque, tq0, tq1, tq2)
-    _put3(out, i, _O.torque_cmd, tc0, tc1, tc2)
+    _put3(out, i, _O.torque_cmd, tc[0], tc[1], tc[2])
     _put3(out, i, _O.rotor_rpm, s[7], s[8], s[9])
     out[i, _O.rotor_rpm + 3] = s[10]
-    _put3(out, i, _O.rotor_rpm_cmd, c1, c2, c3)
-    out[i, _O.rotor_rpm_cmd + 3] = c4
-    _put3(out, i, _O.disturbance_torque, td0, td1, td2)
+    _put3(out, i, _O.rotor_rpm_cmd, cmd[0], cmd[1], cmd[2])
+    out[i, _O.rotor_rpm_cmd + 3] = cmd[3]
+    _put3(out, i, _O.disturbance_torque, td[0], td[1], td[2])
     out[i, _O.time] = t
+    finite, tilted, spinning, terminated = flags
     out[i, _O.nonfinite] = select(finite, 0.0, 1.0)
     out[i, _O.tilted] = select(tilted, 1.0, 0.0)
     out[i, _O.spinning] = select(spinning, 1.0, 0.0)
-    out[i, _O.reward_alive] = r_alive
-    out[i, _O.reward_tracking] = r_track
-    out[i, _O.reward_rate] = r_rate
-    out[i, _O.reward_effort] = r_effort
-    out[i, _O.reward_smoothness] = r_smooth
-    out[i, _O.reward_crash] = r_crash
+    reward = rewards[0]
+    for j in range(len(REWARD_TERMS)):
+        out[i, _O.reward_alive + j] = rewards[j]
+    for j in range(1, len(REWARD_TERMS)):
+        reward = reward + rewards[j]  # always the sum of its terms
     out[i, _O.reward] = reward
     out[i, _O.terminated] = select(terminated, 1.0, 0.0)
-    _write_obs(i, obs, _observed_measurement(i, z, k1, model, c), ref, ref_rate, (a0, a1, a2), t, c)
+    _write_obs(i, obs, _observed_measurement(i, z, k1, model, c), ref, ref_rate, a, t, c)
 
 
 @jitable
