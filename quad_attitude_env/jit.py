@@ -16,6 +16,11 @@ import os
 
 import numpy as np
 
+try:
+    from numba import prange
+except ImportError:  # the numpy backend never runs the loop drivers
+    prange = range
+
 BACKENDS = ("numpy", "numba")
 
 JITABLE: list = []
@@ -66,11 +71,59 @@ def default_backend() -> str:
     return "numba" if numba_available() else "numpy"
 
 
-def njit(fn, cache: bool = True):
-    """``numba.njit(cache=cache, error_model="numpy")(fn)`` after registering every :func:`jitable` helper
-    defined so far. With numpy's error model a float division by zero gives inf or nan, as under the numpy
-    backend (the kernel reports a non-finite state), instead of raising ``ZeroDivisionError``; it also spares
-    the divisor checks in the hot loop.
+def max_threads() -> int:
+    """The most threads a kernel call may use: numba's pool size (``$NUMBA_NUM_THREADS``, default the
+    machine's cores) when numba is importable, else 1 (the numpy backend steps on one core)."""
+    if not numba_available():
+        return 1
+    import numba
+
+    return int(numba.config.NUMBA_NUM_THREADS)
+
+
+_PROCESS_THREADS: list[int | None] = [None]
+
+
+def use_threads(num_threads: int | None) -> None:
+    """The thread count that ``num_threads=None`` means in this process from now on (None: all cores). A
+    worker of a process pool calls ``use_threads(1)`` so that the pool's workers do not compete for the
+    cores."""
+    _PROCESS_THREADS[0] = None if num_threads is None else check_threads(num_threads)
+
+
+def check_threads(num_threads: int | None) -> int:
+    """``num_threads`` validated (an integer in [1, :func:`max_threads`]); None means the process default
+    (:func:`use_threads`), all cores unless set."""
+    top = max_threads()
+    if num_threads is None:
+        return top if _PROCESS_THREADS[0] is None else _PROCESS_THREADS[0]
+    if isinstance(num_threads, bool) or int(num_threads) != num_threads or not 1 <= num_threads <= top:
+        raise ValueError(f"num_threads must be an integer in [1, {top}] or None (all cores), got {num_threads!r}")
+    return int(num_threads)
+
+
+def set_threads(n: int) -> None:
+    """Use ``n`` threads in the next parallel kernel call (numba's ``set_num_threads``; per calling thread)."""
+    import numba
+
+    numba.set_num_threads(n)
+
+
+def _passive_wait() -> None:
+    """Let idle OpenMP workers sleep instead of spinning (``OMP_WAIT_POLICY=PASSIVE`` unless set): on a
+    machine shared with other work, spinning workers take the cores from the thread that has work, and
+    two threads ran 5x slower than one (measured under a load of 9 on 2 cores); passive waiting costs a
+    wake-up per step (tens of µs against the ~1 ms of a 1024-env step). Set before numba's OpenMP layer
+    starts, so it is read."""
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+
+def njit(fn, cache: bool = True, parallel: bool = False):
+    """``numba.njit(cache=cache, error_model="numpy", parallel=parallel)(fn)`` after registering every
+    :func:`jitable` helper defined so far (``parallel``: its ``prange`` loops run on numba's thread pool).
+    With numpy's error model a float division by zero gives inf or nan, as under the numpy backend (the
+    kernel reports a non-finite state), instead of raising ``ZeroDivisionError``; it also spares the divisor
+    checks in the hot loop.
 
     numba's on-disk cache is invalidated by changes to ``fn``'s own source file only, not to the helpers it
     calls in other modules: after editing a helper, touch the driver's module or clear ``__pycache__``."""
@@ -98,4 +151,6 @@ def njit(fn, cache: bool = True):
         if helper not in _REGISTERED:
             register_jitable(helper)
             _REGISTERED.add(helper)
-    return numba.njit(cache=cache, error_model="numpy")(fn)
+    if parallel:
+        _passive_wait()
+    return numba.njit(cache=cache, error_model="numpy", parallel=parallel)(fn)

@@ -32,7 +32,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .dynamics import _euler_rates_to_body, _euler_to_quat, _mix_rotor, _quat_to_euler, _rk4_substep, _wrench
-from .jit import BACKENDS, any_, clamp, jitable, njit, select, wrap
+from .jit import BACKENDS, any_, clamp, jitable, njit, prange, select, wrap
 from .layout import Layout
 from .noise import PAIR_SENSOR, PAIR_TORQUE, normal_pair
 from .references import reference_at
@@ -628,6 +628,21 @@ def _step_rows_loop(rows, x, z, prev, act, k, key, model, c, out, obs):
     return True
 
 
+def _step_rows_threads(rows, x, z, prev, act, k, key, model, c, out, obs):
+    for j in range(rows.shape[0]):
+        for m in range(3):
+            if not np.isfinite(act[rows[j], m]):
+                return False
+    for j in prange(rows.shape[0]):
+        env_step(rows[j], x, z, prev, act, k, key, model, c, out, obs)
+    return True
+
+
+def _begin_rows_threads(rows, u, key, c, x, z, prev, k, model, obs):
+    for j in prange(rows.shape[0]):
+        begin_episode(rows[j], u, key, c, x, z, prev, k, model, obs)
+
+
 def _observe_rows_loop(rows, x, z, prev, k, model, c, obs):
     for j in range(rows.shape[0]):
         env_observe(rows[j], x, z, prev, k, model, c, obs)
@@ -658,7 +673,11 @@ class Drivers(NamedTuple):
       by env row like the other arrays; only the rows started are read);
     - ``prime(rows, x, z, k, key, model, c)``: :func:`prime_episode`;
     - ``begin(rows, u, key, c, x, z, prev, k, model, obs)``: :func:`begin_episode` (start, prime and observe
-      in one call).
+      in one call);
+    - ``step_threads``, ``begin_threads``: ``step`` and ``begin`` with the rows spread over the threads of
+      :func:`~quad_attitude_env.jit.set_threads` (numba's ``prange``; the numpy backend's are ``step`` and
+      ``begin``). Every row is computed by the same code whichever thread runs it and rows share nothing, so
+      the results are bit-identical whatever the thread count.
     """
 
     step: Callable
@@ -666,10 +685,14 @@ class Drivers(NamedTuple):
     start: Callable
     prime: Callable
     begin: Callable
+    step_threads: Callable
+    begin_threads: Callable
 
 
 _KERNELS: dict[str, Drivers] = {
-    "numpy": Drivers(_step_rows_numpy, _observe_numpy, _start_numpy, _prime_numpy, _begin_numpy)
+    "numpy": Drivers(
+        _step_rows_numpy, _observe_numpy, _start_numpy, _prime_numpy, _begin_numpy, _step_rows_numpy, _begin_numpy
+    )
 }
 
 
@@ -679,5 +702,6 @@ def kernels(backend: str) -> Drivers:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend not in _KERNELS:
         loops = (_step_rows_loop, _observe_rows_loop, _start_rows_loop, _prime_rows_loop, _begin_rows_loop)
-        _KERNELS[backend] = Drivers(*(njit(f) for f in loops))
+        threads = (njit(_step_rows_threads, parallel=True), njit(_begin_rows_threads, parallel=True))
+        _KERNELS[backend] = Drivers(*(njit(f) for f in loops), *threads)
     return _KERNELS[backend]

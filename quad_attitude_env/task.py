@@ -18,8 +18,12 @@ from . import dynamics as dyn
 from . import kernel as kern
 from .disturbances import episode_ranges, noise_constants
 from .dynamics import Plant
-from .jit import BACKENDS, default_backend
+from .jit import BACKENDS, check_threads, default_backend, set_threads
 from .scenarios import SPIN_LIMIT, Scenario
+
+THREAD_ROWS = 64
+"""Batches of at least this many rows are stepped (and started) across threads when ``num_threads > 1``;
+smaller ones on the calling thread (starting the thread pool costs more than a few rows' work)."""
 
 RATE_BOUND = 30.0
 """Bound of observed body and reference rates [rad/s]; observations are clipped to it (within the ±2000 °/s =
@@ -140,10 +144,12 @@ class AttitudeTask:
     :class:`EnvArrays`: :meth:`arrays` allocates them, :meth:`start` draws episodes into rows,
     :meth:`step_packed` and :meth:`observe_packed` run the kernel on rows in place; :meth:`step` is
     the same on a copy. ``backend`` is ``"numpy"`` or ``"numba"`` (default
-    :func:`quad_attitude_env.jit.default_backend`); it may be reassigned.
+    :func:`quad_attitude_env.jit.default_backend`); it may be reassigned. ``num_threads``: threads the numba
+    backend spreads a batch of at least :data:`THREAD_ROWS` rows over (default None: all cores, see
+    :func:`~quad_attitude_env.jit.max_threads`); results do not depend on it.
     """
 
-    def __init__(self, scenario: Scenario, backend: str | None = None):
+    def __init__(self, scenario: Scenario, backend: str | None = None, num_threads: int | None = None):
         self.scenario = scenario
         p = scenario.params
         self.torque_scale = p.torque_limits
@@ -157,6 +163,8 @@ class AttitudeTask:
         self.constants = self._constants()
         """Scenario constants of the kernel (layout :data:`~quad_attitude_env.kernel.CONST`)."""
         self.backend = default_backend() if backend is None else backend
+        self.num_threads = check_threads(num_threads)
+        """Threads of a large batch's kernel call (numba backend)."""
         self._rows_cache = np.arange(1, dtype=np.int64)
 
     @property
@@ -268,7 +276,10 @@ class AttitudeTask:
             rng.random(out=uniforms[i])
         d, c = self.kernels, self.constants
         if not overrides and obs is not None:
-            d.begin(rows, uniforms, key, c, a.x, a.z, a.prev, a.k, model, obs)
+            if self._threaded(rows):
+                d.begin_threads(rows, uniforms, key, c, a.x, a.z, a.prev, a.k, model, obs)
+            else:
+                d.begin(rows, uniforms, key, c, a.x, a.z, a.prev, a.k, model, obs)
             return
         d.start(rows, uniforms, key, c, a.x, a.z, a.prev, a.k, model)
         if overrides:
@@ -306,7 +317,16 @@ class AttitudeTask:
         """Step env rows ``rows`` (int64) of ``a`` in place: ``out[rows]`` (N, OUT.width) gets the outputs
         (:func:`split_outputs`) and ``obs[rows]`` the new observations. ``action`` (N, 3) float64 is clipped
         to [−1, 1] here. Returns False, changing nothing, if an action of those rows is not finite."""
+        if self._threaded(rows):
+            return self.kernels.step_threads(*self.step_arguments(rows, a, action), out, obs)
         return self.kernels.step(*self.step_arguments(rows, a, action), out, obs)
+
+    def _threaded(self, rows: np.ndarray) -> bool:
+        """Whether to spread ``rows`` over threads (and, if so, set numba's thread count for this call)."""
+        if self.num_threads == 1 or rows.shape[0] < THREAD_ROWS or self._backend != "numba":
+            return False
+        set_threads(self.num_threads)
+        return True
 
     def step_arguments(self, rows: np.ndarray, a: EnvArrays, action: np.ndarray) -> tuple:
         """The leading arguments of ``kernels.step`` for env rows ``rows`` of ``a`` and the action buffer

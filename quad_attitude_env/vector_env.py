@@ -69,6 +69,8 @@ class QuadAttitudeVectorEnv(VectorEnv):
         backend: ``"numpy"`` or ``"numba"`` (default: ``$QUAD_ATTITUDE_BACKEND``, else numba if installed).
         fingerprints: put each new episode's :func:`fingerprint` in the reset infos (a SHA-256 of a few
             hundred bytes per reset).
+        num_threads: threads a step (and a reset of many envs) spreads the rows over, numba backend (default
+            None: all cores); the results are bit-identical whatever the count.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -83,6 +85,7 @@ class QuadAttitudeVectorEnv(VectorEnv):
         backend: str | None = None,
         fingerprints: bool = True,
         render_mode: str | None = None,
+        num_threads: int | None = None,
         **overrides: Any,
     ):
         if int(num_envs) != num_envs or num_envs < 1:
@@ -93,7 +96,7 @@ class QuadAttitudeVectorEnv(VectorEnv):
             raise ValueError(f"max_episode_steps must be an integer >= 1 or None, got {max_episode_steps!r}")
         self.num_envs = n = int(num_envs)
         self.scenario = make_scenario(scenario, **overrides)
-        self.task = AttitudeTask(self.scenario, backend=backend)
+        self.task = AttitudeTask(self.scenario, backend=backend, num_threads=num_threads)
         self.autoreset_mode = _autoreset_mode(autoreset_mode)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.render_mode = None
@@ -291,5 +294,6 @@ class QuadAttitudeVectorEnv(VectorEnv):
     def __repr__(self) -> str:
         return (
             f"QuadAttitudeVectorEnv(num_envs={self.num_envs}, scenario={self.scenario.name!r}, "
-            f"autoreset_mode={self.autoreset_mode.name}, backend={self.task.backend!r})"
+            f"autoreset_mode={self.autoreset_mode.name}, backend={self.task.backend!r}, "
+            f"num_threads={self.task.num_threads})"
         )

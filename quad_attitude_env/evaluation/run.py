@@ -80,6 +80,9 @@ BATCH_SIZE = 256
 def _worker_init() -> None:
     import sys
 
+    from ..jit import use_threads
+
+    use_threads(1)  # the pool's processes share the cores; each steps its batches on one thread
     torch = sys.modules.get("torch")  # only if a policy already needed it; importing torch costs seconds
     if torch is not None:
         torch.set_num_threads(1)
