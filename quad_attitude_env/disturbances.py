@@ -3,7 +3,8 @@
 At reset, each env draws from its ``np_random`` only its reference coefficients, the 64-bit *episode key* and a
 fixed number of uniforms (:data:`quad_attitude_env.kernel.UNIFORMS`), which the kernel maps through the
 scenario's ranges (:func:`episode_ranges`) to the *per-episode constants*: initial state, plant parameters,
-sinusoid amplitudes/frequencies/phases, sensor biases, latencies. The per-step noise (disturbance white
+sensor biases, latencies; the torque models (:mod:`quad_attitude_env.models`: the sinusoid, the gust) draw
+theirs from their own streams of the key. The per-step noise (disturbance white
 noise, gust drive, sensor noise) is a pure function of (key, step, channel), computed inside the kernel by
 the counter-based generator of :mod:`quad_attitude_env.noise`; the gust's Gauss–Markov state advances in the
 kernel. So a policy can never change the random stream, and two policies reset with the same seed see
@@ -19,59 +20,11 @@ from typing import Any
 
 import numpy as np
 
+from .models import check_nonneg as _check_nonneg
+from .models.gust import GustTorque
+from .models.sinusoid_noise import SinusoidNoiseTorque
 from .params import QuadParams, replace_validated
 from .validation import check_fields
-
-
-def _check_nonneg(name: str, values: Any) -> None:
-    arr = np.asarray(values, dtype=float)
-    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise ValueError(f"{name} must be finite and >= 0, got {values!r}")
-
-
-@dataclass(frozen=True)
-class SinusoidNoiseTorque:
-    """The paper's "sinusoidal signals and random noise": ``τ_d,j = A_j·sin(ω_j·t + φ_j) + w_j``,
-    ``w_j ~ N(0, noise_std_j²)`` white, one value per control step.
-
-    With ``randomize=False`` amplitude, frequency and phase are exactly ``amplitude``, ``frequency`` and
-    ``phase``; with ``randomize=True`` the amplitude is uniform in [0, amplitude], the frequency uniform in
-    [0.5, 1.5]·frequency and the phase uniform.
-    """
-
-    enabled: bool = True
-    amplitude: tuple[float, float, float] = (0.01, 0.01, 0.004)
-    """Sinusoid amplitude per axis [N·m]."""
-    frequency: tuple[float, float, float] = (1.0, 1.3, 0.7)
-    """Sinusoid angular frequency per axis [rad/s]."""
-    phase: tuple[float, float, float] = (0.0, 0.5, 1.0)
-    """Sinusoid phase per axis [rad] (used when not randomized)."""
-    noise_std: tuple[float, float, float] = (0.002, 0.002, 0.001)
-    """White-noise standard deviation per axis and control step [N·m]."""
-    randomize: bool = True
-
-    def __post_init__(self) -> None:
-        check_fields(self, "disturbances.sinusoid_noise")
-        for name in ("amplitude", "frequency", "noise_std"):
-            _check_nonneg(f"sinusoid_noise.{name}", getattr(self, name))
-
-
-@dataclass(frozen=True)
-class GustTorque:
-    """Wind-gust torque: a first-order Gauss–Markov process per axis (the low-frequency part of a Dryden
-    spectrum seen as torque) with stationary standard deviation ``std`` and correlation time ``tau``."""
-
-    enabled: bool = True
-    std: tuple[float, float, float] = (0.01, 0.01, 0.004)
-    """Stationary standard deviation per axis [N·m]."""
-    tau: float = 0.5
-    """Correlation time [s]."""
-
-    def __post_init__(self) -> None:
-        check_fields(self, "disturbances.gust")
-        _check_nonneg("disturbances.gust.std", self.std)
-        if not self.tau > 0:
-            raise ValueError(f"gust.tau must be > 0, got {self.tau!r}")
 
 
 @dataclass(frozen=True)
@@ -270,24 +223,16 @@ class InitialStateConfig:
 
 
 def noise_constants(dist: DisturbanceConfig, dt: float) -> dict[str, Any]:
-    """The scenario's per-step noise strengths, for the kernel: white torque noise std [N·m] (3), gust
-    stationary std [N·m] (3), the gust's one-step decay ``a = exp(−dt/τ)`` and drive gain ``√(1 − a²)``,
-    sensor noise std (3 angles [rad], 3 rates [rad/s])."""
-    sn, gust, sns = dist.sinusoid_noise, dist.gust, dist.sensor_noise
-    a = float(np.exp(-dt / gust.tau))
-    return {
-        "torque_noise_std": np.asarray(sn.noise_std, dtype=float) * float(sn.enabled),
-        "gust_std": np.asarray(gust.std, dtype=float) * float(gust.enabled),
-        "gust_decay": a,
-        "gust_drive": float(np.sqrt(1.0 - a * a)),
-        "sensor_std": np.array([sns.angle_std] * 3 + [sns.rate_std] * 3) * float(sns.enabled),
-    }
+    """The scenario's per-step sensor noise std (3 angles [rad], 3 rates [rad/s]), for the kernel (the torque
+    models pack their own constants, :mod:`quad_attitude_env.models`)."""
+    sns = dist.sensor_noise
+    return {"sensor_std": np.array([sns.angle_std] * 3 + [sns.rate_std] * 3) * float(sns.enabled)}
 
 
 def episode_ranges(dist: DisturbanceConfig, init: InitialStateConfig, params: QuadParams, substep_s: float) -> dict:
     """The scenario's per-episode draw ranges, for the kernel's episode start
     (:func:`quad_attitude_env.kernel.start_episode`, which maps each env's uniforms through them)."""
-    pr, rf, sn, sns = dist.parameter_randomization, dist.rotor_failure, dist.sinusoid_noise, dist.sensor_noise
+    pr, rf, sns = dist.parameter_randomization, dist.rotor_failure, dist.sensor_noise
     (a_lo, a_hi), (s_lo, s_hi) = dist.latency.ranges()
     return {
         "nominal_inertia": np.asarray(params.inertia, dtype=float) * (pr.inertia_scale if pr.enabled else 1.0),
@@ -297,10 +242,6 @@ def episode_ranges(dist: DisturbanceConfig, init: InitialStateConfig, params: Qu
         "parameter_spread": np.array([pr.inertia] * 3 + [pr.thrust_coef, pr.drag_coef, pr.motor_tau]) * pr.enabled,
         "failure_probability": rf.probability if rf.enabled else 0.0,
         "failure_effectiveness": np.asarray(rf.effectiveness, dtype=float),
-        "sinusoid_amplitude": np.asarray(sn.amplitude, dtype=float) * sn.enabled,
-        "sinusoid_frequency": np.asarray(sn.frequency, dtype=float),
-        "sinusoid_phase": np.asarray(sn.phase, dtype=float),
-        "sinusoid_randomize": float(sn.randomize),
         "sensor_bias_scale": np.array([sns.angle_bias] * 3 + [sns.rate_bias] * 3) * sns.enabled,
         "initial_random": float(init.kind == "random"),
         "initial_angles": np.deg2rad(init.angles_deg),

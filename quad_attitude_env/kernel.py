@@ -17,7 +17,8 @@ Packed arrays and their layouts (:class:`~quad_attitude_env.layout.Layout`, one 
 
 - ``c`` (:data:`CONST`): the scenario's constants, built by :class:`~quad_attitude_env.task.AttitudeTask`;
 - ``model[i]`` (:data:`MODEL`): env ``i``'s per-episode constants, then its reference from :data:`REFERENCE` on;
-- ``z[i]`` (:data:`FILTER`): env ``i``'s filter state (the gust, the latency ring buffers), advanced by the kernel;
+- ``z[i]`` (:data:`FILTER`): env ``i``'s filter state (the latency ring buffers, the models' states), advanced
+  by the kernel;
 - ``key[i]`` (uint64): env ``i``'s episode key; every per-step noise value is
   :func:`~quad_attitude_env.noise.normal_pair` of (key, step, pair), nothing per-step is stored;
 - ``out[i]`` (:data:`OUT`): the outputs of one step (decoded by name, :meth:`Layout.views`);
@@ -32,9 +33,9 @@ from typing import NamedTuple
 import numpy as np
 
 from .dynamics import _euler_rates_to_body, _euler_to_quat, _mix_rotor, _quat_to_euler, _rk4_substep, _wrench
-from .jit import BACKENDS, any_, clamp, jitable, njit, prange, select, wrap
+from .jit import any_, clamp, jitable, njit, select, wrap
 from .layout import Layout
-from .noise import PAIR_SENSOR, PAIR_TORQUE, normal_pair
+from .noise import PAIR_SENSOR, normal_pair
 from .references import reference_at
 
 OBS = Layout(
@@ -66,10 +67,6 @@ CONST = Layout(
         ("max_rate", 1),  # [rad/s] true body-rate norm beyond which the episode ends ("spin")
         ("obs_low", OBS.width),
         ("obs_high", OBS.width),
-        ("torque_noise_std", 3),  # white disturbance torque [N·m]
-        ("gust_std", 3),  # stationary gust torque std [N·m]
-        ("gust_decay", 1),  # exp(−dt/τ)
-        ("gust_drive", 1),  # √(1 − decay²)
         ("sensor_std", 6),  # angles [rad], rates [rad/s]
         ("sensor_noise_on", 1),  # 0: skip the sensor-noise hashes
         # latency ring buffers in the filter state z (sizes from the scenario's largest latency)
@@ -85,10 +82,6 @@ CONST = Layout(
         ("parameter_spread", 6),  # Jx, Jy, Jz, c_T, c_M, τ_m relative spreads (0 when off)
         ("failure_probability", 1),  # 0 when off
         ("failure_effectiveness", 2),  # low, high
-        ("sinusoid_amplitude", 3),  # [N·m] (0 when off)
-        ("sinusoid_frequency", 3),  # [rad/s]
-        ("sinusoid_phase", 3),  # [rad]
-        ("sinusoid_randomize", 1),
         ("sensor_bias_scale", 6),  # angles [rad], rates [rad/s] (0 when off)
         ("initial_random", 1),  # 1: reference + offset, 0: fixed
         ("initial_angles", 3),  # fixed [rad]
@@ -100,7 +93,7 @@ CONST = Layout(
         ("sensing_latency", 2),  # range [substeps]
     ],
 )
-"""Scenario constants ``c``."""
+"""Scenario constants ``c``; the registered models' blocks follow (:func:`quad_attitude_env.models.c_blocks`)."""
 
 MODEL = Layout(
     "Model",
@@ -110,17 +103,15 @@ MODEL = Layout(
         ("inv_motor_tau", 1),  # [1/s]
         ("thrust_coef", 4),  # [N/rpm²]
         ("drag_coef", 4),  # [N·m/rpm²]
-        ("sinusoid_amplitude", 3),  # [N·m]
-        ("sinusoid_omega", 3),  # [rad/s]
-        ("sinusoid_phase", 3),  # [rad]
         ("sensor_bias", 6),  # angles [rad], rates [rad/s]
         ("actuation_delay", 1),  # [physics substeps]
         ("sensing_delay", 1),  # [physics substeps]
     ],
 )
-"""Per-env model row: the episode's constants (plant draw, sinusoid torque, sensor biases, latencies), followed (from
+"""Per-env model row: the episode's constants (plant draw, sensor biases, latencies), followed (from
 :data:`REFERENCE`) by the reference's packed row (:meth:`~quad_attitude_env.references.ReferenceConfig.sample_row`,
-evaluated by :func:`~quad_attitude_env.references.reference_at`)."""
+evaluated by :func:`~quad_attitude_env.references.reference_at`), then the registered models' per-episode
+constants (:mod:`quad_attitude_env.models`)."""
 REFERENCE = MODEL.width
 """Offset of the reference's packed row in a model row."""
 
@@ -150,19 +141,27 @@ OUT = Layout(
 )
 """Outputs of one step."""
 
-FILTER = Layout("Filter", [("gust", 3)])
-"""Per-env filter state ``z[i]``: the gust torque of the last step [N·m], then (from ``FILTER.width``) the
-latency rings: the rotor commands of the last ``command_slots`` control steps [rpm] and the measurements
-(φ, θ, ψ [rad], p, q, r [rad/s], noise included) of the last ``measurement_slots`` steps."""
+FILTER = Layout("Filter", [])
+"""Per-env filter state ``z[i]``: (from ``FILTER.width``) the latency rings: the rotor commands of the last
+``command_slots`` control steps [rpm] and the measurements (φ, θ, ψ [rad], p, q, r [rad/s], noise included)
+of the last ``measurement_slots`` steps; then the registered models' states (:mod:`quad_attitude_env.models`)."""
 
-UNIFORMS = 32
-"""Uniforms each env draws at reset (after its reference and key), at fixed positions, the same count whatever
-is enabled, so switching a model on or off or changing a range never shifts another draw (new draws are
-appended): initial offset (0-5), sinusoid amplitude, frequency and phase (6-14), parameter factors (15-20:
-Jx, Jy, Jz, c_T, c_M, τ_m), rotor failure (21-23: hit, rotor, effectiveness), sensor biases (24-29),
-latencies (30-31: actuation, sensing)."""
+DRAWS = Layout(
+    "Draws",
+    [
+        ("initial_offset", 6),  # roll, pitch, yaw offsets, p, q, r
+        ("plant", 6),  # Jx, Jy, Jz, c_T, c_M, τ_m factors
+        ("rotor_failure", 3),  # hit, rotor, effectiveness
+        ("sensor_bias", 6),
+        ("latency", 2),  # actuation, sensing
+    ],
+)
+"""The per-episode uniforms each env draws at reset (after its reference and key), by name, the same count
+whatever is enabled, so switching an effect on or off or changing a range never shifts another draw. The
+registered models (:mod:`quad_attitude_env.models`) draw theirs from their own streams instead."""
+UNIFORMS = DRAWS.width
 
-_C, _M, _O, _B, _Z = CONST.at, MODEL.at, OUT.at, OBS.at, FILTER.at
+_C, _M, _O, _B, _D = CONST.at, MODEL.at, OUT.at, OBS.at, DRAWS.at
 
 
 @jitable
@@ -179,29 +178,6 @@ def _sensor_error(i, key, m, model, c):
         e0, e1, e2 = e0 + c[sd] * z0, e1 + c[sd + 1] * z1, e2 + c[sd + 2] * z2
         e3, e4, e5 = e3 + c[sd + 3] * z3, e4 + c[sd + 4] * z4, e5 + c[sd + 5] * z5
     return e0, e1, e2, e3, e4, e5
-
-
-@jitable
-def _disturbance_torque(i, key, kk, z, model, c):
-    """Disturbance torque [N·m] held over step ``kk``: sinusoid + white noise + gust; advances the gust state
-    ``z[i]`` (first-order Gauss–Markov, started from its stationary distribution at ``kk = 0``)."""
-    t = kk * c[_C.dt]
-    ma, mw, mp = _M.sinusoid_amplitude, _M.sinusoid_omega, _M.sinusoid_phase
-    w0, w1 = normal_pair(key[i], kk, PAIR_TORQUE)
-    w2, g0 = normal_pair(key[i], kk, PAIR_TORQUE + 1)
-    g1, g2 = normal_pair(key[i], kk, PAIR_TORQUE + 2)
-    sd, gs, zg = _C.torque_noise_std, _C.gust_std, _Z.gust
-    first = kk == 0
-    a, b = c[_C.gust_decay], c[_C.gust_drive]
-    gust0 = select(first, c[gs] * g0, a * z[i, zg] + b * c[gs] * g0)
-    gust1 = select(first, c[gs + 1] * g1, a * z[i, zg + 1] + b * c[gs + 1] * g1)
-    gust2 = select(first, c[gs + 2] * g2, a * z[i, zg + 2] + b * c[gs + 2] * g2)
-    z[i, zg], z[i, zg + 1], z[i, zg + 2] = gust0, gust1, gust2
-    return (
-        model[i, ma] * np.sin(model[i, mw] * t + model[i, mp]) + c[sd] * w0 + gust0,
-        model[i, ma + 1] * np.sin(model[i, mw + 1] * t + model[i, mp + 1]) + c[sd + 1] * w1 + gust1,
-        model[i, ma + 2] * np.sin(model[i, mw + 2] * t + model[i, mp + 2]) + c[sd + 2] * w2 + gust2,
-    )
 
 
 @jitable
@@ -281,56 +257,49 @@ def env_observe(i, x, z, prev, k, model, c, obs):
 
 @jitable
 def start_episode(i, u, key, c, x, z, prev, k, model):
-    """Start an episode in rows ``i``: the per-episode constants from the uniforms ``u[i]`` (positions
-    :data:`UNIFORMS`) and the scenario's ranges in ``c`` into ``model[i]`` (whose reference part is already
-    written), the initial state into ``x[i]``; zero gust, step 0, previous action 0. The latency rings are
-    filled by :func:`prime_episode` once the initial state is final."""
+    """Start an episode in rows ``i``: the per-episode constants from the uniforms ``u[i]`` (layout
+    :data:`DRAWS`) and the scenario's ranges in ``c`` into ``model[i]`` (whose reference part is already
+    written), the initial state into ``x[i]``; step 0, previous action 0. The latency rings are filled by
+    :func:`prime_episode` once the initial state is final; the models start their own parts."""
     mj, mi, mct, mcm = _M.inertia, _M.inv_inertia, _M.thrust_coef, _M.drag_coef
     ps = _C.parameter_spread
     for j in range(3):
-        inertia = c[_C.nominal_inertia + j] * (1.0 + c[ps + j] * (2.0 * u[i, 15 + j] - 1.0))
+        inertia = c[_C.nominal_inertia + j] * (1.0 + c[ps + j] * (2.0 * u[i, _D.plant + j] - 1.0))
         model[i, mj + j] = inertia
         model[i, mi + j] = 1.0 / inertia
-    ct = c[_C.nominal_thrust_coef] * (1.0 + c[ps + 3] * (2.0 * u[i, 18] - 1.0))
-    cm = c[_C.nominal_drag_coef] * (1.0 + c[ps + 4] * (2.0 * u[i, 19] - 1.0))
-    model[i, _M.inv_motor_tau] = 1.0 / (c[_C.nominal_motor_tau] * (1.0 + c[ps + 5] * (2.0 * u[i, 20] - 1.0)))
-    hit = u[i, 21] < c[_C.failure_probability]
-    rotor = np.minimum(np.int64(u[i, 22] * 4.0), 3)
+    up, uf = _D.plant, _D.rotor_failure
+    ct = c[_C.nominal_thrust_coef] * (1.0 + c[ps + 3] * (2.0 * u[i, up + 3] - 1.0))
+    cm = c[_C.nominal_drag_coef] * (1.0 + c[ps + 4] * (2.0 * u[i, up + 4] - 1.0))
+    model[i, _M.inv_motor_tau] = 1.0 / (c[_C.nominal_motor_tau] * (1.0 + c[ps + 5] * (2.0 * u[i, up + 5] - 1.0)))
+    hit = u[i, uf] < c[_C.failure_probability]
+    rotor = np.minimum(np.int64(u[i, uf + 1] * 4.0), 3)
     lo, hi = c[_C.failure_effectiveness], c[_C.failure_effectiveness + 1]
-    eff = lo + (hi - lo) * u[i, 23]
+    eff = lo + (hi - lo) * u[i, uf + 2]
     for r in range(4):
         e = select(hit & (rotor == r), eff, 1.0)
         model[i, mct + r] = ct * e
         model[i, mcm + r] = cm * e
-
-    rnd = c[_C.sinusoid_randomize]
-    for j in range(3):
-        amp, freq, ph = c[_C.sinusoid_amplitude + j], c[_C.sinusoid_frequency + j], c[_C.sinusoid_phase + j]
-        model[i, _M.sinusoid_amplitude + j] = select(rnd != 0.0, amp * u[i, 6 + j], amp)
-        model[i, _M.sinusoid_omega + j] = select(rnd != 0.0, freq * (0.5 + u[i, 9 + j]), freq)
-        model[i, _M.sinusoid_phase + j] = select(rnd != 0.0, np.pi * (2.0 * u[i, 12 + j] - 1.0), ph)
     for j in range(6):
-        model[i, _M.sensor_bias + j] = c[_C.sensor_bias_scale + j] * (2.0 * u[i, 24 + j] - 1.0)
+        model[i, _M.sensor_bias + j] = c[_C.sensor_bias_scale + j] * (2.0 * u[i, _D.sensor_bias + j] - 1.0)
     la, ls = _C.actuation_latency, _C.sensing_latency
-    model[i, _M.actuation_delay] = np.floor(c[la] + (c[la + 1] - c[la]) * u[i, 30] + 0.5)
-    model[i, _M.sensing_delay] = np.floor(c[ls] + (c[ls + 1] - c[ls]) * u[i, 31] + 0.5)
+    model[i, _M.actuation_delay] = np.floor(c[la] + (c[la + 1] - c[la]) * u[i, _D.latency] + 0.5)
+    model[i, _M.sensing_delay] = np.floor(c[ls] + (c[ls + 1] - c[ls]) * u[i, _D.latency + 1] + 0.5)
 
     ref, _ = reference_at(i, model, REFERENCE, 0.0)
     rand = c[_C.initial_random] != 0.0
     off, rr = c[_C.initial_angle_offset], c[_C.initial_rate_range]
-    ia, ir = _C.initial_angles, _C.initial_rates
-    roll = select(rand, ref[0] + off * (2.0 * u[i, 0] - 1.0), c[ia])
-    pitch = select(rand, ref[1] + off * (2.0 * u[i, 1] - 1.0), c[ia + 1])
-    yaw = select(rand, ref[2] + off * (2.0 * u[i, 2] - 1.0), c[ia + 2])
+    ia, ir, uo = _C.initial_angles, _C.initial_rates, _D.initial_offset
+    roll = select(rand, ref[0] + off * (2.0 * u[i, uo] - 1.0), c[ia])
+    pitch = select(rand, ref[1] + off * (2.0 * u[i, uo + 1] - 1.0), c[ia + 1])
+    yaw = select(rand, ref[2] + off * (2.0 * u[i, uo + 2] - 1.0), c[ia + 2])
     q = _euler_to_quat(roll, pitch, yaw)
     x[i, 0], x[i, 1], x[i, 2], x[i, 3] = q[0], q[1], q[2], q[3]
-    x[i, 4] = select(rand, rr * (2.0 * u[i, 3] - 1.0), c[ir])
-    x[i, 5] = select(rand, rr * (2.0 * u[i, 4] - 1.0), c[ir + 1])
-    x[i, 6] = select(rand, rr * (2.0 * u[i, 5] - 1.0), c[ir + 2])
+    x[i, 4] = select(rand, rr * (2.0 * u[i, uo + 3] - 1.0), c[ir])
+    x[i, 5] = select(rand, rr * (2.0 * u[i, uo + 4] - 1.0), c[ir + 1])
+    x[i, 6] = select(rand, rr * (2.0 * u[i, uo + 5] - 1.0), c[ir + 2])
     for r in range(4):
         x[i, 7 + r] = c[_C.hover_rpm]
     for j in range(3):
-        z[i, _Z.gust + j] = 0.0
         prev[i, j] = 0.0
     k[i] = 0
 
@@ -364,14 +333,15 @@ def begin_episode(i, u, key, c, x, z, prev, k, model, obs):
 
 
 @jitable
-def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
-    """One control step of rows ``i``, as five stages: :func:`actuate` (clip, mix, actuation ring),
-    :func:`integrate` (disturbance torque, RK4 substeps on the delayed commands), :func:`score` (errors,
-    termination, reward terms, on the true state), :func:`measure` (this step's measurement into the sensing
-    ring) and :func:`emit` (state write-back, outputs, observation). Updates ``x[i]``, ``z[i]`` (filter
-    state), ``prev[i]`` (the clipped action) and ``k[i]`` in place, writes the step's outputs to ``out[i]``
-    (layout :data:`OUT`) and the observation at ``k + 1`` to ``obs[i]``. ``act`` is the raw (finite)
-    normalized action, clipped here to [−1, 1].
+def env_step(i, x, z, prev, act, k, key, model, c, out, obs, td):
+    """One control step of rows ``i`` under the disturbance torque ``td`` (τx, τy, τz) [N·m] of the
+    registered models (:func:`quad_attitude_env.models.drivers` computes it and calls this), as five stages:
+    :func:`actuate` (clip, mix, actuation ring), :func:`integrate` (RK4 substeps on the delayed commands),
+    :func:`score` (errors, termination, reward terms, on the true state), :func:`measure` (this step's
+    measurement into the sensing ring) and :func:`emit` (state write-back, outputs, observation). Updates
+    ``x[i]``, ``z[i]`` (filter state), ``prev[i]`` (the clipped action) and ``k[i]`` in place, writes the
+    step's outputs to ``out[i]`` (layout :data:`OUT`) and the observation at ``k + 1`` to ``obs[i]``.
+    ``act`` is the raw (finite) normalized action, clipped here to [−1, 1].
 
     Latency, at the resolution of the physics substep h (S substeps per control step, delays in substeps):
 
@@ -388,7 +358,6 @@ def env_step(i, x, z, prev, act, k, key, model, c, out, obs):
     """
     kk = k[i]
     a, tc = actuate(i, z, act, kk, c)
-    td = _disturbance_torque(i, key, kk, z, model, c)
     pl, geo = _plant(i, model), _geometry(c)
     s, cmd, meas, take = integrate(i, x, z, kk, key, td, pl, geo, model, c)
     t = (kk + 1) * c[_C.dt]
@@ -443,9 +412,10 @@ def _geometry(c):
 @jitable
 def integrate(i, x, z, kk, key, td, pl, geo, model, c):
     """Integration stage of step ``kk``: the RK4 substeps from ``x[i]`` under the disturbance torque ``td``
-    [N·m], substep ``j`` on the command of step ``⌊(kS + j − d_a)/S⌋`` read from the command ring (see
-    :func:`env_step`). Returns ``(state, the last substep's rotor commands [rpm], the measurement taken
-    mid-step (zeros unless), the substep after which this step's measurement is taken (1..S))``."""
+    [N·m] (held over the step), substep ``j`` on the command of step ``⌊(kS + j − d_a)/S⌋`` read from the
+    command ring (see :func:`env_step`). Returns ``(state, the last substep's rotor commands [rpm], the
+    measurement taken mid-step (zeros unless it is), the substep after which this step's measurement is
+    taken (1..S))``."""
     s = (x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5], x[i, 6], x[i, 7], x[i, 8], x[i, 9], x[i, 10])
     h = c[_C.physics_dt]
     nsub = np.int64(c[_C.substeps])
@@ -590,7 +560,7 @@ SCALAR_ROWS = 4
 faster than 1-element arrays; same operations, bit-identical results), more as one vectorized call."""
 
 
-def _numpy_driver(fn):
+def numpy_driver(fn):
     """The numpy driver of the row function ``fn(i, *args)``: scalar rows for a few, one vectorized call for
     more. Overflow and invalid values are silenced: the noise hash wraps around uint64 on purpose, and a
     diverging state is detected and reported by the kernel."""
@@ -606,41 +576,17 @@ def _numpy_driver(fn):
     return driver
 
 
-_observe_numpy, _start_numpy, _prime_numpy, _begin_numpy, _step_numpy = (
-    _numpy_driver(f) for f in (env_observe, start_episode, prime_episode, begin_episode, env_step)
-)
+def finite_guard(step):
+    """The numpy step driver ``step`` returning False, touching nothing, if an action of ``rows`` is not
+    finite (True after stepping)."""
 
+    def guarded(rows, x, z, prev, act, k, key, model, c, out, obs):
+        if not np.all(np.isfinite(act[rows])):
+            return False
+        step(rows, x, z, prev, act, k, key, model, c, out, obs)
+        return True
 
-def _step_rows_numpy(rows, x, z, prev, act, k, key, model, c, out, obs):
-    if not np.all(np.isfinite(act[rows])):
-        return False
-    _step_numpy(rows, x, z, prev, act, k, key, model, c, out, obs)
-    return True
-
-
-def _step_rows_loop(rows, x, z, prev, act, k, key, model, c, out, obs):
-    for j in range(rows.shape[0]):
-        for m in range(3):
-            if not np.isfinite(act[rows[j], m]):
-                return False
-    for j in range(rows.shape[0]):
-        env_step(rows[j], x, z, prev, act, k, key, model, c, out, obs)
-    return True
-
-
-def _step_rows_threads(rows, x, z, prev, act, k, key, model, c, out, obs):
-    for j in range(rows.shape[0]):
-        for m in range(3):
-            if not np.isfinite(act[rows[j], m]):
-                return False
-    for j in prange(rows.shape[0]):
-        env_step(rows[j], x, z, prev, act, k, key, model, c, out, obs)
-    return True
-
-
-def _begin_rows_threads(rows, u, key, c, x, z, prev, k, model, obs):
-    for j in prange(rows.shape[0]):
-        begin_episode(rows[j], u, key, c, x, z, prev, k, model, obs)
+    return guarded
 
 
 def _observe_rows_loop(rows, x, z, prev, k, model, c, obs):
@@ -648,32 +594,32 @@ def _observe_rows_loop(rows, x, z, prev, k, model, c, obs):
         env_observe(rows[j], x, z, prev, k, model, c, obs)
 
 
-def _start_rows_loop(rows, u, key, c, x, z, prev, k, model):
-    for j in range(rows.shape[0]):
-        start_episode(rows[j], u, key, c, x, z, prev, k, model)
-
-
 def _prime_rows_loop(rows, x, z, k, key, model, c):
     for j in range(rows.shape[0]):
         prime_episode(rows[j], x, z, k, key, model, c)
 
 
-def _begin_rows_loop(rows, u, key, c, x, z, prev, k, model, obs):
-    for j in range(rows.shape[0]):
-        begin_episode(rows[j], u, key, c, x, z, prev, k, model, obs)
+_LOOPS: dict[str, Callable] = {}
+
+
+def numba_loop(name: str) -> Callable:
+    """The compiled numba driver of ``observe`` or ``prime`` (which no model changes), compiled once."""
+    if name not in _LOOPS:
+        _LOOPS[name] = njit({"observe": _observe_rows_loop, "prime": _prime_rows_loop}[name])
+    return _LOOPS[name]
 
 
 class Drivers(NamedTuple):
-    """The row drivers of one backend; each takes ``rows`` (int64) first and works in place.
+    """The row drivers of one backend for one set of models (:func:`quad_attitude_env.models.drivers`); each
+    takes ``rows`` (int64) first and works in place.
 
-    - ``step(rows, x, z, prev, act, k, key, model, c, out, obs) -> bool``: :func:`env_step`; returns False,
-      touching nothing, if an action of those rows is not finite;
+    - ``step(rows, x, z, prev, act, k, key, model, c, out, obs) -> bool``: the models' torque and
+      :func:`env_step`; returns False, touching nothing, if an action of those rows is not finite;
     - ``observe(rows, x, z, prev, k, model, c, obs)``: :func:`env_observe`;
-    - ``start(rows, u, key, c, x, z, prev, k, model)``: :func:`start_episode` (``u`` (N, UNIFORMS) indexed
-      by env row like the other arrays; only the rows started are read);
+    - ``start(rows, u, key, c, x, z, prev, k, model)``: :func:`start_episode` and the models' starts (``u``
+      (N, UNIFORMS) indexed by env row like the other arrays; only the rows started are read);
     - ``prime(rows, x, z, k, key, model, c)``: :func:`prime_episode`;
-    - ``begin(rows, u, key, c, x, z, prev, k, model, obs)``: :func:`begin_episode` (start, prime and observe
-      in one call);
+    - ``begin(rows, u, key, c, x, z, prev, k, model, obs)``: start, prime and observe in one call;
     - ``step_threads``, ``begin_threads``: ``step`` and ``begin`` with the rows spread over the threads of
       :func:`~quad_attitude_env.jit.set_threads` (numba's ``prange``; the numpy backend's are ``step`` and
       ``begin``). Every row is computed by the same code whichever thread runs it and rows share nothing, so
@@ -687,21 +633,3 @@ class Drivers(NamedTuple):
     begin: Callable
     step_threads: Callable
     begin_threads: Callable
-
-
-_KERNELS: dict[str, Drivers] = {
-    "numpy": Drivers(
-        _step_rows_numpy, _observe_numpy, _start_numpy, _prime_numpy, _begin_numpy, _step_rows_numpy, _begin_numpy
-    )
-}
-
-
-def kernels(backend: str) -> Drivers:
-    """The :class:`Drivers` of ``backend`` (compiling/loading the numba ones on first use)."""
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    if backend not in _KERNELS:
-        loops = (_step_rows_loop, _observe_rows_loop, _start_rows_loop, _prime_rows_loop, _begin_rows_loop)
-        threads = (njit(_step_rows_threads, parallel=True), njit(_begin_rows_threads, parallel=True))
-        _KERNELS[backend] = Drivers(*(njit(f) for f in loops), *threads)
-    return _KERNELS[backend]

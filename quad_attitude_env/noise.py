@@ -23,8 +23,10 @@ practice). Every helper here is :func:`~quad_attitude_env.jit.jitable`: the nump
 arrays or scalars, numba compiles it, and the two agree to the last bit on the integers and to rounding on
 ``log``/``cos``/``sin``.
 
-Channels: :data:`PAIRS` pairs of normals per control step, named in :data:`CHANNELS`. Adding a channel
-appends a name (the existing streams do not move).
+Channels: :data:`PAIRS` pairs of normals per physics substep, named in :data:`CHANNELS` (the sensor noise).
+The models of :mod:`quad_attitude_env.models` draw from their own streams instead (:func:`stream_key`,
+:func:`stream_uniform`, :func:`stream_normal_pair`): the episode key hashed with the model's name, so adding
+a model moves no other model's draws.
 """
 
 from __future__ import annotations
@@ -34,12 +36,6 @@ import numpy as np
 from .jit import jitable, select
 
 CHANNELS = (
-    "torque_white_x",
-    "torque_white_y",
-    "torque_white_z",
-    "gust_x",
-    "gust_y",
-    "gust_z",
     "sensor_roll",
     "sensor_pitch",
     "sensor_yaw",
@@ -50,8 +46,6 @@ CHANNELS = (
 """Standard-normal channels per control step, in stream order (channel ``c`` is pair ``c // 2``, half ``c % 2``)."""
 PAIRS = (len(CHANNELS) + 1) // 2
 """Hashes per control step."""
-PAIR_TORQUE = CHANNELS.index("torque_white_x") // 2
-"""First of the three pairs (white torque x, y, z; gust x, y, z) of the disturbance torque."""
 PAIR_SENSOR = CHANNELS.index("sensor_roll") // 2
 """First of the three pairs (roll, pitch, yaw, p, q, r) of the sensor noise."""
 
@@ -116,3 +110,38 @@ def normals(keys: np.ndarray, steps: np.ndarray | int) -> np.ndarray:
             z1, z2 = normal_pair(keys, ks, p)
             out[:, :, 2 * p], out[:, :, 2 * p + 1] = z1, z2
     return out[:, :, : len(CHANNELS)]
+
+
+# ---- per-model streams -----------------------------------------------------------------------------------
+def stream_salt(name: str) -> int:
+    """The 64-bit salt of model ``name``'s stream (the first 8 bytes of SHA-256 of the name): a model's
+    draws depend on its name and the episode key only, so adding or removing a model shifts no other's."""
+    import hashlib
+
+    return int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "little")
+
+
+@jitable
+def stream_key(key, salt):
+    """The key of the stream ``salt`` (uint64, :func:`stream_salt`) of the episode ``key``."""
+    return splitmix64(key ^ salt)
+
+
+@jitable
+def stream_uniform(stream, j):
+    """Per-episode uniform number ``j`` (0, 1, ...) of a model's stream, in (0, 1) (53 bits); the per-episode
+    draws and the per-step normals (:func:`stream_normal_pair`) of one stream never share a counter."""
+    bits = splitmix64(stream - (np.uint64(j) + _ONE) * _GAMMA)
+    return (np.float64(bits >> np.uint64(11)) + 0.5) * 2.0**-53
+
+
+@jitable
+def stream_normal_pair(stream, n):
+    """Two independent standard normals number ``n`` (0, 1, ...) of a model's stream (as :func:`normal_pair`:
+    a model with ``P`` pairs per control step uses ``n = k·P + pair``)."""
+    bits = splitmix64(stream + (np.uint64(n) + _ONE) * _GAMMA)
+    u1 = (np.float64(bits >> _S32) + 0.5) * _TWO_M32
+    u2 = (np.float64(bits & _LOW32) + 0.5) * _TWO_M32
+    r = np.sqrt(-2.0 * np.log(u1))
+    c, s = _cos_sin_turn(u2)
+    return r * c, r * s

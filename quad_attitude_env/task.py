@@ -16,6 +16,7 @@ import numpy as np
 
 from . import dynamics as dyn
 from . import kernel as kern
+from . import models as mdl
 from .disturbances import episode_ranges, noise_constants
 from .dynamics import Plant
 from .jit import BACKENDS, check_threads, default_backend, set_threads
@@ -87,7 +88,8 @@ class Episode(NamedTuple):
     key: np.ndarray
     """(N,) uint64 episode key of the counter-based noise streams (:mod:`quad_attitude_env.noise`)."""
     sinusoid: np.ndarray
-    """(N, 9) sinusoid torque amplitude [N·m] (3), angular frequency [rad/s] (3), phase [rad] (3)."""
+    """(N, 9) sinusoid torque amplitude [N·m] (3), angular frequency [rad/s] (3), phase [rad] (3) (the
+    ``sinusoid_noise`` model's per-episode constants)."""
     sensor_bias: np.ndarray
     """(N, 6) constant error on measured (φ, θ, ψ) [rad] and (p, q, r) [rad/s]."""
     latency: np.ndarray
@@ -182,10 +184,12 @@ class AttitudeTask:
     def kernels(self) -> kern.Drivers:
         """The backend's row drivers (numba compiles or loads its cache on first use)."""
         if self._kernels is None:
-            self._kernels = kern.kernels(self._backend)
+            self._kernels = mdl.drivers(self._backend, self.models)
         return self._kernels
 
     def _constants(self) -> np.ndarray:
+        self.models: tuple[mdl.Model, ...] = tuple(mdl.REGISTRY.values())
+        """The registered models this task composes (:mod:`quad_attitude_env.models`), fixed at construction."""
         s, p, r = self.scenario, self.scenario.params, self.scenario.reward
         noise = noise_constants(s.disturbances, s.dt)
         ranges = episode_ranges(s.disturbances, s.initial, p, s.physics_dt)
@@ -195,8 +199,9 @@ class AttitudeTask:
         """Actuation ring length [control steps]: enough for the scenario's largest actuation latency."""
         self.measurement_slots = max_sense // s.substeps + 1
         """Measurement ring length [control steps]: enough for the scenario's largest sensing latency."""
-        self.filter_width = kern.FILTER.width + 4 * self.command_slots + 6 * self.measurement_slots
-        """Length of a filter-state row (gust, then the two rings)."""
+        rings = kern.FILTER.width + 4 * self.command_slots + 6 * self.measurement_slots
+        self.filter_width = rings + sum(m.state.width for m in self.models)
+        """Length of a filter-state row (the two rings, then the models' states)."""
         c = kern.CONST.pack(
             1,
             torque_scale=self.torque_scale,
@@ -226,7 +231,15 @@ class AttitudeTask:
             **noise,
             **ranges,
         )[0]
-        return c
+        blocks, mo, zo = [c], kern.REFERENCE + self.reference_width, rings
+        self.model_offsets: dict[str, int] = {}
+        """Offset of each model's per-episode constants in a model row."""
+        for m in self.models:
+            blocks.append(np.concatenate(([mo, zo], m.constants_row(mdl.config_of(s.disturbances, m), s.dt))))
+            self.model_offsets[m.name] = mo
+            mo, zo = mo + m.episode.width, zo + m.state.width
+        self._model_width = mo
+        return np.concatenate(blocks)
 
     def rows(self, n: int) -> np.ndarray:
         """``arange(n)`` (int64), cached."""
@@ -238,7 +251,7 @@ class AttitudeTask:
     @property
     def model_width(self) -> int:
         """Length of a model row (per-episode constants and the reference)."""
-        return kern.REFERENCE + self.reference_width
+        return self._model_width
 
     def arrays(self, n: int) -> EnvArrays:
         """Zeroed :class:`EnvArrays` for ``n`` envs (start episodes before stepping)."""
@@ -271,7 +284,7 @@ class AttitudeTask:
         r, seconds = kern.REFERENCE, self.scenario.episode_seconds
         model, key = a.model, a.key
         for i, rng in zip(rows.tolist(), rngs):
-            model[i, r:] = cfg.sample_row(rng, seconds)
+            model[i, r : r + self.reference_width] = cfg.sample_row(rng, seconds)
             key[i] = rng.bit_generator.random_raw()
             rng.random(out=uniforms[i])
         d, c = self.kernels, self.constants
@@ -303,9 +316,12 @@ class AttitudeTask:
         p = self.scenario.params
         x, y, spin = p.rotor_geometry
         plant = Plant(v["inertia"], 1.0 / v["inv_motor_tau"], v["thrust_coef"], v["drag_coef"], x, y, spin)
-        sinusoid = np.concatenate((v["sinusoid_amplitude"], v["sinusoid_omega"], v["sinusoid_phase"]), axis=1)
+        sinusoid = np.zeros((rows.shape[0], 9))
+        if "sinusoid_noise" in self.model_offsets:
+            at = self.model_offsets["sinusoid_noise"]
+            sinusoid = a.model[rows, at : at + 9].copy()
         delays = np.stack((v["actuation_delay"], v["sensing_delay"]), axis=1) * self.scenario.physics_dt
-        reference = a.model[rows, kern.REFERENCE :].copy()
+        reference = a.model[rows, kern.REFERENCE : kern.REFERENCE + self.reference_width].copy()
         return Episode(reference, plant, a.key[rows].copy(), sinusoid, v["sensor_bias"], delays)
 
     # ---- kernel calls -----------------------------------------------------------------------------------

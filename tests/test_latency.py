@@ -96,7 +96,7 @@ def test_substep_sensing_latency_measures_one_substep_before_the_step_ends():
                       s.params.rpm_min, s.params.rpm_max)  # fmt: skip
         x_m = dyn.rk4_step(x0, cmd, info["disturbance_torque"][None], ep.plant, s.physics_dt, s.substeps - 1)
         m = (k + 1) * s.substeps - 1  # the substep the observation at k + 1 shows
-        w = noise.normals(ep.key, [m])[0, 0, 6:12]
+        w = noise.normals(ep.key, [m])[0, 0, 0:6]
         truth = np.concatenate((dyn.quat_to_euler(x_m[:, dyn.QUAT])[0], x_m[0, dyn.RATES]))
         expected = truth + ep.sensor_bias[0] + std * w
         expected[:3] = dyn.wrap_angle(expected[:3])

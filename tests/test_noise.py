@@ -1,6 +1,6 @@
 """The counter-based noise streams: statistics of the generator and the kernel's use of them.
 
-Sizes: 512 episode keys × 1000 steps × 12 channels ≈ 6.1 M normals. At that size the standard error of a
+Sizes: 512 episode keys × 2000 steps × 6 channels ≈ 6.1 M normals. At that size the standard error of a
 mean is 4e-4 and of a correlation 1/√n; each statistic is checked at 5 standard errors (a false alarm about
 once in 3.5 M runs), and :func:`test_statistics_catch_a_broken_generator` shows the same checks reject
 generators with a known defect.
@@ -15,7 +15,7 @@ import quad_attitude_env  # noqa: F401
 from quad_attitude_env import noise
 from quad_attitude_env.vector_env import QuadAttitudeVectorEnv
 
-N_KEYS, N_STEPS = 512, 1000
+N_KEYS, N_STEPS = 512, 2000
 
 
 @pytest.fixture(scope="module")
@@ -105,15 +105,22 @@ def test_kernel_disturbance_torque_is_sinusoid_plus_white_plus_gauss_markov_gust
     torques = np.array([env.step(np.zeros(3))[4]["disturbance_torque"] for _ in range(steps)])
     d = u.scenario.disturbances
     ep = u._episode
-    w = noise.normals(ep.key, steps)[0]
+
+    def normals(name):  # each model's stream: two pairs per control step, three normals used
+        with np.errstate(over="ignore"):
+            stream = noise.stream_key(ep.key[0], np.uint64(noise.stream_salt(name)))
+            pairs = [noise.stream_normal_pair(stream, n) for n in range(2 * steps)]
+        return np.array([[*pairs[2 * k], pairs[2 * k + 1][0]] for k in range(steps)])
+
+    white, drive = normals("sinusoid_noise"), normals("gust")
     t = np.arange(steps)[:, None] * u.dt
     amp, om, ph = ep.sinusoid[0, 0:3], ep.sinusoid[0, 3:6], ep.sinusoid[0, 6:9]
     a = np.exp(-u.dt / d.gust.tau)
     gust = np.empty((steps, 3))
-    gust[0] = np.asarray(d.gust.std) * w[0, 3:6]
+    gust[0] = np.asarray(d.gust.std) * drive[0]
     for k in range(1, steps):
-        gust[k] = a * gust[k - 1] + np.sqrt(1 - a * a) * np.asarray(d.gust.std) * w[k, 3:6]
-    expected = amp * np.sin(om * t + ph) + np.asarray(d.sinusoid_noise.noise_std) * w[:, 0:3] + gust
+        gust[k] = a * gust[k - 1] + np.sqrt(1 - a * a) * np.asarray(d.gust.std) * drive[k]
+    expected = amp * np.sin(om * t + ph) + np.asarray(d.sinusoid_noise.noise_std) * white + gust
     np.testing.assert_allclose(torques, expected, rtol=1e-12, atol=1e-15)
 
 
@@ -126,7 +133,7 @@ def test_kernel_sensor_error_is_bias_plus_white_noise():
     u = env.unwrapped
     sns = u.scenario.disturbances.sensor_noise
     std = np.array([sns.angle_std] * 3 + [sns.rate_std] * 3)
-    w = noise.normals(u._episode.key, np.arange(30) * u.scenario.substeps)[0][:, 6:12]  # indexed by substep
+    w = noise.normals(u._episode.key, np.arange(30) * u.scenario.substeps)[0][:, 0:6]  # indexed by substep
     for k in range(1, 30):
         obs, *_, info = env.step(np.zeros(3))
         measured = np.concatenate((obs[OBS_SLICES["angles"]], obs[OBS_SLICES["rates"]]))
@@ -140,3 +147,17 @@ def test_per_env_memory_is_a_few_hundred_bytes(scenario):
     venv.reset(seed=0)
     per_env = (venv._arrays.nbytes + venv._uniforms.nbytes) / 64
     assert per_env < 1536, per_env
+
+
+def test_model_streams_are_salted_by_name_and_look_uniform_and_normal():
+    keys = np.random.default_rng(3).integers(0, 2**64, size=N_KEYS, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        a = noise.stream_key(keys, np.uint64(noise.stream_salt("gust")))
+        b = noise.stream_key(keys, np.uint64(noise.stream_salt("sinusoid_noise")))
+        assert not np.any(a == b)
+        u = np.stack([noise.stream_uniform(a, j) for j in range(200)], axis=1)
+        z = np.stack([np.stack(noise.stream_normal_pair(a, n), axis=-1) for n in range(200)], axis=1)
+    assert u.min() > 0.0 and u.max() < 1.0
+    assert abs(u.mean() - 0.5) < 5 * np.sqrt(1 / 12 / u.size)
+    assert stats.kstest(z.reshape(-1), "norm").pvalue > 1e-4
+    assert abs(np.corrcoef(u[:, 0], z[:, 0, 0])[0, 1]) < 5 / np.sqrt(N_KEYS)  # draws and normals do not share

@@ -227,9 +227,9 @@ def numba_driver():
     pytest.importorskip("numba")
     import numba
 
-    from quad_attitude_env import kernel
+    from quad_attitude_env import models
 
-    kernel.kernels("numba")  # registers select's scalar form and every jit.JITABLE helper
+    models.drivers("numba")  # registers select's scalar form and every jit.JITABLE helper
 
     @numba.njit
     def drive(rows, base, t, out_angles, out_rates):
