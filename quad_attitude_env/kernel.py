@@ -45,6 +45,54 @@ OBS = Layout(
 )  # fmt: skip
 """Observation vector (see :data:`quad_attitude_env.task.OBS_SLICES` for units)."""
 
+
+# ---- reward terms: each is ``term(w, e, re, a, p, terminated, t)`` of its weight ``w`` (a field of
+# :class:`~quad_attitude_env.scenarios.RewardConfig`), the angle errors ``e`` [rad] and body-rate errors ``re``
+# [rad/s] (3 each), the clipped action ``a`` and the previous one ``p``, termination and the time ``t`` [s]
+@jitable
+def reward_alive(w, e, re, a, p, terminated, t):
+    return w + 0.0 * t
+
+
+@jitable
+def reward_tracking(w, e, re, a, p, terminated, t):
+    return -(np.abs(e[0]) + np.abs(e[1]) + np.abs(e[2])) / w  # w: the summed error that cancels "alive"
+
+
+@jitable
+def reward_rate(w, e, re, a, p, terminated, t):
+    return -w * (np.abs(re[0]) + np.abs(re[1]) + np.abs(re[2]))
+
+
+@jitable
+def reward_effort(w, e, re, a, p, terminated, t):
+    return -w * (a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+@jitable
+def reward_smoothness(w, e, re, a, p, terminated, t):
+    return -w * ((a[0] - p[0]) * (a[0] - p[0]) + (a[1] - p[1]) * (a[1] - p[1]) + (a[2] - p[2]) * (a[2] - p[2]))
+
+
+@jitable
+def reward_crash(w, e, re, a, p, terminated, t):
+    return select(terminated, -w, 0.0)
+
+
+REWARDS = (
+    ("alive", reward_alive, "alive"),
+    ("tracking", reward_tracking, "angle_scale"),
+    ("rate", reward_rate, "rate_weight"),
+    ("effort", reward_effort, "effort_weight"),
+    ("smoothness", reward_smoothness, "smoothness_weight"),
+    ("crash", reward_crash, "crash_penalty"),
+)
+"""The reward table: (term name, term function, its weight's field of ``RewardConfig``); the reward is the sum
+of the terms in this order, each reported as ``reward/<name>``. A new term is one function and one line here
+(and its weight's field in ``RewardConfig``)."""
+REWARD_TERMS = tuple(name for name, _, _ in REWARDS)
+REWARD_WEIGHTS = tuple(weight for _, _, weight in REWARDS)
+
 CONST = Layout(
     "Const",
     [
@@ -57,12 +105,7 @@ CONST = Layout(
         ("substeps", 1),
         ("dt", 1),  # control step [s]
         ("rotor_geometry", 12),  # rotor x (4) [m], rotor y (4) [m], spin sign (4)
-        ("alive", 1),
-        ("angle_scale", 1),
-        ("rate_weight", 1),
-        ("effort_weight", 1),
-        ("smoothness_weight", 1),
-        ("crash_penalty", 1),
+        ("reward_weights", len(REWARDS)),  # RewardConfig's fields of REWARD_WEIGHTS
         ("max_tilt", 1),  # [rad]
         ("max_rate", 1),  # [rad/s] true body-rate norm beyond which the episode ends ("spin")
         ("obs_low", OBS.width),
@@ -115,7 +158,6 @@ constants (:mod:`quad_attitude_env.models`)."""
 REFERENCE = MODEL.width
 """Offset of the reference's packed row in a model row."""
 
-REWARD_TERMS = ("alive", "tracking", "rate", "effort", "smoothness", "crash")
 OUT = Layout(
     "Out",
     [
@@ -481,18 +523,17 @@ def score(s, a, p, t, ref, ref_rate, c):
     return s, euler, (e0, e1, e2), (finite, tilted, spinning, terminated), rewards
 
 
-@jitable
-def _reward_terms(e, re, a, p, terminated, t, c):
-    """The reward terms (:data:`REWARD_TERMS`) of angle errors ``e`` [rad], body-rate errors ``re`` [rad/s],
-    the clipped action ``a`` and the previous one ``p``; the reward is their sum."""
-    a0, a1, a2, p0, p1, p2 = a[0], a[1], a[2], p[0], p[1], p[2]
-    r_alive = c[_C.alive] + 0.0 * t
-    r_track = -(np.abs(e[0]) + np.abs(e[1]) + np.abs(e[2])) / c[_C.angle_scale]
-    r_rate = -c[_C.rate_weight] * (np.abs(re[0]) + np.abs(re[1]) + np.abs(re[2]))
-    r_effort = -c[_C.effort_weight] * (a0 * a0 + a1 * a1 + a2 * a2)
-    r_smooth = -c[_C.smoothness_weight] * ((a0 - p0) * (a0 - p0) + (a1 - p1) * (a1 - p1) + (a2 - p2) * (a2 - p2))
-    r_crash = select(terminated, -c[_C.crash_penalty], 0.0)
-    return r_alive, r_track, r_rate, r_effort, r_smooth, r_crash
+def _table_sum(table) -> Callable:
+    """``reward_terms(e, re, a, p, terminated, t, c)``: the tuple of every term of ``table`` (:data:`REWARDS`)
+    with its weight from ``c``, written out as one function (numba compiles calls, not loops over functions)."""
+    w = CONST.at.reward_weights
+    calls = ", ".join(f"_t{j}(c[{w + j}], e, re, a, p, terminated, t)" for j in range(len(table)))
+    namespace = {f"_t{j}": fn for j, (_, fn, _) in enumerate(table)}
+    exec(f"def reward_terms(e, re, a, p, terminated, t, c):\n    return ({calls},)\n", namespace)
+    return jitable(namespace["reward_terms"])
+
+
+_reward_terms = _table_sum(REWARDS)
 
 
 @jitable
