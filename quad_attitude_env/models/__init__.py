@@ -238,6 +238,7 @@ def _fingerprint(models: tuple[Model, ...], source: str) -> str:
 
 
 _MODULES: dict[str, Any] = {}
+_BY_MODELS: dict[tuple[Model, ...], Any] = {}
 
 
 def composed_module(models: tuple[Model, ...] | None = None):
@@ -245,6 +246,8 @@ def composed_module(models: tuple[Model, ...] | None = None):
     from ..kernel import CONST
 
     models = tuple(REGISTRY.values()) if models is None else models
+    if models in _BY_MODELS:
+        return _BY_MODELS[models]
     source = _source(models, CONST.width, CONST.at.dt)
     tag = _fingerprint(models, source)
     if tag not in _MODULES:
@@ -262,6 +265,7 @@ def composed_module(models: tuple[Model, ...] | None = None):
         sys.modules[name] = module
         spec.loader.exec_module(module)
         _MODULES[tag] = module
+    _BY_MODELS[models] = _MODULES[tag]
     return _MODULES[tag]
 
 
