@@ -155,11 +155,11 @@ def test_a_crash_costs_more_than_any_survivor():
     scenario = TuningConfig(episode_seconds=2.0).make_scenario()
     env = gym.make("QuadAttitude-v0", scenario=scenario)
     wrong_sign = CascadePID.from_env(env, PIDParams(att_p=6.5, rate_p=1e-6, rate_i=0.0, rate_d=0.0))
-    res = rollout_costs([wrong_sign], scenario, [0], crash_penalty=100.0)
-    if res["terminated"][0, 0]:
-        assert res["cost"][0, 0] > 100.0
-    else:
-        pytest.fail("an almost open loop should crash within 2 s on default")
+    res = rollout_costs([wrong_sign], scenario, [0, 1, 2, 3], crash_penalty=100.0)
+    crashed = res["terminated"][0]
+    assert crashed.sum() >= 2, "an almost open loop should mostly crash within 2 s on default"
+    assert np.all(res["cost"][0, crashed] > 100.0)
+    assert np.all(res["cost"][0, crashed] > res["cost"][0, ~crashed].max(initial=0.0))
 
 
 def test_export_writes_the_best_feasible_trial_with_provenance(tmp_path):
