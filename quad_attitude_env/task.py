@@ -16,10 +16,15 @@ import numpy as np
 
 from . import dynamics as dyn
 from . import kernel as kern
+from . import models as mdl
 from .disturbances import episode_ranges, noise_constants
 from .dynamics import Plant
-from .jit import BACKENDS, default_backend
+from .jit import BACKENDS, check_threads, default_backend, set_threads
 from .scenarios import SPIN_LIMIT, Scenario
+
+THREAD_ROWS = 64
+"""Batches of at least this many rows are stepped (and started) across threads when ``num_threads > 1``;
+smaller ones on the calling thread (starting the thread pool costs more than a few rows' work)."""
 
 RATE_BOUND = 30.0
 """Bound of observed body and reference rates [rad/s]; observations are clipped to it (within the ±2000 °/s =
@@ -83,7 +88,8 @@ class Episode(NamedTuple):
     key: np.ndarray
     """(N,) uint64 episode key of the counter-based noise streams (:mod:`quad_attitude_env.noise`)."""
     sinusoid: np.ndarray
-    """(N, 9) sinusoid torque amplitude [N·m] (3), angular frequency [rad/s] (3), phase [rad] (3)."""
+    """(N, 9) sinusoid torque amplitude [N·m] (3), angular frequency [rad/s] (3), phase [rad] (3) (the
+    ``sinusoid_noise`` model's per-episode constants)."""
     sensor_bias: np.ndarray
     """(N, 6) constant error on measured (φ, θ, ψ) [rad] and (p, q, r) [rad/s]."""
     latency: np.ndarray
@@ -140,10 +146,12 @@ class AttitudeTask:
     :class:`EnvArrays`: :meth:`arrays` allocates them, :meth:`start` draws episodes into rows,
     :meth:`step_packed` and :meth:`observe_packed` run the kernel on rows in place; :meth:`step` is
     the same on a copy. ``backend`` is ``"numpy"`` or ``"numba"`` (default
-    :func:`quad_attitude_env.jit.default_backend`); it may be reassigned.
+    :func:`quad_attitude_env.jit.default_backend`); it may be reassigned. ``num_threads``: threads the numba
+    backend spreads a batch of at least :data:`THREAD_ROWS` rows over (default None: all cores, see
+    :func:`~quad_attitude_env.jit.max_threads`); results do not depend on it.
     """
 
-    def __init__(self, scenario: Scenario, backend: str | None = None):
+    def __init__(self, scenario: Scenario, backend: str | None = None, num_threads: int | None = None):
         self.scenario = scenario
         p = scenario.params
         self.torque_scale = p.torque_limits
@@ -157,6 +165,8 @@ class AttitudeTask:
         self.constants = self._constants()
         """Scenario constants of the kernel (layout :data:`~quad_attitude_env.kernel.CONST`)."""
         self.backend = default_backend() if backend is None else backend
+        self.num_threads = check_threads(num_threads)
+        """Threads of a large batch's kernel call (numba backend)."""
         self._rows_cache = np.arange(1, dtype=np.int64)
 
     @property
@@ -174,10 +184,12 @@ class AttitudeTask:
     def kernels(self) -> kern.Drivers:
         """The backend's row drivers (numba compiles or loads its cache on first use)."""
         if self._kernels is None:
-            self._kernels = kern.kernels(self._backend)
+            self._kernels = mdl.drivers(self._backend, self.models)
         return self._kernels
 
     def _constants(self) -> np.ndarray:
+        self.models: tuple[mdl.Model, ...] = tuple(mdl.REGISTRY.values())
+        """The registered models this task composes (:mod:`quad_attitude_env.models`), fixed at construction."""
         s, p, r = self.scenario, self.scenario.params, self.scenario.reward
         noise = noise_constants(s.disturbances, s.dt)
         ranges = episode_ranges(s.disturbances, s.initial, p, s.physics_dt)
@@ -187,8 +199,9 @@ class AttitudeTask:
         """Actuation ring length [control steps]: enough for the scenario's largest actuation latency."""
         self.measurement_slots = max_sense // s.substeps + 1
         """Measurement ring length [control steps]: enough for the scenario's largest sensing latency."""
-        self.filter_width = kern.FILTER.width + 4 * self.command_slots + 6 * self.measurement_slots
-        """Length of a filter-state row (gust, then the two rings)."""
+        rings = kern.FILTER.width + 4 * self.command_slots + 6 * self.measurement_slots
+        self.filter_width = rings + sum(m.state.width for m in self.models)
+        """Length of a filter-state row (the two rings, then the models' states)."""
         c = kern.CONST.pack(
             1,
             torque_scale=self.torque_scale,
@@ -200,12 +213,7 @@ class AttitudeTask:
             substeps=s.substeps,
             dt=s.dt,
             rotor_geometry=np.concatenate(p.rotor_geometry),
-            alive=r.alive,
-            angle_scale=r.angle_scale,
-            rate_weight=r.rate_weight,
-            effort_weight=r.effort_weight,
-            smoothness_weight=r.smoothness_weight,
-            crash_penalty=r.crash_penalty,
+            reward_weights=[getattr(r, name) for name in kern.REWARD_WEIGHTS],
             max_tilt=self._tilt,
             max_rate=SPIN_LIMIT,
             obs_low=self.obs_low,
@@ -218,7 +226,15 @@ class AttitudeTask:
             **noise,
             **ranges,
         )[0]
-        return c
+        blocks, mo, zo = [c], kern.REFERENCE + self.reference_width, rings
+        self.model_offsets: dict[str, int] = {}
+        """Offset of each model's per-episode constants in a model row."""
+        for m in self.models:
+            blocks.append(np.concatenate(([mo, zo], m.constants_row(mdl.config_of(s.disturbances, m), s.dt))))
+            self.model_offsets[m.name] = mo
+            mo, zo = mo + m.episode.width, zo + m.state.width
+        self._model_width = mo
+        return np.concatenate(blocks)
 
     def rows(self, n: int) -> np.ndarray:
         """``arange(n)`` (int64), cached."""
@@ -230,7 +246,7 @@ class AttitudeTask:
     @property
     def model_width(self) -> int:
         """Length of a model row (per-episode constants and the reference)."""
-        return kern.REFERENCE + self.reference_width
+        return self._model_width
 
     def arrays(self, n: int) -> EnvArrays:
         """Zeroed :class:`EnvArrays` for ``n`` envs (start episodes before stepping)."""
@@ -263,12 +279,15 @@ class AttitudeTask:
         r, seconds = kern.REFERENCE, self.scenario.episode_seconds
         model, key = a.model, a.key
         for i, rng in zip(rows.tolist(), rngs):
-            model[i, r:] = cfg.sample_row(rng, seconds)
+            model[i, r : r + self.reference_width] = cfg.sample_row(rng, seconds)
             key[i] = rng.bit_generator.random_raw()
             rng.random(out=uniforms[i])
         d, c = self.kernels, self.constants
         if not overrides and obs is not None:
-            d.begin(rows, uniforms, key, c, a.x, a.z, a.prev, a.k, model, obs)
+            if self._threaded(rows):
+                d.begin_threads(rows, uniforms, key, c, a.x, a.z, a.prev, a.k, model, obs)
+            else:
+                d.begin(rows, uniforms, key, c, a.x, a.z, a.prev, a.k, model, obs)
             return
         d.start(rows, uniforms, key, c, a.x, a.z, a.prev, a.k, model)
         if overrides:
@@ -292,9 +311,12 @@ class AttitudeTask:
         p = self.scenario.params
         x, y, spin = p.rotor_geometry
         plant = Plant(v["inertia"], 1.0 / v["inv_motor_tau"], v["thrust_coef"], v["drag_coef"], x, y, spin)
-        sinusoid = np.concatenate((v["sinusoid_amplitude"], v["sinusoid_omega"], v["sinusoid_phase"]), axis=1)
+        sinusoid = np.zeros((rows.shape[0], 9))
+        if "sinusoid_noise" in self.model_offsets:
+            at = self.model_offsets["sinusoid_noise"]
+            sinusoid = a.model[rows, at : at + 9].copy()
         delays = np.stack((v["actuation_delay"], v["sensing_delay"]), axis=1) * self.scenario.physics_dt
-        reference = a.model[rows, kern.REFERENCE :].copy()
+        reference = a.model[rows, kern.REFERENCE : kern.REFERENCE + self.reference_width].copy()
         return Episode(reference, plant, a.key[rows].copy(), sinusoid, v["sensor_bias"], delays)
 
     # ---- kernel calls -----------------------------------------------------------------------------------
@@ -306,7 +328,16 @@ class AttitudeTask:
         """Step env rows ``rows`` (int64) of ``a`` in place: ``out[rows]`` (N, OUT.width) gets the outputs
         (:func:`split_outputs`) and ``obs[rows]`` the new observations. ``action`` (N, 3) float64 is clipped
         to [−1, 1] here. Returns False, changing nothing, if an action of those rows is not finite."""
+        if self._threaded(rows):
+            return self.kernels.step_threads(*self.step_arguments(rows, a, action), out, obs)
         return self.kernels.step(*self.step_arguments(rows, a, action), out, obs)
+
+    def _threaded(self, rows: np.ndarray) -> bool:
+        """Whether to spread ``rows`` over threads (and, if so, set numba's thread count for this call)."""
+        if self.num_threads == 1 or rows.shape[0] < THREAD_ROWS or self._backend != "numba":
+            return False
+        set_threads(self.num_threads)
+        return True
 
     def step_arguments(self, rows: np.ndarray, a: EnvArrays, action: np.ndarray) -> tuple:
         """The leading arguments of ``kernels.step`` for env rows ``rows`` of ``a`` and the action buffer
