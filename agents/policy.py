@@ -13,6 +13,7 @@ from .inference import MlpMeanAction
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 BUILTIN = {
     "ppo": "ppo_default",
+    "ppo_dagger": "ppo_dagger_default",
     "residual": "residual_default",
     "residual_pid": "residual_pid_default",
     "residual_dagger": "residual_dagger_default",

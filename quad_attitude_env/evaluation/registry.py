@@ -31,12 +31,13 @@ tuned gains (``tuned``, tuned under linear-margin constraints), the gains of the
 (``simulation``) and the nominal-only tuned gains (``nominal``)."""
 CONTROLLER_POLICIES = tuple(CONTROLLER_PRESETS)
 """Built-in names that build a classical controller from ``controllers``."""
-LEARNED_POLICIES = ("ppo", "residual", "residual_pid", "residual_dagger")
+LEARNED_POLICIES = ("ppo", "residual", "residual_pid", "ppo_dagger", "residual_dagger")
 """Built-in names that load a shipped agent."""
 BUILTIN_POLICIES = CONTROLLER_POLICIES + LEARNED_POLICIES
-"""Names :func:`make_policy` resolves (``ppo``; ``residual`` — zero-initialized, bounded correction on the tuned
-PPN-PI; ``residual_pid`` — the same on the tuned PID; ``residual_dagger`` — full-authority correction on the tuned
-PPN-PI, warm-started by imitating the PID — load the shipped agents via ``agents.load_agent``)."""
+"""Names :func:`make_policy` resolves: ``ppo`` (PPO from scratch), ``residual`` (a zero-initialized correction of
+bounded authority on the tuned PPN-PI), ``residual_pid`` (the same on the tuned PID), ``ppo_dagger`` and
+``residual_dagger`` (warm-started by imitating the PID; the latter a full-authority correction on the tuned PPN-PI)
+load the shipped agents via ``agents.load_agent``."""
 
 
 class ZeroPolicy:
