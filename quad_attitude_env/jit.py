@@ -109,13 +109,15 @@ def set_threads(n: int) -> None:
     numba.set_num_threads(n)
 
 
-def _passive_wait() -> None:
-    """Let idle OpenMP workers sleep instead of spinning (``OMP_WAIT_POLICY=PASSIVE`` unless set): on a
-    machine shared with other work, spinning workers take the cores from the thread that has work, and
-    two threads ran 5x slower than one (measured under a load of 9 on 2 cores); passive waiting costs a
-    wake-up per step (tens of µs against the ~1 ms of a 1024-env step). Set before numba's OpenMP layer
-    starts, so it is read."""
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+def _threading_layer() -> None:
+    """Run parallel kernels on numba's ``workqueue`` thread pool unless ``NUMBA_THREADING_LAYER`` is set. Its
+    OpenMP layer shares the process with torch's OpenMP runtime, and a training run (SB3 PPO on this vector
+    env) then ran 6x slower, rollout collection and gradient update alike (``scripts/benchmark.py`` section 7:
+    2.9 k against 17.6 k env-steps per CPU second, measured one after the other)."""
+    import numba
+
+    if "NUMBA_THREADING_LAYER" not in os.environ:
+        numba.config.THREADING_LAYER = "workqueue"
 
 
 def njit(fn, cache: bool = True, parallel: bool = False):
@@ -152,5 +154,5 @@ def njit(fn, cache: bool = True, parallel: bool = False):
             register_jitable(helper)
             _REGISTERED.add(helper)
     if parallel:
-        _passive_wait()
+        _threading_layer()
     return numba.njit(cache=cache, error_model="numpy", parallel=parallel)(fn)

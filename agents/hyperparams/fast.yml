@@ -21,7 +21,7 @@ QuadAttitude-v0:
         sigma: 0.02
         weight: 1.0
   n_envs: 256
-  n_timesteps: !!float 1e8   # the wall-clock budget ends the run
+  n_timesteps: !!float 1.5e6   # the step budget; max_wall_s stops it earlier on a slower machine
   policy: 'MlpPolicy'
   normalize: "dict(norm_obs=True, norm_reward=True)"
   n_steps: 32
