@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 
 from .kernel import OUT, REWARD_TERMS, UNIFORMS
 from .scenarios import Scenario, make_scenario
@@ -62,7 +65,11 @@ class QuadAttitudeEnv(gym.Env):
     exceeds :data:`~quad_attitude_env.task.SPIN_LIMIT` (50 rad/s, ``"spin"``); ``"nonfinite"`` remains as a guard
     should the state ever stop being finite (``info["termination"]`` says which; ``info["tilted"]`` and
     ``info["spinning"]`` flag the conditions). The reward of every step, the terminal one included, is the sum
-    of its ``info["reward/<term>"]`` terms. Truncated by the time limit (``episode_seconds``, 10 s).
+    of its ``info["reward/<term>"]`` terms. Truncated by the time limit (``episode_seconds``, 10 s): the env
+    truncates by itself after ``episode_seconds · control_hz`` steps, and its ``spec.max_episode_steps`` reports
+    that length for whatever scenario and overrides it was made with (a spec assigned without one, as
+    ``gym.make`` does, gets it filled in), so ``gymnasium.wrappers.TimeAwareObservation`` works on it.
+    ``gym.make(..., max_episode_steps=n)`` adds a ``TimeLimit`` of ``n`` steps on top (the shorter limit wins).
 
     ## Arguments
     ``gym.make("QuadAttitude-v0", scenario="default", **overrides)`` with the presets ``seed``, ``default``
@@ -76,6 +83,19 @@ class QuadAttitudeEnv(gym.Env):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 25}
     obs_slices = OBS_SLICES
+    _spec: EnvSpec | None = None
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The ``EnvSpec`` (set by ``gym.make``), with ``max_episode_steps`` = this env's episode length [steps]
+        when the assigned spec had none."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        if value is not None and value.max_episode_steps is None:
+            value = dataclasses.replace(value, max_episode_steps=int(self.scenario.n_steps))
+        self._spec = value
 
     def __init__(self, scenario: str | Scenario = "default", render_mode: str | None = None, **overrides: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
