@@ -209,9 +209,8 @@ def run_suite(args: EvaluateArgs, policies: list[str]) -> int:
     seeds = list(range(args.seed_offset, args.seed_offset + args.episodes))
     reference = args.reference_policy if args.reference_policy in policies else None
     start = time.perf_counter()
-    log = None if args.quiet else (lambda line: print(f"  {line}", flush=True))
     try:
-        done = S.run_suite(policies, args.out, base=args.scenario, axes=suite.axes, seeds=seeds, progress=log,
+        done = S.run_suite(policies, args.out, base=args.scenario, axes=suite.axes, seeds=seeds, progress=not args.quiet,
                            combinations=suite.combinations)  # fmt: skip
     except (ValueError, PolicyError) as exc:
         raise SystemExit(f"evaluate.py: error: {exc}") from exc

@@ -33,7 +33,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -58,6 +57,7 @@ from ..provenance import atomic_write, git_state
 from ..scenarios import Scenario, make_scenario
 from ..serialization import json_dumps, jsonable
 from .registry import make_policy, policy_config
+from .batch import rollout_cells
 from .run import evaluate
 from .statistics import CI_LEVEL, cvar, describe, holm, paired_difference
 
@@ -82,7 +82,27 @@ def stress_suite(k: int = STRESS_K) -> Suite:
     return Suite("stress", combinations=stress_cells(k))
 
 
-SUITES = {"robustness": Suite("robustness", axes=ROBUSTNESS_AXES), "stress": stress_suite()}
+class _Suites(Mapping):
+    """The standard suites by name, each built when first read (the stress list needs SciPy's QMC: a second)."""
+
+    _make = {"robustness": lambda: Suite("robustness", axes=ROBUSTNESS_AXES), "stress": lambda: stress_suite()}
+
+    def __init__(self) -> None:
+        self._built: dict[str, Suite] = {}
+
+    def __getitem__(self, name: str) -> Suite:
+        if name not in self._built:
+            self._built[name] = self._make[name]()
+        return self._built[name]
+
+    def __iter__(self):
+        return iter(self._make)
+
+    def __len__(self) -> int:
+        return len(self._make)
+
+
+SUITES: Mapping[str, Suite] = _Suites()
 """The standard suites by name (``scripts/evaluate.py --suite``)."""
 
 NOMINAL = "nominal"
@@ -134,16 +154,20 @@ def run_suite(
     axes: Sequence[Axis] = ROBUSTNESS_AXES,
     seeds: Sequence[int] = range(20),
     backend: str = "vector",
-    progress: Callable[[str], None] | None = None,
+    progress: bool = False,
     combinations: Sequence[Perturbation] = (),
 ) -> dict[str, Any]:
-    """Run (or resume) the suite and return ``{cell: {"rows": [...], "key", "scenario", "wall_s", "cached"}}``.
-    The cells are the nominal cell and every non-nominal level of ``axes``, or, given ``combinations``, the
-    nominal cell and one per combination.
+    """Run (or resume) the suite and return ``{cell: {"rows": [...], "key", "cell", "scenario", "cached"}}`` in
+    cell order. The cells are the nominal cell and every non-nominal level of ``axes``, or, given
+    ``combinations``, the nominal cell and one per combination.
 
-    Policies are built once from their specs on the base scenario and reused in every cell. Each finished cell
-    is written atomically to ``out_dir/cells/<cell>.json``; a cell file whose key matches is loaded, not rerun
-    (one that does not parse, or whose key differs, is rerun).
+    Policies are built once from their specs on the base scenario and reused in every cell. The cells still to
+    run go through :func:`~quad_attitude_env.evaluation.batch.rollout_cells` (``backend="vector"``: many cells
+    side by side in one batch, one ``predict`` per policy and one env step per cell at each control step; the
+    rows are those of :func:`evaluate` cell by cell, which ``backend="serial"`` runs). Each finished cell is
+    written atomically to ``out_dir/cells/<cell>.json`` (no wall times in it: a rerun writes the same bytes); a
+    cell file whose key matches is loaded, not rerun (one that does not parse, or whose key differs, is rerun).
+    ``progress`` shows one tqdm bar over all cells of the suite, with its ETA.
     """
     base_scn = make_scenario(base)
     env = QuadAttitudeEnv(base_scn)
@@ -153,23 +177,45 @@ def run_suite(
     cell_dir = os.path.join(os.fspath(out_dir), "cells")
     os.makedirs(cell_dir, exist_ok=True)
     done: dict[str, Any] = {}
-    for name, scenario in _cell_scenarios(base_scn, axes, combinations):
-        key = _cell_key(scenario, seeds, configs)
-        path = os.path.join(cell_dir, f"{name}.json")
-        cell = _load_cell(path)
+    todo: list[tuple[str, Scenario]] = []
+    keys: dict[str, str] = {}
+    scenarios = _cell_scenarios(base_scn, axes, combinations)
+    for name, scenario in scenarios:
+        keys[name] = key = _cell_key(scenario, seeds, configs)
+        cell = _load_cell(os.path.join(cell_dir, f"{name}.json"))
         if cell is not None and cell.get("key") == key:
             done[name] = {**cell, "cached": True}
-            continue
-        start = time.perf_counter()
-        results = evaluate(dict(built), scenario=scenario, seeds=seeds, backend=backend, keep_trajectories=False)
-        cell = {"key": key, "cell": name, "scenario": scenario.name, "wall_s": time.perf_counter() - start,
-                "rows": results.rows}  # fmt: skip
-        text = json_dumps(cell, indent=1) + "\n"
-        atomic_write(path, text)
-        done[name] = {**json.loads(text), "cached": False}  # as a later run loads it (non-finite values: null)
-        if progress is not None:
-            progress(f"{name}: {cell['wall_s']:.1f} s")
-    return done
+        else:
+            todo.append((name, scenario))
+    bar = None
+    if progress and todo:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(scenarios), initial=len(scenarios) - len(todo), desc="suite", unit="cell",
+                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total} cells [{elapsed}<{remaining}]")
+    try:
+        if backend == "serial":  # the reference path: one evaluate() per cell
+            groups = (
+                ([name], {name: evaluate(dict(built), scenario=scn, seeds=seeds, backend="serial",
+                                         keep_trajectories=False).rows}, None)
+                for name, scn in todo
+            )  # fmt: skip
+        else:
+            groups = rollout_cells(built, todo, seeds, progress=None if bar is None else bar.update)
+        for names, rows, wall in groups:
+            for name in names:
+                scenario = next(scn for n, scn in todo if n == name)
+                cell = {"key": keys[name], "cell": name, "scenario": scenario.name, "rows": rows[name]}
+                text = json_dumps(cell, indent=1) + "\n"
+                atomic_write(os.path.join(cell_dir, f"{name}.json"), text)
+                done[name] = {**json.loads(text), "cached": False}  # as a later run loads it (non-finite: null)
+            if bar is not None:  # exact at the end of a group (the steps' fractions are approximate)
+                bar.n = len(done)
+                bar.refresh()
+    finally:
+        if bar is not None:
+            bar.close()
+    return {name: done[name] for name, _ in scenarios}
 
 
 def _column(rows: Sequence[Mapping[str, Any]], policy: str, column: str) -> np.ndarray:
