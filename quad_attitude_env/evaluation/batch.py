@@ -17,6 +17,7 @@ cell by cell). Cells whose control period differs cannot share a time axis and g
 
 from __future__ import annotations
 
+import functools
 import time as _time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
@@ -177,8 +178,8 @@ def rollout_cells(
     for group in _groups(cells, width, key=lambda c: c[1].dt):
         start = _time.perf_counter()
         env = CellsEnv([scn for _, scn in group], len(names) * len(seeds))
-        steps = max(scn.n_steps for _, scn in group)
-        env.on_step = None if progress is None else (lambda n=len(group): progress(n / steps))
+        if progress is not None:
+            env.on_step = functools.partial(progress, len(group) / max(scn.n_steps for _, scn in group))
         try:
             rows = _run_group(policies, names, group, env, seeds, deterministic, settling_band)
         finally:

@@ -33,7 +33,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,8 +56,8 @@ from ..perturbations import (  # noqa: F401  (re-exported: the suite's axes)
 from ..provenance import atomic_write, git_state
 from ..scenarios import Scenario, make_scenario
 from ..serialization import json_dumps, jsonable
-from .registry import make_policy, policy_config
 from .batch import rollout_cells
+from .registry import make_policy, policy_config
 from .run import evaluate
 from .statistics import CI_LEVEL, cvar, describe, holm, paired_difference
 
@@ -202,7 +202,7 @@ def run_suite(
             )  # fmt: skip
         else:
             groups = rollout_cells(built, todo, seeds, progress=None if bar is None else bar.update)
-        for names, rows, wall in groups:
+        for names, rows, _wall in groups:
             for name in names:
                 scenario = next(scn for n, scn in todo if n == name)
                 cell = {"key": keys[name], "cell": name, "scenario": scenario.name, "rows": rows[name]}
