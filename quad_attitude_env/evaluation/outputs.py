@@ -1,8 +1,20 @@
-"""Output directories: one writer per ``--out``.
+"""Output directories: one writer per ``--out``, one configuration per ``--out``, and default output
+directories that follow from what ran.
 
-Every script that writes an ``--out`` directory (``evaluate.py``, ``tune_controllers.py``, ``train_ppo.py``,
-``train_residual.py``) holds :func:`claim` on it while it works. The claim is a lock file ``OUT/.lock`` with an
-exclusive ``flock`` on it and the holder written inside (pid, host, command, start time):
+**Nothing overwritten.** Each command's default ``--out`` follows from its configuration (:func:`default_out`):
+the command's documented default run gets its documented directory (``results/default`` for
+``scripts/evaluate.py``), any other configuration ``<that directory>-<slug>-<hash>``, e.g.
+``results/default-pid-disturbances-3f9a1c2e``, where the slug names what differs and the hash is
+:func:`config_digest` of the whole configuration. A claimed directory records its configuration in
+``OUT/.config.json``; :func:`claim` with ``config`` refuses (:class:`OutputMismatch`, one line) a directory that
+holds the results of a different configuration, or files written without a recorded configuration, unless
+``force``. A rerun of the same configuration into its own directory is allowed (it rewrites the same results,
+and the suites resume from it).
+
+**One writer.** Every script that writes an ``--out`` directory (``evaluate.py``, ``tune_controllers.py``,
+``train_ppo.py``, ``train_residual.py``, ``export.py``) holds :func:`claim` on it while it works. The claim is a
+lock file ``OUT/.lock`` with an exclusive ``flock`` on it and the holder written inside (pid, host, command,
+start time):
 
 - a second writer into the same directory is refused at once with :class:`OutputInUse`, whose message (one line)
   names the holding process;
@@ -18,22 +30,108 @@ exclusive ``flock`` on it and the holder written inside (pid, host, command, sta
 from __future__ import annotations
 
 import fcntl
+import hashlib
 import json
 import os
+import re
 import shlex
 import socket
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 LOCK_NAME = ".lock"
 """The lock file inside a claimed directory."""
+CONFIG_NAME = ".config.json"
+"""The configuration record inside a claimed directory (``{"digest", "config"}``)."""
 
 
 class OutputInUse(RuntimeError):
     """Another live process holds the directory; the message names it (pid, host, command, start)."""
+
+
+class OutputMismatch(RuntimeError):
+    """The directory holds results of a different configuration (or unrecorded files); the message (one line)
+    names what differs and the way out (another ``--out``, or ``--force``)."""
+
+
+def _canonical(config: Mapping[str, Any]) -> str:
+    from ..serialization import json_dumps, jsonable
+
+    return json_dumps(jsonable(dict(config)), sort_keys=True)
+
+
+def config_digest(config: Mapping[str, Any]) -> str:
+    """The short hash (8 hex digits of SHA-256 over canonical JSON) of a configuration."""
+    return hashlib.sha256(_canonical(config).encode()).hexdigest()[:8]
+
+
+def _slug_part(key: str, value: Any) -> str:
+    if key == "policies" and isinstance(value, list | tuple):
+        names = [os.path.basename(os.path.normpath(str(v))) or str(v) for v in value]
+        return "+".join(names[:3]) + (f"+{len(names) - 3}" if len(names) > 3 else "")
+    if isinstance(value, bool) or value is None or isinstance(value, dict | list | tuple):
+        return key
+    return f"{key}{value}"
+
+
+def default_out(base: str | os.PathLike, config: Mapping[str, Any], defaults: Mapping[str, Any] | None = None) -> str:
+    """The default ``--out`` of a command: ``base`` itself when ``config`` equals the command's ``defaults``
+    (its documented default run), else ``<base>-<slug>-<hash>``: the slug names the keys that differ from
+    ``defaults`` (policies by name, short values inline, e.g. ``pid+ppo-episodes5``), the hash is
+    :func:`config_digest` of ``config``."""
+    base = os.fspath(base)
+    defaults = dict(defaults or {})
+    differ = [k for k in config if _canonical({k: config[k]}) != _canonical({k: defaults.get(k)})]
+    if defaults and not differ:
+        return base
+    slug = "-".join(_slug_part(k, config[k]) for k in differ)
+    slug = re.sub(r"[^A-Za-z0-9_.+=-]+", "_", slug).strip("_-")[:48].rstrip("_-")
+    return "-".join(part for part in (base, slug, config_digest(config)) if part)
+
+
+def _recorded(out: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads((out / CONFIG_NAME).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) and "digest" in data else None
+
+
+def check_config(out: str | os.PathLike, config: Mapping[str, Any], force: bool = False) -> None:
+    """:class:`OutputMismatch` unless ``out`` is missing, empty, or holds results of ``config`` (or ``force``)."""
+    out = Path(out)
+    if force or not out.is_dir():
+        return
+    recorded = _recorded(out)
+    if recorded is None:
+        files = [p.name for p in out.iterdir() if p.name not in (LOCK_NAME, CONFIG_NAME)]
+        if files:
+            raise OutputMismatch(
+                f"{out} holds files without a recorded configuration ({', '.join(sorted(files)[:3])}"
+                f"{', ...' if len(files) > 3 else ''}); choose another --out, or --force to write into it"
+            )
+        return
+    if recorded["digest"] == config_digest(config):
+        return
+    old = recorded.get("config", {})
+    keys = sorted(set(old) | set(config))
+    differ = [k for k in keys if _canonical({k: old.get(k)}) != _canonical({k: config.get(k)})]
+    raise OutputMismatch(
+        f"{out} holds results of a different configuration (differs in: {', '.join(differ) or 'digest'}); "
+        "choose another --out (or omit it: the default follows from the configuration), or --force to replace them"
+    )
+
+
+def _write_config(out: Path, config: Mapping[str, Any]) -> None:
+    from ..provenance import atomic_write
+    from ..serialization import json_dumps, jsonable
+
+    record = {"digest": config_digest(config), "config": jsonable(dict(config))}
+    atomic_write(out / CONFIG_NAME, json_dumps(record, indent=1, sort_keys=True) + "\n")
 
 
 def _holder(path: Path) -> str:
@@ -64,12 +162,18 @@ def _acquire(lock: Path, out: Path) -> int:
 
 
 @contextmanager
-def claim(out: str | os.PathLike, command: str | None = None) -> Iterator[Path]:
+def claim(
+    out: str | os.PathLike,
+    command: str | None = None,
+    config: Mapping[str, Any] | None = None,
+    force: bool = False,
+) -> Iterator[Path]:
     """Hold ``out`` (created if missing) as its only writer for the ``with`` block; yields it as a ``Path``.
 
     Raises :class:`OutputInUse` if a live process holds it. ``command`` is recorded in the lock (default: this
-    process's command line). On exit the lock is removed, and ``out`` too if this claim created it and it is
-    empty."""
+    process's command line). With ``config``, :func:`check_config` runs under the lock (``force`` skips it)
+    and the configuration is recorded in ``OUT/.config.json``. On exit the lock is removed, and ``out`` too if
+    this claim created it and nothing but the configuration record is in it."""
     out = Path(out)
     created = _missing(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -88,6 +192,9 @@ def claim(out: str | os.PathLike, command: str | None = None) -> Iterator[Path]:
         }
         os.ftruncate(fd, 0)
         os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
+        if config is not None:
+            check_config(out, config, force)
+            _write_config(out, config)
         yield out
     finally:
         try:
@@ -108,7 +215,10 @@ def _missing(path: Path) -> list[Path]:
 
 
 def _remove_if_empty(out: Path, created: list[Path]) -> None:
-    """Remove the directories of ``created`` (deepest first) while they are empty."""
+    """Remove the directories of ``created`` (deepest first) while they are empty (a configuration record
+    alone counts as empty)."""
+    if created and {p.name for p in out.iterdir()} == {CONFIG_NAME}:
+        (out / CONFIG_NAME).unlink()
     for path in created:
         try:
             path.rmdir()
