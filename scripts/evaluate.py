@@ -15,6 +15,7 @@ and calls it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import shlex
@@ -24,7 +25,7 @@ from dataclasses import dataclass
 
 from quad_attitude_env.cli import check_writable_dir, fail, option, parse
 from quad_attitude_env.evaluation import BACKENDS, BUILTIN_POLICIES
-from quad_attitude_env.evaluation.outputs import OutputInUse, claim
+from quad_attitude_env.evaluation.outputs import OutputInUse, OutputMismatch, claim, default_out
 from quad_attitude_env.evaluation.registry import check_spec
 from quad_attitude_env.evaluation.robustness import SUITES
 from quad_attitude_env.scenarios import SCENARIOS, make_scenario
@@ -76,7 +77,13 @@ class EvaluateArgs:
     scenario: str = option("default", "scenario preset", choices=sorted(SCENARIOS))
     episodes: int = option(20, "episodes per policy")
     seed_offset: int = option(0, "episode k uses reset seed SEED_OFFSET + k")
-    out: str | None = option(None, "output directory, checked writable before any work (default: results/<scenario>)")
+    out: str | None = option(
+        None,
+        "output directory, checked writable before any work. Default: follows from the configuration: "
+        "results/<scenario> (results/<suite> with --suite) for the default run of every built-in policy on 20 "
+        "episodes, else results/<scenario or suite>-<what differs>-<hash of the configuration>",
+    )
+    force: bool = option(False, "write into an --out that holds results of a different configuration")
     paper_table: bool = option(False, "also print the paper's Table 2 beside ours, write paper_table.md")
     backend: str = option(
         "vector",
@@ -111,7 +118,9 @@ class EvaluateArgs:
         None, "run a standard sweep from --scenario instead of one scenario (backend: vector)", choices=sorted(SUITES)
     )
     reference_policy: str = option(
-        "pid", "with --suite: the policy every other one is compared with, paired per seed (skipped if not evaluated)"
+        "pid",
+        "the policy every other one is compared with, paired per seed, in summary.md and the suites' tables "
+        "(summary.json keeps every pair; skipped if not evaluated)",
     )
     stress_k: int = option(64, "with --suite stress: number of combined cells (64: the published list)")
 
@@ -134,8 +143,23 @@ def _checks(a: EvaluateArgs) -> None:
     if a.suite and _overrides(a):
         raise ValueError("--episode-seconds, --reference and --disturbances do not apply to --suite")
     make_scenario(a.scenario, **_overrides(a))  # a bad override fails here, naming the field
-    a.out = a.out or os.path.join("results", a.suite or a.scenario)
+    default_run = configuration(dataclasses.replace(EvaluateArgs(), scenario=a.scenario, suite=a.suite))
+    a.out = a.out or default_out(os.path.join("results", a.suite or a.scenario), configuration(a), default_run)
     check_writable_dir(a.out)
+
+
+RESULT_FIELDS = ("policies", "scenario", "episodes", "seed_offset", "episode_seconds", "reference", "disturbances",
+                 "settling_band_deg", "n_boot", "stochastic", "suite", "reference_policy", "paper_table",
+                 "plot_episode", "no_plots")  # fmt: skip
+"""The options that decide what ``--out`` holds (not: --out, --force, --backend, --jobs, --quiet)."""
+def configuration(a: EvaluateArgs) -> dict:
+    """What decides the results of a run: its options of :data:`RESULT_FIELDS` (with ``--suite stress``, also
+    ``--stress-k``), without those left at None/False (so a default stays a default)."""
+    config = {k: getattr(a, k) for k in RESULT_FIELDS if getattr(a, k) not in (None, False)}
+    if a.suite == "stress":
+        config["stress_k"] = a.stress_k
+    config = {k: v for k, v in config.items() if k != "scenario"}
+    return {"command": "evaluate", "scenario": a.scenario, **config}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -150,11 +174,11 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("evaluate.py: error: no policies available (controllers/agents not installed?)")
     full_argv = ["scripts/evaluate.py", *(sys.argv[1:] if argv is None else argv)]
     try:
-        with claim(args.out, shlex.join(full_argv)):
+        with claim(args.out, shlex.join(full_argv), config=configuration(args), force=args.force):
             if args.suite:
                 return run_suite(args, list(policies))
             return run_scenario(args, list(policies), full_argv)
-    except OutputInUse as exc:
+    except (OutputInUse, OutputMismatch) as exc:
         fail(str(exc), "evaluate.py")
 
 
@@ -180,7 +204,7 @@ def run_scenario(args: EvaluateArgs, policies: list[str], full_argv: list[str]) 
         )
     except (ValueError, E.PolicyError) as exc:
         raise SystemExit(f"evaluate.py: error: {exc}") from exc
-    summary = R.summarize(results, n_boot=args.n_boot)
+    summary = R.summarize(results, n_boot=args.n_boot, reference=args.reference_policy)
     paths = R.write_outputs(
         results,
         args.out,

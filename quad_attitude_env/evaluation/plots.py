@@ -1,6 +1,10 @@
-"""Figures of an evaluation: the paper's Figures 2–6 for one episode (all policies overlaid) and the per-episode
-distribution of every metric. Matplotlib with the Agg backend; each function returns PNG bytes so the caller
-can write them atomically.
+"""Figures of an evaluation: the paper's Figures 2–6 for one episode and the per-episode distribution of every
+metric. Matplotlib with the Agg backend; each function returns PNG bytes so the caller can write them atomically.
+
+Policies that track well lie within a fraction of a degree of each other and of the reference, so the figures
+keep them apart: Figure 2 puts the tracking error on its own axis (symmetric-log, so 0.1° and 40° both read)
+beside the angles; Figures 3 and 6 are small multiples, one panel per policy on shared axes; every legend sits
+outside the data, and ``metrics.png`` lists the policies along the y axis, where long names do not collide.
 """
 
 from __future__ import annotations
@@ -58,7 +62,7 @@ def _limit(values: list[np.ndarray], floor: float) -> float:
 
 def _grid(title: str, ylabel_unit: str, n: int = 3, labels=AXIS_LABELS):
     plt = _plt()
-    fig, axes = plt.subplots(n, 1, figsize=(9, 2.3 * n + 0.6), sharex=True)
+    fig, axes = plt.subplots(n, 1, figsize=(11, 2.3 * n + 0.6), sharex=True, layout="constrained")
     fig.suptitle(title)
     for ax, lab in zip(axes, labels):
         ax.set_ylabel(f"{lab} [{ylabel_unit}]")
@@ -99,49 +103,107 @@ def _envelope(trajs: list[Trajectory], envelope: M.Envelope) -> tuple[np.ndarray
     return tt, envelope(tt)
 
 
-def _finish(fig, axes, trajs: list[Trajectory], fontsize: int = 8, ncol: int = 2) -> bytes:
-    """Legend on the top panel, the x axis over the episode, and the figure as PNG bytes."""
-    axes[0].legend(loc="upper right", fontsize=fontsize, ncol=ncol)
+def _finish(fig, axes, trajs: list[Trajectory], fontsize: int = 8, ncol: int = 1) -> bytes:
+    """Legend outside the data (right of the panels), the x axis over the episode, and the figure as PNG bytes."""
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside right upper", fontsize=fontsize, ncol=ncol, frameon=False)
     _xlim(axes, trajs)
     return _png(fig)
 
 
+def _panels(n: int, width: float = 3.0, height: float = 2.2, ncol: int = 5):
+    """A constrained grid of ``n`` panels (``ncol`` per row) sharing x and y; the unused ones hidden."""
+    plt = _plt()
+    ncol = min(ncol, n)
+    nrow = int(np.ceil(n / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(width * ncol + 1.2, height * nrow + 0.9), sharex=True,
+                             sharey=True, squeeze=False, layout="constrained")  # fmt: skip
+    flat = axes.ravel()
+    for ax in flat[n:]:
+        ax.set_visible(False)
+    return fig, flat[:n]
+
+
+def _symlog(ax, linthresh: float, lim: float) -> None:
+    """Symmetric-log y axis over ±``lim``: linear within ±``linthresh``, logarithmic beyond (small and large
+    errors both read), ticks at 0, ±``linthresh`` and the powers of ten above it."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator
+
+    ax.set_yscale("symlog", linthresh=linthresh, linscale=1.0)
+    ax.set_ylim(-lim, lim)
+    top = [10.0**k for k in range(-2, 4) if linthresh <= 10.0**k <= lim] or [linthresh]
+    ax.yaxis.set_major_locator(FixedLocator(sorted([0.0, *top, *(-v for v in top)])))
+    ax.yaxis.set_minor_locator(NullLocator())
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.axhline(0.0, color="0.6", lw=0.6)
+
+
 def euler_tracking(results: Results, episode: int = 0) -> bytes:
-    """Figure 2: Euler angles of every policy against the reference [deg]."""
+    """Figure 2: Euler angles of every policy against the reference [deg] (left) and, on its own symmetric-log
+    axis, each policy's tracking error ref − angle [deg] (right), so policies that overlap on the left separate."""
     trajs = _episode(results, episode)
     colors = _colors(results.policies)
     ref = trajs[0]
-    fig, axes = _grid(f"Euler angle tracking — {results.scenario}, episode {episode} (seed {ref.seed})", "deg")
+    plt = _plt()
+    fig, axes = plt.subplots(3, 2, figsize=(13, 7.5), sharex=True, layout="constrained",
+                             gridspec_kw={"width_ratios": [1, 1]})  # fmt: skip
+    fig.suptitle(f"Euler angle tracking — {results.scenario}, episode {episode} (seed {ref.seed})")
     longest = _longest(trajs)
-    for j, ax in enumerate(axes):
-        ax.plot(longest.time, np.rad2deg(longest.reference[:, j]), "k--", lw=1.6, label="reference")
-        for t in trajs:
-            ax.plot(t.time, np.rad2deg(t.euler[:, j]), color=colors[t.policy], lw=1.1, label=_label(t))
+    worst_first = sorted(trajs, key=lambda t: -float(np.mean(M.rmse_deg(t.angle_error))))  # the best drawn on top
+    for j, label in enumerate(AXIS_LABELS):
+        ax, err = axes[j]
+        ax.plot(longest.time, np.rad2deg(longest.reference[:, j]), "k--", lw=1.6, label="reference", zorder=5)
+        for t in worst_first:
+            ax.plot(t.time, np.rad2deg(t.euler[:, j]), color=colors[t.policy], lw=1.0, label=_label(t))
+            err.plot(t.time, np.rad2deg(t.angle_error[:, j]), color=colors[t.policy], lw=0.9)
             if t.terminated:
                 ax.plot(t.time[-1], np.rad2deg(t.euler[-1, j]), "x", color=colors[t.policy], ms=8)
         lim = _limit([np.rad2deg(longest.reference[:, j])] + [np.rad2deg(t.euler[:, j]) for t in _stable(trajs)], 1.0)
         ax.set_ylim(-lim, lim)
-    return _finish(fig, axes, trajs)
+        ax.set_ylabel(f"{label} [deg]")
+        err.set_ylabel(f"error {label.split()[-1]} [deg]")
+        _symlog(err, 0.5, _limit([np.rad2deg(t.angle_error[:, j]) for t in _stable(trajs)], 1.0))
+        for a in (ax, err):
+            a.grid(alpha=0.3, which="both")
+    axes[0, 0].set_title("angle and reference", fontsize=9)
+    axes[0, 1].set_title("tracking error ref − angle (linear within ±0.5°, log beyond; best on top)", fontsize=9)
+    for a in axes[-1]:
+        a.set_xlabel("time [s]")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    order = sorted(range(len(labels)), key=lambda i: -1 if labels[i] == "reference" else
+                   results.policies.index(worst_first[i - 1].policy))  # fmt: skip
+    fig.legend([handles[i] for i in order], [labels[i] for i in order], loc="outside right upper", fontsize=8,
+               frameon=False)  # fmt: skip
+    _xlim(axes.ravel(), trajs)
+    return _png(fig)
 
 
 def tracking_errors(results: Results, episode: int = 0) -> bytes:
-    """Figure 3: angle tracking errors z1 = ref − angle [deg] inside the prescribed envelope ±ρ1(t)."""
+    """Figure 3: angle tracking errors z1 = ref − angle [deg] inside the prescribed envelope ±ρ1(t), one panel
+    per policy (φ, θ, ψ in each) on a shared symmetric-log axis, titled with the episode's mean RMSE."""
     trajs = _episode(results, episode)
-    colors = _colors(results.policies)
-    fig, axes = _grid(
-        f"Angle tracking errors and prescribed envelope ±ρ1(t) — {results.scenario}, episode {episode}", "deg"
-    )
+    fig, axes = _panels(len(trajs))
+    fig.suptitle(f"Angle tracking errors z1 = ref − angle and prescribed envelope ±ρ1(t) — {results.scenario}, "
+                 f"episode {episode} (linear within ±0.5°, log beyond)")  # fmt: skip
     tt, rho = _envelope(trajs, M.ANGLE_ENVELOPE)
     rho = np.rad2deg(rho)
-    for j, ax in enumerate(axes):
-        ax.fill_between(tt, -rho, rho, color="0.85", label="±ρ1(t)")
-        ax.plot(tt, rho, color="0.4", lw=0.8)
-        ax.plot(tt, -rho, color="0.4", lw=0.8)
-        for t in trajs:
-            ax.plot(t.time, np.rad2deg(t.angle_error[:, j]), color=colors[t.policy], lw=1.1, label=_label(t))
-        lim = _limit([np.rad2deg(t.angle_error[:, j]) for t in _stable(trajs)], float(rho[0]))
-        ax.set_ylim(-lim, lim)
-    return _finish(fig, axes, trajs)
+    axis_colors = ("tab:blue", "tab:orange", "tab:green")
+    lim = max(_limit([np.rad2deg(t.angle_error) for t in _stable(trajs)], float(rho[0])), 1.0)
+    for ax, t in zip(axes, trajs):
+        ax.fill_between(tt, -rho, rho, color="0.88", lw=0, label="±ρ1(t)")
+        for j, label in enumerate(AXIS_LABELS):
+            ax.plot(t.time, np.rad2deg(t.angle_error[:, j]), color=axis_colors[j], lw=0.8, label=label)
+        rmse = float(np.mean(M.rmse_deg(t.angle_error)))
+        ax.set_title(f"{_label(t)}\nRMSE {rmse:.3g}°", fontsize=8)
+        _symlog(ax, 0.5, lim)
+        ax.grid(alpha=0.3, which="both")
+    for ax in axes:
+        if ax.get_subplotspec().is_first_col():
+            ax.set_ylabel("error [deg]")
+        if ax.get_subplotspec().is_last_row() or ax is axes[-1]:
+            ax.set_xlabel("time [s]")
+            ax.xaxis.set_tick_params(labelbottom=True)
+    return _finish(fig, list(axes), trajs)
 
 
 def body_rates(results: Results, episode: int = 0) -> bytes:
@@ -197,26 +259,36 @@ def rate_errors(results: Results, episode: int = 0) -> bytes:
 
 
 def control_inputs(results: Results, episode: int = 0) -> bytes:
-    """Figure 6: commanded body torques U [N·m]; each axis' saturation limit (dotted) when the commands come near."""
+    """Figure 6: commanded body torques U [N·m], one panel per policy (τx, τy, τz in each) on shared axes; the
+    saturation limits (dotted) when the commands come near them."""
     trajs = _episode(results, episode)
-    colors = _colors(results.policies)
-    fig, axes = _grid(
-        f"Control inputs (commanded torques) — {results.scenario}, episode {episode}", "N·m", labels=TORQUE_LABELS
-    )
-    for j, ax in enumerate(axes):
-        vals = []
-        for t in trajs:
-            ax.plot(t.time, t.torque_cmd[:, j], color=colors[t.policy], lw=1.0, label=_label(t))
-            if not t.terminated:
-                vals.append(t.torque_cmd[:, j])
-        lim = _limit(vals, 0.01)
-        scale = trajs[0].torque_scale
-        if scale is not None and lim >= 0.5 * scale[j]:  # only when the limit is within sight
-            ax.axhline(scale[j], color="k", ls=":", lw=1, label="saturation (|action| = 1)")
-            ax.axhline(-scale[j], color="k", ls=":", lw=1)
-            lim = max(lim, 1.1 * scale[j])
+    fig, axes = _panels(len(trajs))
+    fig.suptitle(f"Control inputs (commanded torques) — {results.scenario}, episode {episode}")
+    axis_colors = ("tab:blue", "tab:orange", "tab:green")
+    lim = _limit([t.torque_cmd for t in _stable(trajs)], 0.01)
+    scale = trajs[0].torque_scale
+    near = scale is not None and lim >= 0.5 * float(np.min(scale))
+    if near:
+        lim = max(lim, 1.1 * float(np.max(scale)))
+    for ax, t in zip(axes, trajs):
+        for j, label in enumerate(TORQUE_LABELS):
+            ax.plot(t.time, t.torque_cmd[:, j], color=axis_colors[j], lw=0.8, label=label)
+            if near:
+                ax.axhline(scale[j], color=axis_colors[j], ls=":", lw=0.8)
+                ax.axhline(-scale[j], color=axis_colors[j], ls=":", lw=0.8)
+        rms = float(np.sqrt(np.mean(np.sum(t.torque_cmd**2, axis=1)))) if len(t.time) else float("nan")
+        ax.set_title(f"{_label(t)}\nRMS ‖τ‖ {rms:.3g} N·m", fontsize=8)
         ax.set_ylim(-lim, lim)
-    return _finish(fig, axes, trajs)
+        ax.grid(alpha=0.3)
+    if near:
+        axes[0].plot([], [], "k:", lw=0.8, label="saturation (|action| = 1)")
+    for ax in axes:
+        if ax.get_subplotspec().is_first_col():
+            ax.set_ylabel("torque [N·m]")
+        if ax.get_subplotspec().is_last_row() or ax is axes[-1]:
+            ax.set_xlabel("time [s]")
+            ax.xaxis.set_tick_params(labelbottom=True)
+    return _finish(fig, list(axes), trajs)
 
 
 METRIC_TITLES = {
@@ -238,46 +310,49 @@ METRIC_TITLES = {
 
 
 def metric_distributions(results: Results) -> bytes:
-    """Box plots with every episode as a dot (deterministic jitter), one panel per metric, policies side by side."""
+    """Box plots with every episode as a dot (deterministic jitter), one panel per metric, the policies along
+    the y axis (top to bottom in evaluation order, names written once per row of panels)."""
     plt = _plt()
     cols = list(METRIC_TITLES)
     ncol = 4
     nrow = int(np.ceil(len(cols) / ncol))
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.0 * nrow))
+    n = len(results.policies)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.6 * ncol + 1.5, (0.28 * n + 0.9) * nrow + 0.6),
+                             sharey=True, layout="constrained")  # fmt: skip
     fig.suptitle(
         f"Per-episode metrics — {results.scenario}, {len(results.seeds)} episodes per policy (identical seeds)"
     )
     colors = _colors(results.policies)
     rng = np.random.default_rng(0)
+    y = np.arange(n)[::-1]  # first policy on top
     for ax, col in zip(axes.ravel(), cols):
         data = [results.column(col, p) for p in results.policies]
         clean = [d[np.isfinite(d)] for d in data]
         if col == "terminated":  # a 0/1 flag: the crash rate as bars reads better than boxes
             rates = [float(np.mean(c)) if c.size else 0.0 for c in clean]
-            ax.bar(np.arange(len(data)), rates, color=[colors[p] for p in results.policies], alpha=0.8)
-            ax.set_ylim(0, 1.05)
+            ax.barh(y, rates, color=[colors[p] for p in results.policies], alpha=0.8, height=0.6)
+            ax.set_xlim(0, 1.05)
         else:
             ax.boxplot(
                 [c if c.size else np.array([np.nan]) for c in clean],
-                positions=np.arange(len(data)),
-                widths=0.5,
+                positions=y,
+                widths=0.55,
                 showfliers=False,
                 medianprops={"color": "k"},
+                orientation="horizontal",
             )
-            for i, (p, c) in enumerate(zip(results.policies, clean)):
-                jitter = rng.uniform(-0.15, 0.15, size=c.size)
-                ax.scatter(i + jitter, c, s=10, color=colors[p], alpha=0.7, zorder=3)
-        ax.set_xticks(np.arange(len(data)))
-        ax.set_xticklabels(results.policies, rotation=20, fontsize=8)
+            for yi, p, c in zip(y, results.policies, clean):
+                jitter = rng.uniform(-0.18, 0.18, size=c.size)
+                ax.scatter(c, yi + jitter, s=9, color=colors[p], alpha=0.7, zorder=3)
+        ax.set_yticks(y, results.policies, fontsize=8)
         ax.set_title(METRIC_TITLES[col], fontsize=9)
-        ax.grid(alpha=0.3, axis="y")
+        ax.grid(alpha=0.3, axis="x", which="both")
         if col.startswith(("rmse", "maxerr", "energy")) and all(c.size and np.all(c > 0) for c in clean):
             span = max(float(np.max(c)) for c in clean) / max(min(float(np.min(c)) for c in clean), 1e-12)
             if span > 50:
-                ax.set_yscale("log")
+                ax.set_xscale("log")
     for ax in axes.ravel()[len(cols) :]:
         ax.axis("off")
-    fig.tight_layout()
     return _png(fig)
 
 

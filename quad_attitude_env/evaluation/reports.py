@@ -20,12 +20,20 @@ if TYPE_CHECKING:
 
 
 # ---- the summary --------------------------------------------------------------------------------------------
-def summarize(results: Results, n_boot: int = 2000, seed: int = 0) -> dict[str, Any]:
+REFERENCE_POLICY = "pid"
+"""The default policy every other one is compared with in ``summary.md``."""
+
+
+def summarize(
+    results: Results, n_boot: int = 2000, seed: int = 0, reference: str | None = REFERENCE_POLICY
+) -> dict[str, Any]:
     """Per-policy mean and IQM with 95 % percentile-bootstrap intervals for every metric, and paired
-    differences ``A − B`` between every two policies (per-episode differences on identical seeds, bootstrap
-    interval of their mean; ``p_a_less`` is the fraction of episodes with A < B). The bootstrap generator is
-    seeded with ``seed``, so the summary is deterministic. Metrics with no finite value in any episode (the
-    step-response columns without reference steps) are left out."""
+    differences ``A − B`` between every two policies (``paired``: per-episode differences on identical seeds,
+    bootstrap interval of their mean; ``p_a_less`` is the fraction of episodes with A < B). ``reference`` names
+    the policy the readable summary compares every other one with (``vs_reference[p]`` = the pair ``p −
+    reference``; the first policy if ``reference`` was not evaluated; ``reference`` in the result says which).
+    The bootstrap generator is seeded with ``seed``, so the summary is deterministic. Metrics with no finite
+    value in any episode (the step-response columns without reference steps) are left out."""
     metrics = [c for c in METRIC_COLUMNS if np.isfinite(results.column(c)).any()]
     per_policy: dict[str, Any] = {}
     for name in results.policies:
@@ -44,8 +52,17 @@ def summarize(results: Results, n_boot: int = 2000, seed: int = 0) -> dict[str, 
                 for col in metrics
             }
             paired[f"{a} - {b}"] = {"a": a, "b": b, "identical_inputs": same, "metrics": diffs}
+    ref = reference if reference in results.policies else results.policies[0]
+    vs_reference = {}
+    for p in results.policies:
+        if p != ref:
+            vs_reference[p] = {
+                col: S.paired_difference(results.column(col, p), results.column(col, ref), n_boot=n_boot, seed=seed)
+                for col in metrics
+            }
     bootstrap = {"n_boot": n_boot, "seed": seed, "level": S.CI_LEVEL}
-    out = {"per_policy": per_policy, "paired": paired, "bootstrap": bootstrap}
+    out = {"per_policy": per_policy, "paired": paired, "reference": ref, "vs_reference": vs_reference,
+           "bootstrap": bootstrap}  # fmt: skip
     margins = stability_margins_of(results)
     if margins is not None:
         out["stability_margins"] = margins
@@ -236,16 +253,22 @@ def summary_markdown(results: Results, summary: dict[str, Any], config: dict[str
     lines += ["", "## IQM [95 % CI]", "", *_header("metric", pols)]
     for col in metrics:
         lines.append(_row(col, (_ci(pp[p][col], "iqm") for p in pols)))
-    if summary["paired"]:
-        pairs = list(summary["paired"])
+    if summary.get("vs_reference"):
+        ref = summary["reference"]
+        others = list(summary["vs_reference"])
         lines += [
             "",
-            "## Paired differences A − B, mean over episodes [95 % CI] (negative = A lower)",
+            f"## Paired differences to `{ref}`: policy − {ref}, mean over episodes [95 % CI] (negative = lower "
+            f"than {ref})",
             "",
-            *_header("metric", pairs),
+            f"Per seed, each policy's metric minus `{ref}`'s on the same episode; every other pair of policies is "
+            "in summary.json (`paired`).",
+            "",
+            *_header("metric", [f"{p} − {ref}" for p in others]),
         ]
         for col in metrics:
-            lines.append(_row(col, (_ci(summary["paired"][k]["metrics"][col], "mean_diff") for k in pairs)))
+            lines.append(_row(col, (_ci(summary["vs_reference"][p][col], "mean_diff") for p in others)))
+    if summary["paired"]:
         same = all(v["identical_inputs"] for v in summary["paired"].values())
         lines += ["", f"Identical exogenous inputs across policies (fingerprints): {'yes' if same else 'NO'}."]
     if "stability_margins" in summary:
@@ -350,13 +373,14 @@ def write_outputs(
     jobs: int = 1,
     n_boot: int = 2000,
     summary: dict[str, Any] | None = None,
+    reference: str | None = REFERENCE_POLICY,
 ) -> dict[str, str]:
     """Write ``episodes.csv``, ``summary.json``, ``summary.md``, the figures and (optionally)
     ``paper_table.md`` into ``out_dir``, each atomically. Returns {name: path}."""
     out = os.fspath(out_dir)
     os.makedirs(out, exist_ok=True)
     paths: dict[str, str] = {}
-    summary = summary if summary is not None else summarize(results, n_boot=n_boot)
+    summary = summary if summary is not None else summarize(results, n_boot=n_boot, reference=reference)
     config = run_configuration(results, argv=argv, jobs=jobs)
 
     def put(name: str, data: str | bytes) -> None:

@@ -367,7 +367,7 @@ def stress_figure(agg: Mapping[str, Any], policies: Sequence[str]) -> bytes:
     from .plots import _colors, _plt, _png
 
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, ax = plt.subplots(figsize=(7.6, 4.0), layout="constrained")
     colors = _colors(policies)
     for p in policies:
         cells_p = sorted(agg["cells"].values(), key=lambda c: c[p]["mean"])
@@ -380,7 +380,7 @@ def stress_figure(agg: Mapping[str, Any], policies: Sequence[str]) -> bytes:
     ax.set_ylabel(f"cell mean {METRIC} [deg]")
     ax.set_yscale("log")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside right upper", fontsize=8, frameon=False)
     ax.set_title("Stress suite: cells sorted by mean RMSE (x = a crash in the cell)")
     return _png(fig)
 
@@ -390,7 +390,7 @@ def axis_figure(agg: Mapping[str, Any], axis: Axis, policies: Sequence[str]) -> 
     from .plots import _colors, _plt, _png
 
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    fig, ax = plt.subplots(figsize=(7.6, 4.0), layout="constrained")
     x = np.arange(len(axis.levels), dtype=float)
     colors = _colors(policies)
     for p in policies:
@@ -411,7 +411,7 @@ def axis_figure(agg: Mapping[str, Any], axis: Axis, policies: Sequence[str]) -> 
     ax.set_ylabel(f"{METRIC} [deg]")
     ax.set_yscale("log")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside right upper", fontsize=8, frameon=False)
     ax.set_title(f"Robustness: {axis.name} (mean, 95 % CI, ✗ crashes)")
     return _png(fig)
 
