@@ -500,11 +500,42 @@ def run_trials(
         with Heartbeat(study, trials):
             feasible, values = _run_batch(study, trials, space, scenario, env_args, config, worker, commit, rollout)
         done += len(trials)
-        best = min(values.values())
-        log(
-            f"[{study.study_name}] {done}/{n_trials} trials ({worker}): {len(feasible)}/{len(trials)} feasible, "
-            f"batch best {best:.4f}; {time.time() - t0:.0f} s"
-        )
+        log(progress_line(study, config, trials, feasible, done, n_trials, worker, time.time() - t0))
+
+
+def _violated(trial, config: TuningConfig) -> list[str]:
+    """The names of the constraints ``trial`` violates (its ``constraints`` user attribute > 0)."""
+    values = trial.user_attrs.get("constraints", [])
+    if config.criterion == "margins":
+        names = list(CONSTRAINT_NAMES)
+    elif len(values) == len(AXES):  # the simulation criterion's pre-filter
+        names = [f"{axis}.closed_loop_unstable" for axis in AXES]
+    else:
+        names = criterion_constraint_names()
+    return [n for n, v in zip(names, values) if v > 0]
+
+
+def progress_line(study, config: TuningConfig, trials, feasible, done: int, n_trials: int, worker: str,
+                  elapsed_s: float) -> str:  # fmt: skip
+    """One line after a batch: this worker's trial count, the batch's and the study's feasible counts, the
+    study's best feasible objective (never the penalty of an infeasible trial) and, while nothing is feasible,
+    which constraints the batch violated most often."""
+    complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    ok = feasible_trials(study)
+    line = (f"[{study.study_name}] {done}/{n_trials} trials ({worker}): {len(feasible)}/{len(trials)} feasible in "
+            f"this batch, {len(ok)}/{len(complete)} in the study")  # fmt: skip
+    if ok:
+        line += f"; best feasible {ok[0].value:.4f} (trial {ok[0].number})"
+    else:
+        counts: dict[str, int] = {}
+        for trial in trials:
+            for name in _violated(trial, config):
+                counts[name] = counts.get(name, 0) + 1
+        top = sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))[:3]
+        why = ", ".join(f"{name} in {n}/{len(trials)}" for name, n in top) or "none recorded"
+        line += (f"; no feasible trial yet (an infeasible trial scores {INFEASIBLE_COST:g} + its violations, not "
+                 f"an objective); violated most often: {why}")  # fmt: skip
+    return line + f"; {elapsed_s:.0f} s"
 
 
 def _run_batch(study, trials, space, scenario, env_args, config, worker, commit, rollout):

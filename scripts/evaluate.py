@@ -152,6 +152,7 @@ RESULT_FIELDS = ("policies", "scenario", "episodes", "seed_offset", "episode_sec
                  "settling_band_deg", "n_boot", "stochastic", "suite", "reference_policy", "paper_table",
                  "plot_episode", "no_plots")  # fmt: skip
 """The options that decide what ``--out`` holds (not: --out, --force, --backend, --jobs, --quiet)."""
+
 def configuration(a: EvaluateArgs) -> dict:
     """What decides the results of a run: its options of :data:`RESULT_FIELDS` (with ``--suite stress``, also
     ``--stress-k``), without those left at None/False (so a default stays a default)."""

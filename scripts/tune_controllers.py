@@ -16,9 +16,9 @@ Usage::
     # of the same command stops at exactly 200 COMPLETE trials
     .venv/bin/python scripts/tune_controllers.py --controller pid --storage postgresql://user@host/db \\
         --study-name pid-robust --n-trials 100 --total-trials 200 --seed 1 --out runs/tune-pid
-    # write the best feasible trial into controllers/tuned_gains.json (entry pid_tuned) with its provenance
-    .venv/bin/python scripts/tune_controllers.py --export --storage sqlite:///runs/tune-pid/optuna.db \\
-        --study-name pid-default-cmaes
+    # the best feasible trial as runs/tune-pid/tuned_gains.json (the shipped gains with entry pid_tuned replaced,
+    # with its provenance); add --install to also replace controllers/tuned_gains.json
+    .venv/bin/python scripts/tune_controllers.py --export --out runs/tune-pid
     # the robust/nominal trade-off of every preset: margins, RMSE on seeds 0..19 with +0/+10/+20 ms actuation delay
     .venv/bin/python scripts/tune_controllers.py --trade-off --episodes 20 --out runs/trade-off
 """
@@ -50,7 +50,7 @@ from controllers.tuning import (
     open_study,
     run_trials,
 )
-from quad_attitude_env.evaluation.outputs import OutputInUse, claim
+from quad_attitude_env.evaluation.outputs import OutputInUse, OutputMismatch, claim, default_out
 from quad_attitude_env.evaluation.reports import margins_markdown, stability_margins_of
 from quad_attitude_env.provenance import atomic_write
 from quad_attitude_env.scenarios import SCENARIOS
@@ -102,8 +102,14 @@ class Args:
         default=False,
         metadata={"help": "Simulation criterion: reject a closed-loop-unstable linearization before rolling out."},
     )
-    out: Path = field(
-        default=Path("runs/tune"), metadata={"help": "Output directory (the default SQLite storage lives here)."}
+    out: Path | None = field(
+        default=None,
+        metadata={"help": "Output directory (the default SQLite storage lives here). Default: follows from the "
+                  "configuration: runs/tune for the default study, else runs/tune-<what differs>-<hash>; "
+                  "runs/trade-off... for --trade-off."},
+    )  # fmt: skip
+    force: bool = field(
+        default=False, metadata={"help": "Write into an --out that holds results of a different configuration."}
     )
     sampler: str = field(default="cmaes", metadata={"help": "Optuna sampler."})
     seed: int = field(default=0, metadata={"help": "Sampler seed (give each worker of one study its own)."})
@@ -114,11 +120,15 @@ class Args:
     )
     batch: int = field(default=8, metadata={"help": "Trials asked together and rolled out as one batch."})
     export: bool = field(
-        default=False, metadata={"help": "Instead of tuning: write the study's best feasible trial to --gains-out."}
-    )
-    gains_out: Path = field(
-        default_factory=lambda: TUNED_GAINS_PATH, metadata={"help": "Tuned-gains JSON written by --export."}
-    )
+        default=False,
+        metadata={"help": "Instead of tuning: write the study's best feasible trial as OUT/tuned_gains.json (the "
+                  "shipped gains file with that entry replaced); the shipped file is untouched unless --install."},
+    )  # fmt: skip
+    install: bool = field(
+        default=False,
+        metadata={"help": f"With --export: also replace the shipped {TUNED_GAINS_PATH.name} "
+                  "(controllers/tuned_gains.json) with it."},
+    )  # fmt: skip
     preset: str = field(default="tuned", metadata={"help": "Entry written by --export: <controller>_<preset>."})
     convergence: bool = field(
         default=False,
@@ -153,7 +163,7 @@ def parse_args(argv=None) -> Args:
         if isinstance(default, bool):
             parser.add_argument(flag, action="store_true", help=doc)
         else:
-            kind = Path if isinstance(default, Path) else type(default)
+            kind = Path if isinstance(default, Path) or f.name == "out" else type(default)
             parser.add_argument(flag, type=kind, default=default, choices=CHOICES.get(f.name), help=doc)
     args = Args(**vars(parser.parse_args(argv)))
     if args.n_trials < 1 or args.episodes < 1 or args.batch < 1 or args.heartbeat_interval < 1:
@@ -165,7 +175,43 @@ def parse_args(argv=None) -> Args:
                      f"got {args.grace_period}")
     if not args.episode_seconds > 0 or not args.k >= 1:
         parser.error("--episode-seconds must be > 0 and --k >= 1")
+    if args.install and not args.export:
+        parser.error("--install goes with --export (it installs the exported gains)")
+    if args.out is None:
+        base, config, defaults = _out_configuration(args)
+        args.out = Path(default_out(base, config, defaults))
     return args
+
+
+def _tuning_config(args: Args) -> TuningConfig:
+    return TuningConfig(
+        controller=args.controller, scenario=args.scenario, episodes=args.episodes, seed_base=args.seed_base,
+        episode_seconds=args.episode_seconds, sampler=args.sampler, criterion=args.criterion, k=args.k,
+        prefilter=args.prefilter,
+    )  # fmt: skip
+
+
+def _study_name(args: Args) -> str:
+    return args.study_name or f"{args.controller}-{args.criterion}-{args.scenario}-{args.sampler}"
+
+
+def study_configuration(config: TuningConfig, study_name: str) -> dict:
+    """What a tuning ``--out`` holds: one study (its name and objective). Its export and convergence files
+    belong to it."""
+    return {"command": "tune", "study": study_name, **config.to_dict()}
+
+
+def _out_configuration(args: Args) -> tuple[str, dict, dict]:
+    """(default directory, configuration, the default run's configuration) of this invocation's --out."""
+    if args.trade_off:
+        return "runs/trade-off", trade_off_configuration(args), trade_off_configuration(Args())
+    defaults = Args()
+    return ("runs/tune", study_configuration(_tuning_config(args), _study_name(args)),
+            study_configuration(_tuning_config(defaults), _study_name(defaults)))  # fmt: skip
+
+
+def trade_off_configuration(args: Args) -> dict:
+    return {"command": "trade-off", "scenario": args.scenario, "episodes": args.episodes}
 
 
 TRADE_OFF_POLICIES = {
@@ -261,45 +307,66 @@ def write_convergence(history: dict, title: str, out: Path) -> None:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    config = TuningConfig(
-        controller=args.controller, scenario=args.scenario, episodes=args.episodes, seed_base=args.seed_base,
-        episode_seconds=args.episode_seconds, sampler=args.sampler, criterion=args.criterion, k=args.k,
-        prefilter=args.prefilter,
-    )  # fmt: skip
+    config = _tuning_config(args)
     storage = args.storage or f"sqlite:///{(args.out / 'optuna.db').resolve()}"
-    study_name = args.study_name or f"{args.controller}-{args.criterion}-{args.scenario}-{args.sampler}"
-    if args.export:
-        if study_name not in optuna.get_all_study_names(storage):
-            sys.exit(f"error: no study {study_name!r} in {storage}; studies: {optuna.get_all_study_names(storage)}")
-        try:
-            entry = export_best(storage, study_name, out=args.gains_out, preset=args.preset)
-        except ValueError as e:
-            sys.exit(f"error: {e}")
-        print(json.dumps({k: entry[k] for k in ("trials", "objective", "margins")}, indent=1))
-        print(f"wrote {args.gains_out} entry {entry['config']['controller']}_{args.preset}")
-        return 0
-    if args.convergence:
-        if study_name not in optuna.get_all_study_names(storage):
-            sys.exit(f"error: no study {study_name!r} in {storage}; studies: {optuna.get_all_study_names(storage)}")
-        args.out.mkdir(parents=True, exist_ok=True)
-        history = convergence(optuna.load_study(storage=storage, study_name=study_name))
-        write_convergence(history, study_name, args.out)
-        print(f"{study_name}: {history['n']} trials, {history['feasible']} feasible, best feasible "
-              f"{history['trials'][-1]['best_feasible']:.4f}, change over the last quarter "
-              f"{100 * history['last_quarter_change']:.2f} %; wrote {args.out}/convergence.csv/.png")  # fmt: skip
-        return 0
+    study_name = _study_name(args)
     try:
+        if args.export or args.convergence:
+            if study_name not in optuna.get_all_study_names(storage):
+                sys.exit(f"tune_controllers.py: error: no study {study_name!r} in {storage}; studies: "
+                         f"{optuna.get_all_study_names(storage)}")  # fmt: skip
+            study = optuna.load_study(storage=storage, study_name=study_name)
+            recorded = TuningConfig.from_dict(json.loads(study.user_attrs["config"]))
+            with claim(args.out, config=study_configuration(recorded, study_name), force=args.force):
+                return export(args, storage, study_name) if args.export else convergence_files(args, study)
         if args.trade_off:
-            with claim(args.out):
+            with claim(args.out, config=trade_off_configuration(args), force=args.force):
                 text, data = trade_off(args.scenario, args.episodes)
                 atomic_write(args.out / "trade_off.md", text)
                 atomic_write(args.out / "trade_off.json", json_dumps(data, indent=1) + "\n")
             print(text)
             return 0
-        with claim(args.out) if not args.storage else contextlib.nullcontext():  # the SQLite file lives in --out
+        # the SQLite file lives in --out; with a shared --storage, many workers write one study and no --out
+        hold = claim(args.out, config=study_configuration(config, study_name), force=args.force)
+        with hold if not args.storage else contextlib.nullcontext():
             tune(args, config, storage, study_name)
-    except OutputInUse as e:
+    except (OutputInUse, OutputMismatch) as e:
         sys.exit(f"tune_controllers.py: error: {e}")
+    return 0
+
+
+def export(args: Args, storage: str, study_name: str) -> int:
+    """``--export``: ``OUT/tuned_gains.json`` = the shipped gains file with the study's best feasible trial as
+    entry ``<controller>_<preset>``; with ``--install`` the shipped file is replaced by it."""
+    gains = args.out / TUNED_GAINS_PATH.name
+    if not gains.exists() and TUNED_GAINS_PATH.exists():
+        atomic_write(gains, TUNED_GAINS_PATH.read_text())  # start from the shipped entries
+    try:
+        entry = export_best(storage, study_name, out=gains, preset=args.preset)
+    except ValueError as e:
+        sys.exit(f"tune_controllers.py: error: {e}")
+    name = f"{entry['config']['controller']}_{args.preset}"
+    print(json.dumps({k: entry[k] for k in ("trials", "objective", "margins")}, indent=1))
+    print(f"wrote {gains} entry {name}")
+    if args.install:
+        atomic_write(TUNED_GAINS_PATH, gains.read_text())
+        print(f"installed {gains} as {TUNED_GAINS_PATH} (entry {name})")
+    else:
+        print(f"the shipped {TUNED_GAINS_PATH} is unchanged; add --install to replace it with this file")
+    return 0
+
+
+def convergence_files(args: Args, study: optuna.Study) -> int:
+    """``--convergence``: ``OUT/convergence.csv``/``.png`` of the study."""
+    history = convergence(study)
+    if not history["trials"]:
+        sys.exit(f"tune_controllers.py: error: study {study.study_name!r} has no complete trial")
+    write_convergence(history, study.study_name, args.out)
+    best = history["trials"][-1]["best_feasible"]
+    print(f"{study.study_name}: {history['n']} trials, {history['feasible']} feasible, "
+          + (f"best feasible {best:.4f}" if np.isfinite(best) else "no feasible trial")
+          + f", change over the last quarter {100 * history['last_quarter_change']:.2f} %; "
+          f"wrote {args.out}/convergence.csv/.png")  # fmt: skip
     return 0
 
 

@@ -17,7 +17,7 @@ import pytest
 
 import quad_attitude_env  # noqa: F401  (registers QuadAttitude-v0)
 from controllers import CascadePID, PIDParams, PPNPIParams
-from controllers.base import load_tuned
+from controllers.base import TUNED_GAINS_PATH, load_tuned
 from controllers.tuning import (
     INFEASIBLE_COST,
     SPACES,
@@ -203,11 +203,15 @@ def test_tune_script_tunes_then_exports(tmp_path):
         "--out",
         str(tmp_path),
     ]
-    subprocess.run(tune, check=True, capture_output=True, timeout=300, env=env)  # joins: start, FEASIBLE_PID, 1 more
-    gains = tmp_path / "gains.json"
-    export = [*script, "--export", "--storage", url, "--study-name", "pid-margins-default-cmaes", "--gains-out",
-              str(gains)]  # fmt: skip
-    subprocess.run(export, check=True, capture_output=True, timeout=300, env=env)
+    refused = subprocess.run(tune, capture_output=True, text=True, timeout=300, env=env)
+    assert refused.returncode != 0 and "--force" in refused.stderr.strip().splitlines()[-1]  # an unrecorded optuna.db
+    run = subprocess.run([*tune, "--force"], check=True, capture_output=True, text=True, timeout=300, env=env)
+    assert "feasible in this batch" in run.stdout and "best feasible" in run.stdout  # start, FEASIBLE_PID, 1 more
+    shipped = TUNED_GAINS_PATH.read_bytes()
+    export = [*script, "--export", "--criterion", "margins", "--out", str(tmp_path)]
+    done = subprocess.run(export, check=True, capture_output=True, text=True, timeout=300, env=env)
+    assert "--install" in done.stdout and TUNED_GAINS_PATH.read_bytes() == shipped  # the shipped file untouched
+    gains = tmp_path / "tuned_gains.json"
     entry = json.loads(gains.read_text())["controllers"]["pid_tuned"]
     assert entry["trials"]["complete"] == 3 and entry["budget"]["episodes_total"] == 3
     assert PIDParams.tuned(gains) == SPACES["pid"].params_of(FEASIBLE_PID)
@@ -271,7 +275,10 @@ def test_the_tune_script_refuses_another_config_in_one_line(tmp_path):
     open_study(url, "pid-simulation-default-cmaes", TuningConfig(controller="pid", episodes=2), seed=0)
     cmd = [sys.executable, str(REPO / "scripts" / "tune_controllers.py"), "--controller", "pid", "--n-trials", "1",
            "--episodes", "1", "--out", str(tmp_path)]  # fmt: skip
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(REPO)})
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode != 0 and proc.stderr.count("\n") == 1 and "--force" in proc.stderr  # unrecorded files
+    proc = subprocess.run([*cmd, "--force"], capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode != 0 and proc.stderr.count("\n") == 1 and "was created with config" in proc.stderr
 
 

@@ -75,14 +75,16 @@ def _slug_part(key: str, value: Any) -> str:
         return "+".join(names[:3]) + (f"+{len(names) - 3}" if len(names) > 3 else "")
     if isinstance(value, bool) or value is None or isinstance(value, dict | list | tuple):
         return key
+    if isinstance(value, str):
+        return value
     return f"{key}{value}"
 
 
 def default_out(base: str | os.PathLike, config: Mapping[str, Any], defaults: Mapping[str, Any] | None = None) -> str:
     """The default ``--out`` of a command: ``base`` itself when ``config`` equals the command's ``defaults``
     (its documented default run), else ``<base>-<slug>-<hash>``: the slug names the keys that differ from
-    ``defaults`` (policies by name, short values inline, e.g. ``pid+ppo-episodes5``), the hash is
-    :func:`config_digest` of ``config``."""
+    ``defaults`` (policies and other names as they are, numbers after their key, e.g. ``pid+ppo-episodes5``),
+    the hash is :func:`config_digest` of ``config``."""
     base = os.fspath(base)
     defaults = dict(defaults or {})
     differ = [k for k in config if _canonical({k: config[k]}) != _canonical({k: defaults.get(k)})]
