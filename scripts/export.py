@@ -3,9 +3,9 @@
 
 Examples::
 
-    python scripts/export.py --policy pid --format c --out exports/           # exports/pid.c, exports/pid.h
-    python scripts/export.py --policy ppo --format onnx --out exports/
-    python scripts/export.py --policy all --format npz --out exports/          # every learned policy
+    python scripts/export.py --policy pid --format c          # exports/c-pid-<hash>/pid.c, pid.h
+    python scripts/export.py --policy ppo --format onnx --out exports/ppo-onnx
+    python scripts/export.py --policy all --format npz        # every learned policy, exports/npz-ppo+residual+...
     python scripts/export.py --ship                                            # npz beside the shipped zips
     python scripts/export.py --policy all --verify --seeds 20                  # the parity table
     python scripts/export.py --policy all --measure                            # the size and instruction table
@@ -23,7 +23,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from quad_attitude_env.cli import check_writable_dir, option, parse
+from quad_attitude_env.cli import check_writable_dir, fail, option, parse
+from quad_attitude_env.evaluation.outputs import OutputInUse, OutputMismatch, claim, default_out
 from quad_attitude_env.evaluation.registry import BUILTIN_POLICIES, CONTROLLER_POLICIES, LEARNED_POLICIES
 
 FORMATS = ("c", "onnx", "npz")
@@ -47,7 +48,12 @@ class ExportArgs:
         metavar="NAME|PATH",
     )
     format: str | None = option(None, "what to write into --out", choices=FORMATS)
-    out: str | None = option(None, "output directory (checked writable before any work)")
+    out: str | None = option(
+        None,
+        "output directory (checked writable before any work); default with --format: exports/<format>-<policies>-"
+        "<hash of the configuration>. An --out holding another configuration's files is refused (see --force)",
+    )
+    force: bool = option(False, "write into an --out that holds the files of a different configuration")
     verify: bool = option(False, "closed-loop parity of the C (and ONNX) against the Python policy")
     measure: bool = option(False, "Cortex-M4F size and instructions (needs gcc-arm-none-eabi and qemu-system-arm)")
     ship: bool = option(False, "write the npz exports of the shipped agents into agents/pretrained/")
@@ -78,7 +84,7 @@ def _check(args: ExportArgs) -> None:
         raise ValueError(f"--policy is required with --format/--verify/--measure; {valid}")
     if args.format:
         if args.out is None:
-            raise ValueError("--format needs --out DIR")
+            args.out = os.path.join("exports", default_out("", configuration(args), {"command": "export"}))
         if args.format in ("npz", "onnx"):
             classical = [n for n in args.policy or [] if n in CONTROLLER_POLICIES]
             if classical:
@@ -92,6 +98,16 @@ def _check(args: ExportArgs) -> None:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
     if args.trace_steps < 1:
         raise ValueError(f"--trace-steps must be >= 1, got {args.trace_steps}")
+
+
+def configuration(args: ExportArgs) -> dict:
+    """What decides the files an ``--out`` holds: the format, the policies and the checks with their sizes."""
+    config: dict = {"command": "export", "format": args.format, "policies": _names(args)}
+    if args.verify:
+        config.update(verify=True, scenarios=list(args.scenarios), seeds=args.seeds)
+    if args.measure:
+        config.update(measure=True, trace_steps=args.trace_steps)
+    return config
 
 
 def _load(name: str):
@@ -247,6 +263,17 @@ def main(argv: list[str] | None = None) -> int:
     names = _names(args)
     if args.ship:
         ship()
+    if args.out is None:
+        return _run(args, names)
+    try:
+        with claim(args.out, config=configuration(args), force=args.force):
+            return _run(args, names)
+    except (OutputInUse, OutputMismatch) as exc:
+        fail(str(exc), "export.py")
+
+
+def _run(args: ExportArgs, names: list[str]) -> int:
+    """The --format, --verify and --measure work of :func:`main`."""
     if args.format:
         from agents.export.writer import export
 

@@ -90,8 +90,11 @@ def default_out(base: str | os.PathLike, config: Mapping[str, Any], defaults: Ma
     differ = [k for k in config if _canonical({k: config[k]}) != _canonical({k: defaults.get(k)})]
     if defaults and not differ:
         return base
-    slug = "-".join(_slug_part(k, config[k]) for k in differ)
-    slug = re.sub(r"[^A-Za-z0-9_.+=-]+", "_", slug).strip("_-")[:48].rstrip("_-")
+    slug = ""
+    for part in (re.sub(r"[^A-Za-z0-9_.+=]+", "_", _slug_part(k, config[k])).strip("_") for k in differ):
+        if len(slug) + len(part) + 1 > 48:  # whole parts only; the hash tells the rest apart
+            break
+        slug = f"{slug}-{part}" if slug else part
     return "-".join(part for part in (base, slug, config_digest(config)) if part)
 
 
@@ -103,8 +106,11 @@ def _recorded(out: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) and "digest" in data else None
 
 
-def check_config(out: str | os.PathLike, config: Mapping[str, Any], force: bool = False) -> None:
-    """:class:`OutputMismatch` unless ``out`` is missing, empty, or holds results of ``config`` (or ``force``)."""
+def check_config(
+    out: str | os.PathLike, config: Mapping[str, Any], force: bool = False, ignore: tuple[str, ...] = ()
+) -> None:
+    """:class:`OutputMismatch` unless ``out`` is missing, empty, or holds results of ``config`` (or ``force``);
+    the keys ``ignore`` are left out of the comparison (a resumed training run may extend its budget)."""
     out = Path(out)
     if force or not out.is_dir():
         return
@@ -120,8 +126,10 @@ def check_config(out: str | os.PathLike, config: Mapping[str, Any], force: bool 
     if recorded["digest"] == config_digest(config):
         return
     old = recorded.get("config", {})
-    keys = sorted(set(old) | set(config))
+    keys = sorted((set(old) | set(config)) - set(ignore))
     differ = [k for k in keys if _canonical({k: old.get(k)}) != _canonical({k: config.get(k)})]
+    if ignore and not differ:
+        return
     raise OutputMismatch(
         f"{out} holds results of a different configuration (differs in: {', '.join(differ) or 'digest'}); "
         "choose another --out (or omit it: the default follows from the configuration), or --force to replace them"
@@ -169,13 +177,14 @@ def claim(
     command: str | None = None,
     config: Mapping[str, Any] | None = None,
     force: bool = False,
+    ignore: tuple[str, ...] = (),
 ) -> Iterator[Path]:
     """Hold ``out`` (created if missing) as its only writer for the ``with`` block; yields it as a ``Path``.
 
     Raises :class:`OutputInUse` if a live process holds it. ``command`` is recorded in the lock (default: this
-    process's command line). With ``config``, :func:`check_config` runs under the lock (``force`` skips it)
-    and the configuration is recorded in ``OUT/.config.json``. On exit the lock is removed, and ``out`` too if
-    this claim created it and nothing but the configuration record is in it."""
+    process's command line). With ``config``, :func:`check_config` runs under the lock (``force`` skips it,
+    ``ignore`` as there) and the configuration is recorded in ``OUT/.config.json``. On exit the lock is removed,
+    and ``out`` too if this claim created it and nothing but the configuration record is in it."""
     out = Path(out)
     created = _missing(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -195,7 +204,7 @@ def claim(
         os.ftruncate(fd, 0)
         os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
         if config is not None:
-            check_config(out, config, force)
+            check_config(out, config, force, ignore)
             _write_config(out, config)
         yield out
     finally:

@@ -89,6 +89,32 @@ def _evaluations(
     }
 
 
+FINAL_EPISODES = 8
+"""Episodes (seeds 0..7) of the evaluation printed at the end of a training run."""
+
+
+def final_evaluation(run_dir: str | Path, episodes: int = FINAL_EPISODES, baseline: str = "pid") -> str:
+    """The line a training script prints at the end of a run: the trained agent of ``run_dir`` (its
+    ``meta.json`` gives the training scenario and env overrides) and ``baseline`` on seeds ``0..episodes-1``
+    (:func:`compare`): mean 3-axis RMSE [deg] with its 95 % bootstrap interval, crashes, and the paired
+    difference agent − baseline."""
+    run_dir = Path(run_dir)
+    meta = json.loads((run_dir / "meta.json").read_text())
+    env_kwargs = {k: v for k, v in meta.get("env_kwargs", {}).items() if k != "reward"}
+    scenario = env_kwargs.pop("scenario", "default")
+    result = compare(run_dir, "trained", scenario, episodes, (baseline,), **env_kwargs)
+
+    def one(name: str) -> str:
+        p = result["policies"][name]
+        lo, hi = p["ci"]
+        return f"{name} {p['rmse_mean_deg']:.3f}° [{lo:.3f}, {hi:.3f}], {p['terminations']}/{episodes} crashed"
+
+    parts = [one(n) for n in result["policies"]]
+    for pair, d in result["paired"].items():
+        parts.append(f"{pair.replace(' - ', ' − ')} {d['mean_diff']:+.3f}° [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]")
+    return f"final evaluation on {scenario} (seeds 0..{episodes - 1}, mean 3-axis RMSE): " + "; ".join(parts)
+
+
 def compare(
     agent_path: str | Path,
     name: str,
