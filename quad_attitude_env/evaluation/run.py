@@ -36,12 +36,31 @@ from .registry import make_policy, policy_config
 # ---- results ----------------------------------------------------------------------------------------------
 @dataclass(repr=False)
 class Results:
-    """Output of :func:`evaluate`.
+    """What :func:`evaluate` returns: every episode of every policy, as rows and (optionally) trajectories.
 
-    ``rows`` holds one dict per (policy, episode), policy-major in the order the policies were given, with the
-    :data:`~quad_attitude_env.columns.EPISODE_COLUMNS`; ``wall_times[policy]`` the seconds per episode;
-    ``trajectories[policy]`` the :class:`~quad_attitude_env.rollout.Trajectory` of each episode (if kept);
-    ``config`` what ran (scenario, overrides, seeds, policies).
+    Attributes:
+        scenario: the scenario's name (``"default"``, or a custom :class:`~quad_attitude_env.scenarios.Scenario`'s).
+        seeds: the reset seeds; episode ``k`` of every policy used ``seeds[k]``.
+        policies: the policy names, in the order given (the order of ``rows``, figures and tables).
+        rows: one dict per (policy, episode), policy-major, with the
+            :data:`~quad_attitude_env.columns.EPISODE_COLUMNS` (``policy``, ``episode``, ``seed``,
+            ``fingerprint``, the metrics: RMSE and max error per axis [deg], settling time [s], effort [N·m],
+            envelope violations, return, crash flag; documented in
+            :data:`~quad_attitude_env.columns.COLUMN_DOCS`) — the rows of ``episodes.csv``.
+        wall_times: ``{policy: [seconds per episode]}`` (a batch's wall time shared by its rows).
+        trajectories: ``{policy: [Trajectory per episode]}`` (:class:`~quad_attitude_env.rollout.Trajectory`:
+            time, true and reference angles, rates, torques, ...), empty with ``keep_trajectories=False``.
+        config: what ran: ``scenario``, ``scenario_config`` (the full scenario), ``env_overrides``, ``seeds``,
+            ``deterministic``, ``settling_band_rad`` and per policy its class, spec and parameters
+            (:func:`~.registry.policy_config`).
+
+    >>> res = evaluate(["pid", "ppo"], scenario="default", seeds=range(4))  # doctest: +SKIP
+    >>> res.column("rmse_mean_deg", policy="pid")        # (4,) floats, episode order  # doctest: +SKIP
+    >>> res.episodes("ppo")[0]["fingerprint"] == res.episodes("pid")[0]["fingerprint"]  # same inputs  # doctest: +SKIP
+    True
+    >>> from quad_attitude_env.evaluation.reports import summarize, write_outputs  # doctest: +SKIP
+    >>> summary = summarize(res, reference="pid")  # means, IQMs, CIs, paired differences  # doctest: +SKIP
+    >>> write_outputs(res, "results/mine")  # episodes.csv, summary.md/.json, figures  # doctest: +SKIP
     """
 
     scenario: str
@@ -60,7 +79,10 @@ class Results:
         )
 
     def column(self, name: str, policy: str | None = None) -> np.ndarray:
-        """Values of column ``name`` in episode order, for one policy (or all rows)."""
+        """Values of column ``name`` (one of :data:`~quad_attitude_env.columns.EPISODE_COLUMNS`) in episode
+        order, for one ``policy`` or, by default, every row (policy-major). Text columns (``policy``,
+        ``fingerprint``, ``rate_reference``) come as an object array, the others as floats (flags as 0/1, a
+        missing value as NaN). ``KeyError`` for an unknown column."""
         rows = self.rows if policy is None else [r for r in self.rows if r["policy"] == policy]
         values = [r[name] for r in rows]
         if name in ("policy", "fingerprint", "rate_reference"):
@@ -68,6 +90,7 @@ class Results:
         return np.asarray(values, dtype=float)
 
     def episodes(self, policy: str) -> list[dict[str, Any]]:
+        """The rows of ``policy``, in episode order (empty for a name that was not evaluated)."""
         return [r for r in self.rows if r["policy"] == policy]
 
 
