@@ -36,8 +36,11 @@ def _plt():
 
 
 def _png(fig) -> bytes:
+    """The figure as PNG bytes (110 dpi). A figure with a layout engine is laid out already; the others are
+    cropped to their content (``bbox_inches="tight"``, which costs a second render)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    tight = None if fig.get_layout_engine() is not None else "tight"
+    fig.savefig(buf, format="png", dpi=110, bbox_inches=tight)
     _plt().close(fig)
     return buf.getvalue()
 
