@@ -109,3 +109,35 @@ def test_batched_cells_give_the_rows_of_cell_by_cell_evaluation():
     for name, scenario in cells:
         one = evaluate(dict(built), scenario=scenario, seeds=seeds, keep_trajectories=False).rows
         assert json_dumps(batched[name]) == json_dumps(one), name
+
+
+def test_commands_in_order_leave_every_earlier_output_as_it_was(tmp_path: Path):
+    """The documented sequence: the main evaluation, then variants without --out; each lands in its own
+    directory and the earlier ones stay byte-identical."""
+    import os
+    import subprocess
+    import sys
+
+    from script_runs import ROOT
+
+    small = ["--policies", "zero", "pid", "--episodes", "1", "--episode-seconds", "0.3", "--no-plots", "--quiet"]
+    commands = [
+        small,
+        [*small, "--disturbances", '{"gust": false}'],
+        [*small, "--reference", '{"kind": "steps"}'],
+        [*small, "--scenario", "seed"],
+    ]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    snapshots: list[dict[str, bytes]] = []
+    for argv in commands:
+        proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), *argv], cwd=tmp_path, env=env,
+                              capture_output=True, text=True, timeout=300)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        for snap in snapshots:  # every earlier output unchanged
+            assert {p: (tmp_path / p).read_bytes() for p in snap} == snap
+        seen = {name for snap in snapshots for name in snap}
+        files = [p for p in (tmp_path / "results").rglob("*") if p.is_file()]
+        snapshots.append({str(p.relative_to(tmp_path)): p.read_bytes() for p in files
+                          if str(p.relative_to(tmp_path)) not in seen})  # fmt: skip
+    dirs = sorted(p.name for p in (tmp_path / "results").iterdir())
+    assert len(dirs) == len(commands) and all(d.startswith(("default-", "seed-")) for d in dirs), dirs
