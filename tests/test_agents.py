@@ -49,7 +49,8 @@ def _run(*args: str) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("ppo") / "run"
-    _run("--timesteps", "2048", "--seed", "3", "--out", str(out), *TINY)
+    proc = _run("--timesteps", "2048", "--seed", "3", "--out", str(out), *TINY)
+    (out / "stdout.txt").write_text(proc.stdout)
     return out
 
 
@@ -58,6 +59,8 @@ def test_script_end_to_end(tiny_run: Path):
         assert (tiny_run / name).exists(), name
     meta = json.loads((tiny_run / "meta.json").read_text())
     assert meta["num_timesteps"] == 2048 and meta["seed"] == 3 and meta["kind"] == "ppo"
+    final = [line for line in (tiny_run / "stdout.txt").read_text().splitlines() if line.startswith("final evaluation")]
+    assert len(final) == 1 and "trained " in final[0] and "pid " in final[0] and "trained − pid" in final[0]
     assert "train_ppo.py" in meta["command"] and meta["git"]["commit"]
     assert any((tiny_run / "tb").rglob("events.out.tfevents*"))
     curve = (tiny_run / "learning_curve.csv").read_text().splitlines()

@@ -23,6 +23,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from gymnasium.vector import AutoresetMode
 
 from .. import metrics as M
 from ..rollout import METRIC_SIGNALS, REFERENCE_RATE_SIGNALS, desired_rates_of, rollout_batch
@@ -66,14 +67,16 @@ class CellsEnv:
 
     def __init__(self, scenarios: Sequence[Scenario], rows: int, on_step: Callable[[], None] | None = None):
         self.on_step = on_step
-        self.envs = [QuadAttitudeVectorEnv(rows, s, autoreset_mode="DISABLED") for s in scenarios]
+        # each cell resets its finished rows inside its next step (their fresh draws are never read), so a step
+        # where rows finish costs no reset calls; to rollout_batch the batch has autoreset disabled
+        self.envs = [QuadAttitudeVectorEnv(rows, s, autoreset_mode="NEXT_STEP") for s in scenarios]
         dts = {e.dt for e in self.envs}
         if len(dts) != 1:
             raise ValueError(f"cells of one batch must share their control period, got dt = {sorted(dts)} s")
         self.dt = self.envs[0].dt
         self.rows = rows
         self.num_envs = rows * len(self.envs)
-        self.autoreset_mode = self.envs[0].autoreset_mode
+        self.autoreset_mode = AutoresetMode.DISABLED
         self.scenario = max(scenarios, key=lambda s: s.episode_seconds)
         self.torque_scale = self.envs[0].torque_scale
         self._sizes = [rows] * len(self.envs)
@@ -82,19 +85,15 @@ class CellsEnv:
         return [values[i * self.rows : (i + 1) * self.rows] for i in range(len(self.envs))]
 
     def reset(self, *, seed: Sequence[int] | None = None, options: dict[str, Any] | None = None):
-        """Reset every cell (``seed``: one per row), or with ``options["reset_mask"]`` only the cells with a
-        row to reset (the other rows keep their last observations); the infos of a full reset only."""
+        """Reset every cell (``seed``: one per row). With ``options["reset_mask"]`` (rows that finished) nothing
+        is drawn now: the cells reset those rows in their next step, and the last observations are returned."""
         options = dict(options or {})
-        mask = options.pop("reset_mask", None)
-        if mask is None:
-            seeds = self._blocks(np.asarray(seed, dtype=np.int64))
-            parts = [env.reset(seed=s.tolist(), options=options or None) for env, s in zip(self.envs, seeds)]
-            self._obs = [o for o, _ in parts]
-            return np.concatenate(self._obs), _Infos([i for _, i in parts], self._sizes)
-        for c, (env, m) in enumerate(zip(self.envs, self._blocks(np.asarray(mask, dtype=bool)))):
-            if m.any():
-                self._obs[c] = env.reset(options={**options, "reset_mask": m})[0]
-        return np.concatenate(self._obs), {}
+        if options.pop("reset_mask", None) is not None:
+            return np.concatenate(self._obs), {}
+        seeds = self._blocks(np.asarray(seed, dtype=np.int64))
+        parts = [env.reset(seed=s.tolist(), options=options or None) for env, s in zip(self.envs, seeds)]
+        self._obs = [o for o, _ in parts]
+        return np.concatenate(self._obs), _Infos([i for _, i in parts], self._sizes)
 
     def step(self, actions: np.ndarray):
         parts = [env.step(a) for env, a in zip(self.envs, self._blocks(np.asarray(actions)))]
