@@ -232,7 +232,7 @@ def test_cli_mistakes_are_one_line_before_any_work(tmp_path, capsys):
         (["--policy", "nope", "--format", "c", "--out", str(tmp_path)], "valid: ppn_pi, "),
         (["--policy", "pid", "--format", "cc", "--out", str(tmp_path)], "choose from 'c', 'onnx', 'npz'"),
         (["--policy", "pid", "--format", "onnx", "--out", str(tmp_path)], "pid export to --format c"),
-        (["--policy", "pid", "--format", "c"], "--format needs --out"),
+        (["--policy", "pid", "--format", "c", "--out", str(tmp_path / "out"), "--seeds", "0"], "--seeds"),
     ):
         with pytest.raises(SystemExit) as exit_:
             main(args)
@@ -247,7 +247,10 @@ def test_cli_writes_c(tmp_path):
 
     run = run_script("export.py", "--policy", "pid", "--format", "c", "--out", str(tmp_path))
     assert run.returncode == 0, run.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["pid.c", "pid.h"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".config.json", "pid.c", "pid.h"]
+    again = run_script("export.py", "--policy", "pid", "ppn_pi", "--format", "c", "--out", str(tmp_path))
+    assert again.returncode == 2 and "differs in: policies" in again.stderr and "--force" in again.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".config.json", "pid.c", "pid.h"]
 
 
 @needs_cc
