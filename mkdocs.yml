@@ -29,6 +29,7 @@ nav:
   - How to extend: extending.md
   - API:
       - quad_attitude_env: api/quad_attitude_env.md
+      - quad_attitude_env.evaluation: api/evaluation.md
       - controllers: api/controllers.md
       - agents: api/agents.md
 

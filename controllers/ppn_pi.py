@@ -26,7 +26,7 @@ Units of U (option ``units``; the paper calls U "moments" but gives no unit for 
   inertia J. This is the only reading under which the paper's gains can run at all, hence the default.
   The inner loop's small-error gain is then K_P/ρ2∞ = 50 s⁻¹ (roll, pitch), 167 s⁻¹ (yaw).
 
-What we measured with the paper's gains (``PPNPIParams.paper()``; issue #3 note has the commands):
+What we measured with the paper's gains (``PPNPIParams.paper()``; the commands are in the docs' Findings page):
 
 - Our realistic plant (rotor lag motor_tau = 0.03 s, 100 Hz control), ``seed``: diverges under both unit
   readings — tilt > 60° after 0.70 s (accel) and 0.51 s (torque). The outer loop's small-error gain

@@ -10,7 +10,7 @@ COLUMN_DOCS: dict[str, str] = {
     "rmse_roll_deg": "RMS of the true roll error φ_d − φ over the episode [deg]",
     "rmse_pitch_deg": "RMS of the true pitch error θ_d − θ [deg]",
     "rmse_yaw_deg": "RMS of the true (wrapped) yaw error ψ_d − ψ [deg]",
-    "rmse_mean_deg": "mean of the three per-axis RMSEs above [deg] (the single tracking figure compared in the issues)",
+    "rmse_mean_deg": "mean of the three per-axis RMSEs above [deg] (the single tracking figure the comparisons use)",
     "maxerr_roll_deg": "maximum absolute roll error [deg] (the paper's 'MAE')",
     "maxerr_pitch_deg": "maximum absolute pitch error [deg]",
     "maxerr_yaw_deg": "maximum absolute yaw error [deg]",

@@ -5,7 +5,7 @@
 
 Sections:
 
-0. issue-11 targets, side by side (one core, ``default``, zero actions, autoresets counted): single-env
+0. the speed targets, side by side (one core, ``default``, zero actions, autoresets counted): single-env
    ``step`` and ``reset(seed=...)`` ÷ Pendulum-v1's (same wrappers from ``gym.make``, interleaved rounds);
    ``QuadAttitudeVectorEnv(1024)`` env-steps/s with zero actions, every ``step`` call timed including the
    autoresets it performs (the headline), and the step kernel alone (its ceiling); the per-env rate at
@@ -21,7 +21,7 @@ Sections:
 4. PPO (SB3, default ``MlpPolicy``, small ``n_steps``) training steps/s with ``DummyVecEnv`` of 8 single envs vs
    the native adapter ``QuadAttitudeSB3VecEnv(8)`` (and 64), torch on one thread.
 5. start-up: import + first step in a fresh interpreter, with the numba cache warm and cold.
-6. evaluation (issue 13): wall time of ``evaluate({name: policy}, "default", seeds=range(K), backend=...,
+6. evaluation: wall time of ``evaluate({name: policy}, "default", seeds=range(K), backend=...,
    keep_trajectories=False)`` (metrics only, as a sweep runs it; the policy built once), serial (one episode at a
    time on the single env) vs vector (all K seeds as one batch on the vector env), for the PID and the shipped
    PPO, K = 100 (quick: 20); one warm-up run of each backend first, the fastest of the rounds kept, ratio =
@@ -85,7 +85,7 @@ def timed_steps(env, policy: Callable, n: int, seed: int = 0) -> float:
     return total / n
 
 
-# ---- 0. issue-11 targets ---------------------------------------------------------------------------------------
+# ---- 0. speed targets ---------------------------------------------------------------------------------------------
 CLOCK = time.thread_time
 """Section 0's clock: CPU time of this thread, so that on a shared machine the time spent waiting for a core
 (and other threads' work) is not counted; every target is one-thread work."""
@@ -140,7 +140,7 @@ def _bytes_per_env(n: int) -> float:
 
 
 def targets(repeats: int, quick: bool) -> None:
-    print("\n== 0. issue-11 targets (default scenario, zero actions, autoresets counted) ==")
+    print("\n== 0. speed targets (default scenario, zero actions, autoresets counted) ==")
     pend, quad = gym.make("Pendulum-v1"), gym.make("QuadAttitude-v0")
     zero_q, zero_p = np.zeros(3, dtype=np.float32), np.zeros(1, dtype=np.float32)
     n = 1000 if quick else 4000

@@ -7,7 +7,7 @@ if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
-.venv/bin/python -m pip install -q -c constraints.txt -e ".[dev]"
+.venv/bin/python -m pip install -q -c constraints.txt -e ".[dev,docs]"  # docs: mkdocs build --strict (tests/test_docs.py)
 # System packages, installed once as root from the Debian mirror (one apt-get update); elsewhere the tests that need
 # them skip and say why:
 # - PostgreSQL server: tests/test_postgres_tuning.py (Optuna's multi-worker storage);

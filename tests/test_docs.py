@@ -1,0 +1,312 @@
+"""The README and the docs site are checked like code.
+
+- ``mkdocs build --strict`` passes (broken links, anchors, missing images and docstring warnings fail it);
+- the README stays short, keeps its two commands, and nothing shown points at issues or notes a reader cannot see;
+- every fenced block names its language, so no snippet or command escapes the checks below;
+- every ```python block of README.md and docs/*.md runs as written, in a fresh namespace inside a temporary
+  directory; a block is skipped only if its first line is ``# not run: <reason>``, a reason the reader sees too;
+- every ```bash block runs, as one bash script inside a temporary workspace, with each command rewritten to a
+  small size by :func:`small` (fewer episodes, trials, steps and seeds; the same script and the same other flags).
+  Blocks that train, tune, run a suite or benchmark are marked ``slow``; a command :func:`small` cannot map fails
+  the test, so a new command in the docs cannot go unrun;
+- every file in ``docs/figures/`` is copied there by a documented command.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+PAGES = [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]
+FENCE = re.compile(r"^(?P<indent>[ ]*)```(?P<lang>[^\n`]*)\n(?P<body>.*?)^(?P=indent)```[ ]*$", re.M | re.S)
+README_COMMANDS = (
+    "bash scripts/setup.sh && .venv/bin/python scripts/evaluate.py",
+    "bash scripts/setup.sh && .venv/bin/python -m pytest",
+)
+SKIP_MARK = "# not run:"
+# Commands another check runs, each with where: the CI script runs setup and the test command itself, the docs
+# build has its own test below, and a server does not end.
+ELSEWHERE = {
+    "bash scripts/setup.sh": ".ci/run",
+    ".venv/bin/python -m pytest": ".ci/run",
+    ".venv/bin/python -m pytest -m slow": "pytest -m slow",
+    ".venv/bin/mkdocs build --strict": "test_mkdocs_build_is_strict",
+    ".venv/bin/mkdocs serve": "test_mkdocs_build_is_strict (serve builds the same site)",
+}
+SLOW_WORDS = (
+    "train_ppo.py",
+    "train_residual.py",
+    "tune_controllers.py",
+    "--suite",
+    "benchmark.py",
+    "fuzz.py",
+    "rl_zoo3",
+    "--verify",
+    "--measure",
+    "--ship",
+    "--policy all",
+)
+
+
+def blocks(lang: str | None = None) -> list[tuple[str, str, str]]:
+    """``(page:line, language, body)`` of every fenced block of the README and the docs pages."""
+    out = []
+    for page in PAGES:
+        text = page.read_text()
+        for m in FENCE.finditer(text):
+            line = text.count("\n", 0, m.start()) + 1
+            body = "\n".join(x[len(m["indent"]) :] for x in m["body"].splitlines())
+            if lang is None or m["lang"].strip() == lang:
+                out.append((f"{page.relative_to(ROOT)}:{line}", m["lang"].strip(), body))
+    return out
+
+
+def test_every_fenced_block_names_its_language():
+    unnamed = [where for where, lang, _ in blocks() if not lang]
+    assert not unnamed, f"fenced blocks without a language (python, bash, text, c): {unnamed}"
+
+
+def test_readme_is_short_and_keeps_the_two_commands():
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 150
+    for command in README_COMMANDS:
+        assert command in readme
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert ".venv/bin/python -m pytest" in ci and "bash scripts/setup.sh" in ci
+
+
+def test_nothing_shown_points_at_issues_or_notes():
+    """README, docs, the citation file, and the strings the package prints or writes (column descriptions,
+    docstrings rendered into the API pages, script output)."""
+    words = re.compile(r"\bissues?\b|\bnotes?\b|\bissue[- ]?#?\d+", re.I)
+    found = []
+    for page in [*PAGES, ROOT / "CITATION.cff"]:
+        for i, line in enumerate(page.read_text().splitlines(), 1):
+            if words.search(line):
+                found.append(f"{page.relative_to(ROOT)}:{i}: {line.strip()}")
+    numbered = re.compile(r"\bissues?[- ]?#?\d+|\bin the issues\b|\bclosing note", re.I)
+    for folder in ("quad_attitude_env", "controllers", "agents", "scripts"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            for i, line in enumerate(path.read_text().splitlines(), 1):
+                if numbered.search(line):
+                    found.append(f"{path.relative_to(ROOT)}:{i}: {line.strip()}")
+    assert not found, "\n".join(found)
+
+
+def test_mkdocs_build_is_strict(tmp_path):
+    mkdocs = Path(sys.executable).with_name("mkdocs")
+    proc = subprocess.run(
+        [str(mkdocs), "build", "--strict", "-f", str(ROOT / "mkdocs.yml"), "-d", str(tmp_path / "site")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "NO_MKDOCS_2_WARNING": "1"},
+    )
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert (tmp_path / "site" / "api" / "controllers" / "index.html").exists()
+
+
+def test_every_figure_is_made_by_a_documented_command():
+    copies = set()
+    for _, _, body in blocks("bash"):
+        for command in commands(body):
+            words = shlex.split(command)
+            if words and words[0] == "cp" and len(words) == 3 and words[2].startswith("docs/figures/"):
+                dest = words[2]
+                copies.add(Path(words[1]).name if dest.endswith("/") else Path(dest).name)
+    figures = sorted(p.name for p in (DOCS / "figures").iterdir())
+    assert figures and not set(figures) - copies, f"figures no documented command makes: {set(figures) - copies}"
+    readme = (ROOT / "README.md").read_text()
+    for target in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", readme):
+        assert (ROOT / target).exists(), target
+
+
+# ---- python snippets ---------------------------------------------------------------------------------------------
+
+
+PYTHON = blocks("python")
+
+
+@pytest.mark.parametrize("where,body", [(w, b) for w, _, b in PYTHON], ids=[w for w, _, _ in PYTHON])
+def test_python_snippet_runs(where, body, tmp_path, monkeypatch):
+    first = body.lstrip().splitlines()[0] if body.strip() else ""
+    if first.startswith(SKIP_MARK):
+        reason = first[len(SKIP_MARK) :].strip()
+        assert reason, f"{where}: a skipped snippet must say why"
+        pytest.skip(reason)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    monkeypatch.chdir(tmp_path)
+    exec(compile(body, where, "exec"), {"__name__": "__snippet__"})  # noqa: S102
+
+
+# ---- shell commands ----------------------------------------------------------------------------------------------
+
+
+def commands(body: str) -> list[str]:
+    """The commands of a bash block: continuation lines joined, comments and blank lines dropped."""
+    text = re.sub(r"\\\n\s*", " ", body)
+    out = []
+    for line in text.splitlines():
+        line = re.sub(r"(^|\s)#.*$", "", line).strip()
+        if line:
+            out.append(line)
+    return out
+
+
+def _set(words: list[str], flag: str, *values: str) -> list[str]:
+    """``words`` with ``flag`` set to ``values`` (replacing its old values, or appended)."""
+    if flag in words:
+        i = words.index(flag)
+        j = i + 1
+        while j < len(words) and not words[j].startswith("--"):
+            j += 1
+        return [*words[:i], flag, *values, *words[j:]]
+    return [*words, flag, *values]
+
+
+def _drop(words: list[str], flag: str) -> list[str]:
+    if flag not in words:
+        return words
+    i = words.index(flag)
+    j = i + 1
+    while j < len(words) and not words[j].startswith("--"):
+        j += 1
+    return [*words[:i], *words[j:]]
+
+
+TRAIN_SMALL = [
+    ("--timesteps", "512"),
+    ("--n-envs", "2"),
+    ("--env-kwargs", '{"episode_seconds": 1}'),
+    ("--eval-freq", "256"),
+    ("--eval-episodes", "1"),
+    ("--checkpoint-freq", "256"),
+    ("--max-wall-s", "30"),
+]
+
+
+def small(command: str, variables: dict[str, str]) -> str | None:
+    """The command at a small size, as a shell line; ``None`` for a command another check runs (:data:`ELSEWHERE`).
+
+    Raises ``ValueError`` for a command it does not know, so every command shown is either run here or elsewhere.
+    """
+    for name, value in variables.items():
+        command = command.replace(f'"${name}"', shlex.quote(value)).replace(f"${name}", shlex.quote(value))
+    parts = [p.strip() for p in command.split("&&")]
+    out = []
+    for part in parts:
+        if part in ELSEWHERE:
+            continue
+        words = shlex.split(part)
+        if words[0] == "cp":
+            out.append(shlex.join(words))
+            continue
+        if words[0] not in (".venv/bin/python", "python"):
+            raise ValueError(f"no small-size rule for: {part}")
+        words = [sys.executable, *words[1:]]
+        target = words[2] if words[1] == "-m" else words[1]
+        if target.startswith("scripts/"):
+            words[1] = str(ROOT / target)
+        script = Path(target).name
+        if script == "evaluate.py":
+            words = _set(words, "--episodes", "2" if "--suite" not in words else "1")
+            if "stress" in words:
+                words = _set(words, "--stress-k", "2")
+            words = _set(words, "--n-boot", "50")
+        elif script in ("train_ppo.py", "train_residual.py"):
+            for flag, value in TRAIN_SMALL:
+                words = _set(words, flag, value)
+            if "--imitate" in words:
+                words = _set(words, "--imitate-steps", "256")
+            if "--seeds" in words:
+                words = _set(words, "--seeds", "0-1")
+            if "--mix-kwargs" in words:  # the mixture's blocks keep their own kwargs, shortened episodes included
+                words = _drop(_set(words, "--n-envs", "4"), "--env-kwargs")
+            # --ship replaces a shipped agent in agents/pretrained: the small run trains and evaluates, never ships
+            words = _drop(_drop(words, "--ship"), "--ship-scenarios")
+        elif script == "tune_controllers.py":
+            if "--export" in words:
+                words = _set(words, "--gains-out", "tuned_gains.json")  # never the shipped file
+            elif "--convergence" not in words:
+                words = _set(_set(_set(words, "--n-trials", "2"), "--episodes", "1"), "--batch", "2")
+                words = _set(words, "--episode-seconds", "1")
+            words = [w.replace("postgresql://user@host/db", "sqlite:///pg-stand-in.db") for w in words]
+        elif script == "export.py":
+            if "--seeds" in words or "--verify" in words:
+                words = _set(words, "--seeds", "1")
+            if "--ship" in words:
+                words = [*_drop(words, "--ship"), "--policy", "all", "--format", "npz", "--out", "exports"]
+        elif script == "benchmark.py":
+            words = _set(words, "--quick")
+            words = _set(words, "--repeats", "1")
+        elif script == "fuzz.py":
+            words = _set(_set(words, "--steps", "3000"), "--num-envs", "2")
+        elif target == "rl_zoo3.train":
+            words = [*words, "-n", "512", "--log-folder", "zoo", "--eval-freq", "-1"]
+        elif target == "quad_attitude_env.evaluation.study":
+            pass
+        else:
+            raise ValueError(f"no small-size rule for: {part}")
+        out.append(shlex.join(words))
+    return " && ".join(out) or None
+
+
+def _script(body: str) -> str:
+    """The bash block as one script, each command at a small size (assignments kept, :data:`ELSEWHERE` dropped)."""
+    variables, lines = {}, ["set -euo pipefail"]
+    for command in commands(body):
+        m = re.fullmatch(r"([A-Z_]+)=(.*)", command)
+        if m:
+            variables[m[1]] = shlex.split(m[2])[0]
+            continue
+        line = small(command, variables)
+        if line is not None:
+            lines.append(line)
+    return "\n".join(lines)
+
+
+BASH = blocks("bash")
+
+
+def test_every_command_shown_has_a_small_size_or_runs_elsewhere():
+    for where, _, body in BASH:
+        try:
+            _script(body)
+        except ValueError as error:
+            pytest.fail(f"{where}: {error}")
+
+
+def _bash_params():
+    for where, _, body in BASH:
+        slow = any(word in body for word in SLOW_WORDS)
+        yield pytest.param(where, body, id=where, marks=[pytest.mark.slow] if slow else [])
+
+
+def _workspace(tmp_path: Path) -> Path:
+    """A directory where relative outputs (results/, runs/, exports/, docs/figures/) land, with the inputs the
+    commands read (hyperparameter files) linked in."""
+    work = tmp_path / "work"
+    (work / "docs" / "figures").mkdir(parents=True)
+    (work / "agents").mkdir()
+    (work / "agents" / "hyperparams").symlink_to(ROOT / "agents" / "hyperparams")
+    return work
+
+
+@pytest.mark.parametrize("where,body", list(_bash_params()))
+def test_bash_block_runs_at_a_small_size(where, body, tmp_path):
+    script = _script(body)
+    work = _workspace(tmp_path)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    proc = subprocess.run(["bash", "-c", script], cwd=work, capture_output=True, text=True, timeout=1800, env=env)
+    assert proc.returncode == 0, f"{where}\n{script}\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}"
