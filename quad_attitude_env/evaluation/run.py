@@ -68,6 +68,7 @@ class Results:
         return np.asarray(values, dtype=float)
 
     def episodes(self, policy: str) -> list[dict[str, Any]]:
+        """The rows of one policy, in episode order (each a dict of the ``episodes.csv`` columns)."""
         return [r for r in self.rows if r["policy"] == policy]
 
 
