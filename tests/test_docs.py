@@ -238,8 +238,13 @@ def small(command: str, variables: dict[str, str]) -> str | None:
         elif script == "tune_controllers.py":
             if "--export" in words:
                 words = _set(words, "--gains-out", "tuned_gains.json")  # never the shipped file
+            elif "--trade-off" in words:
+                words = _set(_set(words, "--episodes", "1"), "--episode-seconds", "1")
             elif "--convergence" not in words:
-                words = _set(_set(_set(words, "--n-trials", "2"), "--episodes", "1"), "--batch", "2")
+                # under --criterion margins an infeasible trial is not rolled out, so 48 trials cost a few
+                # rollouts and reach the feasible set (the first feasible trial came at 25-32), which --export needs
+                trials, batch = ("48", "8") if "margins" in words else ("2", "2")
+                words = _set(_set(_set(words, "--n-trials", trials), "--episodes", "1"), "--batch", batch)
                 words = _set(words, "--episode-seconds", "1")
             words = [w.replace("postgresql://user@host/db", "sqlite:///pg-stand-in.db") for w in words]
         elif script == "export.py":
