@@ -225,14 +225,15 @@ def small(command: str, variables: dict[str, str]) -> str | None:
                 words = _set(words, "--stress-k", "2")
             words = _set(words, "--n-boot", "50")
         elif script in ("train_ppo.py", "train_residual.py"):
+            mix = "--mix" in words
             for flag, value in TRAIN_SMALL:
+                if mix and flag in ("--n-envs", "--env-kwargs"):
+                    continue  # a mixture needs its envs, and its blocks keep their own kwargs
                 words = _set(words, flag, value)
             if "--imitate" in words:
                 words = _set(words, "--imitate-steps", "256")
             if "--seeds" in words:
                 words = _set(words, "--seeds", "0-1")
-            if "--mix-kwargs" in words:  # the mixture's blocks keep their own kwargs, shortened episodes included
-                words = _drop(_set(words, "--n-envs", "4"), "--env-kwargs")
             # --ship replaces a shipped agent in agents/pretrained: the small run trains and evaluates, never ships
             words = _drop(_drop(words, "--ship"), "--ship-scenarios")
         elif script == "tune_controllers.py":
