@@ -301,11 +301,12 @@ def _bash_params():
 
 def _workspace(tmp_path: Path) -> Path:
     """A directory where relative outputs (results/, runs/, exports/, docs/figures/) land, with the inputs the
-    commands read (hyperparameter files) linked in."""
+    commands read (hyperparameter files, the shipped agents) linked in; no command here writes into them."""
     work = tmp_path / "work"
     (work / "docs" / "figures").mkdir(parents=True)
     (work / "agents").mkdir()
-    (work / "agents" / "hyperparams").symlink_to(ROOT / "agents" / "hyperparams")
+    for name in ("hyperparams", "pretrained"):
+        (work / "agents" / name).symlink_to(ROOT / "agents" / name)
     return work
 
 
