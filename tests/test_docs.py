@@ -249,8 +249,8 @@ def small(command: str, variables: dict[str, str]) -> str | None:
                 words = _set(words, "--episode-seconds", "1")
             words = [w.replace("postgresql://user@host/db", "sqlite:///pg-stand-in.db") for w in words]
         elif script == "export.py":
-            if "--seeds" in words or "--verify" in words:
-                words = _set(words, "--seeds", "1")
+            # --verify keeps its documented --seeds: at one seed two chaotic loops on `hard` (pid_nominal,
+            # ppn_pi_simulation) fail the closed-loop check that 20 seeds pass, so the verdict needs the full size
             if "--ship" in words:
                 words = [*_drop(words, "--ship"), "--policy", "all", "--format", "npz", "--out", "exports"]
         elif script == "benchmark.py":
