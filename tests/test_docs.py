@@ -242,10 +242,10 @@ def small(command: str, variables: dict[str, str]) -> str | None:
             elif "--trade-off" in words:
                 words = _set(_set(words, "--episodes", "1"), "--episode-seconds", "1")
             elif "--convergence" not in words:
-                # under --criterion margins an infeasible trial is not rolled out, so 48 trials cost a few
-                # rollouts and reach the feasible set (the first feasible trial came at 25-32), which --export needs
-                trials, batch = ("48", "8") if "margins" in words else ("2", "2")
-                words = _set(_set(_set(words, "--n-trials", trials), "--episodes", "1"), "--batch", batch)
+                # 48 trials of one 1-s episode per cell reach the feasible set that an --export after them needs
+                # (measured: the first feasible PID trial at 9-16 under the simulation criterion, 25-32 under
+                # margins, where an infeasible trial is not even rolled out); about a minute each
+                words = _set(_set(_set(words, "--n-trials", "48"), "--episodes", "1"), "--batch", "8")
                 words = _set(words, "--episode-seconds", "1")
             words = [w.replace("postgresql://user@host/db", "sqlite:///pg-stand-in.db") for w in words]
         elif script == "export.py":
