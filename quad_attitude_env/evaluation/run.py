@@ -90,7 +90,8 @@ class Results:
         return np.asarray(values, dtype=float)
 
     def episodes(self, policy: str) -> list[dict[str, Any]]:
-        """The rows of ``policy``, in episode order (empty for a name that was not evaluated)."""
+        """The rows of ``policy``, in episode order (each a dict of the ``episodes.csv`` columns; empty for a name
+        that was not evaluated)."""
         return [r for r in self.rows if r["policy"] == policy]
 
 
