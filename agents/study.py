@@ -57,8 +57,9 @@ def train_seeds(
     script: str, argv: Sequence[str], out: str, seeds: Sequence[int], jobs: int | None = None
 ) -> list[Path]:
     """Run ``python script argv --seed S --out OUT/seed_S`` for each seed, ``jobs`` at a time (default: the
-    cores), each logging to ``OUT/seed_S/train.log``; returns the seeds' run directories. ``RuntimeError``
-    naming the seeds whose run failed (after the others have finished)."""
+    cores), each logging to ``OUT/seed_S.log`` (beside its run directory, which holds only the run's own
+    files); returns the seeds' run directories. ``RuntimeError`` naming the seeds whose run failed (after the
+    others have finished)."""
     base = strip_flags(argv)
     jobs = max(1, int(jobs or os.cpu_count() or 1))
     pending = list(seeds)
@@ -74,7 +75,7 @@ def train_seeds(
             run.mkdir(parents=True, exist_ok=True)
             resume = ["--resume"] if (run / "checkpoints" / "latest.json").exists() else []
             cmd = [sys.executable, script, *base, "--seed", str(seed), "--out", str(run), "--no-progress", *resume]
-            log = open(run / "train.log", "a")
+            log = open(run.with_name(f"{run.name}.log"), "a")
             running[seed] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), log, time.time())
             print(f"seed {seed}: training ({' '.join(cmd[1:])})", flush=True)
         time.sleep(0.5)
@@ -89,6 +90,6 @@ def train_seeds(
             if not ok:
                 failed.append(seed)
     if failed:
-        logs = ", ".join(str(seed_dir(out, s) / "train.log") for s in failed)
+        logs = ", ".join(str(seed_dir(out, s).with_name(f"seed_{s}.log")) for s in failed)
         raise RuntimeError(f"training failed for seeds {failed}; see {logs}")
     return [seed_dir(out, s) for s in seeds]
