@@ -11,20 +11,16 @@ actor's output depends on the observation alone and a loaded agent runs on the e
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
-import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from quad_attitude_env.scenarios import Scenario
 from quad_attitude_env.task import OBS_SLICES, RATE_BOUND
 
 from .residual import ZeroInitMlpPolicy
-from .wrappers import vec_scenario
+from .transform import Transform
 
 STEP_KEYS = ("angle_error", "rates", "disturbance_torque")
 """Step-info keys in the privileged features: true wrapped angle error [rad], true body rates [rad/s],
@@ -52,15 +48,14 @@ def episode_features(episode, scenario: Scenario) -> np.ndarray:
     )
 
 
-def step_features(infos: Sequence[dict] | None, obs: np.ndarray) -> np.ndarray:
-    """(N, 9) step privileged dims from per-env info dicts; where a key is missing (the first observation
-    of an episode) the measured angle error and rates of ``obs`` and zero torque stand in."""
-    n = obs.shape[0]
-    out = np.concatenate([obs[:, OBS_SLICES["angle_error"]], obs[:, OBS_SLICES["rates"]], np.zeros((n, 3))], axis=1)
-    for i, info in enumerate(infos or ()):
-        for j, key in enumerate(STEP_KEYS):
-            if key in info:
-                out[i, 3 * j : 3 * j + 3] = info[key]
+def step_features(values: dict[str, np.ndarray] | None, obs: np.ndarray) -> np.ndarray:
+    """(N, 9) step privileged dims from the step info's :data:`STEP_KEYS` (each (N, 3)); without them (the
+    first observation of an episode) the measured angle error and rates of ``obs`` and zero torque stand in."""
+    if values is None:
+        n = obs.shape[0]
+        out = np.concatenate([obs[:, OBS_SLICES["angle_error"]], obs[:, OBS_SLICES["rates"]], np.zeros((n, 3))], 1)
+    else:
+        out = np.concatenate([np.asarray(values[key], dtype=np.float64) for key in STEP_KEYS], axis=1)
     # a diverging state's true rates and torques grow without bound: clip to the observation's rate bound
     bound = np.repeat([np.pi, RATE_BOUND, TORQUE_BOUND], 3)
     return np.clip(np.nan_to_num(out, nan=0.0), -bound, bound)
@@ -72,69 +67,24 @@ def _box(box: spaces.Box) -> spaces.Box:
     return spaces.Box(low, high, dtype=np.float32)
 
 
-class PrivilegedObservation(gym.Wrapper):
+class PrivilegedObservation(Transform):
     """Append :data:`N_PRIVILEGED` privileged dims to the observation (training only: a critic's input).
-    Must be the outermost observation wrapper; the episode constants come from
-    ``env.unwrapped.episode_constants()``."""
+    Must be the outermost observation wrapper; the step dims are the step info's :data:`STEP_KEYS`, the
+    episode dims come from the envs' ``episode_constants()``. An ended episode's ``terminal_observation`` gets
+    the constants of the episode that ended. Memory: ``{"episode": (n, 16)}``, the episode dims."""
 
-    def __init__(self, env: gym.Env):
-        super().__init__(env)
-        self.observation_space = _box(env.observation_space)
+    def observation_space(self, space: spaces.Box) -> spaces.Box:
+        return _box(space)
 
-    def _features(self, obs, info) -> np.ndarray:
-        base = self.env.unwrapped
-        extra = np.concatenate(
-            [step_features([info], obs[None]), episode_features(base.episode_constants(), base.scenario)], axis=1
-        )
-        return np.concatenate([obs, extra[0].astype(np.float32)])
+    def start(self, obs, env, rows):
+        episode = episode_features(env.episode_constants(), self.scenario)[rows]
+        out = np.concatenate([obs, step_features(None, obs), episode], axis=1).astype(np.float32)
+        return out, {"episode": episode}, {}
 
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        return self._features(obs, {}), info
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        return self._features(obs, info), reward, terminated, truncated, info
-
-
-class PrivilegedObservationVec(VecEnvWrapper):
-    """:class:`PrivilegedObservation` for a VecEnv (the native backend, which copies :data:`STEP_KEYS` into the
-    infos). A finished env's ``terminal_observation`` gets the constants of the episode that ended."""
-
-    info_keys = STEP_KEYS
-
-    def __init__(self, venv):
-        self.scenario = vec_scenario(venv)
-        super().__init__(venv, observation_space=_box(venv.observation_space))
-        self._episode = None
-
-    def _constants(self) -> np.ndarray:
-        return episode_features(self.venv.env_method("episode_constants", indices=[0])[0], self.scenario)
-
-    def reset(self):
-        obs = self.venv.reset()
-        self._episode = self._constants()
-        return np.concatenate([obs, step_features(None, obs), self._episode], axis=1).astype(np.float32)
-
-    def step_wait(self):
-        obs, rew, dones, infos = self.venv.step_wait()
-        old = self._episode
-        for i in np.flatnonzero(dones):
-            term = infos[i].get("terminal_observation")
-            if term is not None:
-                step = step_features([infos[i]], term[None])[0]
-                infos[i]["terminal_observation"] = np.concatenate([term, step, old[i]]).astype(np.float32)
-        self._episode = self._constants() if dones.any() else old
-        fresh = [{} if d else info for d, info in zip(dones, infos)]
-        return (
-            np.concatenate([obs, step_features(fresh, obs), self._episode], axis=1).astype(np.float32),
-            rew,
-            dones,
-            infos,
-        )
-
-
-PrivilegedObservation.vec_wrapper = PrivilegedObservationVec
+    def step(self, obs, reward, memory, action, env):
+        step = step_features({key: env.step_info(key) for key in STEP_KEYS}, obs)
+        out = np.concatenate([obs, step, memory["episode"]], axis=1).astype(np.float32)
+        return out, reward, memory, {}
 
 
 class MaskedFlatten(BaseFeaturesExtractor):

@@ -18,17 +18,11 @@ import time
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
+from stable_baselines3.common.vec_env import VecNormalize, unwrap_vec_wrapper
 
-from .residual import ResidualVecWrapper, make_base
-from .wrappers import ScaledActionVec, vec_scenario
-
-
-def _chain(venv) -> list[Any]:
-    out = [venv]
-    while isinstance(out[-1], VecEnvWrapper):
-        out.append(out[-1].venv)
-    return out
+from .residual import ResidualWrapper, make_base
+from .transform import TransformVecEnv, vec_scenario
+from .wrappers import ScaledAction
 
 
 def _discounted(rewards: np.ndarray, dones: np.ndarray, gamma: float) -> np.ndarray:
@@ -68,12 +62,12 @@ def imitate(
         raise ValueError(f"imitation noise must be >= 0, got {noise!r}")
     start = time.time()
     venv = model.get_env()
-    chain = _chain(venv)
-    residual = next((w for w in chain if isinstance(w, ResidualVecWrapper)), None)
-    vn = next((w for w in chain if isinstance(w, VecNormalize)), None)
-    scaled = next((w for w in chain if isinstance(w, ScaledActionVec)), None)
+    vn = unwrap_vec_wrapper(venv, VecNormalize)
+    pipeline = unwrap_vec_wrapper(venv, TransformVecEnv)
+    residual = None if pipeline is None else pipeline.find(ResidualWrapper)
+    scaled = None if pipeline is None else pipeline.find(ScaledAction)
     scale = np.ones(3) if scaled is None else scaled.scale
-    raw_dim = chain[-1].observation_space.shape[0]
+    raw_dim = venv.unwrapped.observation_space.shape[0]
 
     import gymnasium as gym
 
@@ -100,7 +94,7 @@ def imitate(
             a, state = expert.predict(original[:, :raw_dim], state=state, episode_start=started)
             a = np.asarray(a, dtype=np.float64)
             if residual is not None:
-                a = (a - residual._base_action) / residual.beta
+                a = (a - residual.base_action(pipeline.memory(residual))) / residual.beta
             label = np.clip(a / scale, -1.0, 1.0)
             obs_buf[t], act_buf[t] = original, label
             if rnd == 0:

@@ -78,9 +78,37 @@ class EnvFactory:
         env = Monitor(env, self.monitor_path, override_existing=self.monitor_start is None)
         if self.monitor_start is not None:
             env.t_start = self.monitor_start
-        for name, kwargs in self.wrappers:
-            env = import_by_name(name)(env, **kwargs)
-        return env
+        return wrap_env(env, self.wrappers)
+
+
+def build_transforms(wrappers: list[tuple[str, dict[str, Any]]], scenario) -> list:
+    """The :class:`~agents.transform.Transform` of each ``env_wrapper`` entry, built for ``scenario``."""
+    from .transform import Transform
+
+    out = []
+    for name, kwargs in wrappers:
+        cls = import_by_name(name)
+        if not (isinstance(cls, type) and issubclass(cls, Transform)):
+            raise ValueError(f"env_wrapper {name} is not a batched Transform (agents.transform); it has no VecEnv form")
+        out.append(cls(scenario, **kwargs))
+    return out
+
+
+def wrap_env(env: gym.Env, wrappers: list[tuple[str, dict[str, Any]]]) -> gym.Env:
+    """``env`` with the ``env_wrapper`` entries applied in order: consecutive batched transforms as one
+    :class:`~agents.transform.TransformEnv`, any other name as the gymnasium wrapper it names."""
+    from .transform import Transform, TransformEnv
+
+    pending: list = []
+    for name, kwargs in wrappers:
+        cls = import_by_name(name)
+        if isinstance(cls, type) and issubclass(cls, Transform):
+            pending.append(cls(env.unwrapped.scenario, **kwargs))
+            continue
+        if pending:
+            env, pending = TransformEnv(env, pending), []
+        env = cls(env, **kwargs)
+    return TransformEnv(env, pending) if pending else env
 
 
 def env_kwargs_for(hp: Hyperparams, cfg: TrainConfig) -> dict[str, Any]:
@@ -109,22 +137,14 @@ def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Pa
     if cfg.vec == "native":
         from quad_attitude_env.sb3_vec import QuadAttitudeSB3VecEnv, ScenarioMixVecEnv
 
-        keys = sorted(
-            {
-                k
-                for name, _ in hp.env_wrapper
-                for k in getattr(getattr(import_by_name(name), "vec_wrapper", None), "info_keys", ())
-            }
-        )
+        from .transform import TransformVecEnv, vec_scenario
+
         blocks = mix_counts(cfg, n_envs)
         if len(blocks) == 1:
-            venv = QuadAttitudeSB3VecEnv(n_envs, info_keys=tuple(keys), **env_kwargs)
+            venv = QuadAttitudeSB3VecEnv(n_envs, **env_kwargs)
         else:
             venv = ScenarioMixVecEnv(
-                [
-                    QuadAttitudeSB3VecEnv(n, info_keys=tuple(keys), **block_kwargs(env_kwargs, cfg, k, s))
-                    for k, (s, n) in enumerate(blocks)
-                ]
+                [QuadAttitudeSB3VecEnv(n, **block_kwargs(env_kwargs, cfg, k, s)) for k, (s, n) in enumerate(blocks)]
             )
         start = _monitor_start(monitor_dir / "vec.monitor.csv") if (append and monitor_dir) else None
         venv = VecMonitor(venv, str(monitor_dir / "vec") if monitor_dir and start is None else None)
@@ -133,12 +153,8 @@ def make_vec_env(hp: Hyperparams, cfg: TrainConfig, n_envs: int, monitor_dir: Pa
 
             venv.t_start = start
             venv.results_writer = ResultsWriter(str(monitor_dir / "vec"), override_existing=False)
-        for name, kwargs in hp.env_wrapper:
-            cls = import_by_name(name)
-            vec_cls = getattr(cls, "vec_wrapper", None)
-            if vec_cls is None:
-                raise ValueError(f"env_wrapper {name} has no VecEnv form; use --vec dummy or subproc")
-            venv = vec_cls(venv, **kwargs)
+        if hp.env_wrapper:
+            venv = TransformVecEnv(venv, build_transforms(hp.env_wrapper, vec_scenario(venv)))
         return venv
     if monitor_dir is not None:
         monitor_dir.mkdir(parents=True, exist_ok=True)
@@ -433,20 +449,21 @@ def run_meta(hp: Hyperparams, cfg: TrainConfig, algo: str) -> dict[str, Any]:
 
 def describe_residual(hp: Hyperparams, cfg: TrainConfig) -> dict[str, Any]:
     """The resolved residual configuration (base controller class and exact parameters, β)."""
-    env = EnvFactory(env_kwargs_for(hp, cfg), hp.env_wrapper)()
+    from .residual import ResidualWrapper
+
+    env = gym.make(ENV_ID, **env_kwargs_for(hp, cfg))
     try:
-        w = env
-        while not hasattr(w, "base_params"):
-            w = w.env
-        return {
-            "base": w.base_name,
-            "base_class": type(w.base).__name__,
-            "base_params": w.base_params,
-            "beta": w.beta,
-            "include_base_action": w.include_base_action,
-        }
+        scenario = env.unwrapped.scenario
     finally:
         env.close()
+    w = next(t for t in build_transforms(hp.env_wrapper, scenario) if isinstance(t, ResidualWrapper))
+    return {
+        "base": w.base_name,
+        "base_class": type(w.base).__name__,
+        "base_params": w.base_params,
+        "beta": w.beta,
+        "include_base_action": w.include_base_action,
+    }
 
 
 def _versions() -> dict[str, str]:

@@ -1,14 +1,14 @@
-"""Env wrappers used in training (listed in the hyperparameter file's ``env_wrapper``) and re-applied by
-:func:`agents.load_agent` at ``predict`` time, so a loaded agent acts on the raw ``QuadAttitude-v0``."""
+"""The training wrappers of the plain agent (listed in the hyperparameter file's ``env_wrapper``), each written
+once as a batched :class:`~agents.transform.Transform` and run on a gym env or a VecEnv by the adapters of
+:mod:`agents.transform`; :func:`agents.load_agent` re-applies their features and action scaling at ``predict``
+time (:mod:`agents.features`), so a loaded agent acts on the raw ``QuadAttitude-v0``."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from quad_attitude_env.scenarios import Scenario
 from quad_attitude_env.task import RATE_BOUND
@@ -23,54 +23,32 @@ from .features import (  # noqa: F401 - re-exported: the wrappers' numpy functio
     n_fine,
     scale_action,
 )
+from .transform import Memory, Transform, TransformEnv, TransformVecEnv, vec_scenario  # noqa: F401 - re-exported
+
+_ACTION_BOX = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
 
 
-def vec_scenario(venv) -> Scenario:
-    """The :class:`~quad_attitude_env.scenarios.Scenario` of a native VecEnv (below any VecEnv wrappers): the
-    one source of dt, rotor lag and plant constants for the VecEnv forms of the wrappers."""
-    inner = venv
-    while not hasattr(inner, "get_attr") or not inner.has_attr("scenario"):
-        inner = inner.venv
-    return inner.get_attr("scenario", [0])[0]
-
-
-class ScaledAction(gym.ActionWrapper):
+class ScaledAction(Transform):
     """Agent action ``u ∈ [−1, 1]³`` → env action ``clip(scale · u, −1, 1)``.
 
     The env's ±1 is the full torque authority (≈ 250 rad/s² in roll); a tuned cascade PID on ``default`` uses
     |a| < 0.07 (99th percentile 0.026), so an unscaled Gaussian policy spends its exploration noise on
-    violent torques. ``scale`` (per axis or scalar) shrinks the agent's authority to what the task needs.
+    violent torques. ``scale`` (per axis or scalar, in (0, 1]) shrinks the agent's authority to what the task
+    needs.
     """
 
-    def __init__(self, env: gym.Env, scale: float | list[float] = 0.2):
-        super().__init__(env)
+    def __init__(self, scenario: Scenario, scale: float | list[float] = 0.2):
+        super().__init__(scenario)
         self.scale = np.broadcast_to(np.asarray(scale, dtype=np.float64), (3,)).copy()
+        """Per-axis factor (3,) from agent action to env action."""
         if not np.all((self.scale > 0) & (self.scale <= 1)):
             raise ValueError(f"scale must be in (0, 1], got {scale!r}")
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
 
-    def action(self, action):
+    def action_space(self, space: spaces.Box) -> spaces.Box:
+        return _ACTION_BOX
+
+    def action(self, action: np.ndarray, memory: Memory) -> np.ndarray:
         return scale_action(action, self.scale).astype(np.float32)
-
-
-class ScaledActionVec(VecEnvWrapper):
-    """:class:`ScaledAction` for a VecEnv (the ``native`` backend)."""
-
-    def __init__(self, venv, scale: float | list[float] = 0.2):
-        super().__init__(venv)
-        self.scale = np.broadcast_to(np.asarray(scale, dtype=np.float64), (3,)).copy()
-
-    def step_async(self, actions):
-        self.venv.step_async(scale_action(actions, self.scale).astype(np.float32))
-
-    def reset(self):
-        return self.venv.reset()
-
-    def step_wait(self):
-        return self.venv.step_wait()
-
-
-ScaledAction.vec_wrapper = ScaledActionVec
 
 
 def _check_fine(fine_scale: float | None) -> float | None:
@@ -131,76 +109,41 @@ class HistorySpec:
         )
 
 
-class HistoryFeatures(gym.Wrapper):
+class HistoryFeatures(Transform):
     """Give a memoryless policy the signals a cascade PID gets from its filters: the one-step change of the
     measured body rates (angular acceleration, the D term), a first-order lag of the applied actions with the
     nominal motor time constant (where the rotor torque is, which the observation's ``prev_action`` alone does
-    not tell under motor lag; dt and the time constant are the wrapped env's: its control step and its scenario's
-    nominal ``params.motor_tau``) and, with ``integral_tau`` [s], a leaky integral of the angle error (the I term:
+    not tell under motor lag; dt and the time constant are the scenario's: its control step and its nominal
+    ``params.motor_tau``) and, with ``integral_tau`` [s], a leaky integral of the angle error (the I term:
     it sees the slowly varying disturbance torques and sensor-bias effects a memoryless policy cannot) and, with
     ``fine_scale`` [rad], the errors at fine resolution (``tanh(e/s)``, see :func:`history_features`).
     Appends :data:`N_HISTORY` (+ :data:`N_INTEGRAL`, + :func:`n_fine`) dims; :func:`agents.load_agent` re-applies it in
-    ``predict`` with the memory carried in ``state``."""
+    ``predict`` with the memory carried in ``state``. Memory: ``{"history": (n, w)}``, the rows of
+    :func:`history_features`."""
 
     def __init__(
         self,
-        env: gym.Env,
+        scenario: Scenario,
         integral_tau: float | None = None,
         fine_scale: float | None = None,
         delta_rates: bool = True,
         action_history: int = 0,
     ):
-        super().__init__(env)
-        self.history = HistorySpec.of(env.unwrapped.scenario, integral_tau, fine_scale, delta_rates, action_history)
+        super().__init__(scenario)
+        self.history = HistorySpec.of(scenario, integral_tau, fine_scale, delta_rates, action_history)
+        """What is computed (:class:`HistorySpec`)."""
         self.alpha, self.lam, self.integral_tau = self.history.alpha, self.history.lam, integral_tau
-        self.observation_space = self.history.box(env.observation_space)
-        self._mem = None
 
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        feat, self._mem = self.history(obs[None], None, np.array([True]))
-        return feat[0], info
+    def observation_space(self, space: spaces.Box) -> spaces.Box:
+        return self.history.box(space)
 
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        feat, self._mem = self.history(obs[None], self._mem, None)
-        return feat[0], reward, terminated, truncated, info
+    def start(self, obs, env, rows):
+        feat, mem = self.history(obs, None, np.ones(len(obs), dtype=bool))
+        return feat, {"history": mem}, {}
 
-
-class HistoryFeaturesVec(VecEnvWrapper):
-    """:class:`HistoryFeatures` for a VecEnv (the ``native`` backend); dt and the rotor lag from its scenario."""
-
-    def __init__(
-        self,
-        venv,
-        integral_tau: float | None = None,
-        fine_scale: float | None = None,
-        delta_rates: bool = True,
-        action_history: int = 0,
-    ):
-        self.history = HistorySpec.of(vec_scenario(venv), integral_tau, fine_scale, delta_rates, action_history)
-        self.alpha, self.lam, self.integral_tau = self.history.alpha, self.history.lam, integral_tau
-        super().__init__(venv, observation_space=self.history.box(venv.observation_space))
-        self._mem = None
-
-    def reset(self):
-        feat, self._mem = self.history(self.venv.reset(), None, None)
-        return feat
-
-    def step_wait(self):
-        obs, rew, dones, infos = self.venv.step_wait()
-        old = self._mem
-        ended = [i for i in np.flatnonzero(dones) if infos[i].get("terminal_observation") is not None]
-        if ended and old is not None:
-            terminal = np.stack([infos[i]["terminal_observation"] for i in ended])
-            features = self.history(terminal, old[ended], None)[0]  # rows are independent: one batched call
-            for i, f in zip(ended, features):
-                infos[i]["terminal_observation"] = f
-        feat, self._mem = self.history(obs, old, dones)
-        return feat, rew, dones, infos
-
-
-HistoryFeatures.vec_wrapper = HistoryFeaturesVec
+    def step(self, obs, reward, memory, action, env):
+        feat, mem = self.history(obs, memory.get("history"), None)
+        return feat, reward, {"history": mem}, {}
 
 
 def precision_bonus(angle_error: np.ndarray, sigma: float, weight: float) -> np.ndarray:
@@ -221,8 +164,9 @@ def _check_precision(sigma: float, weight: float, floor: float) -> tuple[float, 
     return float(sigma), float(weight), float(floor)
 
 
-class PrecisionReward(gym.Wrapper):
-    """Add ``weight · exp(−‖z1‖₁ / sigma)`` to the env's reward, ``z1`` the true angle error [rad] of ``info``.
+class PrecisionReward(Transform):
+    """Add ``weight · exp(−‖z1‖₁ / sigma)`` to the env's reward, ``z1`` the true angle error [rad] (step info
+    ``angle_error``); the gym form's ``info`` gains ``reward/precision``.
 
     The env's tracking term ``−‖z1‖₁ / angle_scale`` has the same slope at 10° as at 0.1°, so once a policy
     tracks within a degree, better precision earns almost nothing next to the noise of the returns. This bonus
@@ -233,32 +177,11 @@ class PrecisionReward(gym.Wrapper):
     return statistics (measured: return variance 1e44, then NaN weights).
     """
 
-    def __init__(self, env: gym.Env, sigma: float = 0.02, weight: float = 1.0, floor: float = -100.0):
-        super().__init__(env)
+    def __init__(self, scenario: Scenario, sigma: float = 0.02, weight: float = 1.0, floor: float = -100.0):
+        super().__init__(scenario)
         self.sigma, self.weight, self.floor = _check_precision(sigma, weight, floor)
 
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        bonus = float(precision_bonus(np.asarray(info["angle_error"])[None], self.sigma, self.weight)[0])
-        info["reward/precision"] = bonus
-        return obs, max(float(reward) + bonus, self.floor), terminated, truncated, info
-
-
-class PrecisionRewardVec(VecEnvWrapper):
-    """:class:`PrecisionReward` for a VecEnv over the native adapter (the true ``angle_error`` of every env is
-    read as one array, :meth:`~quad_attitude_env.sb3_vec.QuadAttitudeSB3VecEnv.step_info`)."""
-
-    def __init__(self, venv, sigma: float = 0.02, weight: float = 1.0, floor: float = -100.0):
-        super().__init__(venv)
-        self.sigma, self.weight, self.floor = _check_precision(sigma, weight, floor)
-
-    def reset(self):
-        return self.venv.reset()
-
-    def step_wait(self):
-        obs, rew, dones, infos = self.venv.step_wait()
-        bonus = precision_bonus(self.venv.step_info("angle_error"), self.sigma, self.weight)
-        return obs, np.maximum(rew + bonus, self.floor).astype(np.float32), dones, infos
-
-
-PrecisionReward.vec_wrapper = PrecisionRewardVec
+    def step(self, obs, reward, memory, action, env):
+        bonus = precision_bonus(env.step_info("angle_error"), self.sigma, self.weight)
+        reward = np.asarray(reward)
+        return obs, np.maximum(reward + bonus, self.floor).astype(reward.dtype), memory, {"reward/precision": bonus}
