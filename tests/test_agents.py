@@ -95,7 +95,7 @@ def test_save_load_round_trip(tiny_run: Path):
     wrappers = dict(agent.meta["env_wrapper"])
     scale = np.asarray(wrappers["agents.wrappers.ScaledAction"]["scale"])
     assert "agents.wrappers.HistoryFeatures" in wrappers
-    env = HistoryFeatures(gym.make("QuadAttitude-v0", episode_seconds=1), **wrappers["agents.wrappers.HistoryFeatures"])
+    env = HistoryFeatures.wrap(gym.make("QuadAttitude-v0", episode_seconds=1), **wrappers["agents.wrappers.HistoryFeatures"])
     feat, _ = env.reset(seed=0)
     state, start, batch = None, np.array([True]), []
     for _ in range(20):
@@ -265,11 +265,12 @@ def test_integral_features_state_reset_and_predict():
     from quad_attitude_env.task import OBS_SLICES
 
     tau = 0.5
-    env = HistoryFeatures(gym.make("QuadAttitude-v0", episode_seconds=1), integral_tau=tau)
+    env = HistoryFeatures.wrap(gym.make("QuadAttitude-v0", episode_seconds=1), integral_tau=tau)
+    alpha = env.transforms[0].alpha
     lam = integral_lambda(env.unwrapped.dt, tau)
     assert lam == pytest.approx(np.exp(-0.01 / tau))
     assert env.observation_space.shape == (19 + 9,)
-    agent = LearnedAgent(_EchoModel(28), history_alpha=env.alpha, integral_lambda=lam)
+    agent = LearnedAgent(_EchoModel(28), history_alpha=alpha, integral_lambda=lam)
     assert agent.stateful
     feat, _ = env.reset(seed=4)
     err = OBS_SLICES["angle_error"]
@@ -286,22 +287,22 @@ def test_integral_features_state_reset_and_predict():
         z = lam * z + (1 - lam) * feat[err].astype(np.float64)
     assert np.abs(z).max() > 0
     # episode_start resets the memory mid-stream (also for a batch row), as a fresh wrapper would
-    _, s_fresh = history_features(np.stack(raw[5:6]), None, None, env.alpha, lam)
-    _, s_reset = history_features(np.stack(raw[5:6]), state, np.array([True]), env.alpha, lam)
+    _, s_fresh = history_features(np.stack(raw[5:6]), None, None, alpha, lam)
+    _, s_reset = history_features(np.stack(raw[5:6]), state, np.array([True]), alpha, lam)
     np.testing.assert_array_equal(s_reset, s_fresh)
     np.testing.assert_allclose(s_reset[0, 6:], (1 - lam) * raw[5][err].astype(np.float64))
     batch = np.stack([raw[6], raw[6]])
-    _, s2 = history_features(batch, np.concatenate([state, state]), np.array([False, True]), env.alpha, lam)
+    _, s2 = history_features(batch, np.concatenate([state, state]), np.array([False, True]), alpha, lam)
     np.testing.assert_allclose(s2[0, 6:], lam * state[0, 6:] + (1 - lam) * raw[6][err])
     np.testing.assert_allclose(s2[1, 6:], (1 - lam) * raw[6][err].astype(np.float64))
     # an old 6-wide state (no integral) is treated as no memory; integral_tau must be positive
-    _, s3 = history_features(batch, np.zeros((2, 6)), None, env.alpha, lam)
+    _, s3 = history_features(batch, np.zeros((2, 6)), None, alpha, lam)
     assert s3.shape == (2, 9)
     with pytest.raises(ValueError):
         integral_lambda(0.01, 0.0)
     # fine-resolution features: tanh(e/s), tanh((ref_rates - rates)/(10 s)), tanh(z/s)
     s = 0.01
-    f4, s4 = history_features(batch, np.concatenate([state, state]), None, env.alpha, lam, fine_scale=s)
+    f4, s4 = history_features(batch, np.concatenate([state, state]), None, alpha, lam, fine_scale=s)
     assert f4.shape == (2, 19 + 9 + 9)
     np.testing.assert_allclose(f4[:, 28:31], np.tanh(batch[:, err] / s), rtol=1e-5)
     rate_err = batch[:, OBS_SLICES["ref_rates"]] - batch[:, OBS_SLICES["rates"]]

@@ -116,10 +116,10 @@ def test_imitation_alone_flies_close_to_the_teacher():
 
     th.manual_seed(0)
     features = {"integral_tau": 1.0, "fine_scale": 0.01}
-    venv = VecNormalize(HistoryFeatures.vec_wrapper(QuadAttitudeSB3VecEnv(8), **features), gamma=0.98)
+    venv = VecNormalize(HistoryFeatures.wrap_vec(QuadAttitudeSB3VecEnv(8), **features), gamma=0.98)
     venv.seed(0)
     model = PPO("MlpPolicy", venv, n_steps=64, gamma=0.98, seed=0, device="cpu")
-    env = HistoryFeatures(gym.make("QuadAttitude-v0"), **features)
+    env = HistoryFeatures.wrap(gym.make("QuadAttitude-v0"), **features)
     raw = gym.make("QuadAttitude-v0").unwrapped
     pid = make_base(raw, "pid", "tuned")
 
@@ -144,7 +144,7 @@ def test_residual_imitating_its_own_base_learns_no_correction():
     from agents.imitation import imitate
     from agents.residual import ResidualWrapper
 
-    venv = ResidualWrapper.vec_wrapper(QuadAttitudeSB3VecEnv(2), base="pid", base_params="tuned", beta=0.1)
+    venv = ResidualWrapper.wrap_vec(QuadAttitudeSB3VecEnv(2), base="pid", base_params="tuned", beta=0.1)
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=16, seed=0, device="cpu")
     record = imitate(model, "pid", "tuned", steps=2000, rounds=1, seed=0)
     assert record["action_mse"][0] < 1e-4

@@ -20,11 +20,11 @@ def _lag(dt: float, tau: float) -> float:
 def test_history_features_use_the_scenarios_rotor_lag_and_rate():
     from agents.wrappers import HistoryFeatures
 
-    ideal = HistoryFeatures(gym.make("QuadAttitude-v0", scenario="seed_ideal"))
-    scenario = ideal.unwrapped.scenario
+    ideal = HistoryFeatures(gym.make("QuadAttitude-v0", scenario="seed_ideal").unwrapped.scenario)
+    scenario = ideal.scenario
     assert (scenario.dt, scenario.params.motor_tau) == (1 / 500, 0.003)
     assert ideal.alpha == _lag(1 / 500, 0.003)
-    fast = HistoryFeatures(gym.make("QuadAttitude-v0", control_hz=200), integral_tau=0.5)
+    fast = HistoryFeatures(gym.make("QuadAttitude-v0", control_hz=200).unwrapped.scenario, integral_tau=0.5)
     assert fast.alpha == _lag(1 / 200, 0.03) and fast.lam == np.exp(-(1 / 200) / 0.5)
 
 
@@ -70,7 +70,7 @@ def test_loaded_agent_history_features_use_the_training_scenario(tmp_path):
     from agents import load_agent
     from agents.wrappers import HistoryFeatures
 
-    env = HistoryFeatures(gym.make("QuadAttitude-v0", scenario="seed_ideal", episode_seconds=0.1))
+    env = HistoryFeatures.wrap(gym.make("QuadAttitude-v0", scenario="seed_ideal", episode_seconds=0.1))
     PPO("MlpPolicy", env, n_steps=64, batch_size=64, policy_kwargs={"net_arch": [8]}, device="cpu").save(
         tmp_path / "model.zip"
     )
@@ -81,4 +81,4 @@ def test_loaded_agent_history_features_use_the_training_scenario(tmp_path):
     }
     (tmp_path / "meta.json").write_text(json.dumps(meta))
     agent = load_agent(tmp_path)
-    assert agent.history_alpha == env.alpha == _lag(1 / 500, 0.003)
+    assert agent.history_alpha == env.transforms[0].alpha == _lag(1 / 500, 0.003)

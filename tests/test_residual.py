@@ -44,7 +44,7 @@ def _episode(policy, env, seed):
 @pytest.mark.parametrize("base,params", BASES)
 def test_zero_residual_is_base(base, params):
     raw = gym.make("QuadAttitude-v0", **EP)
-    wrapped = ResidualWrapper(gym.make("QuadAttitude-v0", **EP), base=base, base_params=params, beta=0.3)
+    wrapped = ResidualWrapper.wrap(gym.make("QuadAttitude-v0", **EP), base=base, base_params=params, beta=0.3)
     model = _untrained(wrapped)
     combined = ResidualPolicy(make_base(raw, base, params), LearnedAgent(model), beta=0.3)
     for seed in (0, 1):
@@ -65,7 +65,7 @@ def test_zero_residual_is_base(base, params):
 
 
 def test_applied_action_in_bounds_and_observation():
-    env = ResidualWrapper(gym.make("QuadAttitude-v0", **EP), base="pid", base_params="hand", beta=0.5)
+    env = ResidualWrapper.wrap(gym.make("QuadAttitude-v0", **EP), base="pid", base_params="hand", beta=0.5)
     assert env.observation_space.shape == (22,)
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -78,22 +78,27 @@ def test_applied_action_in_bounds_and_observation():
         )
         if term or trunc:
             obs, _ = env.reset()
-    plain = ResidualWrapper(
+    plain = ResidualWrapper.wrap(
         gym.make("QuadAttitude-v0", **EP), base="pid", base_params="hand", include_base_action=False
     )
     assert plain.observation_space.shape == (19,)
 
 
 def test_base_state_resets_with_env():
-    env = ResidualWrapper(gym.make("QuadAttitude-v0", **EP), base="pid", base_params="hand", beta=0.2)
+    env = ResidualWrapper.wrap(gym.make("QuadAttitude-v0", **EP), base="pid", base_params="hand", beta=0.2)
+    (residual,) = env.transforms
+
+    def state():
+        return np.array(env.memory(residual)["state"], copy=True)
+
     obs0, info0 = env.reset(seed=5)
-    state0 = np.array(env._state, copy=True)
+    state0 = state()
     for _ in range(30):
         env.step(np.ones(3))
-    assert not np.array_equal(env._state, state0)
+    assert not np.array_equal(state(), state0)
     obs1, info1 = env.reset(seed=5)
     np.testing.assert_array_equal(obs1, obs0)
-    np.testing.assert_array_equal(env._state, state0)
+    np.testing.assert_array_equal(state(), state0)
     np.testing.assert_array_equal(info1["base_action"], info0["base_action"])
 
 

@@ -23,7 +23,7 @@ def test_action_history_holds_the_actions_before_prev_action():
     before the episode has them, the first observation's prev_action (zero) stands in."""
     from agents.wrappers import HistoryFeatures
 
-    env = HistoryFeatures(gym.make("QuadAttitude-v0", episode_seconds=1), action_history=3)
+    env = HistoryFeatures.wrap(gym.make("QuadAttitude-v0", episode_seconds=1), action_history=3)
     assert env.observation_space.shape == (OBS_DIM + 6 + 9,)
     obs, _ = env.reset(seed=1)
     actions = [np.full(3, 0.01 * (k + 1), np.float32) for k in range(8)]
@@ -34,7 +34,7 @@ def test_action_history_holds_the_actions_before_prev_action():
         expected = [actions[t - j] if t - j >= 0 else np.zeros(3, np.float32) for j in (1, 2, 3)]
         np.testing.assert_array_equal(obs[-9:], np.concatenate(expected))
     with pytest.raises(ValueError, match="action_history"):
-        HistoryFeatures(gym.make("QuadAttitude-v0"), action_history=-1)
+        HistoryFeatures.wrap(gym.make("QuadAttitude-v0"), action_history=-1)
 
 
 def test_native_privileged_and_history_wrappers_match_per_env_wrappers():
@@ -82,7 +82,7 @@ def test_privileged_features_are_the_true_episode_draw():
     """The episode part of the privileged dims is the plant relative to nominal, the latencies, the biases."""
     from agents.asymmetric import PrivilegedObservation
 
-    env = PrivilegedObservation(gym.make("QuadAttitude-v0", scenario="hard"))
+    env = PrivilegedObservation.wrap(gym.make("QuadAttitude-v0", scenario="hard"))
     obs, _ = env.reset(seed=3)
     ep = env.unwrapped.episode_constants()
     p = env.unwrapped.scenario.params
@@ -132,12 +132,12 @@ def test_recurrent_agent_batched_equals_per_row():
     from agents.recurrent import RecurrentAgent
     from agents.wrappers import HistoryFeatures, HistorySpec
 
-    env = HistoryFeatures(gym.make("QuadAttitude-v0"), integral_tau=1.0, action_history=2)
+    env = HistoryFeatures.wrap(gym.make("QuadAttitude-v0"), integral_tau=1.0, action_history=2)
     model = RecurrentPPO("MlpLstmPolicy", env, n_steps=16, batch_size=16, seed=0, device="cpu")
     with th.no_grad():
         for p in model.policy.action_net.parameters():
             p.normal_()
-    spec = env.history
+    spec = env.transforms[0].history
     agent = RecurrentAgent(
         model, history_alpha=spec.alpha, integral_lambda=spec.lam, action_history=spec.action_history
     )
@@ -195,7 +195,7 @@ def test_precision_reward_floor_bounds_a_diverging_step():
     from agents.wrappers import PrecisionReward
 
     raw = gym.make("QuadAttitude-v0", scenario="train", max_tilt_deg=89.9)
-    env = PrecisionReward(gym.make("QuadAttitude-v0", scenario="train", max_tilt_deg=89.9))
+    env = PrecisionReward.wrap(gym.make("QuadAttitude-v0", scenario="train", max_tilt_deg=89.9))
     raw.reset(seed=0)
     env.reset(seed=0)
     raw_rewards, shaped = [], []
@@ -209,7 +209,7 @@ def test_precision_reward_floor_bounds_a_diverging_step():
             break
     assert min(raw_rewards) < -100.0 and min(shaped) == -100.0
     with pytest.raises(ValueError, match="floor"):
-        PrecisionReward(gym.make("QuadAttitude-v0"), floor=0.0)
+        PrecisionReward.wrap(gym.make("QuadAttitude-v0"), floor=0.0)
 
 
 def test_warm_start_absorbs_an_action_scale_change_exactly(tmp_path: Path):
@@ -223,7 +223,7 @@ def test_warm_start_absorbs_an_action_scale_change_exactly(tmp_path: Path):
     from agents.wrappers import HistoryFeatures, ScaledAction
 
     def make(scale):
-        return ScaledAction(HistoryFeatures(gym.make("QuadAttitude-v0"), integral_tau=1.0), scale=scale)
+        return ScaledAction.wrap(HistoryFeatures.wrap(gym.make("QuadAttitude-v0"), integral_tau=1.0), scale=scale)
 
     src = PPO(ZeroInitMlpPolicy, make(0.2), n_steps=16, batch_size=16, seed=0, device="cpu")
     th.manual_seed(1)
