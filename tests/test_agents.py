@@ -95,7 +95,9 @@ def test_save_load_round_trip(tiny_run: Path):
     wrappers = dict(agent.meta["env_wrapper"])
     scale = np.asarray(wrappers["agents.wrappers.ScaledAction"]["scale"])
     assert "agents.wrappers.HistoryFeatures" in wrappers
-    env = HistoryFeatures.wrap(gym.make("QuadAttitude-v0", episode_seconds=1), **wrappers["agents.wrappers.HistoryFeatures"])
+    env = HistoryFeatures.wrap(
+        gym.make("QuadAttitude-v0", episode_seconds=1), **wrappers["agents.wrappers.HistoryFeatures"]
+    )
     feat, _ = env.reset(seed=0)
     state, start, batch = None, np.array([True]), []
     for _ in range(20):
