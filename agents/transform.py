@@ -6,7 +6,8 @@ the start of an episode (:meth:`~Transform.start`) and after a step (:meth:`~Tra
 memory (a dict of arrays with the env axis first, ``{}`` if it has none) goes in and comes out, never hidden in
 the object. It is built from the :class:`~quad_attitude_env.scenarios.Scenario` of the envs it will wrap (dt,
 rotor lag, plant constants) and its parameters, e.g. ``HistoryFeatures(scenario, integral_tau=0.5)``; the names
-in a hyperparameter file's ``env_wrapper`` list are these classes.
+in a hyperparameter file's ``env_wrapper`` list are these classes. Called with a gym env in place of the scenario
+(``HistoryFeatures(env, integral_tau=0.5)``, how rl-zoo3 applies ``env_wrapper``) a class gives its gym form.
 
 One adapter runs a pipeline of transforms (innermost first) on each form of env:
 
@@ -58,11 +59,18 @@ class Transform:
     passed in and returned. ``info`` dicts returned map keys to ``(n, ...)`` arrays; :class:`TransformEnv` adds
     them to the gym ``info`` (the VecEnv form leaves the per-env infos alone, for speed)."""
 
+    def __new__(cls, scenario: Any = None, *args: Any, **params: Any):
+        """Called with a gym env instead of a scenario (as rl-zoo3 applies a file's ``env_wrapper``), a transform
+        class returns its gym form, ``cls.wrap(env, ...)``."""
+        if isinstance(scenario, gym.Env):
+            return cls.wrap(scenario, *args, **params)
+        return super().__new__(cls)
+
     def __init__(self, scenario: Scenario):
         if not isinstance(scenario, Scenario):
             raise TypeError(
-                f"{type(self).__name__} is built from a Scenario, got {type(scenario).__name__}; "
-                f"to wrap a gym env use {type(self).__name__}.wrap(env, ...)"
+                f"{type(self).__name__} is built from a Scenario (or, for its gym form, a gym env), got "
+                f"{type(scenario).__name__}; for a VecEnv use {type(self).__name__}.wrap_vec(venv, ...)"
             )
         self.scenario = scenario
 
@@ -95,14 +103,14 @@ class Transform:
 
     # ---- the adapters ----------------------------------------------------------------------------------------
     @classmethod
-    def wrap(cls, env: gym.Env, **params: Any) -> TransformEnv:
+    def wrap(cls, env: gym.Env, *args: Any, **params: Any) -> TransformEnv:
         """This transform, built for ``env``'s scenario, as a gymnasium wrapper of ``env``."""
-        return TransformEnv(env, [cls(env.unwrapped.scenario, **params)])
+        return TransformEnv(env, [cls(env.unwrapped.scenario, *args, **params)])
 
     @classmethod
-    def wrap_vec(cls, venv, **params: Any) -> TransformVecEnv:
+    def wrap_vec(cls, venv, *args: Any, **params: Any) -> TransformVecEnv:
         """This transform, built for ``venv``'s scenario, as a VecEnv wrapper of ``venv``."""
-        return TransformVecEnv(venv, [cls(vec_scenario(venv), **params)])
+        return TransformVecEnv(venv, [cls(vec_scenario(venv), *args, **params)])
 
 
 def vec_scenario(venv) -> Scenario:

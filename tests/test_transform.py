@@ -97,11 +97,17 @@ def test_vec_adapter_steps_ended_rows_on_their_terminal_observation_then_starts_
     assert ended >= n
 
 
-def test_a_transform_is_built_from_a_scenario_not_an_env():
-    from agents.wrappers import HistoryFeatures
+def test_a_transform_class_called_with_a_gym_env_gives_its_gym_form():
+    """rl-zoo3 applies a file's ``env_wrapper`` as ``cls(env, **kwargs)``: that is ``cls.wrap(env, **kwargs)``."""
+    from agents.wrappers import HistoryFeatures, ScaledAction
 
-    with pytest.raises(TypeError, match=r"HistoryFeatures\.wrap"):
-        HistoryFeatures(gym.make("QuadAttitude-v0"))
+    env = ScaledAction(HistoryFeatures(gym.make("QuadAttitude-v0"), integral_tau=0.5), 0.5)
+    assert isinstance(env, TransformEnv) and isinstance(env.env, TransformEnv)
+    assert env.transforms[0].scale.tolist() == [0.5] * 3 and env.env.transforms[0].integral_tau == 0.5
+    ref = HistoryFeatures.wrap(gym.make("QuadAttitude-v0"), integral_tau=0.5)
+    np.testing.assert_array_equal(env.reset(seed=2)[0], ref.reset(seed=2)[0])
+    with pytest.raises(TypeError, match=r"HistoryFeatures\.wrap_vec"):
+        HistoryFeatures(QuadAttitudeSB3VecEnv(2))
 
 
 def _wrapper_names() -> set[str]:
