@@ -230,7 +230,7 @@ class ScenarioMixVecEnv(VecEnv):
         return self.blocks[0].has_attr(attr_name)
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        value = getattr(self.blocks[0]._target(attr_name), attr_name)
+        value = self.blocks[0].get_attr(attr_name, [0])[0]
         return [value for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
