@@ -592,6 +592,7 @@ def _self_peer(n: int) -> Peer:
 
 
 def _l2f_peer(n: int) -> Peer:
+    """L2F's vector API (its loops are OpenMP ``parallel for``; ``OMP_NUM_THREADS`` sets the threads)."""
     import l2f
 
     vec = l2f.vector_selector[n]
@@ -621,13 +622,18 @@ def _l2f_peer(n: int) -> Peer:
             vec.observe(device, envs, params, next_states, obs, rng)
             states.assign(next_states)
 
+    one, one_params = l2f.Environment(), l2f.Parameters()
+    l2f.initialize_environment(device, one)
+    l2f.initial_parameters(device, one, one_params)
+    h = json.loads(l2f.parameters_to_json(device, one, one_params))["integration"]["dt"]
     run(50)
+    threads = os.environ.get("OMP_NUM_THREADS", "all")
     return Peer(
-        "L2F (C++, Python bindings)",
+        f"L2F (C++, OpenMP {threads} thread{'' if threads == '1' else 's'})",
         "RK4",
         1,
-        "100 Hz control, 1 RK4 step (h = 10 ms), motor lag, observation noise, reward, termination, autoresets; "
-        "zero motor commands",
+        f"{1 / h:g} Hz control, 1 RK4 step (h = {1e3 * h:g} ms), motor lag, observation noise, reward, termination, "
+        "autoresets (its SB3 VecEnv's calls, less the info dicts); zero actions",
         run,
     )
 
@@ -664,9 +670,13 @@ def _crazyflow_peer(n: int, integrator: str) -> Peer:
 PEER_BUILDERS: dict[str, Callable[[int], Peer]] = {
     "self": _self_peer,
     "l2f": _l2f_peer,
+    "l2f_1thread": _l2f_peer,
     "crazyflow_euler": lambda n: _crazyflow_peer(n, "euler"),
     "crazyflow_rk4": lambda n: _crazyflow_peer(n, "rk4"),
 }
+PEER_ENV = {"l2f_1thread": {"OMP_NUM_THREADS": "1"}}
+"""Environment variables of a peer's worker beyond ``SCIPY_ARRAY_API=1`` (L2F on one OpenMP thread: its OpenMP
+barriers degrade badly when the machine has fewer free cores than threads)."""
 
 
 PEER_REPLY = "peer-reply:"
@@ -713,7 +723,7 @@ def peers(repeats: int, quick: bool) -> None:
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
-            env=env,
+            env={**env, **PEER_ENV.get(k, {})},
         )  # fmt: skip
         for k in keys
     }
