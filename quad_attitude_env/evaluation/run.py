@@ -54,13 +54,15 @@ class Results:
             ``deterministic``, ``settling_band_rad`` and per policy its class, spec and parameters
             (:func:`~.registry.policy_config`).
 
-    >>> res = evaluate(["pid", "ppo"], scenario="default", seeds=range(4))  # doctest: +SKIP
-    >>> res.column("rmse_mean_deg", policy="pid")        # (4,) floats, episode order  # doctest: +SKIP
-    >>> res.episodes("ppo")[0]["fingerprint"] == res.episodes("pid")[0]["fingerprint"]  # same inputs  # doctest: +SKIP
-    True
-    >>> from quad_attitude_env.evaluation.reports import summarize, write_outputs  # doctest: +SKIP
-    >>> summary = summarize(res, reference="pid")  # means, IQMs, CIs, paired differences  # doctest: +SKIP
-    >>> write_outputs(res, "results/mine")  # episodes.csv, summary.md/.json, figures  # doctest: +SKIP
+    Example:
+        ```python
+        res = evaluate(["pid", "ppo"], scenario="default", seeds=range(4))
+        res.column("rmse_mean_deg", policy="pid")  # (4,) floats, episode order
+        res.episodes("ppo")[0]["fingerprint"] == res.episodes("pid")[0]["fingerprint"]  # True: same inputs
+        from quad_attitude_env.evaluation.reports import summarize, write_outputs
+        summary = summarize(res, reference="pid")  # means, IQMs, CIs, paired differences
+        write_outputs(res, "results/mine")  # episodes.csv, summary.md/.json, figures
+        ```
     """
 
     scenario: str
