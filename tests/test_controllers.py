@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import quad_attitude_env  # noqa: F401  (registers QuadAttitude-v0)
@@ -109,7 +110,7 @@ def test_state_reset_and_batch_independence(name):
 
 @pytest.mark.parametrize("name", ["ppn_pi", "pid"])
 def test_evaluate_policy_runs_on_dummy_vec_env(name):
-    venv = DummyVecEnv([lambda: make_env(episode_seconds=1.0)] * 4)
+    venv = DummyVecEnv([lambda: Monitor(make_env(episode_seconds=1.0))] * 4)  # Monitor: SB3's episode bookkeeping
     env0 = venv.envs[0]
     ctrl = MAKERS[name](env0)
     rewards, lengths = evaluate_policy(ctrl, venv, n_eval_episodes=4, return_episode_rewards=True)

@@ -33,6 +33,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -192,6 +193,7 @@ def run_suite(
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(scenarios), initial=len(scenarios) - len(todo), desc="suite", unit="cell",
+                   mininterval=0.1 if sys.stderr.isatty() else 10.0,  # a log file gets a line every 10 s
                    bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total} cells [{elapsed}<{remaining}]")
     try:
         if backend == "serial":  # the reference path: one evaluate() per cell
