@@ -10,6 +10,7 @@ outside the data, and ``metrics.png`` lists the policies along the y axis, where
 from __future__ import annotations
 
 import io
+import textwrap
 import warnings
 from typing import TYPE_CHECKING
 
@@ -107,7 +108,10 @@ def _envelope(trajs: list[Trajectory], envelope: M.Envelope) -> tuple[np.ndarray
 
 
 def _finish(fig, axes, trajs: list[Trajectory], fontsize: int = 8, ncol: int = 1) -> bytes:
-    """Legend outside the data (right of the panels), the x axis over the episode, and the figure as PNG bytes."""
+    """Legend outside the data (right of the panels), the title wrapped clear of it, the x axis over the episode,
+    and the figure as PNG bytes."""
+    if fig.get_suptitle():  # ~11 characters per inch of the panels' width (the legend takes the rightmost ~2 in)
+        fig.suptitle(textwrap.fill(fig.get_suptitle(), width=max(40, int(11 * (fig.get_figwidth() - 2.0)))))
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside right upper", fontsize=fontsize, ncol=ncol, frameon=False)
     _xlim(axes, trajs)
@@ -125,6 +129,16 @@ def _panels(n: int, width: float = 3.0, height: float = 2.2, ncol: int = 5):
     for ax in flat[n:]:
         ax.set_visible(False)
     return fig, flat[:n]
+
+
+def _label_grid(axes, ylabel: str) -> None:
+    """Label small multiples: ``ylabel`` on the first column, time [s] under the last row (and the last panel)."""
+    for ax in axes:
+        if ax.get_subplotspec().is_first_col():
+            ax.set_ylabel(ylabel)
+        if ax.get_subplotspec().is_last_row() or ax is axes[-1]:
+            ax.set_xlabel("time [s]")
+            ax.xaxis.set_tick_params(labelbottom=True)
 
 
 def _symlog(ax, linthresh: float, lim: float) -> None:
@@ -200,12 +214,7 @@ def tracking_errors(results: Results, episode: int = 0) -> bytes:
         ax.set_title(f"{_label(t)}\nRMSE {rmse:.3g}°", fontsize=8)
         _symlog(ax, 0.5, lim)
         ax.grid(alpha=0.3, which="both")
-    for ax in axes:
-        if ax.get_subplotspec().is_first_col():
-            ax.set_ylabel("error [deg]")
-        if ax.get_subplotspec().is_last_row() or ax is axes[-1]:
-            ax.set_xlabel("time [s]")
-            ax.xaxis.set_tick_params(labelbottom=True)
+    _label_grid(axes, "error [deg]")
     return _finish(fig, list(axes), trajs)
 
 
@@ -285,12 +294,7 @@ def control_inputs(results: Results, episode: int = 0) -> bytes:
         ax.grid(alpha=0.3)
     if near:
         axes[0].plot([], [], "k:", lw=0.8, label="saturation (|action| = 1)")
-    for ax in axes:
-        if ax.get_subplotspec().is_first_col():
-            ax.set_ylabel("torque [N·m]")
-        if ax.get_subplotspec().is_last_row() or ax is axes[-1]:
-            ax.set_xlabel("time [s]")
-            ax.xaxis.set_tick_params(labelbottom=True)
+    _label_grid(axes, "torque [N·m]")
     return _finish(fig, list(axes), trajs)
 
 
