@@ -47,8 +47,10 @@ def _png(fig) -> bytes:
 
 
 def _colors(names):
-    cmap = _plt().get_cmap("tab10")
-    return {n: cmap(i % 10) for i, n in enumerate(names)}
+    """One distinct colour per policy: tab10 for up to 10 names, tab20 (20 distinct) beyond."""
+    names = list(names)
+    cmap = _plt().get_cmap("tab10" if len(names) <= 10 else "tab20")
+    return {n: cmap(i % cmap.N) for i, n in enumerate(names)}
 
 
 def _label(traj: Trajectory) -> str:
