@@ -80,6 +80,11 @@ def _slug_part(key: str, value: Any) -> str:
     return f"{key}{value}"
 
 
+def _differing(a: Mapping[str, Any], b: Mapping[str, Any], keys) -> list[str]:
+    """The ``keys`` whose values differ between two configurations (as canonical JSON; a missing key is None)."""
+    return [k for k in keys if _canonical({k: a.get(k)}) != _canonical({k: b.get(k)})]
+
+
 def default_out(base: str | os.PathLike, config: Mapping[str, Any], defaults: Mapping[str, Any] | None = None) -> str:
     """The default ``--out`` of a command: ``base`` itself when ``config`` equals the command's ``defaults``
     (its documented default run), else ``<base>-<slug>-<hash>``: the slug names the keys that differ from
@@ -87,7 +92,7 @@ def default_out(base: str | os.PathLike, config: Mapping[str, Any], defaults: Ma
     the hash is :func:`config_digest` of ``config``."""
     base = os.fspath(base)
     defaults = dict(defaults or {})
-    differ = [k for k in config if _canonical({k: config[k]}) != _canonical({k: defaults.get(k)})]
+    differ = _differing(config, defaults, config)
     if defaults and not differ:
         return base
     slug = ""
@@ -127,7 +132,7 @@ def check_config(
         return
     old = recorded.get("config", {})
     keys = sorted((set(old) | set(config)) - set(ignore))
-    differ = [k for k in keys if _canonical({k: old.get(k)}) != _canonical({k: config.get(k)})]
+    differ = _differing(old, config, keys)
     if ignore and not differ:
         return
     raise OutputMismatch(

@@ -193,6 +193,8 @@ def step_rows(rows, x, z, prev, act, k, key, model, c, out, obs):
     return True
 
 
+# The threaded drivers are separate functions, not the ones above compiled again with parallel=True: numba's
+# on-disk cache keys a function by its source and signature, not by its compile flags.
 def step_rows_threads(rows, x, z, prev, act, k, key, model, c, out, obs):
     for j in range(rows.shape[0]):
         for m in range(3):
