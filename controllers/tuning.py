@@ -549,7 +549,8 @@ def _run_batch(study, trials, space, scenario, env_args, config, worker, commit,
         trial.set_user_attr("git_commit", commit)
         if config.criterion == "simulation":
             if config.prefilter and not all(m["closed_loop_stable"] for m in margins.values()):
-                violations = [1.0 + float(np.clip(m.get("spectral_radius", 1.0) - 1.0, 0.0, 1.0))
+                violations = [0.0 if m["closed_loop_stable"]
+                              else 1.0 + float(np.clip(m.get("spectral_radius", 1.0) - 1.0, 0.0, 1.0))
                               for m in margins.values()]  # fmt: skip
                 trial.set_user_attr("constraints", violations)
                 values[trial.number] = INFEASIBLE_COST + 100.0 + float(np.sum(violations))

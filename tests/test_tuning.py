@@ -376,3 +376,28 @@ def test_convergence_is_the_running_best_feasible_value(tmp_path):
     assert math.isnan(best[0]) and best[1:] == [4.0, 4.0, 3.0, 3.0, 2.97, 2.97, 2.96]
     assert h["feasible"] == 5 and h["n"] == 8
     assert h["last_quarter_change"] == pytest.approx((2.97 - 2.96) / 2.96)  # best at trial 6 of 8 vs at 8
+
+
+def test_prefilter_rejects_an_unstable_linearization_without_rolling_it_out(tmp_path):
+    # the PID search's start gains are linearly unstable in yaw only (rate P 150 behind the rotor lag)
+    config = TuningConfig(controller="pid", episodes=1, prefilter=True)
+    study = open_study(f"sqlite:///{tmp_path}/p.db", "p", config, seed=0)
+    study.enqueue_trial(FEASIBLE_PID)  # after the start, which open_study enqueues first
+    calls: list[int] = []
+
+    def rollout(controllers, scenario, seeds, crash_penalty):
+        calls.append(len(controllers))
+        n = len(controllers)
+        return {"rmse_deg": np.ones((n, len(seeds), 3)), "terminated": np.zeros((n, len(seeds))),
+                "survived": np.ones((n, len(seeds))), "cost": np.ones((n, len(seeds)))}  # fmt: skip
+
+    run_trials(study, config, n_trials=2, batch=2, rollout=rollout, log=lambda _: None)
+    unstable, flown = sorted(study.get_trials(), key=lambda t: t.number)
+    assert unstable.params == SPACES["pid"].start_values()
+    assert unstable.user_attrs["margins"]["yaw.closed_loop_stable"] == 0.0
+    assert unstable.user_attrs["margins"]["roll.closed_loop_stable"] == 1.0
+    roll, pitch, yaw = unstable.user_attrs["constraints"]
+    assert roll == pitch == 0.0 and yaw >= 1.0  # only the unstable axis is named
+    assert unstable.value >= INFEASIBLE_COST + 100.0 and "cell_rmse_deg" not in unstable.user_attrs
+    assert calls == [1] * len(TUNING_CELLS)  # only the stable candidate was rolled out, in every cell
+    assert flown.value == pytest.approx(1.0)
