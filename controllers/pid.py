@@ -23,9 +23,10 @@ crossover ≈ K_p [1/s]); ``units="torque"`` reads u as N·m. PX4's integrator s
 Defaults: :class:`PIDParams` holds hand-set starting values (PX4's default gains converted to accel units for
 this airframe, preset ``"hand"``). Two tuned presets come from ``scripts/tune_controllers.py`` on ``default``
 (same method and budget as PPN-PI; ``controllers/tuned_gains.json`` holds them with provenance): ``"tuned"``
-(:meth:`PIDParams.tuned`, the default of :meth:`CascadePID.from_env`), robust — tuned with the scenario's
-randomized latency under stability-margin constraints on every axis; ``"nominal"`` (:meth:`PIDParams.nominal`),
-tuned for RMSE alone on the earlier, latency-free ``default``, with almost no margin.
+(:meth:`PIDParams.tuned`, the default of :meth:`CascadePID.from_env`), robust — tuned under the simulation
+criterion of :mod:`controllers.tuning`; ``"margins"`` (:meth:`PIDParams.margins`), tuned under
+stability-margin constraints at zero error on every axis; ``"nominal"`` (:meth:`PIDParams.nominal`), tuned for
+RMSE alone on the earlier, latency-free ``default``, with almost no margin.
 """
 
 from __future__ import annotations
@@ -95,17 +96,15 @@ class PIDParams(ParamsMixin):
 
     @classmethod
     def tuned(cls, path=None, **overrides: Any) -> PIDParams:
-        """Robust gains: tuned on ``default`` under stability-margin constraints (PM ≥ 45°, GM ≥ 6 dB, DM ≥ 15 ms)
-        by ``scripts/tune_controllers.py --criterion margins`` (entry ``pid_tuned`` of
-        ``controllers/tuned_gains.json``)."""
+        """Robust gains: tuned on ``default`` under the simulation criterion (``scripts/tune_controllers.py``,
+        :mod:`controllers.tuning`; entry ``pid_tuned`` of ``controllers/tuned_gains.json``)."""
         return cls.from_dict(load_tuned("pid_tuned", path)).replace(**overrides)
 
     @classmethod
-    def simulation(cls, path=None, **overrides: Any) -> PIDParams:
-        """Gains tuned on ``default`` under the simulation criterion (``scripts/tune_controllers.py --criterion
-        simulation``, k = 2; entry ``pid_simulation`` of ``controllers/tuned_gains.json``): relay-like loops, kept
-        as a measured alternative, not the default."""
-        return cls.from_dict(load_tuned("pid_simulation", path)).replace(**overrides)
+    def margins(cls, path=None, **overrides: Any) -> PIDParams:
+        """Gains tuned on ``default`` under stability-margin constraints at zero error (PM ≥ 45°, GM ≥ 6 dB,
+        DM ≥ 15 ms; ``scripts/tune_controllers.py --criterion margins``; entry ``pid_margins``)."""
+        return cls.from_dict(load_tuned("pid_margins", path)).replace(**overrides)
 
     @classmethod
     def nominal(cls, path=None, **overrides: Any) -> PIDParams:
@@ -116,12 +115,12 @@ class PIDParams(ParamsMixin):
 
 PRESETS = {
     "tuned": PIDParams.tuned,
-    "simulation": PIDParams.simulation,
+    "margins": PIDParams.margins,
     "nominal": PIDParams.nominal,
     "hand": PIDParams,
 }
-"""Named parameter sets of :meth:`CascadePID.from_env`: the robust tuned gains, the nominal-only tuned gains and
-the hand-set defaults."""
+"""Named parameter sets of :meth:`CascadePID.from_env`: the robust tuned gains, the margin-tuned gains, the
+nominal-only tuned gains and the hand-set defaults."""
 
 
 class CascadePID(BatchController):
@@ -133,8 +132,8 @@ class CascadePID(BatchController):
     state_dim = 7
     GAINS = PIDParams.VECTOR_FIELDS
     PARAMS, PRESETS, DEFAULT_PRESET, LABEL = PIDParams, PRESETS, "tuned", "PID"
-    """``from_env`` presets: "tuned" (default; the robust tuned gains), "nominal" (the nominal-only tuned gains)
-    or "hand" (the hand-set defaults)."""
+    """``from_env`` presets: "tuned" (default; the simulation criterion's robust gains), "margins" (the
+    margin-tuned gains), "nominal" (the nominal-only tuned gains) or "hand" (the hand-set defaults)."""
 
     def __init__(self, params: PIDParams | None = None, *, dt: float, torque_scale, inertia=None):
         self.params = params if params is not None else PIDParams()

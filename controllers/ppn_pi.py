@@ -42,8 +42,10 @@ written by ``scripts/tune_controllers.py`` (same method and budget as the cascad
 provenance and measurements): the four gain matrices, a scale on each loop's envelope (ρ0 and ρ∞ together)
 and the Υ clip ``upsilon_max``, with anti-windup and feedforward on.
 
-- :meth:`PPNPIParams.tuned` (``"tuned"``, name ``ppn_pi_tuned``): robust — tuned on ``default`` (with its
-  randomized latency) under stability-margin constraints on every axis (:mod:`controllers.tuning`).
+- :meth:`PPNPIParams.tuned` (``"tuned"``, name ``ppn_pi_tuned``): robust — tuned on ``default`` under the
+  simulation criterion (:mod:`controllers.tuning`), the same as the cascade PID's.
+- :meth:`PPNPIParams.margins` (``"margins"``, name ``ppn_pi_margins``): tuned on ``default`` (with its
+  randomized latency) under stability-margin constraints at zero error on every axis.
 - :meth:`PPNPIParams.nominal` (``"nominal"``, name ``ppn_pi_nominal``): tuned for RMSE alone on the earlier,
   latency-free ``default``; linearly unstable at zero error, it runs as a limit cycle bounded by the Υ clip.
 
@@ -176,16 +178,15 @@ class PPNPIParams(ParamsMixin):
 
     @classmethod
     def tuned(cls, path=None, **overrides: Any) -> PPNPIParams:
-        """Robust parameters: retuned on ``default`` under stability-margin constraints at zero error by
-        ``scripts/tune_controllers.py --criterion margins`` (entry ``ppn_pi_tuned`` of
-        ``controllers/tuned_gains.json``)."""
+        """Robust parameters: retuned on ``default`` under the simulation criterion (``scripts/tune_controllers.py``,
+        :mod:`controllers.tuning`; entry ``ppn_pi_tuned`` of ``controllers/tuned_gains.json``)."""
         return cls.from_dict(load_tuned("ppn_pi_tuned", path)).replace(**overrides)
 
     @classmethod
-    def simulation(cls, path=None, **overrides: Any) -> PPNPIParams:
-        """Parameters tuned on ``default`` under the simulation criterion (k = 2; entry ``ppn_pi_simulation`` of
-        ``controllers/tuned_gains.json``): kept as a measured alternative, not the default."""
-        return cls.from_dict(load_tuned("ppn_pi_simulation", path)).replace(**overrides)
+    def margins(cls, path=None, **overrides: Any) -> PPNPIParams:
+        """Parameters retuned on ``default`` under stability-margin constraints at zero error
+        (``scripts/tune_controllers.py --criterion margins``; entry ``ppn_pi_margins``)."""
+        return cls.from_dict(load_tuned("ppn_pi_margins", path)).replace(**overrides)
 
     @classmethod
     def nominal(cls, path=None, **overrides: Any) -> PPNPIParams:
@@ -197,7 +198,7 @@ class PPNPIParams(ParamsMixin):
 PRESETS = {
     "paper": PPNPIParams.paper,
     "tuned": PPNPIParams.tuned,
-    "simulation": PPNPIParams.simulation,
+    "margins": PPNPIParams.margins,
     "nominal": PPNPIParams.nominal,
 }
 
@@ -211,8 +212,8 @@ class PPNPICascade(BatchController):
     state_dim = 12
     GAINS = (*PPNPIParams.VECTOR_FIELDS, "upsilon_max")
     PARAMS, PRESETS, DEFAULT_PRESET, LABEL = PPNPIParams, PRESETS, "paper", "PPN-PI"
-    """``from_env`` presets: "paper" (default), "tuned" (margin constraints, the shipped robust set), "simulation"
-    (the simulation criterion) or "nominal" (nominal-only)."""
+    """``from_env`` presets: "paper" (default), "tuned" (the simulation criterion, the shipped robust set),
+    "margins" (margin constraints at zero error) or "nominal" (nominal-only)."""
 
     def __init__(self, params: PPNPIParams | None = None, *, dt: float, torque_scale, inertia=None):
         self.params = params if params is not None else PPNPIParams.paper()

@@ -64,7 +64,7 @@ from quad_attitude_env.rollout import METRICS, rollout_batch
 from quad_attitude_env.scenarios import Scenario, make_scenario
 from quad_attitude_env.task import AttitudeTask
 
-from .base import TUNED_GAINS_PATH
+from .base import TUNED_GAINS_PATH, load_tuned
 from .margins import AXES, stability_margins
 from .pid import CascadePID, PIDParams
 from .ppn_pi import PPNPICascade, PPNPIParams
@@ -295,6 +295,20 @@ SPACES: dict[str, SearchSpace] = {
         fixed={"anti_windup": True, "feedforward": True, "units": "accel"},
     ),
 }
+STARTS = ("default", "margins")
+"""Where a search is centred: the space's own start gains, or the controller's margin-tuned set."""
+
+
+def search_space(config: TuningConfig) -> SearchSpace:
+    """The search space of ``config``: :data:`SPACES` of its controller, centred (and started) on the space's
+    start gains (``start="default"``) or on the controller's margin-tuned set (``"margins"``: entry
+    ``<controller>_margins`` of the shipped gains file; a linear design the simulation criterion then
+    robustifies, the same rule for every controller)."""
+    space = SPACES[config.controller]
+    if config.start == "default":
+        return space
+    params = space.start.from_dict(load_tuned(f"{config.controller}_{config.start}"))
+    return dataclasses.replace(space, start=params)
 
 
 # ---- rollouts ---------------------------------------------------------------------------------------------
@@ -345,7 +359,9 @@ class TuningConfig:
     ``criterion="simulation"`` (default): a trial is every :data:`TUNING_CELLS` cell on ``episodes`` seeds
     from ``seed_base`` (:data:`TUNING_SEED_BASE`), scored by :func:`criterion_scores` with ratio bound ``k``;
     the margins are recorded as a diagnostic and, with ``prefilter``, a closed-loop-unstable linearization is
-    rejected before any rollout. ``criterion="margins"``: :class:`MarginConstraints` on the margins, then the
+    rejected before any rollout. ``start`` (:data:`STARTS`): where the search is centred, the space's own
+    start gains (``"default"``) or the controller's margin-tuned set (``"margins"``, see
+    :func:`search_space`). ``criterion="margins"``: :class:`MarginConstraints` on the margins, then the
     mean cost of ``rollout_costs`` on the tuning scenario (the method of the ``*_margins`` presets, which used
     ``seed_base=10000``, 16 episodes of 10 s)."""
 
@@ -360,6 +376,7 @@ class TuningConfig:
     criterion: str = "simulation"
     k: float = 2.0
     prefilter: bool = False
+    start: str = "default"
 
     def __post_init__(self) -> None:
         if self.controller not in SPACES:
@@ -370,6 +387,8 @@ class TuningConfig:
             raise ValueError(f"criterion must be one of {CRITERIA}, got {self.criterion!r}")
         if self.episodes < 1:
             raise ValueError(f"episodes must be >= 1, got {self.episodes!r}")
+        if self.start not in STARTS:
+            raise ValueError(f"start must be one of {STARTS}, got {self.start!r}")
         if not (np.isfinite(self.k) and self.k >= 1):
             raise ValueError(f"k must be a finite number >= 1, got {self.k!r}")
 
@@ -439,7 +458,7 @@ def open_study(
         study.set_user_attr("git_commit", code_commit())
         study.set_user_attr("created_utc", time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
         if created or not study.get_trials(deepcopy=False):
-            study.enqueue_trial(SPACES[config.controller].start_values())
+            study.enqueue_trial(search_space(config).start_values())
         study = optuna.load_study(storage=storage, study_name=study_name, sampler=sampler)  # a concurrent
         # creator or repairer may have recorded another configuration at the same time: the check below sees it
     if study.user_attrs.get("config") != recorded:
@@ -471,7 +490,7 @@ def run_trials(
     and while a batch runs its trials send heartbeats. With ``total_trials`` this process stops early once
     the study's COMPLETE trials over every worker reach it (:func:`~.study_workers.room`), so a rerun after a
     kill finishes exactly ``total_trials``."""
-    space = SPACES[config.controller]
+    space = search_space(config)
     scenario = config.make_scenario()
     env_args = {
         "dt": scenario.dt,
@@ -656,7 +675,7 @@ def export_best(
     if not ok:
         raise ValueError(f"study {study_name!r} has no feasible trial (every trial violates a margin constraint)")
     best = ok[0]
-    space = SPACES[config.controller]
+    space = search_space(config)
     params = space.params_of(best.params)
     scenario = config.make_scenario()
     ctrl = space.controller(params, dt=scenario.dt, torque_scale=AttitudeTask(scenario).torque_scale,
@@ -732,5 +751,5 @@ def export_best(
         "that name; <controller>_nominal: the earlier nominal-only gains. Load with PIDParams.tuned() / "
         "PPNPIParams.tuned() (.simulation(), .nominal())."
     )
-    atomic_write(out, json.dumps(data, indent=1) + "\n")
+    atomic_write(out, json.dumps(data, indent=2) + "\n")
     return entry

@@ -42,6 +42,7 @@ from controllers.tuning import (
     CRITERIA,
     SAMPLERS,
     SPACES,
+    STARTS,
     TUNING_SEED_BASE,
     TuningConfig,
     convergence,
@@ -98,6 +99,11 @@ class Args:
     k: float = field(
         default=2.0, metadata={"help": "Simulation criterion: RMSE bound in plant-perturbing cells, x nominal."}
     )
+    start: str = field(
+        default="default",
+        metadata={"help": "Centre of the search: the space's start gains, or the controller's margin-tuned set "
+                  "(entry <controller>_margins of controllers/tuned_gains.json)."},
+    )  # fmt: skip
     prefilter: bool = field(
         default=False,
         metadata={"help": "Simulation criterion: reject a closed-loop-unstable linearization before rolling out."},
@@ -149,6 +155,7 @@ CHOICES = {
     "sampler": list(SAMPLERS),
     "scenario": sorted(SCENARIOS),
     "criterion": list(CRITERIA),
+    "start": list(STARTS),
 }
 
 
@@ -187,7 +194,7 @@ def _tuning_config(args: Args) -> TuningConfig:
     return TuningConfig(
         controller=args.controller, scenario=args.scenario, episodes=args.episodes, seed_base=args.seed_base,
         episode_seconds=args.episode_seconds, sampler=args.sampler, criterion=args.criterion, k=args.k,
-        prefilter=args.prefilter,
+        prefilter=args.prefilter, start=args.start,
     )  # fmt: skip
 
 
@@ -216,10 +223,12 @@ def trade_off_configuration(args: Args) -> dict:
 
 TRADE_OFF_POLICIES = {
     "pid": "pid",
+    "pid_margins": "pid_margins",
     "pid_nominal": "pid_nominal",
     "pid_hand": ("CascadePID", "hand"),
     "ppn_pi": "ppn_pi",
     "ppn_pi_tuned": "ppn_pi_tuned",
+    "ppn_pi_margins": "ppn_pi_margins",
     "ppn_pi_nominal": "ppn_pi_nominal",
 }
 """Every controller preset: a registry name, or (class, preset) for one that has no built-in name."""

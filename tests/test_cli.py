@@ -115,5 +115,5 @@ def test_scripts_check_names_and_out_before_any_work(tmp_path):
     assert "ppo, ppo_finetune, ppo_imitation, ppo_integral, recurrent_ppo, residual" in err
     assert "--out" in _one_line_error(_run("train_ppo.py", "--out", str(blocked / "x")))
     err = _one_line_error(_run("train_residual.py", "--base", "pid", "--base-preset", "paper", "--out", str(tmp_path)))
-    assert "available: hand, nominal, simulation, tuned" in err
+    assert "available: hand, margins, nominal, tuned" in err
     assert not (tmp_path / "r").exists() or not any((tmp_path / "r").iterdir())

@@ -21,8 +21,8 @@ MAKERS = {
     "ppn_pi": lambda env: PPNPICascade.from_env(env),
     "ppn_pi_tuned": lambda env: PPNPICascade.from_env(env, "tuned"),
     "pid": lambda env: CascadePID.from_env(env),
-    "ppn_pi_simulation": lambda env: PPNPICascade.from_env(env, "simulation"),
-    "pid_simulation": lambda env: CascadePID.from_env(env, "simulation"),
+    "ppn_pi_margins": lambda env: PPNPICascade.from_env(env, "margins"),
+    "pid_margins": lambda env: CascadePID.from_env(env, "margins"),
 }
 
 
@@ -239,9 +239,9 @@ def test_from_env_defaults_and_presets():
 
 
 # ---- closed loop ----------------------------------------------------------------------------------------------------
-# The margin-tuned sets; the shipped simulation-criterion sets stay upright but do not track within 5° in the last
-# second (PPN-PI: its yaw loop sits at the Υ clip; docs/findings.md), so they are not held to it.
-@pytest.mark.parametrize("name", ["ppn_pi_tuned", "pid"])
+# The PID sets and the margin-tuned PPN-PI; the shipped PPN-PI (simulation criterion) stays upright but its weak
+# yaw loop does not track within 5° in the last second (docs/findings.md), so it is not held to it.
+@pytest.mark.parametrize("name", ["ppn_pi_margins", "pid", "pid_margins"])
 def test_keeps_upright_from_10_degree_tilt(name):
     env = make_env(episode_seconds=3.0)
     ctrl = MAKERS[name](env)
@@ -389,7 +389,9 @@ def test_registry_names_resolve_to_the_presets():
     expected = {
         "pid": (CascadePID, PIDParams.tuned()),
         "pid_nominal": (CascadePID, PIDParams.nominal()),
+        "pid_margins": (CascadePID, PIDParams.margins()),
         "ppn_pi": (PPNPICascade, PPNPIParams.paper()),
+        "ppn_pi_margins": (PPNPICascade, PPNPIParams.margins()),
         "ppn_pi_tuned": (PPNPICascade, PPNPIParams.tuned()),
         "ppn_pi_nominal": (PPNPICascade, PPNPIParams.nominal()),
     }

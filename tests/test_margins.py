@@ -209,7 +209,7 @@ def test_operating_point_of_a_loop_that_stays_linear_is_its_zero_error_lineariza
 
     scenario = make_scenario("default", episode_seconds=1.0)
     env = gym.make("QuadAttitude-v0", scenario=scenario)
-    p = PPNPIParams.tuned()  # envelopes and gains both 100x: the same linear loop, |Υ| 100x smaller
+    p = PPNPIParams.margins()  # envelopes and gains both 100x: the same linear loop, |Υ| 100x smaller
     scaled = ("rho1_0", "rho1_inf", "rho2_0", "rho2_inf", "lambda_p", "lambda_i", "k_p", "k_i")
     wide = p.replace(**{f: tuple(100.0 * np.asarray(getattr(p, f))) for f in scaled})
     ctrl = PPNPICascade.from_env(env, wide)

@@ -401,3 +401,16 @@ def test_prefilter_rejects_an_unstable_linearization_without_rolling_it_out(tmp_
     assert unstable.value >= INFEASIBLE_COST + 100.0 and "cell_rmse_deg" not in unstable.user_attrs
     assert calls == [1] * len(TUNING_CELLS)  # only the stable candidate was rolled out, in every cell
     assert flown.value == pytest.approx(1.0)
+
+
+def test_a_search_can_start_from_the_margin_tuned_set():
+    from controllers.tuning import search_space
+
+    for name, params in (("pid", PIDParams.margins()), ("ppn_pi", PPNPIParams.margins())):
+        space = search_space(TuningConfig(controller=name, start="margins"))
+        assert space.params_of(space.start_values()) == params.replace(**SPACES[name].fixed)
+        for key, dist in space.distributions().items():
+            assert dist.low * SPAN == pytest.approx(space.start_values()[key])  # centred on that set
+    assert search_space(TuningConfig(controller="pid")) is SPACES["pid"]
+    with pytest.raises(ValueError, match="start must be one of"):
+        TuningConfig(start="paper")

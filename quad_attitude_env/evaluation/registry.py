@@ -21,14 +21,14 @@ CONTROLLER_PRESETS = {
     "ppn_pi": ("PPNPICascade", "paper"),
     "ppn_pi_tuned": ("PPNPICascade", "tuned"),
     "ppn_pi_nominal": ("PPNPICascade", "nominal"),
-    "ppn_pi_simulation": ("PPNPICascade", "simulation"),
+    "ppn_pi_margins": ("PPNPICascade", "margins"),
     "pid": ("CascadePID", "tuned"),
     "pid_nominal": ("CascadePID", "nominal"),
-    "pid_simulation": ("CascadePID", "simulation"),
+    "pid_margins": ("CascadePID", "margins"),
 }
 """Built-in controller names → (class in ``controllers``, ``from_env`` preset): the paper's PPN-PI, the robust
-tuned gains (``tuned``, tuned under linear-margin constraints), the gains of the simulation criterion
-(``simulation``) and the nominal-only tuned gains (``nominal``)."""
+tuned gains (``tuned``, tuned under the simulation criterion of :mod:`controllers.tuning`), the gains tuned under
+linear-margin constraints at zero error (``margins``) and the nominal-only tuned gains (``nominal``)."""
 CONTROLLER_POLICIES = tuple(CONTROLLER_PRESETS)
 """Built-in names that build a classical controller from ``controllers``."""
 LEARNED_POLICIES = ("ppo", "residual", "residual_pid", "ppo_dagger", "residual_dagger")
@@ -97,9 +97,10 @@ def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
 
     - ``ppn_pi``: :class:`controllers.PPNPICascade` with the paper's parameters (``from_env(env, "paper")``);
     - ``ppn_pi_tuned``: the PPN-PI cascade with the robust retuned gains (``from_env(env, "tuned")``, from
-      ``controllers/tuned_gains.json``); ``ppn_pi_nominal``: its nominal-only gains (preset ``"nominal"``);
+      ``controllers/tuned_gains.json``); ``ppn_pi_margins``, ``ppn_pi_nominal``: its margin-tuned and
+      nominal-only gains (presets ``"margins"``, ``"nominal"``);
     - ``pid``: :class:`controllers.CascadePID` with its robust tuned gains (``from_env(env)``, preset
-      ``"tuned"``); ``pid_nominal``: its nominal-only gains (preset ``"nominal"``);
+      ``"tuned"``); ``pid_margins``, ``pid_nominal``: its margin-tuned and nominal-only gains;
     - ``ppo``, ``residual``, ``residual_pid`` or a path to a saved agent (run directory or ``.zip``):
       ``agents.load_agent``;
     - ``zero``: :class:`ZeroPolicy` (open-loop baseline);
