@@ -129,6 +129,9 @@ CONSTRAINT_NAMES = tuple(
 TUNING_SEED_BASE = 30_000
 """First tuning seed of the simulation criterion: tuning uses 30000+, disjoint from the evaluation (0..19), the
 validation (10000+) and the held-out check (20000+)."""
+SELECTION_SEED_BASE = 10_000
+"""First selection seed: the export re-scores the best tuning trials on seeds 10000+ (the validation range) and
+checks its choice on the held-out 20000+."""
 TUNING_STRESS_SEED = 30_000
 """Seed of the tuner's own stress cells (a different draw from the published stress list)."""
 
@@ -661,12 +664,22 @@ def export_best(
     preset: str = "tuned",
     validation_episodes: int = 16,
     validation_seed_base: int = 20_000,
+    candidates: int = 16,
+    selection_seed_base: int = SELECTION_SEED_BASE,
+    rollout: Callable | None = None,
 ) -> dict[str, Any]:
-    """Write the best feasible trial of a study as entry ``<controller>_<preset>`` of the tuned-gains JSON
+    """Write the chosen feasible trial of a study as entry ``<controller>_<preset>`` of the tuned-gains JSON
     ``out`` (other entries kept; an entry ``<controller>_tuned`` not made by this exporter is first kept as
     ``<controller>_nominal``; a ``<controller>_tuned`` made under the other criterion is first kept as
     ``<controller>_<its criterion>``, e.g. ``pid_margins``), with provenance: study, storage, sampler, trial
     counts, budget, seeds, margins, held-out validation (and the criterion's cells), git commit.
+
+    Chosen: under the margins criterion the best feasible trial. Under the simulation criterion the best
+    feasible trials sit on the constraints of 6 tuning episodes, so the ``candidates`` best are scored again
+    by the criterion on ``validation_episodes`` selection seeds from ``selection_seed_base`` (10000+) and the
+    one with the lowest objective among those feasible there is chosen (the best on tuning seeds if none
+    is); the held-out seeds (``validation_seed_base``, 20000+) only check the choice. ``rollout``: as in
+    :func:`run_trials` (default :func:`rollout_costs`).
     Returns the entry. ``ValueError`` if the study has no feasible trial."""
     study = optuna.load_study(storage=storage, study_name=study_name)
     raw = json.loads(study.user_attrs["config"])
@@ -674,17 +687,41 @@ def export_best(
     ok = feasible_trials(study)
     if not ok:
         raise ValueError(f"study {study_name!r} has no feasible trial (every trial violates a margin constraint)")
-    best = ok[0]
     space = search_space(config)
-    params = space.params_of(best.params)
     scenario = config.make_scenario()
-    ctrl = space.controller(params, dt=scenario.dt, torque_scale=AttitudeTask(scenario).torque_scale,
-                            inertia=scenario.params.inertia)  # fmt: skip
+
+    env_args = {"dt": scenario.dt, "torque_scale": AttitudeTask(scenario).torque_scale,
+                "inertia": scenario.params.inertia}  # fmt: skip
+
+    def build(trial):
+        return space.controller(space.params_of(trial.params), **env_args)
+
+    best, selection = ok[0], None
+    if config.criterion == "simulation" and candidates > 1:
+        pool = ok[:candidates]
+        sel_seeds = list(range(selection_seed_base, selection_seed_base + validation_episodes))
+        s_obj, s_cons, _ = run_criterion([build(t) for t in pool], config, sel_seeds, rollout)
+        s_ok = [i for i in range(len(pool)) if max(s_cons[i]) <= 0]
+        pick = min(s_ok, key=lambda i: s_obj[i]) if s_ok else 0
+        best = pool[pick]
+        selection = {
+            "rule": "lowest criterion objective on the selection seeds among the candidates feasible there "
+            "(the best on tuning seeds if none is)",
+            "seeds": sel_seeds,
+            "candidates": [
+                {"trial": t.number, "tuning_objective": t.value, "selection_objective": float(s_obj[i]),
+                 "selection_feasible": i in s_ok}
+                for i, t in enumerate(pool)
+            ],  # fmt: skip
+            "chosen_trial": best.number,
+        }
+    params = space.params_of(best.params)
+    ctrl = build(best)
     val_seeds = list(range(validation_seed_base, validation_seed_base + validation_episodes))
-    val = rollout_costs([ctrl], scenario, val_seeds, config.crash_penalty)
+    val = (rollout or rollout_costs)([ctrl], scenario, val_seeds, config.crash_penalty)
     criterion: dict[str, Any] = {}
     if config.criterion == "simulation":
-        v_obj, v_cons, v_cells = run_criterion([ctrl], config, val_seeds)
+        v_obj, v_cons, v_cells = run_criterion([ctrl], config, val_seeds, rollout)
         names = [c.name for c in TUNING_CELLS]
         criterion = {
             "cells": describe_list(TUNING_CELLS),
@@ -728,6 +765,7 @@ def export_best(
             "best_validation_crashes": int(val["terminated"].sum()),
         },
         **({"criterion": criterion} if criterion else {}),
+        **({"selection": selection} if selection else {}),
         "margins": stability_margins(ctrl, scenario),
         "git_commit": best.user_attrs.get("git_commit"),
         "exported_with_commit": code_commit(),

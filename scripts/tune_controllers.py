@@ -136,6 +136,11 @@ class Args:
                   "(controllers/tuned_gains.json) with it."},
     )  # fmt: skip
     preset: str = field(default="tuned", metadata={"help": "Entry written by --export: <controller>_<preset>."})
+    candidates: int = field(
+        default=16,
+        metadata={"help": "With --export under the simulation criterion: the best feasible trials scored again on "
+                  "selection seeds 10000+; the best feasible there is exported (1: the best tuning trial)."},
+    )  # fmt: skip
     convergence: bool = field(
         default=False,
         metadata={"help": "Instead of tuning: write convergence.csv/.png (best feasible value vs trial) of the "
@@ -173,8 +178,8 @@ def parse_args(argv=None) -> Args:
             kind = Path if isinstance(default, Path) or f.name == "out" else type(default)
             parser.add_argument(flag, type=kind, default=default, choices=CHOICES.get(f.name), help=doc)
     args = Args(**vars(parser.parse_args(argv)))
-    if args.n_trials < 1 or args.episodes < 1 or args.batch < 1 or args.heartbeat_interval < 1:
-        parser.error("--n-trials, --episodes, --batch and --heartbeat-interval must be >= 1")
+    if args.n_trials < 1 or args.episodes < 1 or args.batch < 1 or args.heartbeat_interval < 1 or args.candidates < 1:
+        parser.error("--n-trials, --episodes, --batch, --heartbeat-interval and --candidates must be >= 1")
     if args.total_trials < 0:
         parser.error(f"--total-trials must be >= 0, got {args.total_trials}")
     if args.grace_period <= args.heartbeat_interval:
@@ -351,7 +356,7 @@ def export(args: Args, storage: str, study_name: str) -> int:
     if not gains.exists() and TUNED_GAINS_PATH.exists():
         atomic_write(gains, TUNED_GAINS_PATH.read_text())  # start from the shipped entries
     try:
-        entry = export_best(storage, study_name, out=gains, preset=args.preset)
+        entry = export_best(storage, study_name, out=gains, preset=args.preset, candidates=args.candidates)
     except ValueError as e:
         sys.exit(f"tune_controllers.py: error: {e}")
     name = f"{entry['config']['controller']}_{args.preset}"

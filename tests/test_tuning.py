@@ -414,3 +414,31 @@ def test_a_search_can_start_from_the_margin_tuned_set():
     assert search_space(TuningConfig(controller="pid")) is SPACES["pid"]
     with pytest.raises(ValueError, match="start must be one of"):
         TuningConfig(start="paper")
+
+
+def test_export_chooses_among_the_best_tuning_trials_on_selection_seeds(tmp_path):
+    # two feasible trials on the tuning seeds; the better one breaks the rotor-loss bound on the selection seeds
+    config = TuningConfig(controller="pid", episodes=1, k=3.0)
+    url = f"sqlite:///{tmp_path}/s.db"
+    study = open_study(url, "sel", config, seed=0)
+    fragile, sturdy = dict(FEASIBLE_PID, rate_p_rp=30.0), dict(FEASIBLE_PID, rate_p_rp=20.0)
+    for params in (fragile, sturdy):
+        study.enqueue_trial(params)
+
+    def rollout(controllers, scenario, seeds, crash_penalty):
+        n, s = len(controllers), len(seeds)
+        rmse = np.array([{30.0: 1.0, 20.0: 1.1}.get(c.params.rate_p[0], 1.5) for c in controllers])  # start: 1.5
+        if "rotor" in scenario.name and seeds[0] < 30_000:  # selection and held-out seeds, not tuning
+            rmse = np.where(rmse == 1.0, 5.0, rmse)
+        rmse = np.broadcast_to(rmse[:, None, None], (n, s, 3))
+        return {"rmse_deg": rmse, "terminated": np.zeros((n, s)), "survived": np.ones((n, s)),
+                "cost": rmse.mean(axis=2)}  # fmt: skip
+
+    run_trials(study, config, n_trials=3, batch=3, rollout=rollout, log=lambda _: None)
+    assert len(feasible_trials(study)) >= 2 and feasible_trials(study)[0].params == fragile
+    gains = tmp_path / "gains.json"
+    entry = export_best(url, "sel", out=gains, validation_episodes=2, candidates=2, rollout=rollout)
+    assert PIDParams.tuned(gains) == SPACES["pid"].params_of(sturdy)
+    sel = entry["selection"]
+    assert sel["seeds"] == [10_000, 10_001] and [c["selection_feasible"] for c in sel["candidates"]] == [False, True]
+    assert entry["criterion"]["validation_feasible"]  # the held-out check of the chosen trial
