@@ -12,18 +12,18 @@
   (:class:`optuna.samplers.TPESampler`, multivariate). The start gains are the study's first trial.
 - **Criterion** (``TuningConfig.criterion``), the same for every controller:
 
-  - ``"simulation"`` (default; the ``*_simulation`` sets): every trial flies every cell of
+  - ``"simulation"`` (default; the shipped ``*_tuned`` sets): every trial flies every cell of
     :data:`TUNING_CELLS` (nominal ``default``; actuation latency +10/+20 ms; inertia ×0.7/×1.3; one rotor
     at 80 %; gusts ×4; steps; 4 combined cells drawn like the stress suite within the inner half of each
     range) on the same ``episodes`` seeds from :data:`TUNING_SEED_BASE` (30000+: disjoint from evaluation
     0..19, validation 10000+ and held-out 20000+). Feasible: no crash in any cell and, in each cell that
     only perturbs the plant (latency, inertia, rotor loss), mean RMSE ≤ ``k`` × the controller's own
-    nominal RMSE (k = 2). Objective: the geometric mean of the nominal and steps cells' mean RMSE [deg].
+    nominal RMSE (k = 3). Objective: the geometric mean of the nominal and steps cells' mean RMSE [deg].
     An infeasible trial costs ``INFEASIBLE_COST + Σ violations`` (crash terms, RMSE-ratio excesses:
     :func:`criterion_scores`), so the sampler is led toward the feasible set. The zero-error margins are
     recorded on every trial as a diagnostic; ``prefilter`` rejects closed-loop-unstable linearizations
-    before any rollout (off by default: PPN-PI flies outside its linearization).
-  - ``"margins"`` (the shipped ``*_tuned`` sets): every axis (:func:`margin_violations`) phase margin ≥ 45°, gain
+    before any rollout (the shipped sets: ``prefilter``, ``start="margins"``, see :class:`TuningConfig`).
+  - ``"margins"`` (the ``*_margins`` sets): every axis (:func:`margin_violations`) phase margin ≥ 45°, gain
     margin ≥ 6 dB, delay margin ≥ 15 ms (the margins of :func:`controllers.margins.stability_margins`, whose
     loop already holds the scenario's nominal latency, so the 15 ms come on top of it), closed loop stable.
     TPE takes them as Optuna trial constraints (``Trial.set_constraint``); CMA-ES cannot, so for both
@@ -377,7 +377,7 @@ class TuningConfig:
     sampler: str = "cmaes"
     constraints: MarginConstraints = MarginConstraints()
     criterion: str = "simulation"
-    k: float = 2.0
+    k: float = 3.0
     prefilter: bool = False
     start: str = "default"
 

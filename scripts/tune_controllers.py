@@ -92,12 +92,12 @@ class Args:
     episode_seconds: float = field(default=10.0, metadata={"help": "Length of a tuning episode [s]."})
     criterion: str = field(
         default="simulation",
-        metadata={"help": "What a trial measures: the simulation criterion (controllers.tuning.TUNING_CELLS) or "
-                  "linear margins (the method of the shipped *_tuned presets: --seed-base 10000 --episodes 16 "
-                  "--episode-seconds 10)."},
+        metadata={"help": "What a trial measures: the simulation criterion (controllers.tuning.TUNING_CELLS; the "
+                  "shipped *_tuned presets: --prefilter --start margins) or linear margins (the *_margins presets: "
+                  "--seed-base 10000 --episodes 16 --episode-seconds 10)."},
     )  # fmt: skip
     k: float = field(
-        default=2.0, metadata={"help": "Simulation criterion: RMSE bound in plant-perturbing cells, x nominal."}
+        default=3.0, metadata={"help": "Simulation criterion: RMSE bound in plant-perturbing cells, x nominal."}
     )
     start: str = field(
         default="default",
