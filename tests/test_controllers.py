@@ -317,7 +317,9 @@ def test_one_env_fast_path_equals_batched_path(name):
         state[:, 6] = rng.choice([0.0, 1.0], n)  # the PID's started flag
     start = rng.random(n) < 0.1
     batch_a, batch_s = ctrl.predict(obs, state, start)
-    assert np.mean(np.abs(batch_a) == 1.0) > 0.05  # the saturated branches are exercised
+    # the saturated branches are exercised (the criterion's PPN-PI saturates only through its integrators: at
+    # its Υ clip it commands 15 % of the roll torque)
+    assert np.mean(np.abs(batch_a) == 1.0) > 0.02
     for i in range(n):
         row = slice(i, i + 1)
         for o, s, e in (
