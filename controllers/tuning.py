@@ -315,6 +315,12 @@ def search_space(config: TuningConfig) -> SearchSpace:
 
 
 # ---- rollouts ---------------------------------------------------------------------------------------------
+def controller_args(scenario: Scenario) -> dict[str, Any]:
+    """The keyword arguments a search space's controller is built with on ``scenario``: control period ``dt``
+    [s], ``torque_scale`` [N·m per unit action] and the nominal ``inertia`` [kg·m²]."""
+    return {"dt": scenario.dt, "torque_scale": AttitudeTask(scenario).torque_scale, "inertia": scenario.params.inertia}
+
+
 CHUNK_ROWS = 256
 """Episodes rolled out side by side in one :func:`~quad_attitude_env.rollout.rollout_batch` call (a trajectory
 of a 10 s episode at 100 Hz holds ~0.25 MB, so a chunk stays near 60 MB)."""
@@ -495,11 +501,7 @@ def run_trials(
     kill finishes exactly ``total_trials``."""
     space = search_space(config)
     scenario = config.make_scenario()
-    env_args = {
-        "dt": scenario.dt,
-        "torque_scale": AttitudeTask(scenario).torque_scale,
-        "inertia": scenario.params.inertia,
-    }
+    env_args = controller_args(scenario)
     worker = worker or worker_id()
     commit = code_commit()
     distributions = space.distributions()
@@ -690,8 +692,7 @@ def export_best(
     space = search_space(config)
     scenario = config.make_scenario()
 
-    env_args = {"dt": scenario.dt, "torque_scale": AttitudeTask(scenario).torque_scale,
-                "inertia": scenario.params.inertia}  # fmt: skip
+    env_args = controller_args(scenario)
 
     def build(trial):
         return space.controller(space.params_of(trial.params), **env_args)
