@@ -282,7 +282,9 @@ class TrainConfig:
         {}, "extra env keyword arguments as JSON, e.g. '{\"episode_seconds\": 1}'", flag="--env-kwargs", metavar="JSON"
     )
     progress: bool = option(True, "hide the progress bar (shown by default)")
-    torch_threads: int = option(1, "torch threads")
+    torch_threads: int | None = option(
+        None, "torch threads (default: every core; each seed of a --seeds study gets cores // --jobs)"
+    )
     ship: str | None = option(
         None,
         "copy the result to agents/pretrained/<SHIP>.* with an evaluation summary on "
@@ -361,8 +363,6 @@ def check_config(cfg: TrainConfig) -> None:
         raise ValueError("--imitate and --init-from both set the starting weights; give one")
     if cfg.imitate is not None and cfg.algo != "ppo":
         raise ValueError(f"--imitate fits a PPO MLP policy; --algo {cfg.algo} has no such actor")
-    if cfg.mix and any(name.endswith("PrivilegedObservation") for name, _ in hp.env_wrapper):
-        raise ValueError("--mix: PrivilegedObservation reads one scenario's episode draws; train it unmixed")
     mix_counts(cfg, int(cfg.n_envs or hp.n_envs))
     if cfg.mix_overrides and not cfg.mix:
         raise ValueError("--mix-kwargs applies to the --mix blocks; give --mix too")

@@ -57,11 +57,14 @@ def train_seeds(
     script: str, argv: Sequence[str], out: str, seeds: Sequence[int], jobs: int | None = None
 ) -> list[Path]:
     """Run ``python script argv --seed S --out OUT/seed_S`` for each seed, ``jobs`` at a time (default: the
-    cores), each logging to ``OUT/seed_S.log`` (beside its run directory, which holds only the run's own
+    cores; each with ``cores // jobs`` torch threads unless ``argv`` sets ``--torch-threads``), each logging to
+    ``OUT/seed_S.log`` (beside its run directory, which holds only the run's own
     files); returns the seeds' run directories. ``RuntimeError`` naming the seeds whose run failed (after the
     others have finished)."""
     base = strip_flags(argv)
     jobs = max(1, int(jobs or os.cpu_count() or 1))
+    if not any(a == "--torch-threads" or a.startswith("--torch-threads=") for a in base):
+        base += ["--torch-threads", str(max(1, (os.cpu_count() or 1) // jobs))]  # the seeds share the cores
     pending = list(seeds)
     running: dict[int, tuple[subprocess.Popen, object, float]] = {}
     failed: list[int] = []

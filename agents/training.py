@@ -328,6 +328,7 @@ def train(cfg: TrainConfig) -> Path:
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
+    cfg = dataclasses.replace(cfg, torch_threads=cfg.torch_threads or os.cpu_count() or 1)  # recorded in meta
     torch.set_num_threads(cfg.torch_threads)
     hp = read_hyperparams(cfg.hyperparams)
     cfg = resolve(cfg, hp)
