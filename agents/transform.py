@@ -188,8 +188,10 @@ class _VecReadout:
         return np.stack([np.asarray(info[key]) for info in self._infos])
 
     def episode_constants(self):
-        if self._episode is None:
-            self._episode = self._venv.env_method("episode_constants", indices=[0])[0]
+        if self._episode is None:  # the native adapter's (or a mixture's) constants of every env, if below
+            constants = getattr(self._venv, "episode_constants", None)
+            self._episode = constants() if constants is not None else self._venv.env_method(
+                "episode_constants", indices=[0])[0]  # fmt: skip
         return self._episode
 
 

@@ -32,7 +32,12 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
+from .dynamics import Plant
+from .task import Episode
 from .vector_env import QuadAttitudeVectorEnv
+
+PER_ROW_PLANT_FIELDS = tuple(f for f in Plant._fields if not f.startswith("rotor_"))
+"""The :class:`~quad_attitude_env.dynamics.Plant` fields with one row per env (the rotor geometry is shared)."""
 
 
 class QuadAttitudeSB3VecEnv(VecEnv):
@@ -65,6 +70,10 @@ class QuadAttitudeSB3VecEnv(VecEnv):
         self._actions: np.ndarray | None = None
         self._infos: dict[str, Any] = {}
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+
+    def episode_constants(self):
+        """The current episodes' constants of every env (:meth:`QuadAttitudeVectorEnv.episode_constants`)."""
+        return self.venv.episode_constants()
 
     def step_info(self, key: str) -> np.ndarray:
         """Step-info ``key`` of the last step for every env, ``(num_envs, ...)``: on an env whose episode ended
@@ -186,6 +195,21 @@ class ScenarioMixVecEnv(VecEnv):
     def step_info(self, key: str) -> np.ndarray:
         """:meth:`QuadAttitudeSB3VecEnv.step_info` of every block, concatenated in env order."""
         return np.concatenate([b.step_info(key) for b in self.blocks])
+
+    def episode_constants(self) -> Episode:
+        """The current episodes' constants of every env of the mix, the blocks' rows concatenated in env order
+        (the rotor geometry, equal in every block, once). ``ValueError`` if the blocks' references differ in
+        width (their packed reference rows cannot share an array)."""
+        parts = [b.episode_constants() for b in self.blocks]
+        widths = sorted({p.reference.shape[1] for p in parts})
+        if len(widths) > 1:
+            raise ValueError(f"blocks: reference rows differ in width ({widths}); their episodes cannot be joined")
+        plant = parts[0].plant._replace(
+            **{f: np.concatenate([getattr(p.plant, f) for p in parts]) for f in PER_ROW_PLANT_FIELDS}
+        )
+        return Episode(
+            **{f: plant if f == "plant" else np.concatenate([getattr(p, f) for p in parts]) for f in Episode._fields}
+        )
 
     def _split(self, values: Sequence[Any]) -> list[Any]:
         """``values`` (per env of the mix) cut into one slice per block."""

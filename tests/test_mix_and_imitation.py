@@ -47,6 +47,36 @@ def test_mix_equals_its_blocks_run_alone():
         mix.env_method("episode_constants", indices=[1, 2])
 
 
+def test_mix_episode_constants_are_each_blocks_rows_and_feed_the_privileged_critic():
+    """A default(2) + hard(3) mix's episode constants are each block's own rows in env order, and
+    PrivilegedObservation over the mix gives every env its own episode's draw (the hard rows a weak rotor)."""
+    from agents.asymmetric import N_PRIVILEGED, episode_features
+    from agents.config import Hyperparams, TrainConfig
+    from agents.training import make_vec_env
+
+    blocks = [QuadAttitudeSB3VecEnv(2, scenario="default"), QuadAttitudeSB3VecEnv(3, scenario="hard")]
+    mix = ScenarioMixVecEnv(blocks)
+    mix.seed(4)
+    mix.reset()
+    ep, parts = mix.episode_constants(), [b.episode_constants() for b in blocks]
+    for field in ("inertia", "motor_tau", "thrust_coef", "drag_coef"):
+        joined = np.concatenate([getattr(p.plant, field) for p in parts])
+        np.testing.assert_array_equal(getattr(ep.plant, field), joined)
+    np.testing.assert_array_equal(ep.plant.rotor_x, parts[0].plant.rotor_x)
+    np.testing.assert_array_equal(ep.latency, np.concatenate([p.latency for p in parts]))
+    np.testing.assert_array_equal(ep.key, np.concatenate([p.key for p in parts]))
+
+    hp = Hyperparams(env_wrapper=[("agents.asymmetric.PrivilegedObservation", {})])
+    venv = make_vec_env(hp, TrainConfig(vec="native", mix=["hard:3"]), 5, None)
+    venv.seed(4)
+    obs = venv.reset()
+    expected = episode_features(ep, make_scenario("default"))
+    np.testing.assert_allclose(obs[:, -16:], expected, rtol=1e-6)
+    assert obs[:2, -16 + 3 : -16 + 7].min() > 0.85 and obs[2:, -16 + 3 : -16 + 7].min(axis=1).max() < 0.81
+    assert obs.shape[1] == blocks[0].observation_space.shape[0] + N_PRIVILEGED
+    venv.close()
+
+
 def test_mix_kwargs_apply_to_the_mix_blocks_only():
     from agents.config import TrainConfig, read_hyperparams
     from agents.training import make_vec_env
@@ -88,7 +118,6 @@ def test_mix_rejects_blocks_a_policy_could_not_share():
         (["--imitate", "pid", "--init-from", "ppo"], "--imitate and --init-from"),
         (["--mix-kwargs", '{"episode_seconds": 1}'], "give --mix too"),
         (["--imitate", "pid", "--algo", "sac", "--hyperparams", "sac"], "--algo sac"),
-        (["--mix", "train:2", "--hyperparams", "asymmetric_ppo"], "PrivilegedObservation"),
         (["--mix", "train:1", "train:1", "--mix-kwargs", "{}", "{}", "{}"], "one per entry (2), got 3"),
     ],
 )
