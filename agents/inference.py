@@ -9,7 +9,9 @@ whatever the batch size.
 
 It covers the policy SB3's ``MlpPolicy`` builds for a 1-D ``Box`` observation and a ``Box`` action:
 
-- the features extractor is ``FlattenExtractor`` (the observation as float, flattened);
+- the features extractor is ``FlattenExtractor`` (the observation as float, flattened), or the asymmetric
+  actor's ``MaskedFlatten`` (:mod:`agents.asymmetric`), whose mask is folded into the first layer: the weights of
+  the masked (privileged) inputs are zero, so the action does not depend on them;
 - ``mlp_extractor.policy_net`` is a sequence of ``Linear`` layers and ``Tanh``/``ReLU`` activations;
 - ``action_net`` is a ``Linear`` layer giving the Gaussian mean (``DiagGaussianDistribution``, no squashing);
 - the action is clipped to the action space's bounds, as SB3's ``predict`` does;
@@ -115,7 +117,10 @@ class MlpMeanAction:
             return None
         if not (isinstance(act_space, spaces.Box) and len(act_space.shape) == 1):
             return None
-        if type(extractor) is not FlattenExtractor:
+        mask = None
+        if type(extractor).__name__ == "MaskedFlatten" and type(extractor).__module__ == "agents.asymmetric":
+            mask = extractor.mask.detach().cpu().double().numpy()
+        elif type(extractor) is not FlattenExtractor:
             return None
         layers: list[tuple[np.ndarray, np.ndarray, str]] = []
         for module in modules:
@@ -134,6 +139,8 @@ class MlpMeanAction:
                 return None
         if layers[-1][2] != "Identity" or layers[-1][0].shape[0] != act_space.shape[0]:
             return None
+        if mask is not None:
+            layers[0] = (layers[0][0] * mask[None, :], *layers[0][1:])
         return cls(layers, act_space.low, act_space.high, squash)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:

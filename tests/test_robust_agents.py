@@ -123,6 +123,36 @@ def test_asymmetric_actor_ignores_privileged_dims_and_critic_uses_them():
         assert not th.equal(policy._predict(obs, True), policy._predict(changed, True))
 
 
+def test_asymmetric_actor_has_a_plain_mean_action_that_ignores_the_privileged_dims():
+    """MlpMeanAction covers the asymmetric actor (the export and the batch-invariant path read it): its first
+    layer has zero weights on the privileged inputs and it gives the SB3 actor's deterministic action."""
+    from types import SimpleNamespace
+
+    import torch as th
+    from gymnasium import spaces
+
+    from agents.asymmetric import N_PRIVILEGED, AsymmetricActorCriticPolicy
+    from agents.inference import MlpMeanAction
+
+    dim = OBS_DIM + N_PRIVILEGED
+    box = spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+    policy = AsymmetricActorCriticPolicy(box, spaces.Box(-1, 1, (3,), np.float32), lambda _: 1e-3,
+                                         net_arch=dict(pi=[16, 16], vf=[16, 16]))  # fmt: skip
+    th.manual_seed(0)
+    with th.no_grad():
+        policy.action_net.weight.normal_(std=0.3)
+    mean = MlpMeanAction.from_model(SimpleNamespace(policy=policy))
+    assert mean is not None and mean.obs_dim == dim
+    assert not mean._layers[0][0][OBS_DIM:].any() and mean._layers[0][0][:OBS_DIM].any()
+    obs = np.random.default_rng(0).normal(size=(6, dim)).astype(np.float32)
+    with th.no_grad():
+        expected = np.clip(policy._predict(th.as_tensor(obs), True).numpy(), -1, 1)  # as SB3's predict clips
+    assert (np.abs(expected) < 1).sum() >= 6
+    np.testing.assert_allclose(mean(obs), expected, atol=1e-5)
+    obs[:, OBS_DIM:] *= 100
+    np.testing.assert_allclose(mean(obs), expected, atol=1e-5)
+
+
 def test_recurrent_agent_batched_equals_per_row():
     """RecurrentAgent.predict of a batch with per-row state == each row predicted alone; episode_start resets
     a row's LSTM and history memory."""
