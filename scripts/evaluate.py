@@ -236,7 +236,7 @@ def run_suite(args: EvaluateArgs, policies: list[str]) -> int:
     start = time.perf_counter()
     try:
         done = S.run_suite(policies, args.out, base=args.scenario, axes=suite.axes, seeds=seeds,
-                           progress=not args.quiet, combinations=suite.combinations)  # fmt: skip
+                           progress=not args.quiet, combinations=suite.combinations, jobs=args.jobs)  # fmt: skip
     except (ValueError, PolicyError) as exc:
         raise SystemExit(f"evaluate.py: error: {exc}") from exc
     config = S.suite_configuration(policies, args.scenario, seeds, "vector")

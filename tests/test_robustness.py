@@ -76,6 +76,19 @@ def test_suite_runs_identical_seeds_per_cell_writes_atomically_and_resumes(tmp_p
     assert not any(c["cached"] for c in other.values())
 
 
+def test_suite_in_worker_processes_gives_the_same_rows(tmp_path, monkeypatch):
+    """jobs=2: the suite's batches (here one cell each) run in two forked workers, with the same rows."""
+    alone = _run(tmp_path / "one")
+    one_cell_each = S.cell_groups
+    monkeypatch.setattr(S, "cell_groups", lambda cells, rows_per_cell: one_cell_each(cells, rows_per_cell, 1))
+    forked = S.run_suite(["zero", "pid"], tmp_path / "two", base=BASE, axes=(AXES["gust"], AXES["reference_kind"]),
+                         seeds=(0, 1), jobs=2)  # fmt: skip
+    assert list(forked) == list(alone) and not any(c["cached"] for c in forked.values())
+    assert [c["rows"] for c in forked.values()] == [c["rows"] for c in alone.values()]
+    with pytest.raises(ValueError, match="jobs"):
+        S.run_suite(["zero"], tmp_path / "bad", base=BASE, axes=(AXES["gust"],), jobs=0)
+
+
 def test_write_suite_tables_json_and_figures(tmp_path):
     axes = (AXES["gust"],)
     done = _run(tmp_path, axes=axes)

@@ -153,6 +153,15 @@ def _groups(items: Sequence[Any], width: int, key) -> list[list[Any]]:
     return order
 
 
+def cell_groups(
+    cells: Sequence[tuple[str, Scenario]], rows_per_cell: int, max_rows: int = MAX_ROWS
+) -> list[list[tuple[str, Scenario]]]:
+    """``cells`` in order, as the batches :func:`rollout_cells` runs: runs of cells that share their control
+    period, each of at most ``max_rows`` rows (``rows_per_cell``: policies × seeds; at least one cell each)."""
+    width = max(1, int(max_rows) // max(1, rows_per_cell))
+    return _groups(cells, width, key=lambda c: c[1].dt)
+
+
 def rollout_cells(
     policies: Mapping[str, Any],
     cells: Sequence[tuple[str, Scenario]],
@@ -172,9 +181,7 @@ def rollout_cells(
     fraction of a cell it advanced (for a progress bar over cells)."""
     seeds = [int(s) for s in seeds]
     names = list(policies)
-    per_cell = len(names) * len(seeds)
-    width = max(1, int(max_rows) // max(1, per_cell))
-    for group in _groups(cells, width, key=lambda c: c[1].dt):
+    for group in cell_groups(cells, len(names) * len(seeds), max_rows):
         start = _time.perf_counter()
         env = CellsEnv([scn for _, scn in group], len(names) * len(seeds))
         if progress is not None:

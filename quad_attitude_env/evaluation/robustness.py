@@ -57,9 +57,9 @@ from ..perturbations import (  # noqa: F401  (re-exported: the suite's axes)
 from ..provenance import atomic_write, git_state
 from ..scenarios import Scenario, make_scenario
 from ..serialization import json_dumps, jsonable
-from .batch import rollout_cells
+from .batch import cell_groups, rollout_cells
 from .registry import make_policy, policy_config
-from .run import evaluate
+from .run import _worker_init, evaluate
 from .statistics import CI_LEVEL, cvar, describe, holm, paired_difference
 
 METRIC = "rmse_mean_deg"
@@ -157,6 +157,7 @@ def run_suite(
     backend: str = "vector",
     progress: bool = False,
     combinations: Sequence[Perturbation] = (),
+    jobs: int = 1,
 ) -> dict[str, Any]:
     """Run (or resume) the suite and return ``{cell: {"rows": [...], "key", "cell", "scenario", "cached"}}`` in
     cell order. The cells are the nominal cell and every non-nominal level of ``axes``, or, given
@@ -168,8 +169,11 @@ def run_suite(
     rows are those of :func:`evaluate` cell by cell, which ``backend="serial"`` runs). Each finished cell is
     written atomically to ``out_dir/cells/<cell>.json`` (no wall times in it: a rerun writes the same bytes); a
     cell file whose key matches is loaded, not rerun (one that does not parse, or whose key differs, is rerun).
-    ``progress`` shows one tqdm bar over all cells of the suite, with its ETA.
+    ``progress`` shows one tqdm bar over all cells of the suite, with its ETA. ``jobs > 1`` (vector backend)
+    runs those batches in that many forked worker processes, one thread each; the rows do not depend on it.
     """
+    if isinstance(jobs, bool) or int(jobs) != jobs or jobs < 1:
+        raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
     base_scn = make_scenario(base)
     env = QuadAttitudeEnv(base_scn)
     built = {name: make_policy(name, env) for name in policies}
@@ -202,6 +206,8 @@ def run_suite(
                                          keep_trajectories=False).rows}, None)
                 for name, scn in todo
             )  # fmt: skip
+        elif jobs > 1:
+            groups = _forked_groups(built, todo, seeds, int(jobs))
         else:
             groups = rollout_cells(built, todo, seeds, progress=None if bar is None else bar.update)
         for names, rows, _wall in groups:
@@ -218,6 +224,31 @@ def run_suite(
         if bar is not None:
             bar.close()
     return {name: done[name] for name, _ in scenarios}
+
+
+_FORKED: dict[str, Any] = {}
+"""The built policies and seeds a forked suite worker inherits (set before its pool starts)."""
+
+
+def _run_forked_group(group: list[tuple[str, Scenario]]):
+    return next(rollout_cells(_FORKED["policies"], group, _FORKED["seeds"]))
+
+
+def _forked_groups(built: Mapping[str, Any], todo: Sequence[tuple[str, Scenario]], seeds: Sequence[int], jobs: int):
+    """:func:`rollout_cells`'s groups of ``todo``, run in ``jobs`` forked processes (which inherit the built
+    policies), yielded as each finishes."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    _FORKED.update(policies=built, seeds=list(seeds))
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    try:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init) as pool:
+            futures = [pool.submit(_run_forked_group, group) for group in cell_groups(todo, len(built) * len(seeds))]
+            for future in as_completed(futures):
+                yield future.result()
+    finally:
+        _FORKED.clear()
 
 
 def _column(rows: Sequence[Mapping[str, Any]], policy: str, column: str) -> np.ndarray:
