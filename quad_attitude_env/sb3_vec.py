@@ -198,18 +198,19 @@ class ScenarioMixVecEnv(VecEnv):
 
     def episode_constants(self) -> Episode:
         """The current episodes' constants of every env of the mix, the blocks' rows concatenated in env order
-        (the rotor geometry, equal in every block, once). ``ValueError`` if the blocks' references differ in
-        width (their packed reference rows cannot share an array)."""
+        (the rotor geometry, equal in every block, once). Blocks whose references differ in kind pack them in
+        rows of different widths: ``reference`` holds each block's rows padded with NaN to the widest (decode
+        a row with its own block's scenario)."""
         parts = [b.episode_constants() for b in self.blocks]
-        widths = sorted({p.reference.shape[1] for p in parts})
-        if len(widths) > 1:
-            raise ValueError(f"blocks: reference rows differ in width ({widths}); their episodes cannot be joined")
+        width = max(p.reference.shape[1] for p in parts)
+        references = [np.pad(p.reference, ((0, 0), (0, width - p.reference.shape[1])), constant_values=np.nan)
+                      for p in parts]  # fmt: skip
         plant = parts[0].plant._replace(
             **{f: np.concatenate([getattr(p.plant, f) for p in parts]) for f in PER_ROW_PLANT_FIELDS}
         )
-        return Episode(
-            **{f: plant if f == "plant" else np.concatenate([getattr(p, f) for p in parts]) for f in Episode._fields}
-        )
+        rest = [f for f in Episode._fields if f not in ("plant", "reference")]
+        joined = {f: np.concatenate([getattr(p, f) for p in parts]) for f in rest}
+        return Episode(plant=plant, reference=np.concatenate(references), **joined)
 
     def _split(self, values: Sequence[Any]) -> list[Any]:
         """``values`` (per env of the mix) cut into one slice per block."""

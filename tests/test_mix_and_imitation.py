@@ -54,7 +54,8 @@ def test_mix_episode_constants_are_each_blocks_rows_and_feed_the_privileged_crit
     from agents.config import Hyperparams, TrainConfig
     from agents.training import make_vec_env
 
-    blocks = [QuadAttitudeSB3VecEnv(2, scenario="default"), QuadAttitudeSB3VecEnv(3, scenario="hard")]
+    blocks = [QuadAttitudeSB3VecEnv(2, scenario="default"), QuadAttitudeSB3VecEnv(3, scenario="hard"),
+              QuadAttitudeSB3VecEnv(1, scenario="default", reference={"kind": "steps"})]  # fmt: skip
     mix = ScenarioMixVecEnv(blocks)
     mix.seed(4)
     mix.reset()
@@ -65,12 +66,17 @@ def test_mix_episode_constants_are_each_blocks_rows_and_feed_the_privileged_crit
     np.testing.assert_array_equal(ep.plant.rotor_x, parts[0].plant.rotor_x)
     np.testing.assert_array_equal(ep.latency, np.concatenate([p.latency for p in parts]))
     np.testing.assert_array_equal(ep.key, np.concatenate([p.key for p in parts]))
+    widths = [p.reference.shape[1] for p in parts]
+    assert widths[2] > widths[0] and ep.reference.shape == (6, widths[2])  # steps pack wider rows: NaN-padded
+    np.testing.assert_array_equal(ep.reference[:2, : widths[0]], parts[0].reference)
+    assert np.isnan(ep.reference[:5, widths[0] :]).all()
+    np.testing.assert_array_equal(ep.reference[5:], parts[2].reference)
 
     hp = Hyperparams(env_wrapper=[("agents.asymmetric.PrivilegedObservation", {})])
     venv = make_vec_env(hp, TrainConfig(vec="native", mix=["hard:3"]), 5, None)
     venv.seed(4)
     obs = venv.reset()
-    expected = episode_features(ep, make_scenario("default"))
+    expected = episode_features(ep, make_scenario("default"))[:5]  # the same seeds: the first 5 rows
     np.testing.assert_allclose(obs[:, -16:], expected, rtol=1e-6)
     assert obs[:2, -16 + 3 : -16 + 7].min() > 0.85 and obs[2:, -16 + 3 : -16 + 7].min(axis=1).max() < 0.81
     assert obs.shape[1] == blocks[0].observation_space.shape[0] + N_PRIVILEGED
