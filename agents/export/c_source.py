@@ -1,12 +1,13 @@
 """Learned policies as C99 (float32, libm only, no allocation), generated from the loaded agent's parameters.
 
 A :class:`~agents.policy.LearnedAgent` (SB3 Gaussian MLP actor, deterministic mean) becomes one :class:`CBlock`
-doing what its ``predict`` does: the training-time history features (lagged action, Δ rates, leaky error
-integral, fine-resolution errors, past actions; :func:`agents.features.history_features`), privileged-input
-padding, ``VecNormalize`` (``clip((x − mean)/sqrt(var + ε), ±clip)``), the MLP (each output ``b_i + Σ_j W_ij x_j``
-summed in ``j`` order, as :class:`~agents.inference.MlpMeanAction`), the clip to the action bounds and the
-``ScaledAction`` factor. A :class:`~agents.residual_policy.ResidualPolicy` adds its classical base
-(:func:`controllers.c_source.law_block`) and the mix ``clip(base + β·clip(residual, ±1), ±1)``.
+doing what its ``predict`` does: the training-time history features (lagged action, Δ rates, leaky error integral,
+fine-resolution errors, past actions; :func:`agents.features.history_features`), ``VecNormalize`` (``clip((x −
+mean)/sqrt(var + ε), ±clip)``), the MLP (each output ``b_i + Σ_j W_ij x_j`` summed in ``j`` order, as
+:class:`~agents.inference.MlpMeanAction`), the clip to the action bounds and the ``ScaledAction`` factor. An
+asymmetric actor's privileged inputs (zero weights: the actor masks them) are left out of the program. A
+:class:`~agents.residual_policy.ResidualPolicy` adds its classical base (:func:`controllers.c_source.law_block`) and
+the mix ``clip(base + β·clip(residual, ±1), ±1)``.
 """
 
 from __future__ import annotations
@@ -140,14 +141,19 @@ def agent_block(agent: LearnedAgent, prefix: str = "agent", obs_width: int = 19)
             feats.append("    for (int j = 0; j < 3; ++j) s->past[j] = obs[QA_PREV_ACTION + j];")
             col += 3 * k
         n_feat = col
-    n_in = n_feat + agent.privileged_dims
-    if n_in != net.obs_dim:
-        raise ValueError(f"{agent!r}: the features give {n_in} inputs but the network takes {net.obs_dim}")
-    if agent.privileged_dims:
-        feats.append(f"    for (int m = {n_feat}; m < {n_in}; ++m) x[m] = 0.0f;")
+    if n_feat + agent.privileged_dims != net.obs_dim:
+        raise ValueError(
+            f"{agent!r}: the features give {n_feat + agent.privileged_dims} inputs but the network takes {net.obs_dim}"
+        )
+    layers = list(net._layers)
+    if agent.privileged_dims:  # the actor masks them: their weights are zero, so they are left out of the program
+        if np.any(layers[0][0][n_feat:]):
+            raise ValueError(f"{agent!r}: the privileged inputs have nonzero weights; the actor must not read them")
+        layers[0] = (layers[0][0][:n_feat], *layers[0][1:])
+    n_in = n_feat
     if agent.obs_mean is not None:
-        consts.append(c_array(f"{p}_OBS_MEAN", agent.obs_mean))
-        consts.append(c_array(f"{p}_OBS_STD", agent.obs_std))  # sqrt(var + epsilon), in float64
+        consts.append(c_array(f"{p}_OBS_MEAN", agent.obs_mean[:n_in]))
+        consts.append(c_array(f"{p}_OBS_STD", agent.obs_std[:n_in]))  # sqrt(var + epsilon), in float64
         consts.append(f"static const float {p}_CLIP_OBS = {c_float(agent.clip_obs)};\n")
         norm = (
             f"    for (int m = 0; m < {n_in}; ++m) "
@@ -157,14 +163,14 @@ def agent_block(agent: LearnedAgent, prefix: str = "agent", obs_width: int = 19)
         norm = ""
     width = max(net.dims)
     calls = []
-    for i, (wt, b, activation) in enumerate(net._layers):
+    for i, (wt, b, activation) in enumerate(layers):
         consts.append(c_array(f"{p}_W{i}", wt))
         consts.append(c_array(f"{p}_B{i}", b))
         d_in, d_out = wt.shape
         fns.append(_layer_function(f"{prefix}_layer{i}", d_in, d_out, f"{p}_W{i}", f"{p}_B{i}", activation))
         src, dst = ("x", "h0") if i == 0 else (f"h{(i - 1) % 2}", f"h{i % 2}")
         calls.append(f"    {prefix}_layer{i}({src}, {dst});")
-    out = f"h{(len(net._layers) - 1) % 2}"
+    out = f"h{(len(layers) - 1) % 2}"
     squash, out_value = "", f"{out}[j]"
     if net.squash:  # SAC/TQC: tanh, then [-1, 1] onto the action bounds
         squash = (
@@ -179,8 +185,9 @@ def agent_block(agent: LearnedAgent, prefix: str = "agent", obs_width: int = 19)
         final = f"        action[j] = qa_clip({p}_ACTION_SCALE[j] * qa_clip(u, -1.0f, 1.0f), -1.0f, 1.0f);"
     else:
         final = "        action[j] = qa_clip(u, -1.0f, 1.0f);"
+    dims = " -> ".join(map(str, (n_in, *net.dims[1:])))
     fn = f"""\
-/* Learned policy: features, normalization, MLP {" -> ".join(map(str, net.dims))}, action bounds and scale. */
+/* Learned policy: features, normalization, MLP {dims}, action bounds and scale. */
 static void {prefix}_step({prefix}_state_t *s, int fresh, const float *obs, float action[3]) {{
     float x[{n_in}];
     float h0[{width}], h1[{width}];
@@ -196,13 +203,13 @@ static void {prefix}_step({prefix}_state_t *s, int fresh, const float *obs, floa
     }}
 }}
 """
-    n_params = sum(wt.size + b.size for wt, b, _ in net._layers)
+    n_params = sum(wt.size + b.size for wt, b, _ in layers)
     desc = [
-        f"{prefix}: MLP {' -> '.join(map(str, net.dims))} ({n_params} parameters), activations "
+        f"{prefix}: MLP {dims} ({n_params} parameters), activations "
         f"{[a for _, _, a in net._layers]}{', tanh-squashed' if net.squash else ''}",
         f"  history alpha {agent.history_alpha!r}, lambda {agent.integral_lambda!r}, fine scale "
         f"{agent.fine_scale!r}, delta rates {agent.delta_rates}, past actions {agent.action_history}, "
-        f"privileged pad {agent.privileged_dims}",
+        f"privileged inputs left out {agent.privileged_dims}",
         f"  VecNormalize {'on' if agent.obs_mean is not None else 'off'} (clip {agent.clip_obs}), action scale "
         f"{None if agent.action_scale is None else list(np.broadcast_to(agent.action_scale, (3,)))}",
     ]
