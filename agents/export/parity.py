@@ -3,10 +3,11 @@
 Each side flies its own closed loop on identical seeds (:func:`quad_attitude_env.rollout.rollout_batch`); the
 Python run's observations are then replayed through the C (one state per episode, in step order) and the
 actions compared step by step up to each episode's end. Because a closed loop can amplify any rounding, the
-Python policy is also flown with its actions scaled by ``1 + 1e-7`` (about one float32 ulp): how far that moves
-its own episodes is the loop's sensitivity. Where a one-ulp perturbation already moves an episode's RMSE by more
-than the tolerance, or changes a crash, the loop is chaotic (limit cycles, saturation switching): no float32
-implementation can follow the float64 one there, and the check rests on the replayed actions.
+Python policy is also flown with every action moved away from zero by the C's own error on the replay (its
+largest |C − Python| action difference, at least ``1e-7``, about one float32 ulp): how far an error of the size the
+C makes moves the Python policy's own episodes is the loop's sensitivity. Where it already moves an episode's RMSE
+by more than the tolerance, or changes a crash, the loop is chaotic (limit cycles, saturation switching, high
+gain): no float32 implementation can follow the float64 one there, and the check rests on the replayed actions.
 """
 
 from __future__ import annotations
@@ -29,19 +30,20 @@ REPLAY_TOL = 1e-4
 CRASH_STEP_TOL = 5
 """Steps by which the two sides' crashes of one episode may differ."""
 PERTURBATION = 1e-7
-"""Relative action perturbation of the sensitivity run (≈ one float32 ulp)."""
+"""Smallest action perturbation of the sensitivity run (≈ one float32 ulp of an action of order 1)."""
 _RECORD = (*METRIC_SIGNALS, *REFERENCE_RATE_SIGNALS, "action")
 
 
 class _Perturbed:
-    """A policy whose actions are scaled by ``1 + eps`` (the sensitivity probe)."""
+    """A policy whose actions are moved by ``delta`` away from zero (the sensitivity probe)."""
 
-    def __init__(self, policy: Any, eps: float):
-        self.policy, self.factor = policy, 1.0 + eps
+    def __init__(self, policy: Any, delta: float):
+        self.policy, self.delta = policy, float(delta)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         action, state = self.policy.predict(observation, state, episode_start, deterministic)
-        return np.asarray(action, dtype=np.float64) * self.factor, state
+        action = np.asarray(action, dtype=np.float64)
+        return action + self.delta * np.sign(action), state
 
 
 @dataclass
@@ -55,7 +57,8 @@ class Parity:
     """Mean over seeds of the episode's mean-axis RMSE, Python policy [deg]."""
     c_rmse_deg: float
     sensitivity_deg: float
-    """Max over seeds of |RMSE of the Python policy with its actions × (1 + 1e-7) − its own RMSE| [deg]."""
+    """Max over seeds of |RMSE of the Python policy with its actions moved by the C's replay error (at least
+    1e-7) − its own RMSE| [deg]."""
     sensitivity_crashes: bool
     """The perturbed Python run crashes in other episodes, or more than :data:`CRASH_STEP_TOL` steps apart."""
     python_crashes: int
@@ -73,9 +76,9 @@ class Parity:
 
     @property
     def chaotic(self) -> bool:
-        """The Python loop itself, perturbed by one ulp, moves an episode's RMSE by more than the tolerance or
-        changes a crash: no float32 implementation can then match it in closed loop, and only the replay is
-        checked."""
+        """The Python loop itself, perturbed by an error of the C's size, moves an episode's RMSE by more than the
+        tolerance or changes a crash: no float32 implementation can then match it in closed loop, and only the
+        replay is checked."""
         return self.sensitivity_deg > RMSE_TOL_DEG or self.sensitivity_crashes
 
     @property
@@ -134,9 +137,11 @@ def check(
         n = min(len(a.action), len(b.action))
         if n:
             diff = max(diff, float(np.abs(a.action[:n] - b.action[:n]).max()))
+    replay_diff = replay(cpolicy, rec, [len(t.time) for t in py])
     sens, sens_crash = 0.0, False
     if sensitivity:
-        pert = rollout_batch(_Perturbed(policy, PERTURBATION), seeds=seeds, scenario=scenario, record="metrics")
+        probe = _Perturbed(policy, max(PERTURBATION, replay_diff))
+        pert = rollout_batch(probe, seeds=seeds, scenario=scenario, record="metrics")
         pert_rmse, pert_crash = _rmse_and_crashes(pert)
         sens = float(np.abs(pert_rmse - py_rmse).max())
         same, pert_gap = _crash_gap(py_crash, pert_crash)
@@ -153,5 +158,5 @@ def check(
         c_crashes=int((c_crash >= 0).sum()),
         crash_step_gap=gap,
         closed_loop_action_diff=diff,
-        replay_action_diff=replay(cpolicy, rec, [len(t.time) for t in py]),
+        replay_action_diff=replay_diff,
     )
