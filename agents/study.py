@@ -58,8 +58,8 @@ def train_seeds(
 ) -> list[Path]:
     """Run ``python script argv --seed S --out OUT/seed_S`` for each seed, ``jobs`` at a time (default: the
     cores; each with ``cores // jobs`` torch threads unless ``argv`` sets ``--torch-threads``), each logging to
-    ``OUT/seed_S.log`` (beside its run directory, which holds only the run's own
-    files); returns the seeds' run directories. ``RuntimeError`` naming the seeds whose run failed (after the
+    ``OUT/seed_S.log`` (beside its run directory, which holds only the run's own files); returns the seeds' run
+    directories. ``RuntimeError`` naming the seeds whose run failed (after the
     others have finished)."""
     base = strip_flags(argv)
     jobs = max(1, int(jobs or os.cpu_count() or 1))

@@ -59,7 +59,7 @@ from ..scenarios import Scenario, make_scenario
 from ..serialization import json_dumps, jsonable
 from .batch import cell_groups, rollout_cells
 from .registry import make_policy, policy_config
-from .run import _worker_init, evaluate
+from .run import evaluate, worker_init
 from .statistics import CI_LEVEL, cvar, describe, holm, paired_difference
 
 METRIC = "rmse_mean_deg"
@@ -243,7 +243,7 @@ def _forked_groups(built: Mapping[str, Any], todo: Sequence[tuple[str, Scenario]
     _FORKED.update(policies=built, seeds=list(seeds))
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
     try:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=worker_init) as pool:
             futures = [pool.submit(_run_forked_group, group) for group in cell_groups(todo, len(built) * len(seeds))]
             for future in as_completed(futures):
                 yield future.result()

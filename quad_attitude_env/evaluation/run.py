@@ -103,7 +103,9 @@ BATCH_SIZE = 256
 """Default largest batch of the vector backend [rows] (bounds the memory of the records)."""
 
 
-def _worker_init() -> None:
+def worker_init() -> None:
+    """Initializer of an evaluation worker process: the pool's processes share the cores, so each steps its
+    batches (numba) and runs its networks (torch) on one thread."""
     import sys
 
     from ..jit import use_threads
@@ -192,7 +194,7 @@ def _run_tasks(
         from concurrent.futures import ProcessPoolExecutor
 
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=worker_init) as pool:
             collect(pool.map(_run_task, tasks, chunksize=max(1, len(tasks) // (4 * jobs))))
     else:
         collect(map(_run_task, tasks))
