@@ -174,8 +174,9 @@ def verify(names: list[str], scenarios: list[str], seeds: int, out: str | None) 
                     flush=True,
                 )
     print(f"\nreplay tolerance {REPLAY_TOL}, ONNX 1e-5; closed loop: mean RMSE within 1e-3° and the same crashes "
-          "(within 5 steps), unless the Python loop is chaotic: perturbed by 1e-7 (relative, its actions) it moves an "
-          "episode's RMSE by more than 1e-3° or changes a crash (sensitivity column: max over episodes)")  # fmt: skip
+          "(within 5 steps), unless the Python loop is chaotic: its actions moved by the C's replay error (at "
+          "least 1e-7) move an episode's RMSE by more than 1e-3° or change a crash (sensitivity column: max over "
+          "episodes)")  # fmt: skip
     if out is not None:
         _write_json(Path(out) / "parity.json", rows)
     return ok
