@@ -78,14 +78,15 @@ def test_mean_action_matches_sb3_predict_within_float32():
 
 
 def agent_obs(agent, obs: np.ndarray) -> np.ndarray:
-    """The agent's network input before normalization (the env observation plus its history features)."""
+    """The agent's network input before normalization (the env observation plus its history features, and zeros
+    for the privileged dims an asymmetric critic saw in training)."""
     from agents.wrappers import history_features
 
     feats, _ = history_features(
         obs, None, None, agent.history_alpha, agent.integral_lambda, agent.fine_scale, agent.delta_rates,
         agent.action_history,
     )
-    return feats
+    return np.concatenate([feats, np.zeros((len(feats), agent.privileged_dims), feats.dtype)], axis=1)
 
 
 @pytest.mark.parametrize("activation", ["ReLU", "Tanh"])
