@@ -59,7 +59,7 @@ from ..scenarios import Scenario, make_scenario
 from ..serialization import json_dumps, jsonable
 from .batch import cell_groups, rollout_cells
 from .registry import make_policy, policy_config
-from .run import evaluate, worker_init
+from .run import CAN_FORK, evaluate, worker_pool
 from .statistics import CI_LEVEL, cvar, describe, holm, paired_difference
 
 METRIC = "rmse_mean_deg"
@@ -170,7 +170,8 @@ def run_suite(
     written atomically to ``out_dir/cells/<cell>.json`` (no wall times in it: a rerun writes the same bytes); a
     cell file whose key matches is loaded, not rerun (one that does not parse, or whose key differs, is rerun).
     ``progress`` shows one tqdm bar over all cells of the suite, with its ETA. ``jobs > 1`` (vector backend)
-    runs those batches in that many forked worker processes, one thread each; the rows do not depend on it.
+    runs those batches in that many forked worker processes, one thread each (in this process where processes
+    cannot be forked: the workers inherit the built policies); the rows do not depend on it.
     """
     if isinstance(jobs, bool) or int(jobs) != jobs or jobs < 1:
         raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
@@ -206,7 +207,7 @@ def run_suite(
                                          keep_trajectories=False).rows}, None)
                 for name, scn in todo
             )  # fmt: skip
-        elif jobs > 1:
+        elif jobs > 1 and CAN_FORK:
             groups = _forked_groups(built, todo, seeds, int(jobs))
         else:
             groups = rollout_cells(built, todo, seeds, progress=None if bar is None else bar.update)
@@ -237,13 +238,11 @@ def _run_forked_group(group: list[tuple[str, Scenario]]):
 def _forked_groups(built: Mapping[str, Any], todo: Sequence[tuple[str, Scenario]], seeds: Sequence[int], jobs: int):
     """:func:`rollout_cells`'s groups of ``todo``, run in ``jobs`` forked processes (which inherit the built
     policies), yielded as each finishes."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import as_completed
 
     _FORKED.update(policies=built, seeds=list(seeds))
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
     try:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=worker_init) as pool:
+        with worker_pool(jobs) as pool:
             futures = [pool.submit(_run_forked_group, group) for group in cell_groups(todo, len(built) * len(seeds))]
             for future in as_completed(futures):
                 yield future.result()

@@ -19,6 +19,7 @@ the seeds of a policy as batches of :func:`~quad_attitude_env.rollout.rollout_ba
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -103,9 +104,20 @@ BATCH_SIZE = 256
 """Default largest batch of the vector backend [rows] (bounds the memory of the records)."""
 
 
-def worker_init() -> None:
-    """Initializer of an evaluation worker process: the pool's processes share the cores, so each steps its
-    batches (numba) and runs its networks (torch) on one thread."""
+CAN_FORK = "fork" in multiprocessing.get_all_start_methods()
+"""Whether worker processes can be forked here (then they inherit the parent's loaded modules and objects)."""
+
+
+def worker_pool(jobs: int):
+    """A pool of ``jobs`` evaluation worker processes (forked where :data:`CAN_FORK`), each stepping its batches
+    (numba) and running its networks (torch) on one thread: the pool's processes share the cores."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context("fork") if CAN_FORK else None
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init)
+
+
+def _worker_init() -> None:
     import sys
 
     from ..jit import use_threads
@@ -190,11 +202,7 @@ def _run_tasks(
                 bar.update(len(rows))
 
     if jobs > 1:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=worker_init) as pool:
+        with worker_pool(jobs) as pool:
             collect(pool.map(_run_task, tasks, chunksize=max(1, len(tasks) // (4 * jobs))))
     else:
         collect(map(_run_task, tasks))
