@@ -70,14 +70,14 @@ def _box(box: spaces.Box) -> spaces.Box:
 class PrivilegedObservation(Transform):
     """Append :data:`N_PRIVILEGED` privileged dims to the observation (training only: a critic's input).
     Must be the outermost observation wrapper; the step dims are the step info's :data:`STEP_KEYS`, the
-    episode dims come from the envs' ``episode_constants()``. An ended episode's ``terminal_observation`` gets
+    episode dims come from the envs' ``episode_constants(rows)``. An ended episode's ``terminal_observation`` gets
     the constants of the episode that ended. Memory: ``{"episode": (n, 16)}``, the episode dims."""
 
     def observation_space(self, space: spaces.Box) -> spaces.Box:
         return _box(space)
 
     def start(self, obs, env, rows):
-        episode = episode_features(env.episode_constants(), self.scenario)[rows]
+        episode = episode_features(env.episode_constants(rows), self.scenario)
         out = np.concatenate([obs, step_features(None, obs), episode], axis=1).astype(np.float32)
         return out, {"episode": episode}, {}
 

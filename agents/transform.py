@@ -46,8 +46,9 @@ class EnvReadout(Protocol):
         value of the step that ended it."""
         ...
 
-    def episode_constants(self):
-        """The current episodes' constants (:class:`~quad_attitude_env.task.Episode`, one row per env)."""
+    def episode_constants(self, rows: np.ndarray):
+        """The current episodes' constants of the envs ``rows`` (:class:`~quad_attitude_env.task.Episode`, one
+        row per entry of ``rows``)."""
         ...
 
 
@@ -141,8 +142,8 @@ class _GymReadout:
     def step_info(self, key: str) -> np.ndarray:
         return np.asarray(self._info[key])[None]
 
-    def episode_constants(self):
-        return self._env.unwrapped.episode_constants()
+    def episode_constants(self, rows: np.ndarray):
+        return self._env.unwrapped.episode_constants()  # the one env: rows is [0]
 
 
 class TransformEnv(gym.Wrapper):
@@ -179,7 +180,7 @@ class TransformEnv(gym.Wrapper):
 
 class _VecReadout:
     def __init__(self, venv, infos: list[dict]):
-        self._venv, self._infos, self._episode = venv, infos, None
+        self._venv, self._infos = venv, infos
 
     def step_info(self, key: str) -> np.ndarray:
         step_info = getattr(self._venv, "step_info", None)  # the native adapter's arrays, if below
@@ -187,12 +188,8 @@ class _VecReadout:
             return step_info(key)
         return np.stack([np.asarray(info[key]) for info in self._infos])
 
-    def episode_constants(self):
-        if self._episode is None:  # the native adapter's (or a mixture's) constants of every env, if below
-            constants = getattr(self._venv, "episode_constants", None)
-            self._episode = constants() if constants is not None else self._venv.env_method(
-                "episode_constants", indices=[0])[0]  # fmt: skip
-        return self._episode
+    def episode_constants(self, rows: np.ndarray):
+        return self._venv.episode_constants(rows)  # the native adapter's, or a mixture's
 
 
 def _set_rows(memory: Memory, rows: np.ndarray, fresh: Memory) -> Memory:

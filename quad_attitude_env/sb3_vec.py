@@ -71,9 +71,10 @@ class QuadAttitudeSB3VecEnv(VecEnv):
         self._infos: dict[str, Any] = {}
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
 
-    def episode_constants(self):
-        """The current episodes' constants of every env (:meth:`QuadAttitudeVectorEnv.episode_constants`)."""
-        return self.venv.episode_constants()
+    def episode_constants(self, rows=None):
+        """The current episodes' constants of the envs ``rows`` (default all;
+        :meth:`QuadAttitudeVectorEnv.episode_constants`)."""
+        return self.venv.episode_constants(rows)
 
     def step_info(self, key: str) -> np.ndarray:
         """Step-info ``key`` of the last step for every env, ``(num_envs, ...)``: on an env whose episode ended
@@ -196,21 +197,27 @@ class ScenarioMixVecEnv(VecEnv):
         """:meth:`QuadAttitudeSB3VecEnv.step_info` of every block, concatenated in env order."""
         return np.concatenate([b.step_info(key) for b in self.blocks])
 
-    def episode_constants(self) -> Episode:
-        """The current episodes' constants of every env of the mix, the blocks' rows concatenated in env order
-        (the rotor geometry, equal in every block, once). Blocks whose references differ in kind pack them in
-        rows of different widths: ``reference`` holds each block's rows padded with NaN to the widest (decode
-        a row with its own block's scenario)."""
-        parts = [b.episode_constants() for b in self.blocks]
+    def episode_constants(self, rows=None) -> Episode:
+        """The current episodes' constants of the envs ``rows`` of the mix (default all), one row per entry of
+        ``rows``, each decoded by its own block (the rotor geometry, equal in every block, once). Blocks whose
+        references differ in kind pack them in rows of different widths: ``reference`` holds each row padded with
+        NaN to the widest of the rows asked for (decode a row with its own block's scenario)."""
+        rows = np.arange(self.num_envs) if rows is None else np.asarray(rows, dtype=np.int64)
+        block = np.searchsorted(self.offsets, rows, side="right") - 1
+        order = np.argsort(block, kind="stable")  # the rows grouped by block
+        grouped, of = rows[order], block[order]
+        parts = [b.episode_constants(grouped[of == k] - self.offsets[k]) for k, b in enumerate(self.blocks) if k in of]
+        parts = parts or [self.blocks[0].episode_constants(rows)]  # no rows: an empty episode
+        back = np.argsort(order, kind="stable")  # grouped by block -> the order of ``rows``
         width = max(p.reference.shape[1] for p in parts)
         references = [np.pad(p.reference, ((0, 0), (0, width - p.reference.shape[1])), constant_values=np.nan)
                       for p in parts]  # fmt: skip
         plant = parts[0].plant._replace(
-            **{f: np.concatenate([getattr(p.plant, f) for p in parts]) for f in PER_ROW_PLANT_FIELDS}
+            **{f: np.concatenate([getattr(p.plant, f) for p in parts])[back] for f in PER_ROW_PLANT_FIELDS}
         )
         rest = [f for f in Episode._fields if f not in ("plant", "reference")]
-        joined = {f: np.concatenate([getattr(p, f) for p in parts]) for f in rest}
-        return Episode(plant=plant, reference=np.concatenate(references), **joined)
+        joined = {f: np.concatenate([getattr(p, f) for p in parts])[back] for f in rest}
+        return Episode(plant=plant, reference=np.concatenate(references)[back], **joined)
 
     def _split(self, values: Sequence[Any]) -> list[Any]:
         """``values`` (per env of the mix) cut into one slice per block."""

@@ -71,6 +71,11 @@ def test_mix_episode_constants_are_each_blocks_rows_and_feed_the_privileged_crit
     np.testing.assert_array_equal(ep.reference[:2, : widths[0]], parts[0].reference)
     assert np.isnan(ep.reference[:5, widths[0] :]).all()
     np.testing.assert_array_equal(ep.reference[5:], parts[2].reference)
+    some = mix.episode_constants([5, 0, 3])  # rows in any order, each decoded by its own block
+    np.testing.assert_array_equal(some.plant.inertia, ep.plant.inertia[[5, 0, 3]])
+    np.testing.assert_array_equal(some.latency, ep.latency[[5, 0, 3]])
+    np.testing.assert_array_equal(some.reference, ep.reference[[5, 0, 3]])
+    assert some.reference.shape[1] == widths[2]
 
     hp = Hyperparams(env_wrapper=[("agents.asymmetric.PrivilegedObservation", {})])
     venv = make_vec_env(hp, TrainConfig(vec="native", mix=["hard:3"]), 5, None)
