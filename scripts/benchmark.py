@@ -6,10 +6,11 @@
 
 Sections:
 
-0. the speed targets, side by side (one core, ``default``, zero actions, autoresets counted): single-env
-   ``step`` and ``reset(seed=...)`` ÷ Pendulum-v1's (same wrappers from ``gym.make``, interleaved rounds);
-   ``QuadAttitudeVectorEnv(1024)`` env-steps/s with zero actions, every ``step`` call timed including the
-   autoresets it performs (the headline), and the step kernel alone (its ceiling); the per-env rate at
+0. the speed targets, side by side (``default``, zero actions, autoresets counted): single-env ``step`` and
+   ``reset(seed=...)`` ÷ Pendulum-v1's (same wrappers from ``gym.make``, interleaved rounds, this thread's CPU
+   time); ``QuadAttitudeVectorEnv(1024)`` wall-clock env-steps/s with zero actions on all cores and on one
+   thread, every ``step`` call timed including the autoresets it performs (the headline), the step kernel alone
+   (its ceiling) on all cores and on one thread, alternating rounds, and their ratio; the per-env rate at
    N = 16384 ÷ that of N = 1024; bytes per env (``tracemalloc`` peak of building, resetting and stepping
    N = 16384, ÷ N).
 1. single env: ``gym.make("QuadAttitude-v0").step`` time ÷ ``gym.make("Pendulum-v1").step`` time, timed per
@@ -38,9 +39,10 @@ Sections:
    control step and the cores it used (process CPU time ÷ wall time) are printed beside it. The peers use every
    core; RK4 substeps/s per core puts the integrators on one footing.
 
-Everything but the peers runs on one core (torch threads = 1, numba not parallel). The machine may be shared: medians of
-``--repeats`` rounds are reported (with the best round where load matters), and ratios are taken within a
-round. Section 0 counts this thread's CPU time (``time.thread_time``), the other sections wall-clock time.
+Sections 1-7 run on one core (torch threads = 1, the vector env on one thread); section 0's vector figures and
+the peers use every core. The machine may be shared: medians of ``--repeats`` rounds are reported (with the best
+round where load matters), and ratios are taken within a round. Section 0's single-env ratios count this
+thread's CPU time (``time.thread_time``), everything else wall-clock time.
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ import gymnasium as gym
 import numpy as np
 
 import quad_attitude_env  # noqa: F401  (registers QuadAttitude-v0)
+from quad_attitude_env.jit import max_threads
 from quad_attitude_env.kernel import OUT
 from quad_attitude_env.provenance import atomic_write
 from quad_attitude_env.task import OBS_DIM
@@ -96,41 +99,54 @@ def timed_steps(env, policy: Callable, n: int, seed: int = 0) -> float:
 
 # ---- 0. speed targets ---------------------------------------------------------------------------------------------
 CLOCK = time.thread_time
-"""Section 0's clock: CPU time of this thread, so that on a shared machine the time spent waiting for a core
-(and other threads' work) is not counted; every target is one-thread work."""
+"""The single-env targets' clock: CPU time of this thread, so that on a shared machine the time spent waiting
+for a core is not counted (a single env steps on the calling thread). The vector env's figures are wall clock:
+its kernel runs on numba's worker threads, whose work this thread's CPU time would leave out."""
 
 
-def _zero_rate(n: int, steps: int, **kwargs) -> float:
-    """env-steps/s of ``QuadAttitudeVectorEnv(n)`` under zero actions, autoresets inside the timed steps."""
+def _zero_env(n: int, **kwargs) -> QuadAttitudeVectorEnv:
+    """``QuadAttitudeVectorEnv(n)`` stepped 300 times under zero actions: in the steady state of staggered
+    episodes (zero actions crash in ~1-2 s, so several rows reset at every step)."""
     venv = QuadAttitudeVectorEnv(n, **kwargs)
-    zeros = np.zeros((n, 3), dtype=np.float32)
-    venv.reset(seed=0)
-    for _ in range(300):  # into the steady state of staggered episodes (zero actions crash in ~1-2 s)
-        venv.step(zeros)
-    t0 = CLOCK()
-    for _ in range(steps):
-        venv.step(zeros)
-    return n * steps / (CLOCK() - t0)
-
-
-def _kernel_rate(n: int, steps: int) -> float:
-    """env-steps/s of the step kernel alone (``AttitudeTask.step_packed`` on N = n rows, zero actions, no
-    Python around it and no resets; episodes from the steady state of :func:`_zero_rate`): the ceiling of the
-    vector env on this machine."""
-    venv = QuadAttitudeVectorEnv(n)
     zeros = np.zeros((n, 3), dtype=np.float32)
     venv.reset(seed=0)
     for _ in range(300):
         venv.step(zeros)
+    return venv
+
+
+def _zero_rate(venv: QuadAttitudeVectorEnv, steps: int) -> float:
+    """Wall-clock env-steps/s of ``venv.step`` under zero actions, autoresets inside the timed steps."""
+    n = venv.num_envs
+    zeros = np.zeros((n, 3), dtype=np.float32)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        venv.step(zeros)
+    return n * steps / (time.perf_counter() - t0)
+
+
+def _kernel_rate(venv: QuadAttitudeVectorEnv, steps: int) -> float:
+    """Wall-clock env-steps/s of the step kernel alone (``AttitudeTask.step_packed`` on all rows of a copy of
+    ``venv``'s arrays, zero actions, no Python around it and no resets): the ceiling of the vector env."""
+    n = venv.num_envs
     task, rows, act = venv.task, venv.task.rows(n), np.zeros((n, 3))
     arrays = venv._arrays.copy()
     arrays.k[:] = np.minimum(arrays.k, task.n_steps - steps)  # no episode reaches its time limit while timed
     out = np.empty((n, OUT.width))
     obs = np.empty((n, OBS_DIM), dtype=np.float32)
-    t0 = CLOCK()
+    t0 = time.perf_counter()
     for _ in range(steps):
         task.step_packed(rows, arrays, act, out, obs)
-    return n * steps / (CLOCK() - t0)
+    return n * steps / (time.perf_counter() - t0)
+
+
+def _alternating(fn: Callable[[QuadAttitudeVectorEnv], float], envs: dict, repeats: int) -> dict:
+    """Median of ``fn(env)`` per key over ``repeats`` rounds that alternate the envs (same background load)."""
+    rates: dict = {key: [] for key in envs}
+    for _ in range(repeats):
+        for key, env in envs.items():
+            rates[key].append(fn(env))
+    return {key: float(np.median(v)) for key, v in rates.items()}
 
 
 def _bytes_per_env(n: int) -> float:
@@ -195,25 +211,47 @@ def targets(repeats: int, quick: bool) -> None:
         "target_single_reset_unseeded_ratio", reset_u, f"single-env reset() ÷ Pendulum-v1's (no seed) {reset_u:4.2f}"
     )
     steps = 300 if quick else 1000
-    r1024 = float(np.median([_zero_rate(1024, steps) for _ in range(repeats)]))
+    cores = max_threads()
+    variants = {
+        "all": _zero_env(1024),
+        "all_nofp": _zero_env(1024, fingerprints=False),
+        "one": _zero_env(1024, num_threads=1),
+    }
+    env_rate = _alternating(lambda v: _zero_rate(v, steps), variants, repeats)
+    kernel_rate = _alternating(lambda v: _kernel_rate(v, steps), {k: variants[k] for k in ("all", "one")}, repeats)
+    r1024 = env_rate["all"]
     record(
         "target_vector_N1024_zero",
         r1024,
-        f"vector N=1024, zero actions, autoresets: {r1024 / 1e6:6.3f} M env-steps/s  (≥ 1.5)",
+        f"vector N=1024, zero actions, autoresets, {cores} threads: {r1024 / 1e6:6.3f} M env-steps/s  (≥ 1.5)",
     )
-    r_nofp = float(np.median([_zero_rate(1024, steps, fingerprints=False) for _ in range(repeats)]))
     record(
         "target_vector_N1024_zero_nofp",
-        r_nofp,
-        f"  same, fingerprints=False:               {r_nofp / 1e6:6.3f} M env-steps/s",
+        env_rate["all_nofp"],
+        f"  same, fingerprints=False:                {env_rate['all_nofp'] / 1e6:6.3f} M env-steps/s",
     )
-    r_kernel = float(np.median([_kernel_rate(1024, steps) for _ in range(repeats)]))
+    record(
+        "target_vector_N1024_zero_one_thread",
+        env_rate["one"],
+        f"  same, one thread:                        {env_rate['one'] / 1e6:6.3f} M env-steps/s",
+    )
     record(
         "target_vector_N1024_kernel_only",
-        r_kernel,
-        f"  the step kernel alone (no resets, no Python): {r_kernel / 1e6:6.3f} M env-steps/s (the ceiling)",
+        kernel_rate["all"],
+        f"  the step kernel alone (no resets, no Python), {cores} threads: {kernel_rate['all'] / 1e6:6.3f} M"
+        " env-steps/s (the ceiling)",
     )
-    r16k = float(np.median([_zero_rate(16384, max(20, steps // 16)) for _ in range(max(1, repeats // 2))]))
+    record(
+        "target_vector_N1024_kernel_one_thread",
+        kernel_rate["one"],
+        f"  the step kernel alone, one thread:       {kernel_rate['one'] / 1e6:6.3f} M env-steps/s",
+    )
+    speedup = kernel_rate["all"] / kernel_rate["one"]
+    record("target_kernel_thread_speedup", speedup, f"kernel speed-up, {cores} threads ÷ one   {speedup:6.2f}  (≥ 1.8)")
+    del variants
+    big = _zero_env(16384)
+    r16k = float(np.median([_zero_rate(big, max(20, steps // 16)) for _ in range(max(1, repeats // 2))]))
+    del big
     ratio = r16k / r1024
     record(
         "target_vector_N16384_zero", r16k, f"vector N=16384, zero actions, autoresets: {r16k / 1e6:6.3f} M env-steps/s"
@@ -290,11 +328,11 @@ def vector_rate(env, n_envs: int, steps: int, policy: Callable = pd_policy, seed
 
 
 def vector_env(repeats: int, sizes: list[int], sync_limit: int, quick: bool) -> None:
-    print("\n== 2. vector env: env-steps/s (PD actions; timed step calls) ==")
+    print("\n== 2. vector env on one thread: env-steps/s (PD actions; timed step calls) ==")
     print(f"{'N':>6} {'native':>12} {'(best)':>12} {'SyncVectorEnv':>14} {'native/sync':>12}")
     for n in sizes:
         steps = int(np.clip(200_000 // n if not quick else 40_000 // n, 10, 2000))
-        venv = QuadAttitudeVectorEnv(n)
+        venv = QuadAttitudeVectorEnv(n, num_threads=1)
         rates = [vector_rate(venv, n, steps) for _ in range(repeats)]
         native, best = float(np.median(rates)), float(np.max(rates))
         RESULTS[f"vector_native_N{n}"], RESULTS[f"vector_native_best_N{n}"] = native, best
@@ -311,7 +349,7 @@ def vector_env(repeats: int, sizes: list[int], sync_limit: int, quick: bool) -> 
             print(f"{n:>6} {native:>12,.0f} {best:>12,.0f} {'(skipped)':>14} {'':>12}", flush=True)
 
     n = 1024
-    venv = QuadAttitudeVectorEnv(n)
+    venv = QuadAttitudeVectorEnv(n, num_threads=1)
     venv.reset(seed=0)
     obs = np.empty((n, 19), dtype=np.float32)
     costs = []
@@ -328,7 +366,7 @@ def vector_env(repeats: int, sizes: list[int], sync_limit: int, quick: bool) -> 
         derived,
         f"N=1024 incl. autoresets of 1000-step episodes (derived: step + N/1000 resets): {derived:,.0f} env-steps/s",
     )
-    cycle = QuadAttitudeVectorEnv(n)
+    cycle = QuadAttitudeVectorEnv(n, num_threads=1)
     steps = cycle.task.n_steps + 1  # one full episode of every env plus the (batched) autoreset step
     full = vector_rate(cycle, n, steps)
     record(
@@ -348,7 +386,7 @@ def vector_env(repeats: int, sizes: list[int], sync_limit: int, quick: bool) -> 
         rand_rate,
         f"N=1024 random actions (episodes ~35 steps, reset-bound, measured): {rand_rate:,.0f} env-steps/s",
     )
-    venv_nofp = QuadAttitudeVectorEnv(n, fingerprints=False)
+    venv_nofp = QuadAttitudeVectorEnv(n, num_threads=1, fingerprints=False)
     rand_nofp = np.median(
         [vector_rate(venv_nofp, n, 30 if quick else 100, lambda o: randoms[next(it) % 16]) for _ in range(repeats)]
     )
@@ -369,7 +407,7 @@ def controllers(repeats: int, n_calls: int) -> None:
         return
     env = gym.make("QuadAttitude-v0")
     obs1, _ = env.reset(seed=0)
-    venv = QuadAttitudeVectorEnv(1024)
+    venv = QuadAttitudeVectorEnv(1024, num_threads=1)
     obs_n, _ = venv.reset(seed=0)
     for name, cls in (("PPN-PI", PPNPICascade), ("PID", CascadePID)):
         ctrl = cls.from_env(env)
