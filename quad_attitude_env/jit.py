@@ -109,15 +109,43 @@ def set_threads(n: int) -> None:
     numba.set_num_threads(n)
 
 
+THREADING_LAYERS = ("tbb", "workqueue")
+"""numba threading layers the parallel kernels run on, in order of preference (unless ``NUMBA_THREADING_LAYER``
+is set): TBB scales the env's rows better than ``workqueue`` (docs/benchmarks.md). Never OpenMP: numba's OpenMP
+runtime and torch's contend for the cores, and training processes side by side slow down several times."""
+
+
+def _load_tbb() -> bool:
+    """Whether numba's TBB layer can load. pip puts the ``tbb`` package's ``libtbb.so.12`` in the environment's
+    ``lib/``, outside the dynamic loader's path, where numba does not find it (numba issues #7148, #9740): it is
+    loaded here by its full path first, found through the package's file list."""
+    import ctypes
+    from importlib import metadata
+
+    try:
+        files = metadata.files("tbb") or []
+    except metadata.PackageNotFoundError:
+        return False
+    for f in files:
+        if f.name == "libtbb.so.12":
+            try:
+                ctypes.CDLL(str(f.locate()), mode=ctypes.RTLD_GLOBAL)
+                from numba.np.ufunc import tbbpool  # noqa: F401  (raises if the library does not fit numba)
+            except (OSError, ImportError):
+                return False
+            return True
+    return False
+
+
 def _threading_layer() -> None:
-    """Run parallel kernels on numba's ``workqueue`` thread pool unless ``NUMBA_THREADING_LAYER`` is set. Its
-    OpenMP layer shares the process with torch's OpenMP runtime, and a training run (SB3 PPO on this vector
-    env) then ran 6x slower, rollout collection and gradient update alike (``scripts/benchmark.py`` section 7:
-    2.9 k against 17.6 k env-steps per CPU second, measured one after the other)."""
+    """Run parallel kernels on the first of :data:`THREADING_LAYERS` that loads (TBB when the ``tbb`` package is
+    installed, a default dependency on Linux x86-64), unless ``NUMBA_THREADING_LAYER`` is set. Rows are
+    independent, so results do not depend on the layer or the thread count (``tests/test_threads.py``)."""
     import numba
 
+    tbb = _load_tbb()  # also where NUMBA_THREADING_LAYER names TBB, which numba could not find by itself
     if "NUMBA_THREADING_LAYER" not in os.environ:
-        numba.config.THREADING_LAYER = "workqueue"
+        numba.config.THREADING_LAYER = THREADING_LAYERS[0] if tbb else THREADING_LAYERS[1]
 
 
 def njit(fn, cache: bool = True, parallel: bool = False):

@@ -1,5 +1,7 @@
 """The vector env on several threads: bit-identical results whatever the thread count, and the option's checks."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -41,3 +43,25 @@ def test_num_threads_defaults_to_all_cores_and_is_checked():
     for bad in (0, -1, 1.5, jit.max_threads() + 1, True):
         with pytest.raises(ValueError, match="num_threads"):
             QuadAttitudeVectorEnv(2, num_threads=bad)
+
+
+@pytest.mark.skipif("NUMBA_THREADING_LAYER" in os.environ, reason="the user chose the layer")
+def test_parallel_kernels_run_on_tbb_when_installed_and_never_on_openmp():
+    import numba
+
+    env = QuadAttitudeVectorEnv(THREAD_ROWS, num_threads=jit.max_threads())
+    env.reset(seed=0)
+    env.step(np.zeros((THREAD_ROWS, 3)))
+    layer = numba.threading_layer()
+    assert layer in jit.THREADING_LAYERS
+    if _tbb_installed():
+        assert layer == "tbb"
+
+
+def _tbb_installed() -> bool:
+    from importlib import metadata
+
+    try:
+        return metadata.files("tbb") is not None
+    except metadata.PackageNotFoundError:
+        return False
