@@ -117,8 +117,9 @@ runtime and torch's contend for the cores, and training processes side by side s
 
 def _load_tbb() -> bool:
     """Whether numba's TBB layer can load. pip puts the ``tbb`` package's ``libtbb.so.12`` in the environment's
-    ``lib/``, outside the dynamic loader's path, where numba does not find it (numba issues #7148, #9740): it is
-    loaded here by its full path first, found through the package's file list."""
+    ``lib/``, outside the dynamic loader's path, where numba does not find it
+    (https://github.com/numba/numba/issues/7148): it is loaded here by its full path first, found through the
+    package's file list."""
     import ctypes
     from importlib import metadata
 
