@@ -115,6 +115,10 @@ is set): TBB scales the env's rows better than ``workqueue`` (docs/benchmarks.md
 runtime and torch's contend for the cores, and training processes side by side slow down several times."""
 
 
+TBB_MIN_INTERFACE = 12060
+"""The oldest TBB numba's layer accepts (``TBB_INTERFACE_VERSION``, TBB 2021 update 6)."""
+
+
 def _load_tbb() -> bool:
     """Whether numba's TBB layer can load. pip puts the ``tbb`` package's ``libtbb.so.12`` in the environment's
     ``lib/``, outside the dynamic loader's path, where numba does not find it
@@ -130,9 +134,12 @@ def _load_tbb() -> bool:
     for f in files:
         if f.name == "libtbb.so.12":
             try:
-                ctypes.CDLL(str(f.locate()), mode=ctypes.RTLD_GLOBAL)
-                from numba.np.ufunc import tbbpool  # noqa: F401  (raises if the library does not fit numba)
-            except (OSError, ImportError):
+                lib = ctypes.CDLL(str(f.locate()), mode=ctypes.RTLD_GLOBAL)
+                lib.TBB_runtime_interface_version.restype = ctypes.c_int
+                if lib.TBB_runtime_interface_version() < TBB_MIN_INTERFACE:
+                    return False
+                from numba.np.ufunc import tbbpool  # noqa: F401  (raises if numba was built without it)
+            except (OSError, AttributeError, ImportError):
                 return False
             return True
     return False

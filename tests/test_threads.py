@@ -46,6 +46,7 @@ def test_num_threads_defaults_to_all_cores_and_is_checked():
 
 
 @pytest.mark.skipif("NUMBA_THREADING_LAYER" in os.environ, reason="the user chose the layer")
+@pytest.mark.skipif(jit.max_threads() < 2, reason="one core: no parallel kernel runs")
 def test_parallel_kernels_run_on_tbb_when_installed_and_never_on_openmp():
     import numba
 
