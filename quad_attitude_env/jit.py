@@ -11,6 +11,7 @@ importable) or per task (``AttitudeTask(..., backend=...)``).
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import os
 
@@ -119,11 +120,12 @@ TBB_MIN_INTERFACE = 12060
 """The oldest TBB numba's layer accepts (``TBB_INTERFACE_VERSION``, TBB 2021 update 6)."""
 
 
+@functools.cache
 def _load_tbb() -> bool:
     """Whether numba's TBB layer can load. pip puts the ``tbb`` package's ``libtbb.so.12`` in the environment's
     ``lib/``, outside the dynamic loader's path, where numba does not find it
     (https://github.com/numba/numba/issues/7148): it is loaded here by its full path first, found through the
-    package's file list."""
+    package's file list. Once per process (every parallel driver's compilation asks)."""
     import ctypes
     from importlib import metadata
 
