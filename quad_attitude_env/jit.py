@@ -58,7 +58,9 @@ def wrap(angle):
     return np.pi - np.mod(np.pi - angle, 2.0 * np.pi)
 
 
+@functools.cache
 def numba_available() -> bool:
+    """Whether numba is importable (looked up once per process)."""
     return importlib.util.find_spec("numba") is not None
 
 
