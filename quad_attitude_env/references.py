@@ -29,12 +29,14 @@ chirp or knot, its fields).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from .jit import jitable, select
+from .jit import default_backend, jitable, njit, select
 from .validation import check_fields
 
 KINDS = ("paper", "random", "steps", "chirp", "custom", "mix")
@@ -217,19 +219,32 @@ class ReferenceConfig:
             return self._sample_mix(row, rng, episode_seconds)
         k, nk = int(row[H_SINES]), int(row[H_KNOTS])
         if self.kind == "random":
-            scale, offset = self._uniform_maps()
-            v = rng.random((3, 3 * k + 1)) * scale + offset  # weights, peak, ω, φ per axis
-            amplitude = v[:, :k] * (v[:, k] / v[:, :k].sum(axis=1))[:, None]
-            sines = row[HEADER : HEADER + 3 * k * SINE_FIELDS].reshape(3, SINE_FIELDS * k)
-            sines[:, :k], sines[:, k : 2 * k], sines[:, 2 * k :] = (
-                amplitude,
-                amplitude * v[:, k + 1 : 2 * k + 1],
-                v[:, k + 1 :],
-            )
+            sines = row[HEADER : HEADER + 3 * k * SINE_FIELDS].reshape(1, 3, SINE_FIELDS * k)
+            map_random_sines(rng.random((1, 3, 3 * k + 1)), *self._uniform_maps(), sines)
         elif self.kind == "steps":
             table = _table(*self._draw_steps(rng, nk, episode_seconds), nk, interpolate=False)
             row[HEADER : HEADER + 3 * nk * KNOT_FIELDS] = table.ravel()
         return row
+
+    def sample_rows(self, rngs: Sequence[np.random.Generator], episode_seconds: float) -> np.ndarray:
+        """The packed rows (M, W) of M envs, row ``j`` drawn from ``rngs[j]`` only, exactly as
+        :meth:`sample_row` draws it: the ``random`` kind maps the rows' uniforms to their sines in one call of
+        :func:`map_random_sines` (row by row, so a row does not depend on the batch it is drawn in), the other
+        kinds row by row."""
+        m = len(rngs)
+        if m == 1:
+            return self.sample_row(rngs[0], episode_seconds)[None]
+        template = self._template(episode_seconds)
+        if self.kind != "random":
+            return np.array([self.sample_row(rng, episode_seconds) for rng in rngs]).reshape(m, template.size)
+        k = int(template[H_SINES])
+        u = np.empty((m, 3, 3 * k + 1))
+        for j, rng in enumerate(rngs):
+            rng.random(out=u[j])
+        rows = np.repeat(template[None], m, axis=0)
+        sines = rows[:, HEADER : HEADER + 3 * k * SINE_FIELDS].reshape(m, 3, SINE_FIELDS * k)
+        map_random_sines(u, *self._uniform_maps(), sines)
+        return rows
 
     def _sub(self, kind: str) -> ReferenceConfig:
         """This config as one of its ``mix_kinds`` (cached on the instance)."""
@@ -373,8 +388,50 @@ def _table(t: np.ndarray, y: np.ndarray, capacity: int, interpolate: bool) -> np
 
 
 # ======================================================================================================
-# The formula: one scalar-style helper, run by numba (scalar i) or numpy (index arrays or scalars).
+# The random kind's draw and the formula: scalar-style helpers, run by numba (scalar i) or numpy (index arrays
+# or scalars).
 # ======================================================================================================
+@jitable
+def _random_sines(i, u, scale, offset, sines):
+    """The ``random`` kind's sines of rows ``i`` (an int, or an int array under numpy): from the uniforms
+    ``u[i]`` (3, 3K + 1) (per axis K weights, the peak factor, K ω, K φ, mapped by ``u·scale + offset``) into
+    ``sines[i]`` (3, 4K): per axis the K amplitudes ``weight · peak / Σ weights``, their products with ω, the
+    K ω [rad/s] and the K φ [rad]. The weights are summed in order."""
+    k = (u.shape[2] - 1) // 3
+    for a in range(3):
+        total = u[i, a, 0] * scale[a, 0] + offset[a, 0]
+        for m in range(1, k):
+            total = total + (u[i, a, m] * scale[a, m] + offset[a, m])
+        factor = (u[i, a, k] * scale[a, k] + offset[a, k]) / total
+        for m in range(k):
+            amplitude = (u[i, a, m] * scale[a, m] + offset[a, m]) * factor
+            omega = u[i, a, k + 1 + m] * scale[a, k + 1 + m] + offset[a, k + 1 + m]
+            sines[i, a, m] = amplitude
+            sines[i, a, k + m] = amplitude * omega
+            sines[i, a, 2 * k + m] = omega
+            sines[i, a, 3 * k + m] = u[i, a, 2 * k + 1 + m] * scale[a, 2 * k + 1 + m] + offset[a, 2 * k + 1 + m]
+
+
+def _random_sines_rows(u, scale, offset, sines):
+    for j in range(u.shape[0]):
+        _random_sines(j, u, scale, offset, sines)
+
+
+@functools.cache
+def _compiled_random_sines_rows():
+    return njit(_random_sines_rows)
+
+
+def map_random_sines(u: np.ndarray, scale: np.ndarray, offset: np.ndarray, sines: np.ndarray) -> None:
+    """Write the ``random`` kind's sines (M, 3, 4K) of M rows from their uniforms ``u`` (M, 3, 3K + 1) and the
+    config's maps ``scale``, ``offset`` (3, 3K + 1) (:func:`_random_sines`): compiled where the default backend is
+    numba, numpy otherwise (one row as scalars, more as columns); the same bits either way."""
+    if default_backend() == "numba":
+        _compiled_random_sines_rows()(u, scale, offset, sines)
+    else:
+        _random_sines(0 if u.shape[0] == 1 else np.arange(u.shape[0]), u, scale, offset, sines)
+
+
 @jitable
 def _count(v):
     """A header count as an int (the largest over the rows when ``v`` is a column: rows evaluated together

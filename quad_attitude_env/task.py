@@ -269,17 +269,20 @@ class AttitudeTask:
         obs: np.ndarray | None = None,
     ) -> None:
         """Start new episodes in env rows ``rows`` (int64) of ``a``, env ``rows[j]`` drawing only from
-        ``rngs[j]``: its reference (:meth:`ReferenceConfig.sample_row`), its episode key (64 raw bits of the bit
+        ``rngs[j]``: its reference (:meth:`ReferenceConfig.sample_rows`), its episode key (64 raw bits of the bit
         generator) and :data:`~quad_attitude_env.kernel.UNIFORMS` uniforms (into ``uniforms[rows[j]]``, a
-        scratch (N, UNIFORMS) array), in that order (the order is part of the reproducibility contract). The
-        kernel maps them to the per-episode constants. ``overrides`` may set ``initial_angles`` [rad] and
-        ``initial_rates`` [rad/s] (each broadcast to (len(rows), 3)) after the draw (the stream is unchanged).
-        With ``obs`` (N, OBS_DIM) float32, the first observations are written to ``obs[rows]``."""
+        scratch (N, UNIFORMS) array), in that order from each generator (the order is part of the reproducibility
+        contract; the generators are distinct objects). The kernel maps them to the per-episode constants.
+        ``overrides`` may set ``initial_angles`` [rad] and ``initial_rates`` [rad/s] (each broadcast to
+        (len(rows), 3)) after the draw (the stream is unchanged). With ``obs`` (N, OBS_DIM) float32, the first
+        observations are written to ``obs[rows]``."""
         cfg = self.scenario.reference
         r, seconds = kern.REFERENCE, self.scenario.episode_seconds
         model, key = a.model, a.key
-        for i, rng in zip(rows.tolist(), rngs):
-            model[i, r : r + self.reference_width] = cfg.sample_row(rng, seconds)
+        rngs = list(rngs)
+        references = cfg.sample_rows(rngs, seconds)
+        for i, reference, rng in zip(rows.tolist(), references, rngs):
+            model[i, r : r + self.reference_width] = reference
             key[i] = rng.bit_generator.random_raw()
             rng.random(out=uniforms[i])
         d, c = self.kernels, self.constants

@@ -267,6 +267,47 @@ def test_sample_row_is_reproducible_and_sized(kind):
         assert not np.array_equal(a, cfg.sample_row(np.random.default_rng(43), T_EPISODE))
 
 
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("components", [3, 9])
+def test_rows_drawn_in_a_batch_equal_rows_drawn_one_by_one(kind, components):
+    """``sample_rows`` (the vector env's resets) gives each row exactly what ``sample_row`` gives it alone (the
+    single env's reset), and leaves every generator where ``sample_row`` leaves it."""
+    cfg = _config(kind, components=components)
+    seeds = [3, 1, 4, 1, 5, 9, 2]
+    batch = [np.random.default_rng(s) for s in seeds]
+    alone = [np.random.default_rng(s) for s in seeds]
+    rows = cfg.sample_rows(batch, T_EPISODE)
+    assert rows.shape == (len(seeds), cfg.packed_width(T_EPISODE))
+    for row, rng in zip(rows, alone):
+        assert np.array_equal(row, cfg.sample_row(rng, T_EPISODE))
+    assert [g.random() for g in batch] == [g.random() for g in alone]
+
+
+@pytest.mark.parametrize("components", [3, 9])
+def test_random_mapping_is_the_same_compiled_as_scalars_and_columns(components):
+    """The random kind's uniforms-to-sines mapping gives the same bits compiled, on numpy scalars (one row) and
+    on numpy columns (many); at 3 components also those of the closed numpy formula it replaced (the published
+    episodes' draws)."""
+    cfg = _config("random", components=components)
+    scale, offset = cfg._uniform_maps()
+    k, m = components, 6
+    u = np.random.default_rng(0).random((m, 3, 3 * k + 1))
+    compiled, columns, scalars = (np.full((m, 3, 4 * k), np.nan) for _ in range(3))
+    pytest.importorskip("numba")
+    from quad_attitude_env.jit import njit
+
+    njit(refs._random_sines_rows, cache=False)(u, scale, offset, compiled)
+    refs._random_sines(np.arange(m), u, scale, offset, columns)
+    for j in range(m):
+        refs._random_sines(j, u, scale, offset, scalars)
+    assert np.array_equal(compiled, columns) and np.array_equal(compiled, scalars)
+    if components == 3:
+        v = u * scale + offset
+        amplitude = v[..., :k] * (v[..., k] / v[..., :k].sum(axis=-1))[..., None]
+        closed = np.concatenate([amplitude, amplitude * v[..., k + 1 : 2 * k + 1], v[..., k + 1 :]], axis=-1)
+        assert np.array_equal(compiled, closed)
+
+
 def test_sample_row_draws_a_fixed_amount():
     """A steps row draws the same number of variates whatever the values (the next draw is the same)."""
     cfg = _config("steps")
