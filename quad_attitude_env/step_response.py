@@ -48,14 +48,11 @@ def find_steps(reference: np.ndarray, tol: float = 1e-9) -> list[tuple[int, int]
     (exclusive) of its hold (see the module docstring)."""
     r = np.asarray(reference, dtype=float)
     jumps = np.flatnonzero(np.abs(np.diff(r)) > tol) + 1
-    bounds = np.append(jumps, r.size)
-    steps = []
-    for n, k in enumerate(jumps):
-        end = bounds[n + 1]
-        before_is_hold = n == 0 or jumps[n - 1] < k - 1
-        if before_is_hold and end - k >= 2:
-            steps.append((int(k), int(end)))
-    return steps
+    ends = np.append(jumps[1:], r.size)
+    before_is_hold = np.ones(jumps.size, dtype=bool)
+    before_is_hold[1:] = jumps[:-1] < jumps[1:] - 1
+    keep = before_is_hold & (ends - jumps >= 2)
+    return list(zip(jumps[keep].tolist(), ends[keep].tolist()))
 
 
 def _first_crossing(t: np.ndarray, x: np.ndarray, level: float) -> float:

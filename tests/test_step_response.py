@@ -94,6 +94,25 @@ def test_steps_kind_is_detected_with_its_holds():
         assert [end for _, end in steps] == [*jumps[1:].tolist(), time.size]
 
 
+def test_find_steps_follows_its_definition_on_mixed_signals():
+    """Jumps right after jumps, one-sample holds, ramps and flat stretches: the steps found are exactly the jumps
+    whose previous sample is a hold's and whose own hold lasts ≥ 2 samples (the docstring's definition, written
+    as a loop over the jumps)."""
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        pieces = [np.full(int(rng.integers(1, 5)), rng.normal()) for _ in range(20)]
+        pieces += [np.linspace(0.0, 1.0, int(rng.integers(1, 4)))]
+        r = np.concatenate([pieces[i] for i in rng.permutation(len(pieces))])
+        jumps = [k for k in range(1, r.size) if abs(r[k] - r[k - 1]) > 1e-9]
+        expected = []
+        for n, k in enumerate(jumps):
+            end = jumps[n + 1] if n + 1 < len(jumps) else r.size
+            if (n == 0 or jumps[n - 1] < k - 1) and end - k >= 2:
+                expected.append((k, end))
+        assert find_steps(r) == expected
+    assert find_steps(np.zeros(10)) == [] and find_steps(np.arange(10.0)) == []
+
+
 def test_wrapped_yaw_near_pi():
     """A yaw step to 179° followed by an angle wrapped to −179° counts as 2° past the level (overshoot)."""
     time = (np.arange(2000) + 1) * DT
