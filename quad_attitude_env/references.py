@@ -204,8 +204,15 @@ class ReferenceConfig:
         k, c, nk = self._counts(episode_seconds)
         return HEADER + 3 * (k * SINE_FIELDS + c * CHIRP_FIELDS + nk * KNOT_FIELDS)
 
-    def sample_row(self, rng: np.random.Generator, episode_seconds: float) -> np.ndarray:
-        """One env's packed row (W,) float64, evaluated by :func:`reference_at`.
+    def sample_row(
+        self,
+        rng: np.random.Generator,
+        episode_seconds: float,
+        out: np.ndarray | None = None,
+        backend: str | None = None,
+    ) -> np.ndarray:
+        """One env's packed row (W,) float64, evaluated by :func:`reference_at`; written into ``out`` (W,) when
+        given (and returned). ``backend`` maps the ``random`` kind's uniforms (:func:`map_random_sines`).
 
         Draws from ``rng`` only, a fixed amount whatever the values: ``paper``, ``chirp`` and ``custom`` draw
         nothing (their row is a copy of one built once per episode length); ``random`` draws
@@ -214,36 +221,48 @@ class ReferenceConfig:
         ``u = rng.random((3, E, 4))``, E = the row's knot capacity: for axis j, ``u[j, 0, 0]`` gives the first
         level's sign and ``u[j, 0, 3]`` the first hold, and event e ≥ 1 uses ``u[j, e, 1:4]`` (doublet or step,
         magnitude, hold); the unused entries are discarded."""
-        row = self._template(episode_seconds).copy()
+        template = self._template(episode_seconds)
+        if out is None:
+            row = template.copy()
+        else:
+            row = out
+            row[:] = template
         if self.kind == "mix":
-            return self._sample_mix(row, rng, episode_seconds)
-        k, nk = int(row[H_SINES]), int(row[H_KNOTS])
+            return self._sample_mix(row, rng, episode_seconds, backend)
+        k, nk = int(template[H_SINES]), int(template[H_KNOTS])
         if self.kind == "random":
             sines = row[HEADER : HEADER + 3 * k * SINE_FIELDS].reshape(1, 3, SINE_FIELDS * k)
-            map_random_sines(rng.random((1, 3, 3 * k + 1)), *self._uniform_maps(), sines)
+            map_random_sines(rng.random((1, 3, 3 * k + 1)), *self._uniform_maps(), sines, backend)
         elif self.kind == "steps":
             table = _table(*self._draw_steps(rng, nk, episode_seconds), nk, interpolate=False)
             row[HEADER : HEADER + 3 * nk * KNOT_FIELDS] = table.ravel()
         return row
 
-    def sample_rows(self, rngs: Sequence[np.random.Generator], episode_seconds: float) -> np.ndarray:
+    def sample_rows(
+        self,
+        rngs: Sequence[np.random.Generator],
+        episode_seconds: float,
+        out: np.ndarray | None = None,
+        backend: str | None = None,
+    ) -> np.ndarray:
         """The packed rows (M, W) of M envs, row ``j`` drawn from ``rngs[j]`` only, exactly as
-        :meth:`sample_row` draws it: the ``random`` kind maps the rows' uniforms to their sines in one call of
-        :func:`map_random_sines` (row by row, so a row does not depend on the batch it is drawn in), the other
-        kinds row by row."""
+        :meth:`sample_row` draws it; written into ``out`` (M, W) when given (and returned). The ``random`` kind
+        maps the rows' uniforms to their sines in one call of :func:`map_random_sines` (row by row, so a row does
+        not depend on the batch it is drawn in), the other kinds row by row."""
         m = len(rngs)
-        if m == 1:
-            return self.sample_row(rngs[0], episode_seconds)[None]
         template = self._template(episode_seconds)
-        if self.kind != "random":
-            return np.array([self.sample_row(rng, episode_seconds) for rng in rngs]).reshape(m, template.size)
+        rows = np.empty((m, template.size)) if out is None else out
+        if m == 1 or self.kind != "random":
+            for j, rng in enumerate(rngs):
+                self.sample_row(rng, episode_seconds, rows[j], backend)
+            return rows
         k = int(template[H_SINES])
         u = np.empty((m, 3, 3 * k + 1))
         for j, rng in enumerate(rngs):
             rng.random(out=u[j])
-        rows = np.repeat(template[None], m, axis=0)
+        rows[:] = template
         sines = rows[:, HEADER : HEADER + 3 * k * SINE_FIELDS].reshape(m, 3, SINE_FIELDS * k)
-        map_random_sines(u, *self._uniform_maps(), sines)
+        map_random_sines(u, *self._uniform_maps(), sines, backend)
         return rows
 
     def _sub(self, kind: str) -> ReferenceConfig:
@@ -253,7 +272,9 @@ class ReferenceConfig:
             subs[kind] = dataclasses.replace(self, kind=kind)
         return subs[kind]
 
-    def _sample_mix(self, row: np.ndarray, rng: np.random.Generator, episode_seconds: float) -> np.ndarray:
+    def _sample_mix(
+        self, row: np.ndarray, rng: np.random.Generator, episode_seconds: float, backend: str | None
+    ) -> np.ndarray:
         """A ``mix`` row: ``u = rng.random()`` picks kind ``mix_kinds[floor(u·n)]``; then every kind of
         ``mix_kinds`` draws its row in order (a fixed amount) and the chosen one's sections are copied in."""
         kinds = self.mix_kinds
@@ -262,7 +283,7 @@ class ReferenceConfig:
         offsets = {"random": HEADER, "chirp": HEADER + 3 * k * SINE_FIELDS}
         offsets["steps"] = offsets["chirp"] + 3 * c * CHIRP_FIELDS
         for kind in kinds:
-            sub = self._sub(kind).sample_row(rng, episode_seconds)
+            sub = self._sub(kind).sample_row(rng, episode_seconds, backend=backend)
             if kind == chosen:
                 body = sub[HEADER:]
                 row[offsets[kind] : offsets[kind] + body.size] = body
@@ -422,11 +443,14 @@ def _compiled_random_sines_rows():
     return njit(_random_sines_rows)
 
 
-def map_random_sines(u: np.ndarray, scale: np.ndarray, offset: np.ndarray, sines: np.ndarray) -> None:
+def map_random_sines(
+    u: np.ndarray, scale: np.ndarray, offset: np.ndarray, sines: np.ndarray, backend: str | None = None
+) -> None:
     """Write the ``random`` kind's sines (M, 3, 4K) of M rows from their uniforms ``u`` (M, 3, 3K + 1) and the
-    config's maps ``scale``, ``offset`` (3, 3K + 1) (:func:`_random_sines`): compiled where the default backend is
-    numba, numpy otherwise (one row as scalars, more as columns); the same bits either way."""
-    if default_backend() == "numba":
+    config's maps ``scale``, ``offset`` (3, 3K + 1) (:func:`_random_sines`): compiled on the ``"numba"`` backend
+    (default :func:`~quad_attitude_env.jit.default_backend`), numpy otherwise (one row as scalars, more as
+    columns); the same bits either way."""
+    if (backend or default_backend()) == "numba":
         _compiled_random_sines_rows()(u, scale, offset, sines)
     else:
         _random_sines(0 if u.shape[0] == 1 else np.arange(u.shape[0]), u, scale, offset, sines)

@@ -278,11 +278,16 @@ class AttitudeTask:
         observations are written to ``obs[rows]``."""
         cfg = self.scenario.reference
         r, seconds = kern.REFERENCE, self.scenario.episode_seconds
-        model, key = a.model, a.key
-        rngs = list(rngs)
-        references = cfg.sample_rows(rngs, seconds)
-        for i, reference, rng in zip(rows.tolist(), references, rngs):
-            model[i, r : r + self.reference_width] = reference
+        m = rows.shape[0]
+        if m == 0:
+            return
+        model, key, w = a.model, a.key, self.reference_width
+        rngs, lo = list(rngs), int(rows[0])
+        if m == 1 or (int(rows[-1]) - lo == m - 1 and bool(np.all(np.diff(rows) == 1))):
+            cfg.sample_rows(rngs, seconds, model[lo : lo + m, r : r + w], self._backend)  # in place
+        else:
+            model[rows, r : r + w] = cfg.sample_rows(rngs, seconds, backend=self._backend)
+        for i, rng in zip(rows.tolist(), rngs):
             key[i] = rng.bit_generator.random_raw()
             rng.random(out=uniforms[i])
         d, c = self.kernels, self.constants
@@ -368,6 +373,9 @@ class AttitudeTask:
         return StepResult(a, obs, reward, terminated, terms, info)
 
 
+_SHA256 = hashlib.sha256()
+
+
 def fingerprint(a: EnvArrays, i: int) -> str:
     """Short SHA-256 of the exogenous inputs of the episode in row ``i`` of ``a``, taken when it starts
     (``a.k[i] == 0``); equal fingerprints mean identical episodes.
@@ -378,7 +386,8 @@ def fingerprint(a: EnvArrays, i: int) -> str:
     compare fingerprints within one scenario."""
     if a.k[i] != 0:
         raise ValueError(f"fingerprint of row {i} must be taken at the start of its episode, k = {a.k[i]}")
-    h = hashlib.sha256(a.key[i : i + 1])
+    h = _SHA256.copy()  # a copy of an empty hash: building one anew looks the digest up in OpenSSL each time
+    h.update(a.key[i : i + 1])
     h.update(a.model[i])
     h.update(a.x[i])
     return h.hexdigest()[:16]
