@@ -281,6 +281,11 @@ def test_rows_drawn_in_a_batch_equal_rows_drawn_one_by_one(kind, components):
     for row, rng in zip(rows, alone):
         assert np.array_equal(row, cfg.sample_row(rng, T_EPISODE))
     assert [g.random() for g in batch] == [g.random() for g in alone]
+    out = np.full((len(seeds) + 2, rows.shape[1] + 2), -7.0)  # into a view of a larger array, as resets write
+    view = out[1:-1, 1:-1]
+    assert cfg.sample_rows([np.random.default_rng(s) for s in seeds], T_EPISODE, view) is view
+    assert np.array_equal(view, rows)
+    assert (out[[0, -1]] == -7.0).all() and (out[:, [0, -1]] == -7.0).all()
 
 
 @pytest.mark.parametrize("components", [3, 9])
