@@ -711,7 +711,7 @@ def _self_peer(n: int) -> Peer:
             venv.step(zeros)
 
     sc = venv.scenario
-    threads = getattr(venv, "num_threads", 1)
+    threads = venv.task.num_threads
     return Peer(
         f"this env ({sc.name}, {threads} thread{'s' if threads != 1 else ''})",
         "RK4",
