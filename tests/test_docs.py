@@ -6,7 +6,7 @@
 - every ```python block of README.md and docs/*.md runs as written, in a fresh namespace inside a temporary
   directory; a block is skipped only if its first line is ``# not run: <reason>``, a reason the reader sees too;
 - every ```bash block runs, as one bash script inside a temporary workspace, with each command rewritten to a
-  small size by :func:`small` (fewer episodes, trials, steps and seeds; the same script and the same other flags).
+  small size by :func:`small` (fewer episodes, trials and steps; the same script, seeds and other flags).
   Blocks that train, tune, run a suite or benchmark are marked ``slow``; a command :func:`small` cannot map fails
   the test, so a new command in the docs cannot go unrun;
 - every file in ``docs/figures/`` is copied there by a documented command.
@@ -196,6 +196,15 @@ TRAIN_SMALL = [
 ]
 
 
+def _file_has_mix(words: list[str]) -> bool:
+    """Whether the training command's ``--hyperparams`` file names a training mixture (its ``mix`` key)."""
+    if "--hyperparams" not in words:
+        return False
+    from agents.config import read_hyperparams
+
+    return "mix" in read_hyperparams(words[words.index("--hyperparams") + 1]).raw
+
+
 def small(command: str, variables: dict[str, str]) -> str | None:
     """The command at a small size, as a shell line; ``None`` for a command another check runs (:data:`ELSEWHERE`).
 
@@ -225,15 +234,13 @@ def small(command: str, variables: dict[str, str]) -> str | None:
                 words = _set(words, "--stress-k", "2")
             words = _set(words, "--n-boot", "50")
         elif script in ("train_ppo.py", "train_residual.py"):
-            mix = "--mix" in words
+            mix = "--mix" in words or _file_has_mix(words)
             for flag, value in TRAIN_SMALL:
                 if mix and flag in ("--n-envs", "--env-kwargs"):
                     continue  # a mixture needs its envs, and its blocks keep their own kwargs
                 words = _set(words, flag, value)
             if "--imitate" in words:
                 words = _set(words, "--imitate-steps", "256")
-            if "--seeds" in words:
-                words = _set(words, "--seeds", "0-1")
             # --ship replaces a shipped agent in agents/pretrained: the small run trains and evaluates, never ships
             words = _drop(_drop(words, "--ship"), "--ship-scenarios")
         elif script == "tune_controllers.py":
