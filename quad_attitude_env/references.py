@@ -231,8 +231,7 @@ class ReferenceConfig:
             return self._sample_mix(row, rng, episode_seconds, backend)
         k, nk = int(template[H_SINES]), int(template[H_KNOTS])
         if self.kind == "random":
-            sines = row[HEADER : HEADER + 3 * k * SINE_FIELDS].reshape(1, 3, SINE_FIELDS * k)
-            map_random_sines(rng.random((1, 3, 3 * k + 1)), *self._uniform_maps(), sines, backend)
+            self._draw_random(row[None], [rng], k, backend)
         elif self.kind == "steps":
             table = _table(*self._draw_steps(rng, nk, episode_seconds), nk, interpolate=False)
             row[HEADER : HEADER + 3 * nk * KNOT_FIELDS] = table.ravel()
@@ -249,21 +248,27 @@ class ReferenceConfig:
         :meth:`sample_row` draws it; written into ``out`` (M, W) when given (and returned). The ``random`` kind
         maps the rows' uniforms to their sines in one call of :func:`map_random_sines` (row by row, so a row does
         not depend on the batch it is drawn in), the other kinds row by row."""
-        m = len(rngs)
         template = self._template(episode_seconds)
-        rows = np.empty((m, template.size)) if out is None else out
-        if m == 1 or self.kind != "random":
+        rows = np.empty((len(rngs), template.size)) if out is None else out
+        if self.kind != "random":
             for j, rng in enumerate(rngs):
                 self.sample_row(rng, episode_seconds, rows[j], backend)
             return rows
-        k = int(template[H_SINES])
+        rows[:] = template
+        self._draw_random(rows, rngs, int(template[H_SINES]), backend)
+        return rows
+
+    def _draw_random(
+        self, rows: np.ndarray, rngs: Sequence[np.random.Generator], k: int, backend: str | None
+    ) -> None:
+        """The ``random`` kind's draw into ``rows`` (M, W), already holding the template: ``rngs[j].random((3,
+        3K + 1))`` for row ``j``, then their sines in one call of :func:`map_random_sines`."""
+        m = len(rngs)
         u = np.empty((m, 3, 3 * k + 1))
         for j, rng in enumerate(rngs):
             rng.random(out=u[j])
-        rows[:] = template
         sines = rows[:, HEADER : HEADER + 3 * k * SINE_FIELDS].reshape(m, 3, SINE_FIELDS * k)
         map_random_sines(u, *self._uniform_maps(), sines, backend)
-        return rows
 
     def _sub(self, kind: str) -> ReferenceConfig:
         """This config as one of its ``mix_kinds`` (cached on the instance)."""

@@ -278,13 +278,11 @@ class AttitudeTask:
         observations are written to ``obs[rows]``."""
         cfg = self.scenario.reference
         r, seconds = kern.REFERENCE, self.scenario.episode_seconds
-        m = rows.shape[0]
-        if m == 0:
-            return
         model, key, w = a.model, a.key, self.reference_width
-        rngs, lo = list(rngs), int(rows[0])
-        if m == 1 or (int(rows[-1]) - lo == m - 1 and bool(np.all(np.diff(rows) == 1))):
-            cfg.sample_rows(rngs, seconds, model[lo : lo + m, r : r + w], self._backend)  # in place
+        rngs = list(rngs)
+        if rows.shape[0] == 1:  # a single env's reset: drawn in place
+            i = int(rows[0])
+            cfg.sample_rows(rngs, seconds, model[i : i + 1, r : r + w], self._backend)
         else:
             model[rows, r : r + w] = cfg.sample_rows(rngs, seconds, backend=self._backend)
         for i, rng in zip(rows.tolist(), rngs):
