@@ -134,6 +134,11 @@ SELECTION_SEED_BASE = 10_000
 checks its choice on the held-out 20000+."""
 TUNING_STRESS_SEED = 30_000
 """Seed of the tuner's own stress cells (a different draw from the published stress list)."""
+EXPORT_BACK_OFF = 0.9
+"""The export's back-off on the ratio bound: a candidate is chosen only if its RMSE ratios stay within
+``EXPORT_BACK_OFF · k`` on the tuning and the selection seeds: a search's optimum sits on the bound of its 6
+tuning episodes, and the margin is what lets it meet ``k`` itself on seeds it was not chosen on (the held-out
+check)."""
 
 
 def _cell(name: str, **levels: Any) -> Perturbation:
@@ -650,6 +655,14 @@ def convergence(study: optuna.Study) -> dict[str, Any]:
 
 
 # ---- export -----------------------------------------------------------------------------------------------
+def _ratios_within(trial: optuna.trial.FrozenTrial, bound: float) -> bool:
+    """Whether a feasible simulation-criterion trial's RMSE ratios to its nominal RMSE, in every bounded cell
+    of its tuning seeds (its ``cell_rmse_deg``), are ≤ ``bound``."""
+    cells = trial.user_attrs.get("cell_rmse_deg", {})
+    nominal = max(cells.get("nominal", math.inf), 1e-9)
+    return all(cells[c.name] <= bound * nominal for c in TUNING_CELLS if cell_role(c) == "bounded" and c.name in cells)
+
+
 def _redact(url: str) -> str:
     """A storage URL without its password."""
     if "://" in url and "@" in url.split("://", 1)[1]:
@@ -669,6 +682,7 @@ def export_best(
     candidates: int = 16,
     selection_seed_base: int = SELECTION_SEED_BASE,
     rollout: Callable | None = None,
+    back_off: float = EXPORT_BACK_OFF,
 ) -> dict[str, Any]:
     """Write the chosen feasible trial of a study as entry ``<controller>_<preset>`` of the tuned-gains JSON
     ``out`` (other entries kept; an entry ``<controller>_tuned`` not made by this exporter is first kept as
@@ -677,12 +691,15 @@ def export_best(
     counts, budget, seeds, margins, held-out validation (and the criterion's cells), git commit.
 
     Chosen: under the margins criterion the best feasible trial. Under the simulation criterion the best
-    feasible trials sit on the constraints of 6 tuning episodes, so the ``candidates`` best are scored again
-    by the criterion on ``validation_episodes`` selection seeds from ``selection_seed_base`` (10000+) and the
-    one with the lowest objective among those feasible there is chosen (the best on tuning seeds if none
-    is); the held-out seeds (``validation_seed_base``, 20000+) only check the choice. ``rollout``: as in
-    :func:`run_trials` (default :func:`rollout_costs`).
-    Returns the entry. ``ValueError`` if the study has no feasible trial."""
+    feasible trials sit on the constraints of 6 tuning episodes, so the ``candidates`` best of those that
+    also meet the backed-off bound ``back_off · k`` on the tuning seeds (:data:`EXPORT_BACK_OFF`; 1: no
+    back-off) are scored again by the criterion with that bound on ``validation_episodes`` selection seeds
+    from ``selection_seed_base`` (10000+), and the one with the lowest objective among those feasible there is
+    chosen (the best of the pool if none is); the held-out seeds (``validation_seed_base``, 20000+) check the
+    choice against ``k`` itself. ``rollout``: as in :func:`run_trials` (default :func:`rollout_costs`).
+    Returns the entry. ``ValueError`` if the study has no feasible trial or ``back_off`` is not in (0, 1]."""
+    if not 0 < back_off <= 1:
+        raise ValueError(f"back_off must be in (0, 1], got {back_off!r}")
     study = optuna.load_study(storage=storage, study_name=study_name)
     raw = json.loads(study.user_attrs["config"])
     config = TuningConfig.from_dict(raw)
@@ -699,15 +716,20 @@ def export_best(
 
     best, selection = ok[0], None
     if config.criterion == "simulation" and candidates > 1:
-        pool = ok[:candidates]
+        bound = back_off * config.k
+        pool = [t for t in ok if _ratios_within(t, bound)][:candidates] or ok[:candidates]
         sel_seeds = list(range(selection_seed_base, selection_seed_base + validation_episodes))
-        s_obj, s_cons, _ = run_criterion([build(t) for t in pool], config, sel_seeds, rollout)
+        sel_config = dataclasses.replace(config, k=bound)
+        s_obj, s_cons, _ = run_criterion([build(t) for t in pool], sel_config, sel_seeds, rollout)
         s_ok = [i for i in range(len(pool)) if max(s_cons[i]) <= 0]
         pick = min(s_ok, key=lambda i: s_obj[i]) if s_ok else 0
         best = pool[pick]
         selection = {
             "rule": "lowest criterion objective on the selection seeds among the candidates feasible there "
-            "(the best on tuning seeds if none is)",
+            "with the ratio bound back_off x k (the best of the pool if none is); the pool: the best tuning "
+            "trials within that bound on the tuning seeds",
+            "back_off": back_off,
+            "ratio_bound": bound,
             "seeds": sel_seeds,
             "candidates": [
                 {"trial": t.number, "tuning_objective": t.value, "selection_objective": float(s_obj[i]),

@@ -40,6 +40,7 @@ from controllers.base import TUNED_GAINS_PATH
 from controllers.study_workers import GRACE_PERIOD_S, HEARTBEAT_INTERVAL_S
 from controllers.tuning import (
     CRITERIA,
+    EXPORT_BACK_OFF,
     SAMPLERS,
     SPACES,
     STARTS,
@@ -141,6 +142,12 @@ class Args:
         metadata={"help": "With --export under the simulation criterion: the best feasible trials scored again on "
                   "selection seeds 10000+; the best feasible there is exported (1: the best tuning trial)."},
     )  # fmt: skip
+    back_off: float = field(
+        default=EXPORT_BACK_OFF,
+        metadata={"help": "With --export under the simulation criterion: candidates must keep their RMSE ratios "
+                  "within back_off x k on the tuning and the selection seeds (1: no back-off); the held-out "
+                  "check uses k."},
+    )  # fmt: skip
     convergence: bool = field(
         default=False,
         metadata={"help": "Instead of tuning: write convergence.csv/.png (best feasible value vs trial) of the "
@@ -187,6 +194,8 @@ def parse_args(argv=None) -> Args:
                      f"got {args.grace_period}")
     if not args.episode_seconds > 0 or not args.k >= 1:
         parser.error("--episode-seconds must be > 0 and --k >= 1")
+    if not 0 < args.back_off <= 1:
+        parser.error(f"--back-off must be in (0, 1], got {args.back_off}")
     if args.install and not args.export:
         parser.error("--install goes with --export (it installs the exported gains)")
     if args.out is None:
@@ -356,7 +365,8 @@ def export(args: Args, storage: str, study_name: str) -> int:
     if not gains.exists() and TUNED_GAINS_PATH.exists():
         atomic_write(gains, TUNED_GAINS_PATH.read_text())  # start from the shipped entries
     try:
-        entry = export_best(storage, study_name, out=gains, preset=args.preset, candidates=args.candidates)
+        entry = export_best(storage, study_name, out=gains, preset=args.preset, candidates=args.candidates,
+                            back_off=args.back_off)
     except ValueError as e:
         sys.exit(f"tune_controllers.py: error: {e}")
     name = f"{entry['config']['controller']}_{args.preset}"

@@ -442,3 +442,36 @@ def test_export_chooses_among_the_best_tuning_trials_on_selection_seeds(tmp_path
     sel = entry["selection"]
     assert sel["seeds"] == [10_000, 10_001] and [c["selection_feasible"] for c in sel["candidates"]] == [False, True]
     assert entry["criterion"]["validation_feasible"]  # the held-out check of the chosen trial
+
+
+def test_export_backs_off_from_the_ratio_bound(tmp_path):
+    # both trials are feasible at k = 3; the better one's rotor-loss ratio (2.9) is outside 0.9 k = 2.7
+    config = TuningConfig(controller="pid", episodes=1, k=3.0)
+    url = f"sqlite:///{tmp_path}/s.db"
+    study = open_study(url, "back-off", config, seed=0)
+    edgy, inside = dict(FEASIBLE_PID, rate_p_rp=30.0), dict(FEASIBLE_PID, rate_p_rp=20.0)
+    for params in (edgy, inside):
+        study.enqueue_trial(params)
+    nominal = {30.0: 1.0, 20.0: 1.1}
+
+    def rollout(controllers, scenario, seeds, crash_penalty):
+        n, s = len(controllers), len(seeds)
+        ratio = {30.0: 2.9, 20.0: 2.5} if "rotor" in scenario.name else {}
+        rmse = np.array([nominal.get(r, 1.5) * ratio.get(r, 1.0) for r in (c.params.rate_p[0] for c in controllers)])
+        rmse = np.broadcast_to(rmse[:, None, None], (n, s, 3))
+        return {"rmse_deg": rmse, "terminated": np.zeros((n, s)), "survived": np.ones((n, s)),
+                "cost": rmse.mean(axis=2)}  # fmt: skip
+
+    run_trials(study, config, n_trials=3, batch=3, rollout=rollout, log=lambda _: None)  # the start, then both
+    best = feasible_trials(study)
+    assert [t.params for t in best[:2]] == [edgy, inside]
+    gains = tmp_path / "gains.json"
+    entry = export_best(url, "back-off", out=gains, validation_episodes=1, candidates=2, rollout=rollout)
+    assert PIDParams.tuned(gains) == SPACES["pid"].params_of(inside)
+    sel = entry["selection"]
+    assert sel["ratio_bound"] == pytest.approx(2.7) and best[0].number not in [c["trial"] for c in sel["candidates"]]
+    assert entry["criterion"]["validation_feasible"]  # held out against k itself
+    export_best(url, "back-off", out=gains, validation_episodes=1, candidates=2, rollout=rollout, back_off=1.0)
+    assert PIDParams.tuned(gains) == SPACES["pid"].params_of(edgy)  # no back-off: the best tuning trial
+    with pytest.raises(ValueError, match="back_off"):
+        export_best(url, "back-off", out=gains, candidates=2, rollout=rollout, back_off=1.2)
