@@ -683,6 +683,7 @@ def export_best(
     selection_seed_base: int = SELECTION_SEED_BASE,
     rollout: Callable | None = None,
     back_off: float = EXPORT_BACK_OFF,
+    selection_episodes: int = 64,
 ) -> dict[str, Any]:
     """Write the chosen feasible trial of a study as entry ``<controller>_<preset>`` of the tuned-gains JSON
     ``out`` (other entries kept; an entry ``<controller>_tuned`` not made by this exporter is first kept as
@@ -693,8 +694,9 @@ def export_best(
     Chosen: under the margins criterion the best feasible trial. Under the simulation criterion the best
     feasible trials sit on the constraints of 6 tuning episodes, so the ``candidates`` best of those that
     also meet the backed-off bound ``back_off · k`` on the tuning seeds (:data:`EXPORT_BACK_OFF`; 1: no
-    back-off) are scored again by the criterion with that bound on ``validation_episodes`` selection seeds
-    from ``selection_seed_base`` (10000+), and the one with the lowest objective among those feasible there is
+    back-off) are scored again by the criterion with that bound on ``selection_episodes`` selection seeds
+    from ``selection_seed_base`` (10000+; more than the check's ``validation_episodes``: a bounded cell's mean
+    can rest on a few of its episodes), and the one with the lowest objective among those feasible there is
     chosen (the best of the pool if none is); the held-out seeds (``validation_seed_base``, 20000+) check the
     choice against ``k`` itself. ``rollout``: as in :func:`run_trials` (default :func:`rollout_costs`).
     Returns the entry. ``ValueError`` if the study has no feasible trial or ``back_off`` is not in (0, 1]."""
@@ -718,7 +720,7 @@ def export_best(
     if config.criterion == "simulation" and candidates > 1:
         bound = back_off * config.k
         pool = [t for t in ok if _ratios_within(t, bound)][:candidates] or ok[:candidates]
-        sel_seeds = list(range(selection_seed_base, selection_seed_base + validation_episodes))
+        sel_seeds = list(range(selection_seed_base, selection_seed_base + selection_episodes))
         sel_config = dataclasses.replace(config, k=bound)
         s_obj, s_cons, _ = run_criterion([build(t) for t in pool], sel_config, sel_seeds, rollout)
         s_ok = [i for i in range(len(pool)) if max(s_cons[i]) <= 0]

@@ -148,6 +148,11 @@ class Args:
                   "within back_off x k on the tuning and the selection seeds (1: no back-off); the held-out "
                   "check uses k."},
     )  # fmt: skip
+    selection_episodes: int = field(
+        default=64,
+        metadata={"help": "With --export under the simulation criterion: selection episodes (seeds 10000+) per "
+                  "candidate; the held-out check uses 16 (seeds 20000+)."},
+    )  # fmt: skip
     convergence: bool = field(
         default=False,
         metadata={"help": "Instead of tuning: write convergence.csv/.png (best feasible value vs trial) of the "
@@ -185,8 +190,9 @@ def parse_args(argv=None) -> Args:
             kind = Path if isinstance(default, Path) or f.name == "out" else type(default)
             parser.add_argument(flag, type=kind, default=default, choices=CHOICES.get(f.name), help=doc)
     args = Args(**vars(parser.parse_args(argv)))
-    if args.n_trials < 1 or args.episodes < 1 or args.batch < 1 or args.heartbeat_interval < 1 or args.candidates < 1:
-        parser.error("--n-trials, --episodes, --batch, --heartbeat-interval and --candidates must be >= 1")
+    counts = ("n_trials", "episodes", "batch", "heartbeat_interval", "candidates", "selection_episodes")
+    if any(getattr(args, name) < 1 for name in counts):
+        parser.error(f"{', '.join('--' + n.replace('_', '-') for n in counts)} must be >= 1")
     if args.total_trials < 0:
         parser.error(f"--total-trials must be >= 0, got {args.total_trials}")
     if args.grace_period <= args.heartbeat_interval:
@@ -366,7 +372,7 @@ def export(args: Args, storage: str, study_name: str) -> int:
         atomic_write(gains, TUNED_GAINS_PATH.read_text())  # start from the shipped entries
     try:
         entry = export_best(storage, study_name, out=gains, preset=args.preset, candidates=args.candidates,
-                            back_off=args.back_off)
+                            back_off=args.back_off, selection_episodes=args.selection_episodes)
     except ValueError as e:
         sys.exit(f"tune_controllers.py: error: {e}")
     name = f"{entry['config']['controller']}_{args.preset}"
