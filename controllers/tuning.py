@@ -699,9 +699,12 @@ def export_best(
     can rest on a few of its episodes), and the one with the lowest objective among those feasible there is
     chosen (the best of the pool if none is); the held-out seeds (``validation_seed_base``, 20000+) check the
     choice against ``k`` itself. ``rollout``: as in :func:`run_trials` (default :func:`rollout_costs`).
-    Returns the entry. ``ValueError`` if the study has no feasible trial or ``back_off`` is not in (0, 1]."""
+    Returns the entry. ``ValueError`` if the study has no feasible trial, ``back_off`` is not in (0, 1] or
+    ``selection_episodes`` < 1."""
     if not 0 < back_off <= 1:
         raise ValueError(f"back_off must be in (0, 1], got {back_off!r}")
+    if selection_episodes < 1:
+        raise ValueError(f"selection_episodes must be >= 1, got {selection_episodes!r}")
     study = optuna.load_study(storage=storage, study_name=study_name)
     raw = json.loads(study.user_attrs["config"])
     config = TuningConfig.from_dict(raw)

@@ -437,7 +437,8 @@ def test_export_chooses_among_the_best_tuning_trials_on_selection_seeds(tmp_path
     run_trials(study, config, n_trials=3, batch=3, rollout=rollout, log=lambda _: None)
     assert len(feasible_trials(study)) >= 2 and feasible_trials(study)[0].params == fragile
     gains = tmp_path / "gains.json"
-    entry = export_best(url, "sel", out=gains, validation_episodes=2, selection_episodes=2, candidates=2, rollout=rollout)
+    entry = export_best(url, "sel", out=gains, validation_episodes=2, selection_episodes=2, candidates=2,
+                        rollout=rollout)
     assert PIDParams.tuned(gains) == SPACES["pid"].params_of(sturdy)
     sel = entry["selection"]
     assert sel["seeds"] == [10_000, 10_001] and [c["selection_feasible"] for c in sel["candidates"]] == [False, True]
@@ -475,3 +476,5 @@ def test_export_backs_off_from_the_ratio_bound(tmp_path):
     assert PIDParams.tuned(gains) == SPACES["pid"].params_of(edgy)  # no back-off: the best tuning trial
     with pytest.raises(ValueError, match="back_off"):
         export_best(url, "back-off", out=gains, candidates=2, rollout=rollout, back_off=1.2)
+    with pytest.raises(ValueError, match="selection_episodes"):
+        export_best(url, "back-off", out=gains, candidates=2, rollout=rollout, selection_episodes=0)
