@@ -3,6 +3,8 @@ loaded agent re-applies in ``predict`` (:mod:`agents.wrappers` holds the env wra
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from quad_attitude_env.task import OBS_SLICES
@@ -15,10 +17,11 @@ def scale_action(action, scale: np.ndarray) -> np.ndarray:
 
 def lag_coefficient(dt: float, tau: float) -> float:
     """Per-step coefficient ``α = 1 − exp(−dt/τ)`` of a first-order lag with time constant ``tau`` [s] sampled
-    every ``dt`` [s] (the rotor-lag model of the env's physics, at the control rate)."""
+    every ``dt`` [s] (the rotor-lag model of the env's physics, at the control rate). ``math.exp``: the same
+    bits on every CPU (numpy's vectorized exp differs in the last bit between instruction sets)."""
     if not tau > 0:
         raise ValueError(f"motor_tau must be > 0 s, got {tau!r}")
-    return float(1.0 - np.exp(-dt / tau))
+    return 1.0 - math.exp(-dt / tau)
 
 
 # ---- history features ------------------------------------------------------------------------------------------
@@ -43,12 +46,13 @@ def n_fine(fine_scale: float | None, integral: bool) -> int:
 
 
 def integral_lambda(dt: float, integral_tau: float | None) -> float | None:
-    """Per-step decay ``λ = exp(−dt/τ)`` of the leaky error integrator, or None (no integral features)."""
+    """Per-step decay ``λ = exp(−dt/τ)`` of the leaky error integrator (``math.exp``, as in
+    :func:`lag_coefficient`), or None (no integral features)."""
     if integral_tau is None:
         return None
     if not integral_tau > 0:
         raise ValueError(f"integral_tau must be > 0 s, got {integral_tau!r}")
-    return float(np.exp(-dt / float(integral_tau)))
+    return math.exp(-dt / float(integral_tau))
 
 
 def history_features(
