@@ -416,14 +416,21 @@ def test_a_search_can_start_from_the_margin_tuned_set():
         TuningConfig(start="paper")
 
 
-def test_export_chooses_among_the_best_tuning_trials_on_selection_seeds(tmp_path):
-    # two feasible trials on the tuning seeds; the better one breaks the rotor-loss bound on the selection seeds
+def _study_of_two_pid_trials(tmp_path, name: str):
+    """A k = 3 PID study with two trials enqueued after the start: rate_p 30 (first) and 20; (config, url,
+    study, params of the first, params of the second)."""
     config = TuningConfig(controller="pid", episodes=1, k=3.0)
     url = f"sqlite:///{tmp_path}/s.db"
-    study = open_study(url, "sel", config, seed=0)
-    fragile, sturdy = dict(FEASIBLE_PID, rate_p_rp=30.0), dict(FEASIBLE_PID, rate_p_rp=20.0)
-    for params in (fragile, sturdy):
+    study = open_study(url, name, config, seed=0)
+    first, second = dict(FEASIBLE_PID, rate_p_rp=30.0), dict(FEASIBLE_PID, rate_p_rp=20.0)
+    for params in (first, second):
         study.enqueue_trial(params)
+    return config, url, study, first, second
+
+
+def test_export_chooses_among_the_best_tuning_trials_on_selection_seeds(tmp_path):
+    # two feasible trials on the tuning seeds; the better one breaks the rotor-loss bound on the selection seeds
+    config, url, study, fragile, sturdy = _study_of_two_pid_trials(tmp_path, "sel")
 
     def rollout(controllers, scenario, seeds, crash_penalty):
         n, s = len(controllers), len(seeds)
@@ -447,12 +454,7 @@ def test_export_chooses_among_the_best_tuning_trials_on_selection_seeds(tmp_path
 
 def test_export_backs_off_from_the_ratio_bound(tmp_path):
     # both trials are feasible at k = 3; the better one's rotor-loss ratio (2.9) is outside 0.9 k = 2.7
-    config = TuningConfig(controller="pid", episodes=1, k=3.0)
-    url = f"sqlite:///{tmp_path}/s.db"
-    study = open_study(url, "back-off", config, seed=0)
-    edgy, inside = dict(FEASIBLE_PID, rate_p_rp=30.0), dict(FEASIBLE_PID, rate_p_rp=20.0)
-    for params in (edgy, inside):
-        study.enqueue_trial(params)
+    config, url, study, edgy, inside = _study_of_two_pid_trials(tmp_path, "back-off")
     nominal = {30.0: 1.0, 20.0: 1.1}
 
     def rollout(controllers, scenario, seeds, crash_penalty):
