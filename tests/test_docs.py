@@ -244,8 +244,13 @@ def small(command: str, variables: dict[str, str]) -> str | None:
             # --ship replaces a shipped agent in agents/pretrained: the small run trains and evaluates, never ships
             words = _drop(_drop(words, "--ship"), "--ship-scenarios")
         elif script == "tune_controllers.py":
+            if "--k" in words:
+                # with 1-s episodes the ratio bound k = 3 leaves the 48 trials below without a feasible one
+                # (measured), and an --export needs one
+                words = _set(words, "--k", "1000")
             if "--export" in words:
-                words = _set(words, "--gains-out", "tuned_gains.json")  # never the shipped file
+                # OUT/tuned_gains.json only, never the shipped file; 2 selection episodes per candidate
+                words = _set(_drop(words, "--install"), "--selection-episodes", "2")
             elif "--trade-off" in words:
                 words = _set(_set(words, "--episodes", "1"), "--episode-seconds", "1")
             elif "--convergence" not in words:
