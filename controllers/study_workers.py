@@ -83,6 +83,19 @@ def ask(study: optuna.Study, distributions: dict, n: int, worker: str) -> list[o
     return trials
 
 
+def tell(study: optuna.Study, trial: optuna.Trial, value: float) -> bool:
+    """``study.tell(trial, value)``; False, and nothing told, if the trial was already finished by another
+    worker: two workers of one SQLite study can both pop the same enqueued trial (SQLite has no row locks;
+    optuna/optuna#4621), and the second to finish it must not fail its whole batch."""
+    try:
+        study.tell(trial, value)
+    except ValueError:
+        if not study._storage.get_trial(trial._trial_id).state.is_finished():
+            raise
+        return False
+    return True
+
+
 def heartbeat_interval(study: optuna.Study) -> int | None:
     """The study storage's heartbeat interval [s], None without heartbeats."""
     storage = study._storage  # Optuna wraps an RDBStorage in a cache that passes the heartbeat through

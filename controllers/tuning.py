@@ -76,6 +76,7 @@ from .study_workers import (
     heartbeat_storage,
     reap,
     room,
+    tell,
     worker_id,
 )
 
@@ -618,7 +619,7 @@ def _run_batch(study, trials, space, scenario, env_args, config, worker, commit,
             values[trial.number] = float(res["cost"][i].mean())
     feasible = [t for t, _ in feasible if values[t.number] < INFEASIBLE_COST]
     for trial in trials:
-        study.tell(trial, values[trial.number])
+        tell(study, trial, values[trial.number])
     return feasible, values
 
 

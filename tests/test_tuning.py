@@ -480,3 +480,19 @@ def test_export_backs_off_from_the_ratio_bound(tmp_path):
         export_best(url, "back-off", out=gains, candidates=2, rollout=rollout, back_off=1.2)
     with pytest.raises(ValueError, match="selection_episodes"):
         export_best(url, "back-off", out=gains, candidates=2, rollout=rollout, selection_episodes=0)
+
+
+def test_a_trial_another_worker_finished_is_not_told_twice(tmp_path):
+    # SQLite can hand one enqueued trial to two workers; the second to finish it skips the tell
+    import optuna
+
+    from controllers.study_workers import ask, tell
+
+    url = f"sqlite:///{tmp_path}/s.db"
+    study = open_study(url, "s", TuningConfig(controller="pid", episodes=1), seed=0)
+    mine, other = ask(study, SPACES["pid"].distributions(), 2, "here:1")
+    elsewhere = optuna.load_study(storage=url, study_name="s")
+    elsewhere.tell(mine.number, 2.0)  # the other worker finished the same trial first
+    assert tell(study, mine, 1.0) is False and tell(study, other, 3.0) is True
+    values = {t.number: t.value for t in optuna.load_study(storage=url, study_name="s").get_trials()}
+    assert values == {mine.number: 2.0, other.number: 3.0}
