@@ -656,12 +656,12 @@ def convergence(study: optuna.Study) -> dict[str, Any]:
 
 
 # ---- export -----------------------------------------------------------------------------------------------
-def _ratios_within(trial: optuna.trial.FrozenTrial, bound: float) -> bool:
-    """Whether a feasible simulation-criterion trial's RMSE ratios to its nominal RMSE, in every bounded cell
-    of its tuning seeds (its ``cell_rmse_deg``), are ≤ ``bound``."""
-    cells = trial.user_attrs.get("cell_rmse_deg", {})
-    nominal = max(cells.get("nominal", math.inf), 1e-9)
-    return all(cells[c.name] <= bound * nominal for c in TUNING_CELLS if cell_role(c) == "bounded" and c.name in cells)
+def _ratios_within(trial: optuna.trial.FrozenTrial, back_off: float) -> bool:
+    """Whether a feasible simulation-criterion trial keeps every bounded cell's RMSE within ``back_off · k`` ×
+    its nominal RMSE on its tuning seeds: its recorded ratio constraints (:func:`criterion_scores`,
+    ``RMSE/(k · nominal) − 1``) are ≤ ``back_off − 1``."""
+    values = zip(criterion_constraint_names(), trial.user_attrs.get("constraints", []))
+    return all(v <= back_off - 1.0 for name, v in values if name.endswith(".rmse_ratio"))
 
 
 def _redact(url: str) -> str:
@@ -723,7 +723,7 @@ def export_best(
     best, selection = ok[0], None
     if config.criterion == "simulation" and candidates > 1:
         bound = back_off * config.k
-        pool = [t for t in ok if _ratios_within(t, bound)][:candidates] or ok[:candidates]
+        pool = [t for t in ok if _ratios_within(t, back_off)][:candidates] or ok[:candidates]
         sel_seeds = list(range(selection_seed_base, selection_seed_base + selection_episodes))
         sel_config = dataclasses.replace(config, k=bound)
         s_obj, s_cons, _ = run_criterion([build(t) for t in pool], sel_config, sel_seeds, rollout)
