@@ -64,6 +64,24 @@ def test_the_rules_catch_wrong_way_and_eager_registry_imports(tmp_path):
                      "quad_attitude_env.evaluation.run"]  # fmt: skip
 
 
+def test_the_installed_commands_are_the_scripts_layer(tmp_path):
+    files = {
+        "quad_attitude_env/__init__.py": "",
+        "quad_attitude_env/evaluation/__init__.py": "",
+        "quad_attitude_env/evaluation/run.py": "",
+        "agents/__init__.py": "",
+        "agents/policy.py": "from .commands import evaluate\n",  # agents must not import its commands
+        "agents/commands/__init__.py": "",
+        "agents/commands/evaluate.py": "from quad_attitude_env.evaluation import run\nfrom agents import policy\n",
+    }
+    for name, text in files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text)
+    _, edges = imports.import_graph(tmp_path)
+    assert imports.layer("agents.commands.evaluate") == "scripts" and imports.layer("agents.commander") == "agents"
+    assert [v.split(":")[0] for v in imports.violations(edges)] == ["agents.policy"]
+
+
 LOOP_OWNER = "quad_attitude_env/rollout.py"
 """The one module whose functions step an env with a policy's ``predict`` in a loop."""
 NOT_YET_ON_THE_LOOP: set[str] = set()

@@ -1,9 +1,10 @@
 """The project's import graph and its layer rules, read from the source with :mod:`ast` (nothing is imported).
 
 Layers, lowest first: ``core`` (``quad_attitude_env`` except its ``evaluation`` package) ← ``controllers`` ←
-``agents`` ← ``evaluation`` (``quad_attitude_env.evaluation``) ← ``scripts``. A module may import its own layer
-and the layers below it. Every ``import`` statement counts, also the lazy ones inside functions, and so do literal
-module names given to ``importlib.import_module``. Inside the evaluation, only the name registry
+``agents`` ← ``evaluation`` (``quad_attitude_env.evaluation``) ← ``scripts`` (the ``scripts/`` folder and the
+commands installed with the package, :data:`COMMANDS`). A module may import its own layer and the layers below
+it. Every ``import`` statement counts, also the lazy ones inside functions, and so do literal module names given
+to ``importlib.import_module``. Inside the evaluation, only the name registry
 (:data:`REGISTRY`) may import ``controllers`` or ``agents``, and only lazily (inside a function).
 
 Run it on any checkout::
@@ -25,6 +26,9 @@ PACKAGES = ("quad_attitude_env", "controllers", "agents", "scripts")
 """The top-level folders whose ``.py`` files form the graph."""
 REGISTRY = "quad_attitude_env.evaluation.registry"
 """The one module that turns built-in names into policies (and so may import ``controllers`` and ``agents``)."""
+COMMANDS = "agents.commands"
+"""The package of the console commands (the scripts' options and ``main``): the ``scripts`` layer, inside ``agents``
+only so that the wheel carries it."""
 
 
 @dataclass(frozen=True)
@@ -41,6 +45,8 @@ class Edge:
 def layer(module: str) -> str:
     """The layer a dotted module name belongs to."""
     top = module.split(".")[0]
+    if module == COMMANDS or module.startswith(COMMANDS + "."):
+        return "scripts"
     if top == "quad_attitude_env":
         return "evaluation" if module.split(".")[1:2] == ["evaluation"] else "core"
     return top if top in LAYERS else "external"
