@@ -52,20 +52,23 @@ def main(
     after: Callable[[TrainConfig, Path], None] | None = None,
     after_study: Callable[[TrainConfig, list[Path]], None] | None = None,
     hold: Callable[[str, str], AbstractContextManager] | None = None,
+    seed_command: Sequence[str] | None = None,
     **defaults,
 ) -> Path:
-    """Parse, train, then ``after(cfg, model_path)`` (the scripts pass the shipping step); returns the model path.
-    With ``--seeds``: train each seed in its own process (:mod:`agents.study`), then ``after_study(cfg,
-    run_dirs)`` (the scripts pass the study's evaluation); returns the study directory. ``hold(out, command)``
-    (the scripts pass the evaluation layer's output lock) is held on ``--out`` while the run trains."""
+    """Parse, train, then ``after(cfg, model_path)`` (the commands pass the shipping step); returns the model path.
+    With ``--seeds``: train each seed in its own process, ``seed_command`` with the seed's flags
+    (:mod:`agents.study`; the commands pass ``python -m <their module>``), then ``after_study(cfg, run_dirs)`` (the
+    commands pass the study's evaluation); returns the study directory. ``hold(out, command)`` (the commands pass
+    the evaluation layer's output lock) is held on ``--out`` while the run trains."""
     cfg = parse_args(argv, description, prog, residual, **defaults)
     with hold(cfg.out, cfg.command) if hold is not None else nullcontext():
         if cfg.seeds is not None:
             from .study import parse_seeds, train_seeds
 
-            script = Path(__file__).resolve().parents[1] / "scripts" / prog
+            if seed_command is None:
+                raise ValueError("a study (--seeds) needs the command that trains one seed (seed_command)")
             argv = list(sys.argv[1:] if argv is None else argv)
-            runs = train_seeds(str(script), argv, cfg.out, parse_seeds(cfg.seeds), cfg.jobs)
+            runs = train_seeds(seed_command, argv, cfg.out, parse_seeds(cfg.seeds), cfg.jobs)
             if after_study is not None:
                 after_study(cfg, runs)
             return Path(cfg.out)

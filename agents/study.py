@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import subprocess
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -54,9 +53,10 @@ def strip_flags(argv: Sequence[str], flags: Sequence[str] = SEED_FLAGS) -> list[
 
 
 def train_seeds(
-    script: str, argv: Sequence[str], out: str, seeds: Sequence[int], jobs: int | None = None
+    command: Sequence[str], argv: Sequence[str], out: str, seeds: Sequence[int], jobs: int | None = None
 ) -> list[Path]:
-    """Run ``python script argv --seed S --out OUT/seed_S`` for each seed, ``jobs`` at a time (default: the
+    """Run ``command argv --seed S --out OUT/seed_S`` for each seed (``command``: the training command, e.g.
+    ``[sys.executable, "-m", "agents.commands.train"]``), ``jobs`` at a time (default: the
     cores; each with ``cores // jobs`` torch threads unless ``argv`` sets ``--torch-threads``), each logging to
     ``OUT/seed_S.log`` (beside its run directory, which holds only the run's own files); returns the seeds' run
     directories. ``RuntimeError`` naming the seeds whose run failed (after the
@@ -77,7 +77,7 @@ def train_seeds(
                 continue
             run.mkdir(parents=True, exist_ok=True)
             resume = ["--resume"] if (run / "checkpoints" / "latest.json").exists() else []
-            cmd = [sys.executable, script, *base, "--seed", str(seed), "--out", str(run), "--no-progress", *resume]
+            cmd = [*command, *base, "--seed", str(seed), "--out", str(run), "--no-progress", *resume]
             log = open(run.with_name(f"{run.name}.log"), "a")
             running[seed] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), log, time.time())
             print(f"seed {seed}: training ({' '.join(cmd[1:])})", flush=True)

@@ -1,26 +1,10 @@
 #!/usr/bin/env python
-"""Train a residual PPO agent on top of a classical controller (logic in :mod:`agents.training`). Examples::
-
-python scripts/train_residual.py --scenario default --timesteps 300000 --seed 0 --out runs/residual
-python scripts/train_residual.py --base pid --base-preset tuned --out runs/residual_pid
-python scripts/train_residual.py --out runs/residual --resume
-"""
+"""Train a residual agent on a classical base (``python scripts/train_residual.py --help``): the command
+``quad-attitude-train-residual``, whose options and logic are in :mod:`agents.commands.train_residual`."""
 
 from __future__ import annotations
 
-import os
-import sys
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-
-from train_ppo import run  # noqa: E402
-
-DESCRIPTION = """\
-Train a residual agent: PPO learns a bounded correction beta * residual on top of a classical base controller
-(applied action clip(base + beta * residual, -1, 1); the untrained agent is exactly the base). The base, its
-parameters and beta come from the hyperparameter file's ResidualWrapper entry; --base and --base-preset replace
-them. Writes the same run directory as train_ppo.py; with --ship also agents/pretrained/<SHIP>.*.
-"""
+from agents.commands.train_residual import main
 
 if __name__ == "__main__":
-    run(DESCRIPTION, "train_residual.py", residual=True, hyperparams="residual", out="runs/residual")
+    main()
