@@ -19,6 +19,7 @@ from agents.cli import parse_args
 from agents.config import TrainConfig
 from quad_attitude_env.cli import fail
 from quad_attitude_env.evaluation.outputs import OutputInUse, OutputMismatch, claim, default_out
+from quad_attitude_env.evaluation.preflight import StudyImportError, check_study_imports
 
 DESCRIPTION = """\
 Train a PPO agent on QuadAttitude-v0 with the hyperparameters of an rl-zoo3 file (agents/hyperparams/). Writes
@@ -73,8 +74,9 @@ def study_after_training(cfg: TrainConfig, runs: list[Path]) -> None:
 def run(description: str, prog: str, module: str, **defaults) -> None:
     """A training command's entry point: :func:`agents.cli.main` with the shipping and study steps and the ``--out``
     lock and configuration check (``--force``); a default ``--out`` from the configuration; a held or
-    mismatched ``--out`` ends the command with one line. ``module`` is the command's own module: a study runs each
-    seed as ``python -m module ...``."""
+    mismatched ``--out`` ends the command with one line, and so does a study whose report could not be made
+    (:func:`~quad_attitude_env.evaluation.preflight.check_study_imports`, before the first seed trains).
+    ``module`` is the command's own module: a study runs each seed as ``python -m module ...``."""
     argv = sys.argv[1:]
     force = "--force" in argv
     argv = [a for a in argv if a != "--force"]
@@ -88,6 +90,11 @@ def run(description: str, prog: str, module: str, **defaults) -> None:
             argv = [*argv, "--out", default_out(options.get("out", "runs/ppo"), config, default_run)]
             config = run_configuration(parse_args(argv, description, prog, residual, **options), prog)
         hold = functools.partial(_hold, config=config, force=force, resume="--resume" in argv)
+        if cfg.seeds is not None:
+            try:
+                check_study_imports()
+            except StudyImportError as exc:
+                fail(str(exc), prog)
     else:
         hold = claim
     try:
