@@ -12,6 +12,10 @@ import pytest
 
 import quad_attitude_env  # noqa: F401  (registers QuadAttitude-v0)
 
+ULPS = 4 * np.finfo(np.float64).eps
+"""Relative tolerance of a few ulp: numpy's exp (a SIMD kernel chosen by CPU) and the package's math.exp may
+differ in the last bit (they do on AVX-512)."""
+
 
 def _lag(dt: float, tau: float) -> float:
     return float(1.0 - np.exp(-dt / tau))
@@ -23,9 +27,10 @@ def test_history_features_use_the_scenarios_rotor_lag_and_rate():
     ideal = HistoryFeatures(gym.make("QuadAttitude-v0", scenario="seed_ideal").unwrapped.scenario)
     scenario = ideal.scenario
     assert (scenario.dt, scenario.params.motor_tau) == (1 / 500, 0.003)
-    assert ideal.alpha == _lag(1 / 500, 0.003)
+    assert ideal.alpha == pytest.approx(_lag(1 / 500, 0.003), rel=ULPS, abs=0)
     fast = HistoryFeatures(gym.make("QuadAttitude-v0", control_hz=200).unwrapped.scenario, integral_tau=0.5)
-    assert fast.alpha == _lag(1 / 200, 0.03) and fast.lam == np.exp(-(1 / 200) / 0.5)
+    assert fast.alpha == pytest.approx(_lag(1 / 200, 0.03), rel=ULPS, abs=0)
+    assert fast.lam == pytest.approx(np.exp(-(1 / 200) / 0.5), rel=ULPS, abs=0)
 
 
 @pytest.mark.parametrize("env_kwargs", [{"control_hz": 200.0}, {"scenario": "seed_ideal"}])
@@ -81,4 +86,5 @@ def test_loaded_agent_history_features_use_the_training_scenario(tmp_path):
     }
     (tmp_path / "meta.json").write_text(json.dumps(meta))
     agent = load_agent(tmp_path)
-    assert agent.history_alpha == env.transforms[0].alpha == _lag(1 / 500, 0.003)
+    assert agent.history_alpha == env.transforms[0].alpha  # the same package function on both sides
+    assert agent.history_alpha == pytest.approx(_lag(1 / 500, 0.003), rel=ULPS, abs=0)

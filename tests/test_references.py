@@ -143,9 +143,9 @@ def test_custom_from_arrays_through_make_scenario_is_hashable():
     a = np.stack([0.1 * np.sin(t), 0.05 * t, np.zeros_like(t)], axis=1)
     sc = make_scenario("default", reference={"kind": "custom", "time": t, "angles": a})
     cfg = sc.reference
-    assert cfg.time == tuple(t.tolist()) and np.array_equal(np.asarray(cfg.angles), a)
+    assert cfg.time == tuple(t.tolist()) and np.array_equal(np.asarray(cfg.angles), a)  # exact: stored as given
     hash(cfg)
-    assert dataclasses.asdict(cfg)["angles"][3] == tuple(a[3])
+    assert dataclasses.asdict(cfg)["angles"][3] == tuple(a[3])  # exact: the stored copy of the same floats
     assert cfg.packed_width(T_EPISODE) == refs.HEADER + 3 * 16 * refs.KNOT_FIELDS  # 11 knots padded to 16
     angles, _ = _at(cfg, t)
     np.testing.assert_allclose(angles, a, atol=1e-15)

@@ -216,7 +216,9 @@ def test_precision_bonus_is_zero_on_a_diverged_state():
     from agents.wrappers import precision_bonus
 
     err = np.array([[0.0, 0.0, 0.0], [0.01, -0.01, 0.0], [np.nan, 0.0, 0.0], [np.inf, 0.0, 0.0]])
-    np.testing.assert_array_equal(precision_bonus(err, 0.02, 2.0), [2.0, 2.0 * np.exp(-1.0), 0.0, 0.0])
+    # a few ulp (an array's np.exp against a scalar's may take different SIMD paths); the zeros stay exact (atol 0)
+    bonus = precision_bonus(err, 0.02, 2.0)
+    np.testing.assert_allclose(bonus, [2.0, 2.0 * np.exp(-1.0), 0.0, 0.0], rtol=4 * np.finfo(np.float64).eps, atol=0)
 
 
 def test_precision_reward_floor_bounds_a_diverging_step():
