@@ -7,7 +7,9 @@
 - :class:`CascadePID` / :class:`PIDParams` — PX4-style cascade PID, gains tuned on ``default``: robust
   (``PIDParams.tuned()``, the default of ``CascadePID.from_env``) or nominal-only (``PIDParams.nominal()``).
 
-- :func:`stability_margins` — gain, phase and delay margins of each axis's loop linearized at zero error.
+- :func:`stability_margins` — gain, phase, delay and disk margins of each axis's loop for any policy, linearized at
+  its hover operating point (:mod:`controllers.linear`; the model-free measurement is
+  :mod:`controllers.empirical_margins`).
 
 Both controllers take one observation or a batch and keep per-env memory in the returned ``state``
 (:mod:`controllers.base`), so ``stable_baselines3.common.evaluation.evaluate_policy`` runs them like a PPO model.
@@ -33,7 +35,7 @@ __all__ = [
 def __getattr__(name: str):
     """``stability_margins`` is imported on first use (python-control and scipy take ~1 s to import)."""
     if name == "stability_margins":
-        from .margins import stability_margins
+        from .linear import stability_margins
 
         return stability_margins
     raise AttributeError(f"module 'controllers' has no attribute {name!r}")

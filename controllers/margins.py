@@ -1,4 +1,10 @@
-"""Stability margins of the classical controllers' attitude loops, linearized at zero error.
+"""Stability margins of attitude loops: the margins of a discrete loop, the plant model, and the analytic loops
+of the classical laws.
+
+:func:`controllers.linear.stability_margins` takes any policy (linearized at its hover operating point by its own
+Jacobians or, as a black box, by finite differences) and builds its loop from the plant and the margins defined
+here. The analytic loops below are the reference that generic path is tested against (:func:`analytic_margins`,
+relative difference ≤ 1e-3), and the tuner's fast path.
 
 Per axis (roll, pitch, yaw) the loop is broken at the actuator (the plant input, the standard place for a
 cascade) and its discrete loop transfer function ``L(z) = C_θ(z)·P_θ(z) + C_ω(z)·P_ω(z)`` is formed (python-control
@@ -252,10 +258,11 @@ def loop_transfer(controller, env, axis: int, extra_delay_s: float = 0.0) -> con
     return control.series(plant, controller_row(controller, axis))
 
 
-def stability_margins(controller, env) -> dict[str, dict[str, Any]]:
+def analytic_margins(controller, env) -> dict[str, dict[str, Any]]:
     """Per axis ("roll", "pitch", "yaw"): ``{gain_margin_db, phase_margin_deg, delay_margin_s, crossover_rad_s,
-    closed_loop_stable}`` of ``controller`` (a :class:`CascadePID` or :class:`PPNPICascade`) on ``env`` (a gym
-    env, vector env or :class:`Scenario`: nominal plant, control rate and latency). See the module docstring."""
+    closed_loop_stable, spectral_radius}`` of ``controller`` (a :class:`CascadePID` or :class:`PPNPICascade`) on
+    ``env`` (a gym env, vector env or :class:`Scenario`: nominal plant, control rate and latency), from the
+    law's analytic loop at zero error (:func:`loop_transfer`)."""
     return {name: loop_margins(loop_transfer(controller, env, j)) for j, name in enumerate(AXES)}
 
 
@@ -340,7 +347,7 @@ def operating_point(controller: PPNPICascade, scenario: Scenario, seeds) -> dict
         "representative": {
             loop: [f >= REPRESENTATIVE_FRACTION for f in per_loop[loop]["linear_fraction"]] for loop in LOOPS
         },
-        "margins": stability_margins(effective, scenario),
+        "margins": analytic_margins(effective, scenario),
         "seeds": seeds,
         "steps": int(sum(len(t.time) for t in trajectories)),
     }

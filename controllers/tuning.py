@@ -24,7 +24,7 @@
     recorded on every trial as a diagnostic; ``prefilter`` rejects closed-loop-unstable linearizations
     before any rollout (the shipped sets: ``prefilter``, ``start="margins"``, see :class:`TuningConfig`).
   - ``"margins"`` (the ``*_margins`` sets): every axis (:func:`margin_violations`) phase margin ≥ 45°, gain
-    margin ≥ 6 dB, delay margin ≥ 15 ms (the margins of :func:`controllers.margins.stability_margins`, whose
+    margin ≥ 6 dB, delay margin ≥ 15 ms (the margins of :func:`controllers.margins.analytic_margins`, whose
     loop already holds the scenario's nominal latency, so the 15 ms come on top of it), closed loop stable.
     TPE takes them as Optuna trial constraints (``Trial.set_constraint``); CMA-ES cannot, so for both
     samplers an infeasible trial's objective is the documented penalty ``INFEASIBLE_COST + Σ normalized
@@ -65,7 +65,7 @@ from quad_attitude_env.scenarios import Scenario, make_scenario
 from quad_attitude_env.task import AttitudeTask
 
 from .base import TUNED_GAINS_PATH, load_tuned
-from .margins import AXES, stability_margins
+from .margins import AXES, analytic_margins
 from .pid import CascadePID, PIDParams
 from .ppn_pi import PPNPICascade, PPNPIParams
 from .study_workers import (
@@ -94,7 +94,7 @@ CRITERIA = ("simulation", "margins")
 # ---- constraints ------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class MarginConstraints:
-    """Lower bounds on every axis's margins (``stability_margins``; the delay margin is on top of the nominal
+    """Lower bounds on every axis's margins (``analytic_margins``; the delay margin is on top of the nominal
     latency already in the loop)."""
 
     phase_margin_deg: float = 45.0
@@ -574,7 +574,7 @@ def _run_batch(study, trials, space, scenario, env_args, config, worker, commit,
     feasible, values = [], {}
     for trial in trials:
         ctrl = space.controller(space.params_of(trial.params), **env_args)
-        margins = stability_margins(ctrl, scenario)
+        margins = analytic_margins(ctrl, scenario)
         trial.set_user_attr("margins", _flat_margins(margins))
         trial.set_user_attr("git_commit", commit)
         if config.criterion == "simulation":
@@ -795,7 +795,7 @@ def export_best(
         },
         **({"criterion": criterion} if criterion else {}),
         **({"selection": selection} if selection else {}),
-        "margins": stability_margins(ctrl, scenario),
+        "margins": analytic_margins(ctrl, scenario),
         "git_commit": best.user_attrs.get("git_commit"),
         "exported_with_commit": code_commit(),
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),

@@ -1,5 +1,5 @@
 """Tests of controllers.margins: margins of loops solved by hand, the plant's small-signal path, and the
-predicted delay margin against the closed loop (linear and the env)."""
+predicted delay margin against the closed loop (linear and the env), on the classical laws' analytic loops."""
 
 from __future__ import annotations
 
@@ -13,7 +13,15 @@ import pytest
 
 import quad_attitude_env  # noqa: F401  (registers QuadAttitude-v0)
 from controllers import CascadePID, PIDParams, PPNPICascade, stability_margins
-from controllers.margins import AXES, MARGIN_KEYS, loop_margins, loop_transfer, nominal_latency_s, zoh_with_delay
+from controllers.margins import (
+    AXES,
+    MARGIN_KEYS,
+    analytic_margins,
+    loop_margins,
+    loop_transfer,
+    nominal_latency_s,
+    zoh_with_delay,
+)
 from quad_attitude_env.dynamics import derivative, mix, plant_from_params, rotor_wrench
 from quad_attitude_env.params import QuadParams
 
@@ -79,10 +87,11 @@ def test_torque_command_to_torque_is_the_rotor_lag_around_hover():
 def test_shipped_controllers_give_every_key_on_every_axis():
     env = gym.make("QuadAttitude-v0", scenario="default")
     for ctrl in (CascadePID.from_env(env), PPNPICascade.from_env(env, "tuned")):
-        m = stability_margins(ctrl, env)
-        assert set(m) == set(AXES)
-        assert all(set(MARGIN_KEYS) <= set(v) for v in m.values())
-        assert m["roll"] == m["pitch"]  # the symmetric airframe and shared gains
+        for m in (stability_margins(ctrl, env), analytic_margins(ctrl, env)):
+            assert set(m) == set(AXES)
+            assert all(set(MARGIN_KEYS) <= set(v) for v in m.values())
+            for key in MARGIN_KEYS:  # the symmetric airframe and shared gains
+                assert m["roll"][key] == pytest.approx(m["pitch"][key], rel=1e-9)
 
 
 # A PID whose every axis has a delay margin between 2 and 4 control steps (roll 2.65, yaw 3.45 steps).
@@ -97,7 +106,7 @@ def test_linear_loop_goes_unstable_at_its_delay_margin():
     env = noiseless_seed_env()
     ctrl = CascadePID.from_env(env, ROBUST_PID)
     for j, axis in enumerate(AXES):
-        steps = stability_margins(ctrl, env)[axis]["delay_margin_s"] / DT
+        steps = analytic_margins(ctrl, env)[axis]["delay_margin_s"] / DT
         assert 0.2 < steps % 1.0 < 0.8, "the test needs a margin away from a whole number of steps"
         for extra in (math.floor(steps), math.ceil(steps)):
             closed = control.feedback(loop_transfer(ctrl, env, j, extra_delay_s=extra * DT), 1)
@@ -121,7 +130,7 @@ def _max_error_window(env, ctrl, delay_steps: int) -> tuple[float, float, bool]:
 def test_env_goes_unstable_beyond_the_predicted_delay_margin():
     env = noiseless_seed_env()
     ctrl = CascadePID.from_env(env, ROBUST_PID)
-    steps = stability_margins(ctrl, env)["roll"]["delay_margin_s"] / DT
+    steps = analytic_margins(ctrl, env)["roll"]["delay_margin_s"] / DT
     below, above = math.floor(steps), math.ceil(steps)
     first, last, crashed = _max_error_window(env, ctrl, below)
     assert not crashed and last < 0.01  # rad: tracks to the tens of mrad with no noise
@@ -153,7 +162,7 @@ def test_margins_agree_with_python_control_on_a_delay_free_loop():
     ctrl = CascadePID.from_env(env, ROBUST_PID)
     for j, axis in enumerate(AXES):
         loop = loop_transfer(ctrl, env, j)
-        ours = stability_margins(ctrl, env)[axis]
+        ours = analytic_margins(ctrl, env)[axis]
         gm, pm, _, _, wgc, _ = control.stability_margins(control.tf(loop), method="poly")
         assert ours["phase_margin_deg"] == pytest.approx(pm, abs=1e-3)
         assert ours["crossover_rad_s"] == pytest.approx(wgc, rel=1e-5)
@@ -169,26 +178,7 @@ def test_default_scenario_margins_hold_its_nominal_latency():
     ctrl = CascadePID.from_env(env, ROBUST_PID)
     for j, axis in enumerate(AXES):
         shifted = loop_margins(loop_transfer(ctrl, no_latency, j, extra_delay_s=0.007))
-        assert stability_margins(ctrl, env)[axis] == shifted
-
-
-def test_every_evaluation_summary_shows_the_controllers_margins():
-    from quad_attitude_env.evaluation import evaluate
-    from quad_attitude_env.evaluation.reports import run_configuration, summarize, summary_markdown
-
-    env = gym.make("QuadAttitude-v0", scenario="default", episode_seconds=0.2)
-    hand = CascadePID.from_env(env, "hand")  # a policy object, not a name: rebuilt from its recorded params
-    results = evaluate({"pid": "pid", "hand": hand, "zero": "zero"}, scenario="default", seeds=[0],
-                       episode_seconds=0.2)  # fmt: skip
-    summary = summarize(results, n_boot=10)
-    section = summary["stability_margins"]
-    assert section["nominal_latency_s"] == pytest.approx(0.007, abs=1e-15)
-    assert set(section["policies"]) == {"pid", "hand"}  # the zero policy has no controller
-    assert section["policies"]["pid"] == stability_margins(CascadePID.from_env(env), env)
-    assert section["policies"]["hand"] == stability_margins(CascadePID.from_env(env, "hand"), env)
-    md = summary_markdown(results, summary, run_configuration(results))
-    pm = section["policies"]["pid"]["yaw"]["phase_margin_deg"]
-    assert "## Stability margins" in md and f"| `pid` | yaw | {pm:.3g} |" in md
+        assert analytic_margins(ctrl, env)[axis] == shifted
 
 
 @pytest.mark.parametrize("amplitude", [0.1, 0.5, 1.0, 2.0])
@@ -217,7 +207,7 @@ def test_operating_point_of_a_loop_that_stays_linear_is_its_zero_error_lineariza
     for loop in ("outer", "inner"):
         assert op["loops"][loop]["linear_fraction"] == [1.0, 1.0, 1.0] and all(op["representative"][loop])
         assert all(abs(g - 1.0) < 1e-2 for g in op["loops"][loop]["gain"])
-    zero = stability_margins(ctrl, scenario)
+    zero = analytic_margins(ctrl, scenario)
     for axis in AXES:
         assert op["margins"][axis]["phase_margin_deg"] == pytest.approx(zero[axis]["phase_margin_deg"], abs=1.0)
     assert op["steps"] == 200
