@@ -124,5 +124,17 @@ class LearnedAgent:
             return scale_action(action, self.action_scale).astype(np.float32), state
         return np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0).astype(np.float32), state
 
+    def jacobians(self, observation, state):
+        """:class:`controllers.linear.Jacobians` of the deterministic action at one env observation (19,) and
+        ``state`` (:func:`agents.linearization.learned_jacobians`: the chain rule through the numpy path); a model
+        without a numpy mean action (:attr:`mean_action` None) is linearized by finite differences of ``predict``."""
+        if self.mean_action is None:
+            from controllers.linear import finite_difference_jacobians
+
+            return finite_difference_jacobians(self, observation, state)
+        from .linearization import learned_jacobians
+
+        return learned_jacobians(self, observation, state)
+
     def __repr__(self) -> str:
         return f"LearnedAgent({self.meta.get('kind', 'ppo')}, steps={self.meta.get('num_timesteps')})"

@@ -44,3 +44,12 @@ class RecurrentAgent(LearnedAgent):
         call.hidden, call.starts = hidden, starts
         action, memory = super().predict(observation, memory, episode_start, deterministic)
         return action, (memory, call.hidden)
+
+    def jacobians(self, observation, state):
+        """A recurrent policy is not linearized here: its LSTM state is not an input this package differentiates."""
+        from controllers.linear import NotLinearizable
+
+        raise NotLinearizable(
+            "a RecurrentPPO (LSTM) policy is not linearized: its hidden state is not differentiated here; "
+            "its empirical margins (controllers.empirical_margins) still apply"
+        )

@@ -86,6 +86,34 @@ class ResidualPolicy:
         action = mix(base_action, residual, self.beta)
         return action.astype(np.float32), ((base_state, agent_state) if self.stateful_agent else base_state)
 
+    def split_state(self, state) -> tuple[Any, Any]:
+        """``(base state, agent state)`` of a one-env ``predict`` state (the agent's is None without memory)."""
+        if self.stateful_agent:
+            return state if state is not None else (None, None)
+        return state, None
+
+    def state_vector(self, state) -> np.ndarray:
+        """The state as one flat float vector: the base's state, then the agent's memory."""
+        parts = [np.asarray(s, dtype=float).reshape(-1) for s in self.split_state(state) if s is not None]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def state_from_vector(self, vector, like):
+        """The inverse of :meth:`state_vector`, shaped as ``like``."""
+        base, agent = self.split_state(like)
+        nb = 0 if base is None else np.size(base)
+        new_base = None if base is None else np.asarray(vector[:nb], dtype=float).reshape(np.shape(base))
+        if not self.stateful_agent:
+            return new_base
+        new_agent = None if agent is None else np.asarray(vector[nb:], dtype=float).reshape(np.shape(agent))
+        return new_base, new_agent
+
+    def jacobians(self, observation, state):
+        """:class:`controllers.linear.Jacobians` of the applied action, memory ``[base state, agent memory]``
+        (:func:`agents.linearization.residual_jacobians`)."""
+        from .linearization import residual_jacobians
+
+        return residual_jacobians(self, observation, state)
+
     def desired_rates(self, observation, state):
         """The base cascade's desired body rates α1 [rad/s] (n, 3), or None if the base has none."""
         fn = getattr(self.base, "desired_rates", None)

@@ -102,6 +102,19 @@ class CPolicy:
         self._lib.qa_step_rows(n, ptr(state), ptr(obs), ptr(start), ptr(action))
         return (action[0] if single else action), state
 
+    def state_vector(self, state) -> np.ndarray:
+        """The float members of one env's C state as a flat float64 vector: the 4-byte words after the
+        ``started`` flag, read as float32 (every member of a generated state struct is a float, or unused
+        padding that the code never reads)."""
+        return np.asarray(state, dtype=np.uint8).reshape(-1)[4:].view(np.float32).astype(np.float64)
+
+    def state_from_vector(self, vector, like):
+        """The inverse of :meth:`state_vector`: ``like`` with its float words replaced (float32)."""
+        out = np.array(like, dtype=np.uint8, copy=True)
+        flat = out.reshape(-1)
+        flat[4:] = np.asarray(vector, dtype=np.float32).view(np.uint8)
+        return out
+
     def __repr__(self) -> str:
         return f"CPolicy({self.path.name}, state {self.state_size} B)"
 
