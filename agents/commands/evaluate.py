@@ -22,6 +22,8 @@ import sys
 import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from quad_attitude_env.cli import check_writable_dir, fail, option, parse
 from quad_attitude_env.evaluation import BACKENDS, BUILTIN_POLICIES
 from quad_attitude_env.evaluation.outputs import OutputInUse, OutputMismatch, claim, default_out
@@ -122,6 +124,13 @@ class EvaluateArgs:
         "(summary.json keeps every pair; skipped if not evaluated)",
     )
     stress_k: int = option(64, "with --suite stress: number of combined cells (64: the published list)")
+    margins: bool = option(
+        False,
+        "also measure every policy's margins by both methods (linear along trajectories; the loop transfer "
+        "measured by injection at the actuator; the delay tolerance under extra actuation latency, validation "
+        "seeds 10000+): margins.json, margins.md, bode_/nyquist_<policy>.png, margins_tradeoff.png. The summary "
+        "always has the linear margins at hover",
+    )
 
 
 def _overrides(a: EvaluateArgs) -> dict:
@@ -149,7 +158,7 @@ def _checks(a: EvaluateArgs) -> None:
 
 RESULT_FIELDS = ("policies", "scenario", "episodes", "seed_offset", "episode_seconds", "reference", "disturbances",
                  "settling_band_deg", "n_boot", "stochastic", "suite", "reference_policy", "paper_table",
-                 "plot_episode", "no_plots")  # fmt: skip
+                 "plot_episode", "no_plots", "margins")  # fmt: skip
 """The options that decide what ``--out`` holds (not: --out, --force, --backend, --jobs, --quiet)."""
 
 def configuration(a: EvaluateArgs) -> dict:
@@ -199,11 +208,24 @@ def run_scenario(args: EvaluateArgs, policies: list[str], full_argv: list[str]) 
             jobs=args.jobs,
             progress=not args.quiet,
             keep_trajectories=not args.no_plots,
+            margins=True,
             **({} if args.settling_band_deg is None else {"settling_band": math.radians(args.settling_band_deg)}),
             **overrides,
         )
     except (ValueError, E.PolicyError) as exc:
         raise SystemExit(f"evaluate.py: error: {exc}") from exc
+    extra = {}
+    if args.margins:
+        from quad_attitude_env.env import QuadAttitudeEnv
+        from quad_attitude_env.evaluation import margins as MG
+        from quad_attitude_env.evaluation.margin_figures import write_margins
+
+        env = QuadAttitudeEnv(args.scenario, **overrides)
+        objects = {n: E.make_policy(n, env) for n in policies}
+        study = MG.full_margins(objects, env, results.seeds[: MG.OPERATING_POINT_EPISODES],
+                                correlation_policies=[n for n in MG.CORRELATION_POLICIES if n in objects] or None)
+        rmse = {n: float(np.mean(results.column("rmse_mean_deg", n))) for n in policies}
+        extra = write_margins(study, args.out, rmse, plots=not args.no_plots, reference=args.reference_policy)
     summary = R.summarize(results, n_boot=args.n_boot, reference=args.reference_policy)
     paths = R.write_outputs(
         results,
@@ -220,7 +242,7 @@ def run_scenario(args: EvaluateArgs, policies: list[str], full_argv: list[str]) 
         print(R.paper_table(results, summary))
     if not args.quiet:
         print(R.short_summary(results, summary))
-        print(f"wrote {len(paths)} files to {args.out} in {time.perf_counter() - start:.1f} s")
+        print(f"wrote {len(paths) + len(extra)} files to {args.out} in {time.perf_counter() - start:.1f} s")
     return 0
 
 

@@ -53,7 +53,7 @@ from controllers.tuning import (
     run_trials,
 )
 from quad_attitude_env.evaluation.outputs import OutputInUse, OutputMismatch, claim, default_out
-from quad_attitude_env.evaluation.reports import margins_markdown, stability_margins_of
+from quad_attitude_env.evaluation.reports import margins_markdown
 from quad_attitude_env.provenance import atomic_write
 from quad_attitude_env.scenarios import SCENARIOS
 from quad_attitude_env.serialization import json_dumps
@@ -281,8 +281,11 @@ def trade_off(scenario: str, episodes: int) -> tuple[str, dict]:
             }
             for n in policies
         }
-    nominal = evaluate(policies, scenario, [0], episode_seconds=0.1)
-    margins = stability_margins_of(nominal)
+    from quad_attitude_env.evaluation import make_policy
+    from quad_attitude_env.evaluation.margins import OPERATING_POINT_EPISODES, linear_margins_of
+
+    resolved = {n: make_policy(p, env) if isinstance(p, str) else p for n, p in policies.items()}
+    margins = linear_margins_of(resolved, env, range(OPERATING_POINT_EPISODES))
     lines = [
         f"Margins on `{scenario}` (nominal latency {1e3 * margins['nominal_latency_s']:.3g} ms; min over the axes) and "
         f"mean RMSE [deg] over seeds 0..{episodes - 1} with the actuation latency {base[0] * 1e3:g}-{base[1] * 1e3:g} "

@@ -133,45 +133,22 @@ def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
         raise ValueError(f"policy {name!r}: no saved agent found ({exc})") from exc
 
 
-def controller_margins(config: Mapping[str, Any], env: QuadAttitudeEnv) -> dict[str, Any] | None:
-    """Stability margins (:func:`controllers.stability_margins` on ``env``: its nominal plant, control rate and
-    nominal latency) of the classical controller a :func:`policy_config` describes — the policy itself, or
-    the base of a residual (``config["base"]``) — rebuilt from the recorded class and params. ``None`` for a
-    policy with no classical controller in it."""
-    import controllers
+def margin_tools():
+    """The margin instruments of the controllers layer, imported on first use: ``(controllers.linear,
+    controllers.empirical_margins, controllers.margins)`` (python-control and scipy take ~1 s to import)."""
+    from controllers import empirical_margins, linear, margins
 
-    classes = {c.__name__: c for c in (controllers.CascadePID, controllers.PPNPICascade)}
-    while config:
-        module, _, name = str(config.get("class", "")).rpartition(".")
-        if module.split(".")[0] == "controllers" and name in classes and "params" in config:
-            cls = classes[name]
-            ctrl = cls.from_env(env, cls.PARAMS.from_dict(dict(config["params"])))
-            return controllers.stability_margins(ctrl, env)
-        config = config.get("base") or {}
-    return None
+    return linear, empirical_margins, margins
 
 
-def controller_operating_point(config: Mapping[str, Any], env: QuadAttitudeEnv, seeds) -> dict[str, Any] | None:
-    """For a :func:`policy_config` of a PPN-PI cascade (the policy itself, not a residual's base): its loops as
-    they fly on ``env``'s scenario over ``seeds`` (:func:`controllers.margins.operating_point`: linear-regime
-    fractions, describing-function gains and the margins at that operating point). ``None`` otherwise."""
-    import controllers
+def ppn_pi_operating_point(policy: Any, scenario: Any, seeds) -> dict[str, Any] | None:
+    """For a PPN-PI cascade (the policy itself, not a residual's base): its loops as they fly on ``scenario`` over
+    ``seeds`` (:func:`controllers.margins.operating_point`: linear-regime fractions, describing-function gains and
+    the margins at that operating point). ``None`` for any other policy."""
+    from controllers import PPNPICascade
     from controllers.margins import operating_point
 
-    module, _, name = str(config.get("class", "")).rpartition(".")
-    if module.split(".")[0] != "controllers" or name != "PPNPICascade" or "params" not in config:
-        return None
-    cls = controllers.PPNPICascade
-    ctrl = cls.from_env(env, cls.PARAMS.from_dict(dict(config["params"])))
-    return operating_point(ctrl, env.unwrapped.scenario, seeds)
-
-
-def nominal_latency_s(env: QuadAttitudeEnv) -> float:
-    """The loop latency [s] the margins hold (:func:`controllers.margins.nominal_latency_s`: actuation +
-    sensing, a range counted as its midpoint)."""
-    from controllers.margins import nominal_latency_s as latency
-
-    return latency(env.unwrapped.scenario)
+    return operating_point(policy, scenario, seeds) if isinstance(policy, PPNPICascade) else None
 
 
 def pretrained_dir():

@@ -63,45 +63,9 @@ def summarize(
     bootstrap = {"n_boot": n_boot, "seed": seed, "level": S.CI_LEVEL}
     out = {"per_policy": per_policy, "paired": paired, "reference": ref, "vs_reference": vs_reference,
            "bootstrap": bootstrap}  # fmt: skip
-    margins = stability_margins_of(results)
-    if margins is not None:
-        out["stability_margins"] = margins
+    if results.margins:
+        out["stability_margins"] = results.margins
     return out
-
-
-def stability_margins_of(results: Results) -> dict[str, Any] | None:
-    """Per policy with a classical controller in it (a controller, or a residual's base), its stability
-    margins per axis on the evaluated scenario (:func:`~quad_attitude_env.evaluation.registry.controller_margins`:
-    linearized at zero error, the nominal plant and the nominal latency), with that latency
-    ``nominal_latency_s`` [s] and ``base_only``, the residual agents whose margins are their base's. ``None``
-    when no policy has margins, or when the scenario cannot be rebuilt exactly from its name and overrides (a
-    custom :class:`~quad_attitude_env.scenarios.Scenario`)."""
-    from ..env import QuadAttitudeEnv
-    from ..serialization import jsonable
-    from .registry import controller_margins, controller_operating_point, nominal_latency_s
-
-    policies = results.config.get("policies", {})
-    try:
-        env = QuadAttitudeEnv(results.scenario, **results.config.get("env_overrides", {}))
-    except (ValueError, KeyError, TypeError):
-        return None
-    recorded = results.config.get("scenario_config")
-    if recorded is not None and jsonable(env.scenario.to_dict()) != recorded:
-        return None
-    found = {name: controller_margins(policies[name], env) for name in results.policies if name in policies}
-    found = {name: m for name, m in found.items() if m is not None}
-    if not found:
-        return None
-    base_only = [n for n in found if str(policies[n].get("class", "")).partition(".")[0] != "controllers"]
-    seeds = list(results.seeds)[:OPERATING_POINT_EPISODES]
-    operating = {n: controller_operating_point(policies[n], env, seeds) for n in found if n not in base_only}
-    operating = {n: op for n, op in operating.items() if op is not None}
-    return {"nominal_latency_s": nominal_latency_s(env), "policies": found, "base_only": base_only,
-            "operating_point": operating}  # fmt: skip
-
-
-OPERATING_POINT_EPISODES = 20
-"""Episodes (the evaluation's first seeds) over which a PPN-PI policy's operating point is measured."""
 
 
 MARGIN_COLUMNS = (
@@ -114,29 +78,33 @@ MARGIN_COLUMNS = (
 
 
 def margins_markdown(margins: dict[str, Any]) -> list[str]:
-    """The margins section of ``summary.md``: one row per policy and axis."""
+    """The margins section of ``summary.md``: one row per policy and axis (:func:`~.margins.linear_margins_of`)."""
+    from .margins import OPERATING_POINT_EPISODES
+
     latency_ms = 1e3 * margins["nominal_latency_s"]
     lines = [
         "## Stability margins",
         "",
-        "Each axis's loop broken at the actuator and linearized at zero error (PPN-PI: Γ'(0) = 1, ρ = ρ∞), with the "
-        f"rotor lag, the zero-order hold and the scenario's nominal latency ({latency_ms:.3g} ms: actuation + "
-        "sensing, a range counted as its midpoint) in the loop; the delay margin is the extra delay the loop "
-        "tolerates on top of it (`controllers.stability_margins`). A residual agent's rows (marked \"base only\") "
-        "are the margins of its classical base alone: the learned correction is not linearized, so they do not "
-        "bound the agent's; the robustness suite measures it.",
+        "Each axis's loop broken at the actuator (the policy's own previous action on its side of the break), the "
+        "other two axes closed, linearized at the policy's hover operating point (`point`: `trim`, where it holds "
+        "the vehicle at rest; `zero_error` where it has no rest point), with the rotor lag, the zero-order hold "
+        f"and the scenario's nominal latency ({latency_ms:.3g} ms: actuation + sensing, a range counted as its "
+        "midpoint) in the loop; the delay margin is the extra delay the loop tolerates on top of it "
+        "(`controllers.stability_margins`; disk margin: balanced, python-control).",
         "",
-        *_header("policy", ["axis", *(h for h, _, _ in MARGIN_COLUMNS), "closed loop"]),
+        *_header("policy", ["axis", *(h for h, _, _ in MARGIN_COLUMNS), "disk margin", "closed loop", "point"]),
     ]
     for name, axes in margins["policies"].items():
         op = margins.get("operating_point", {}).get(name)
+        kind = margins.get("points", {}).get(name, {}).get("kind", "")
         for j, (axis, m) in enumerate(axes.items()):
             cells = [_fmt(m[key] * factor) for _, key, factor in MARGIN_COLUMNS]
-            label = f"`{name}` (base only)" if name in margins.get("base_only", ()) else f"`{name}`"
             state = "stable" if m["closed_loop_stable"] else "UNSTABLE"
             if op is not None and not all(op["representative"][loop][j] for loop in op["representative"]):
                 state += " — not representative"
-            lines.append(_row(label, [axis, *cells, state]))
+            lines.append(_row(f"`{name}`", [axis, *cells, _fmt(m.get("disk_margin", float("nan"))), state, kind]))
+    for name, why in margins.get("errors", {}).items():
+        lines.append(_row(f"`{name}`", ["—", *("—" for _ in MARGIN_COLUMNS), "—", f"not linearized: {why}", "—"]))
     operating = margins.get("operating_point", {})
     if operating:
         lines += [
@@ -326,16 +294,33 @@ def paper_table(results: Results, summary: dict[str, Any] | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+SHORT_MARGINS = (("DM ms", "delay_margin_s", 1e3), ("PM°", "phase_margin_deg", 1.0),
+                 ("GM dB", "gain_margin_db", 1.0), ("ωc rad/s", "crossover_rad_s", 1.0))  # fmt: skip
+"""The margin columns of :func:`short_summary`: the worst axis's linear delay, phase and gain margins and the
+largest crossover (:func:`~.margins.linear_margins_of`)."""
+
+
 def short_summary(results: Results, summary: dict[str, Any]) -> str:
-    """A compact plain-text table of the headline means for the terminal."""
+    """A compact plain-text table of the headline means for the terminal, with each policy's linear margins (worst
+    axis) beside its effort when the evaluation computed them."""
     cols = ("rmse_roll_deg", "rmse_pitch_deg", "rmse_yaw_deg", "rmse_mean_deg", "settling_time_s", "effort", "return")
-    heads = ("RMSE φ°", "RMSE θ°", "RMSE ψ°", "RMSE mean°", "settle s", "effort N·m", "return", "crashed")
+    heads = ["RMSE φ°", "RMSE θ°", "RMSE ψ°", "RMSE mean°", "settle s", "effort N·m", "return", "crashed"]
+    worst = summary.get("stability_margins", {}).get("worst", {})
+    if worst:
+        heads += [h for h, _, _ in SHORT_MARGINS]
     width = max(12, *(len(p) for p in results.policies))
     lines = [f"{'policy':<{width}} " + " ".join(f"{h:>10}" for h in heads)]
     for p in results.policies:
         st = summary["per_policy"][p]
         cells = [f"{_fmt(st[c]['mean']):>10}" for c in cols] + [f"{st['termination_rate']:>10.0%}"]
+        if worst:
+            w = worst.get(p)
+            cells += [f"{'—' if w is None else _fmt(w[k] * f) + ('' if w['closed_loop_stable'] else '!'):>10}"
+                      for _, k, f in SHORT_MARGINS]  # fmt: skip
         lines.append(f"{p:<{width}} " + " ".join(cells))
+    if worst:
+        lines.append("margins: worst axis, linear at hover (! = the linearized loop is unstable; DM 0); "
+                     "summary.md has every axis")
     return "\n".join(lines)
 
 

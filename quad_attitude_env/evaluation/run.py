@@ -54,6 +54,8 @@ class Results:
         config: what ran: ``scenario``, ``scenario_config`` (the full scenario), ``env_overrides``, ``seeds``,
             ``deterministic``, ``settling_band_rad`` and per policy its class, spec and parameters
             (:func:`~.registry.policy_config`).
+        margins: with ``evaluate(..., margins=True)``, every policy's linear stability margins on the evaluated
+            scenario (:func:`~.margins.linear_margins_of`), else empty.
 
     Example:
         ```python
@@ -73,6 +75,7 @@ class Results:
     wall_times: dict[str, list[float]]
     trajectories: dict[str, list[Trajectory]] = field(default_factory=dict)
     config: dict[str, Any] = field(default_factory=dict)
+    margins: dict[str, Any] = field(default_factory=dict)
 
     def __repr__(self) -> str:
         kept = sum(len(v) for v in self.trajectories.values())
@@ -223,6 +226,7 @@ def evaluate(
     keep_trajectories: bool = True,
     settling_band: float = M.SETTLING_BAND,
     batch_size: int = BATCH_SIZE,
+    margins: bool = False,
     **env_overrides: Any,
 ) -> Results:
     """Evaluate every policy on the same seeds.
@@ -235,7 +239,8 @@ def evaluate(
     one task per episode; vector: one per batch; policies are built or pickled per worker); the results do not
     depend on ``jobs`` or ``batch_size``. ``progress`` shows a tqdm bar over episodes. ``keep_trajectories=False``
     records only the signals the metrics need and drops them once a batch's rows are computed.
-    ``settling_band`` [rad] is the band of the settling time (default ρ∞ = 0.03 rad).
+    ``settling_band`` [rad] is the band of the settling time (default ρ∞ = 0.03 rad). ``margins=True`` also
+    computes every policy's linear stability margins (:attr:`Results.margins`; about a second per policy).
     """
     if int(batch_size) != batch_size or batch_size < 1:
         raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
@@ -279,6 +284,11 @@ def evaluate(
         wall[row["policy"]].append(row.pop("wall_time_s"))
     for traj in trajs:
         kept[traj.policy].append(traj)
+    found = {}
+    if margins:
+        from .margins import OPERATING_POINT_EPISODES, linear_margins_of
+
+        found = linear_margins_of(resolved, probe, seeds[:OPERATING_POINT_EPISODES])
     return Results(
         scenario=scenario_name,
         seeds=seeds,
@@ -287,4 +297,5 @@ def evaluate(
         wall_times=wall,
         trajectories=kept if keep_trajectories else {},
         config=config,
+        margins=found,
     )
