@@ -26,10 +26,14 @@ N·m (:func:`plant_system`). Axis j's loop ``L_j`` runs from an injection at the
 the other two axes closed (:func:`broken_loop`); its margins are :func:`controllers.margins.loop_margins` plus
 python-control's disk margin (balanced, skew 0).
 
-**Operating points.** :func:`hover_point`: zero error, zero rates and references, the observation's ``time`` at
-the end of the episode (where PPN-PI's envelopes have reached ρ∞), and the policy's memory and previous action at
-their fixed point under that observation (the policy iterated with its own action fed back). Along trajectories,
-:func:`trajectory_points` samples (observation, memory) pairs from episodes of a scenario.
+**Operating points**, all at the observation ``time`` of the episode's end (where PPN-PI's envelopes have reached
+ρ∞). :func:`hover_point` is the policy's :func:`trim_point` — where it holds the vehicle at rest with a zero
+reference: zero rates and action, a constant attitude (zero error for a policy with integral action), its memory
+at its fixed point — or, for a policy with no rest point, the :func:`zero_error_point` (zero error, the policy's
+action and memory at their joint fixed point; for a policy without integral action not an equilibrium of the
+vehicle). At zero error a learned agent's ``tanh(e/s)`` features have their steepest slope, so its trim, not zero
+error, is where its loop rests. Along trajectories, :func:`trajectory_points` samples (observation, memory) pairs
+from episodes of a scenario.
 """
 
 from __future__ import annotations
@@ -208,7 +212,8 @@ class OperatingPoint:
 
 def quiet_scenario(scenario: Any) -> Any:
     """``scenario`` with nothing to track or reject: every disturbance model off but the latency, which is fixed at
-    its nominal value (each range's midpoint), a zero reference, and a fixed start 0.01° off in each axis at rest."""
+    its nominal value (each range's midpoint), a zero reference, and a fixed start 0.01° off in each axis at rest:
+    where a policy flies in its linear regime, so that its measured loop is its linear model (tested)."""
     import dataclasses
 
     from quad_attitude_env.scenarios import make_scenario
@@ -231,40 +236,17 @@ TRIM_TOLERANCE = 1e-5
 else (a limit cycle, no rest) :func:`hover_point` falls back to the zero-error point."""
 
 
-class _LastInput:
-    """Wraps a policy and keeps the last one-env observation and state it was given."""
-
-    def __init__(self, policy: Any):
-        self.policy, self.last = policy, None
-
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        self.last = (np.asarray(observation, dtype=float).reshape(OBS_DIM).copy(), state)
-        return self.policy.predict(observation, state=state, episode_start=episode_start, deterministic=deterministic)
-
-
-def _quiet_start(policy: Any, scenario: Any) -> tuple[np.ndarray, Any]:
-    """The observation and state of the last step of one episode of :func:`quiet_scenario`."""
-    from quad_attitude_env.env import QuadAttitudeEnv
-    from quad_attitude_env.rollout import METRICS, rollout
-
-    env = QuadAttitudeEnv(quiet_scenario(scenario))
-    probe = _LastInput(policy)
-    rollout(probe, env, 0, record=METRICS)
-    env.close()
-    return probe.last
-
-
 def trim_point(policy: Any, scenario: Any) -> OperatingPoint:
     """Where ``policy`` holds the vehicle at rest with a zero reference: body rates and action 0, a constant
     attitude θ* (angle error −θ*, zero for a policy with integral action) and memory m* at its fixed point, at the
-    episode's last time. Solved as ``π(o(θ), m) = 0``, ``f(o(θ), m) = m`` with scipy's ``root`` (hybrid Powell)
-    from where one episode of :func:`quiet_scenario` ends. ``residual`` = the largest |equation| left (large for
-    a policy with no rest point: a limit cycle)."""
+    episode's last time. Solved as ``π(o(θ), m) = 0``, ``f(o(θ), m) = m`` with scipy's ``root`` (hybrid Powell,
+    then Levenberg–Marquardt; the Jacobian from :func:`policy_jacobians`) from zero error with the memory settled
+    there. ``residual`` = the largest |equation| left (large for a policy with no rest point)."""
     import scipy.optimize
 
-    obs0, state0 = _quiet_start(policy, scenario)
-    if state0 is None:
-        state0 = policy.predict(obs0[None, :], state=None, episode_start=np.ones(1, bool), deterministic=True)[1]
+    obs0 = np.zeros(OBS_DIM)
+    obs0[_TIME] = scenario.episode_seconds
+    _, state0 = _settled(policy, obs0, FIXED_POINT_STEPS)  # the memory at rest at zero error: the start
     m0 = _state_vector(policy, state0)
     s = m0.size
     time_s = float(scenario.episode_seconds)
@@ -510,7 +492,7 @@ def margin_distribution(
             per_axis[name].append(m)
     out: dict[str, Any] = {"points": len(points), "seeds": [int(s) for s in seeds]}
     for name, ms in per_axis.items():
-        row = {"stable_fraction": float(np.mean([m["closed_loop_stable"] for m in ms]))}
+        row = {"stable_fraction": float(np.mean([m["closed_loop_stable"] for m in ms])) if ms else math.nan}
         for key in DISTRIBUTION_KEYS:
             values = np.array([m[key] for m in ms], dtype=float)
             finite = values[np.isfinite(values)] if key == "crossover_rad_s" else np.where(np.isnan(values), 0, values)

@@ -86,12 +86,15 @@ def tradeoff(nominal_rmse: dict[str, float], margins: dict[str, Any], reference:
     fig, ax = plt.subplots(figsize=(7.5, 5.2), layout="constrained")
     names = [n for n in nominal_rmse if n in margins["empirical"]]
     colors = _colors(names)
+    placed: list[tuple[float, float]] = []
     for n in names:
         tol = margins["empirical"][n]["delay_tolerance"]
         x, y = 1e3 * tol["tolerance_s"], nominal_rmse[n]
         face = "none" if tol["censored"] else colors[n]
         ax.plot([x], [y], "o", ms=9, mfc=face, mec=colors[n], label=n)
-        ax.annotate(n, (x, y), textcoords="offset points", xytext=(6, 4), fontsize=8)
+        near = sum(1 for px, py in placed if px == x and abs(math.log(py / y)) < 0.08)  # stack coinciding labels
+        ax.annotate(n, (x, y), textcoords="offset points", xytext=(6, 4 - 11 * near), fontsize=8)
+        placed.append((x, y))
     if reference in names:
         ax.axvline(1e3 * margins["empirical"][reference]["delay_tolerance"]["tolerance_s"], color="0.5", ls=":", lw=1)
     ax.set_yscale("log")
