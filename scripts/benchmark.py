@@ -40,6 +40,9 @@ Sections:
    control step and the cores it used (process CPU time ÷ wall time) are printed beside it. The peers use every
    core; RK4 substeps/s per core puts the integrators on one footing.
 
+9. margins: wall time of each built-in policy's linear margins at hover (``evaluate(..., margins=True)``'s work:
+   trim, Jacobians, three broken loops, disk margins) and their sum, fastest of 3 rounds (quick: 1).
+
 Sections 1-7 run on one core (torch threads = 1, the vector env on one thread); section 0's vector figures and
 the peers use every core. The machine may be shared: medians of ``--repeats`` rounds are reported (with the best
 round where load matters), and ratios are taken within a round. Section 0's single-env ratios count this
@@ -625,6 +628,31 @@ def evaluation(repeats: int, episodes: int, policies: tuple[str, ...] = ("pid", 
         print(f"{name:<10} {episodes:>8} {serial:>9.2f} {vector:>9.3f} {serial / vector:>6.1f}x", flush=True)
 
 
+def margins(repeats: int) -> None:
+    """Section 9: wall time of the linear margins (``linear_margins_of``: trim, Jacobians, three loops, disk
+    margins) of each built-in policy and of all of them together, every core, fastest of ``repeats`` rounds."""
+    from quad_attitude_env.env import QuadAttitudeEnv
+    from quad_attitude_env.evaluation import available_policies, make_policy
+    from quad_attitude_env.evaluation.margins import linear_margins_of
+
+    print("\n== 9. margins: linear margins at hover per policy (s, fastest round) ==")
+    env = QuadAttitudeEnv("default")
+    objects = {n: make_policy(n, env) for n in available_policies()}
+    linear_margins_of(dict(list(objects.items())[:1]), env)  # warm-up: python-control, scipy, numba
+    total = 0.0
+    for name, policy in objects.items():
+        best = float("inf")
+        for _ in range(repeats):
+            start = time.perf_counter()
+            linear_margins_of({name: policy}, env)
+            best = min(best, time.perf_counter() - start)
+        RESULTS[f"margins_{name}_s"] = best
+        total += best
+        print(f"{name:<16} {best:>6.2f}", flush=True)
+    RESULTS["margins_all_s"] = total
+    print(f"{'all ' + str(len(objects)):<16} {total:>6.2f}", flush=True)
+
+
 # ---- 7. training ---------------------------------------------------------------------------------------------------
 TRAINING_RECIPES = ("fast", "fast_asymmetric", "ppo_imitation")
 
@@ -901,7 +929,7 @@ def main(argv: list[str] | None = None) -> None:
         "--skip",
         nargs="*",
         default=[],
-        choices=["targets", "single", "vector", "controllers", "ppo", "startup", "evaluation", "training"],
+        choices=["targets", "single", "vector", "controllers", "ppo", "startup", "evaluation", "training", "margins"],
     )
     parser.add_argument(
         "--peers",
@@ -938,6 +966,8 @@ def main(argv: list[str] | None = None) -> None:
         training(1 if args.quick else 3, 3 if args.quick else 10)
     if args.peers:
         peers(repeats, args.quick)
+    if "margins" not in args.skip:
+        margins(1 if args.quick else 3)
     if args.json:
         atomic_write(args.json, json.dumps(RESULTS, indent=2))
         print(f"\nwrote {args.json}")

@@ -53,6 +53,7 @@ SLOW_WORDS = (
     "--measure",
     "--ship",
     "--policy all",
+    "--margins",
 )
 
 
