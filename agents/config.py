@@ -37,11 +37,11 @@ ZOO_KEYS = (
     "vec_env_wrapper",
     "monitor_kwargs",
 )
-PROJECT_KEYS = ("algo", "mix", "mix_kwargs", "max_wall_s")
+PROJECT_KEYS = ("algo", "mix", "mix_kwargs", "max_wall_s", "select")
 """Keys of a hyperparameter file that this package's training reads and removes before the algorithm sees them:
 ``algo`` (an :data:`ALGOS` name; ``--algo`` overrides it), ``mix`` (a list of ``SCENARIO:N``, as ``--mix``),
-``mix_kwargs`` (a list of env keyword mappings, as ``--mix-kwargs``) and ``max_wall_s`` (the training wall-clock
-budget [s], as ``--max-wall-s``)."""
+``mix_kwargs`` (a list of env keyword mappings, as ``--mix-kwargs``), ``max_wall_s`` (the training wall-clock
+budget [s], as ``--max-wall-s``) and ``select`` (margin-aware checkpoint selection, :mod:`agents.selection`)."""
 
 
 class LinearSchedule:
@@ -76,6 +76,8 @@ class Hyperparams:
     """The file's ``mix_kwargs`` (one mapping for all ``mix`` blocks, or one per entry)."""
     max_wall_s: float | None = None
     """The file's training wall-clock budget [s] (None: not given)."""
+    select: dict[str, Any] | None = None
+    """The file's ``select`` entry (:class:`agents.selection.SelectionRule` fields), or None: no selection."""
     algo_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of the SB3 algorithm (``policy`` included), schedules and ``policy_kwargs`` built."""
     raw: dict[str, Any] = field(default_factory=dict)
@@ -161,9 +163,25 @@ def read_hyperparams(path: str | Path, env_id: str = ENV_ID) -> Hyperparams:
         mix=_str_list(hp.get("mix"), "mix", path),
         mix_kwargs=_dict_list(hp.get("mix_kwargs"), "mix_kwargs", path),
         max_wall_s=_positive(hp.get("max_wall_s"), "max_wall_s", path),
+        select=_select(hp.get("select"), path),
         algo_kwargs=algo,
         raw=raw,
     )
+
+
+def _select(value: Any, path: Path) -> dict[str, Any] | None:
+    """The ``select`` entry, checked (``ValueError`` naming the file and the field)."""
+    if value is None:
+        return None
+    from .selection import SelectionRule
+
+    if not isinstance(value, dict):
+        raise ValueError(f"{path}: select must be a mapping of SelectionRule fields, got {value!r}")
+    try:
+        SelectionRule.from_dict(value)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+    return dict(value)
 
 
 def _file_algo(value: Any, path: Path) -> str | None:

@@ -31,6 +31,7 @@ import gymnasium as gym
 import numpy as np
 
 from quad_attitude_env.provenance import atomic_write, git_state
+from quad_attitude_env.scenarios import make_scenario
 
 from .config import (
     ENV_ID,
@@ -242,9 +243,11 @@ def latest_checkpoint(out: Path) -> Path | None:
     return d if (d / "model.zip").exists() else None
 
 
-def _callbacks(cfg: TrainConfig, out: Path, start_wall: float, wall_offset: float, curve_meta: dict[str, Any]):
+def _callbacks(
+    cfg: TrainConfig, out: Path, start_wall: float, wall_offset: float, curve_meta: dict[str, Any], selection=None
+):
     """Checkpoints, the learning curve (the agent :func:`agents.loading.agent_from` builds from ``curve_meta``,
-    :func:`run_meta`) and the wall-clock stop."""
+    :func:`run_meta`), the wall-clock stop and, with a ``selection`` rule, the margin-aware selection."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Checkpoint(BaseCallback):
@@ -307,7 +310,55 @@ def _callbacks(cfg: TrainConfig, out: Path, start_wall: float, wall_offset: floa
         def _on_step(self) -> bool:
             return cfg.max_wall_s is None or wall_offset + time.time() - start_wall < cfg.max_wall_s
 
-    return [Checkpoint(), Curve(), WallClock()]
+    class Select(BaseCallback):
+        """Margin-aware selection (:mod:`agents.selection`) every ``select.every`` steps, whatever ``eval_freq``."""
+
+        def __init__(self):
+            super().__init__()
+            self.selector, self.last = None, None
+
+        def _on_training_start(self) -> None:
+            self.last = self.num_timesteps
+            if selection is not None and self.selector is None:
+                self.selector = selection_state(out, selection, curve_meta)
+
+        def _on_step(self) -> bool:
+            if self.selector is not None and self.num_timesteps - self.last >= self.selector.rule.every:
+                self.last = self.num_timesteps
+                self.evaluate()
+            return True
+
+        def evaluate(self) -> None:
+            from .loading import agent_from
+
+            vecnorm = self.model.get_vec_normalize_env()
+            agent = agent_from(self.model, vecnorm, curve_meta)
+            if self.selector.score(agent, self.num_timesteps):
+                keep = out / "selected"
+                keep.mkdir(exist_ok=True)
+                self.model.save(keep / "model.zip")
+                if vecnorm is not None:
+                    vecnorm.save(str(keep / "vecnormalize.pkl"))
+            _write_json_atomic(out / "selection.json", self.selector.record())
+
+    return [Checkpoint(), Curve(), WallClock(), Select()]
+
+
+def selection_state(out: Path, rule: Any, curve_meta: dict[str, Any]):
+    """A :class:`agents.selection.Selector` for the run's scenario, with the evaluations of an earlier part of the
+    run (``OUT/selection.json``, kept when it resumes)."""
+    from .selection import Selector
+
+    env_kwargs = dict(curve_meta["env_kwargs"])
+    scenario = make_scenario(env_kwargs.pop("scenario"), **env_kwargs)
+    selector = Selector(rule, scenario)
+    path = out / "selection.json"
+    if path.exists() and (out / "selected" / "model.zip").exists():
+        saved = json.loads(path.read_text())
+        selector.history = saved.get("history", [])
+        chosen = saved.get("chosen")
+        selector.best = next((h for h in selector.history if h["step"] == chosen), None)
+    return selector
 
 
 # ---- provenance ----------------------------------------------------------------------------------------------
@@ -389,7 +440,10 @@ def train(cfg: TrainConfig) -> Path:
     remaining = max(0, total - int(model.num_timesteps))
     core = run_meta(hp, cfg, algo.__name__)
     start = time.time()
-    callbacks = _callbacks(cfg, out, start, wall_offset, core)
+    from .selection import SelectionRule
+
+    selection = SelectionRule.from_dict(hp.select)
+    callbacks = _callbacks(cfg, out, start, wall_offset, core, selection)
     try:
         if remaining > 0:
             model.learn(
@@ -404,6 +458,16 @@ def train(cfg: TrainConfig) -> Path:
     save_checkpoint(model, out, wall)
     if cfg.eval_freq and remaining > 0 and callbacks[1].last != model.num_timesteps:
         callbacks[1].evaluate()
+    chosen = None
+    if selection is not None:
+        select = callbacks[3]
+        if select.selector is None:  # nothing left to train: the earlier part's selection
+            select.selector = selection_state(out, selection, core)
+        if not select.selector.history or select.selector.history[-1]["step"] != model.num_timesteps:
+            select.num_timesteps = model.num_timesteps
+            select.model = model
+            select.evaluate()
+        chosen = select.selector.record()
 
     meta = {
         **core,
@@ -424,10 +488,17 @@ def train(cfg: TrainConfig) -> Path:
         meta["imitation"] = json.loads((out / "imitation.json").read_text())
     if (out / "init_from.json").exists():
         meta["init_from"] = json.loads((out / "init_from.json").read_text())
+    if chosen is not None:
+        meta["selection"] = chosen
     model.save(out / "model.zip")
     vn = model.get_vec_normalize_env()
     if vn is not None:
         vn.save(str(out / "vecnormalize.pkl"))
+    if chosen is not None and chosen["chosen"] != int(model.num_timesteps):  # the selected policy is the result
+        for name in ("model.zip", "vecnormalize.pkl"):
+            if (out / "selected" / name).exists():
+                shutil.copyfile(out / "selected" / name, out / f".{name}.tmp")
+                os.replace(out / f".{name}.tmp", out / name)
     _write_json_atomic(out / "meta.json", meta)
     venv.close()
     return out / "model.zip"

@@ -1,0 +1,62 @@
+"""Margin-aware checkpoint selection (agents.selection): the delay cells, the score, the recipe key, and a run that
+keeps its best-scoring policy with the learning curve off."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from script_runs import train_meta
+
+from agents.config import read_hyperparams
+from agents.selection import DELAY_CELLS, SelectionRule, delay_cells, delay_score
+from quad_attitude_env.scenarios import make_scenario
+
+
+def test_delay_cells_shift_the_scenarios_own_latency_ranges():
+    cells = delay_cells(make_scenario("default"))  # actuation 1-5 ms, sensing 2-6 ms
+    assert list(cells) == list(DELAY_CELLS)
+    assert cells["nominal"] == make_scenario("default")
+    np.testing.assert_allclose(cells["+20 ms"].disturbances.latency.ranges(), ((0.021, 0.025), (0.002, 0.006)))
+    np.testing.assert_allclose(cells["10 + 10 ms"].disturbances.latency.ranges(), ((0.011, 0.015), (0.012, 0.016)))
+
+
+def test_the_score_is_the_worst_cell_ratio_and_a_crash_is_infinite():
+    reference = {"nominal": 0.4, "+10 ms": 0.5}
+    assert delay_score({"nominal": 0.2, "+10 ms": 0.6}, reference) == pytest.approx(1.2)
+    assert delay_score({"nominal": 0.2, "+10 ms": math.inf}, reference) == math.inf
+
+
+def test_a_bad_select_entry_names_the_field(tmp_path: Path):
+    with pytest.raises(ValueError, match="select.every must be an integer >= 1"):
+        SelectionRule.from_dict({"every": 0})
+    with pytest.raises(ValueError, match=r"unknown select field\(s\) \['often'\]"):
+        SelectionRule.from_dict({"often": 3})
+    path = tmp_path / "bad.yml"
+    path.write_text("QuadAttitude-v0:\n  select: {episodes: -1}\n")
+    with pytest.raises(ValueError, match="bad.yml: select.episodes"):
+        read_hyperparams(path)
+
+
+def test_a_run_keeps_its_best_scoring_policy_with_the_learning_curve_off(tmp_path: Path):
+    recipe = read_hyperparams("fast").raw
+    recipe["select"] = {"every": 256, "episodes": 1}
+    path = tmp_path / "selecting.yml"
+    import yaml
+
+    path.write_text(yaml.safe_dump({"QuadAttitude-v0": recipe}))
+    out = tmp_path / "run"
+    meta = train_meta(out, "--hyperparams", str(path), "--timesteps", "1024", "--n-envs", "2", "--eval-freq", "0",
+                      "--env-kwargs", '{"episode_seconds": 1}', "--checkpoint-freq", "100000", "--no-progress")  # fmt: skip
+    selection = meta["selection"]
+    steps = [h["step"] for h in selection["history"]]
+    assert len(steps) >= 4 and steps[-1] == meta["num_timesteps"]  # every 256 steps, and the end
+    best = min(selection["history"], key=lambda h: h["score"])
+    assert selection["chosen"] == best["step"]
+    assert set(selection["reference_rmse_mean_deg"]) == set(DELAY_CELLS)
+    assert json.loads((out / "selection.json").read_text())["chosen"] == best["step"]
+    if best["step"] != meta["num_timesteps"]:  # the result is the selected policy, not the last one
+        assert (out / "model.zip").read_bytes() == (out / "selected" / "model.zip").read_bytes()
