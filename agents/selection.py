@@ -15,20 +15,14 @@ is then the selected policy; ``meta.json`` records the rule, every evaluation an
 from __future__ import annotations
 
 import dataclasses
-import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
-import numpy as np
-
-from quad_attitude_env.metrics import rmse_deg
-from quad_attitude_env.rollout import METRICS, rollout_batch
+from quad_attitude_env.delay_cells import DELAY_CELLS, cell_rmse, delay_cells, delay_score
 from quad_attitude_env.scenarios import Scenario, make_scenario
 
 VALIDATION_SEED = 10000
 """First validation seed of the selection (the evaluation seeds 0.. and fresh seeds 60000.. are never used)."""
-DELAY_CELLS = {"nominal": (0.0, 0.0), "+10 ms": (0.010, 0.0), "+20 ms": (0.020, 0.0), "10 + 10 ms": (0.010, 0.010)}
-"""Cell name → (extra actuation, extra sensing latency) [s] on top of the scenario's own ranges."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,36 +46,6 @@ class SelectionRule:
         if unknown:
             raise ValueError(f"unknown select field(s) {unknown}; valid fields: ['episodes', 'every']")
         return cls(**{k: int(v) for k, v in data.items()})
-
-
-def delay_cells(scenario: Scenario) -> dict[str, Scenario]:
-    """The :data:`DELAY_CELLS` of ``scenario``: its latency ranges shifted (enabled if it was off)."""
-    latency = scenario.disturbances.latency
-    (a_lo, a_hi), (s_lo, s_hi) = latency.ranges()
-    out = {}
-    for name, (da, ds) in DELAY_CELLS.items():
-        if not (da or ds):
-            out[name] = scenario
-            continue
-        shifted = {"enabled": True, "actuation_s": (a_lo + da, a_hi + da), "sensing_s": (s_lo + ds, s_hi + ds)}
-        out[name] = dataclasses.replace(make_scenario(scenario, disturbances={"latency": shifted}),
-                                        name=f"{scenario.name}/{name}")  # fmt: skip
-    return out
-
-
-def cell_rmse(policy: Any, cells: Mapping[str, Scenario], seeds: Sequence[int]) -> dict[str, float]:
-    """Mean RMSE [deg] of ``policy`` per cell over ``seeds`` (``math.inf`` for a cell with a crash)."""
-    out = {}
-    for name, scenario in cells.items():
-        trajs = rollout_batch(policy, None, list(seeds), scenario=scenario, record=METRICS)
-        crashed = any(t.terminated for t in trajs)
-        out[name] = math.inf if crashed else float(np.mean([np.mean(rmse_deg(t.angle_error)) for t in trajs]))
-    return out
-
-
-def delay_score(rmse: Mapping[str, float], reference: Mapping[str, float]) -> float:
-    """The worst ratio over the cells of ``rmse`` to ``reference`` (the PID's)."""
-    return max(rmse[c] / reference[c] for c in reference)
 
 
 class Selector:

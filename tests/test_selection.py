@@ -12,7 +12,8 @@ import pytest
 from script_runs import train_meta
 
 from agents.config import read_hyperparams
-from agents.selection import DELAY_CELLS, SelectionRule, delay_cells, delay_score
+from agents.selection import SelectionRule
+from quad_attitude_env.delay_cells import DELAY_CELLS, delay_cells, delay_score
 from quad_attitude_env.scenarios import make_scenario
 
 
@@ -49,8 +50,8 @@ def test_a_run_keeps_its_best_scoring_policy_with_the_learning_curve_off(tmp_pat
 
     path.write_text(yaml.safe_dump({"QuadAttitude-v0": recipe}))
     out = tmp_path / "run"
-    meta = train_meta(out, "--hyperparams", str(path), "--timesteps", "1024", "--n-envs", "2", "--eval-freq", "0",
-                      "--env-kwargs", '{"episode_seconds": 1}', "--checkpoint-freq", "100000", "--no-progress")  # fmt: skip
+    flags = ["--timesteps", "1024", "--n-envs", "2", "--eval-freq", "0", "--checkpoint-freq", "100000", "--no-progress"]
+    meta = train_meta(out, "--hyperparams", str(path), *flags, "--env-kwargs", '{"episode_seconds": 1}')
     selection = meta["selection"]
     steps = [h["step"] for h in selection["history"]]
     assert len(steps) >= 4 and steps[-1] == meta["num_timesteps"]  # every 256 steps, and the end
