@@ -1,0 +1,237 @@
+"""The delay trade-off: every policy, and every training seed of every recipe, on the delay cells of one scenario
+against a reference (the PID), with its delay margin and its torque.
+
+Per policy, on identical seeds (episode ``k`` of every policy and cell reset with ``seed_offset + k``): the
+per-episode RMSE on each cell of :data:`quad_attitude_env.delay_cells.DELAY_CELLS`, its crashes, the nominal
+cell's RMS commanded torque (the ``effort`` column, N·m), the paired nominal difference to the reference with its
+bootstrap interval, crashes on ``hard`` and the linear delay margin of the worst axis (the margins instrument,
+:func:`quad_attitude_env.evaluation.margins.linear_margins_of`). A policy *dominates* the reference when it beats it
+nominally (paired 95 % interval below 0), is at most :data:`NO_WORSE` × its mean RMSE in every other cell, never
+crashes there nor on ``hard``, and has a delay margin at least the reference's. A recipe (a study directory of
+``seed_S`` runs) is aggregated over its training seeds: the IQM of the per-episode RMSE with rliable's stratified
+bootstrap interval, per cell, and how many seeds dominate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..delay_cells import DELAY_CELLS, delay_cells
+from ..metrics import control_effort, rmse_deg
+from ..rollout import METRICS, rollout_batch
+from ..scenarios import make_scenario
+from . import statistics as S
+
+NO_WORSE = 1.1
+"""A cell is "no worse" than the reference's at most this ratio of mean RMSE."""
+NOMINAL = "nominal"
+
+
+def cell_episodes(policy: Any, scenario: Any, seeds: Sequence[int]) -> dict[str, dict[str, Any]]:
+    """Per delay cell of ``scenario``: per-episode RMSE [deg], RMS torque [N·m] and crash flags over ``seeds``."""
+    out = {}
+    for name, cell in delay_cells(make_scenario(scenario)).items():
+        trajs = rollout_batch(policy, None, list(seeds), scenario=cell, record=METRICS)
+        out[name] = {
+            "rmse_deg": [float(np.mean(rmse_deg(t.angle_error))) for t in trajs],
+            "effort": [control_effort(t.torque_cmd, t.dt) for t in trajs],
+            "crashed": [int(t.terminated) for t in trajs],
+        }
+    return out
+
+
+def hard_crashes(policy: Any, seeds: Sequence[int]) -> int:
+    """Episodes of ``hard`` (on ``seeds``) that end in a crash."""
+    return sum(int(t.terminated) for t in rollout_batch(policy, None, list(seeds), scenario="hard", record=METRICS))
+
+
+def policy_row(policy: Any, name: str, scenario: Any, seeds: Sequence[int], hard_seeds: Sequence[int]) -> dict:
+    """One policy's cells, torque, ``hard`` crashes and worst-axis linear margins."""
+    from ..env import QuadAttitudeEnv
+    from .margins import linear_margins_of
+
+    env = QuadAttitudeEnv(make_scenario(scenario))
+    margins = linear_margins_of({name: policy}, env)
+    env.close()
+    worst = margins["worst"].get(name)
+    return {
+        "cells": cell_episodes(policy, scenario, seeds),
+        "hard_crashes": hard_crashes(policy, hard_seeds),
+        "delay_margin_s": None if worst is None else (worst["delay_margin_s"] if worst["closed_loop_stable"] else 0.0),
+        "margins_error": margins["errors"].get(name),
+    }
+
+
+def verdict(row: Mapping[str, Any], reference: Mapping[str, Any]) -> dict[str, Any]:
+    """Ratios of mean RMSE to the reference per cell, the paired nominal difference, and whether ``row``
+    dominates ``reference`` (module docstring), with the reasons it does not."""
+    ratios, why = {}, []
+    for cell in DELAY_CELLS:
+        ours, ref = row["cells"][cell], reference["cells"][cell]
+        ratios[cell] = float(np.mean(ours["rmse_deg"]) / np.mean(ref["rmse_deg"]))
+        if any(ours["crashed"]):
+            why.append(f"crashes at {cell}")
+        elif cell != NOMINAL and ratios[cell] > NO_WORSE:
+            why.append(f"{ratios[cell]:.2f}x at {cell}")
+    paired = S.paired_difference(row["cells"][NOMINAL]["rmse_deg"], reference["cells"][NOMINAL]["rmse_deg"])
+    if not paired["ci"][1] < 0:
+        why.append("does not beat it nominally")
+    if row["hard_crashes"]:
+        why.append(f"{row['hard_crashes']} crashes on hard")
+    dm, ref_dm = row["delay_margin_s"], reference["delay_margin_s"]
+    if dm is None or ref_dm is None or dm < ref_dm:
+        why.append("delay margin " + ("unknown" if dm is None else f"{1e3 * dm:.1f} ms") + " below the reference's")
+    return {"ratio": ratios, "nominal_paired": paired, "dominates": not why, "why_not": why}
+
+
+def study_runs(path: str | Path) -> list[Path]:
+    """The finished seed runs (``seed_S/meta.json``) of a study directory, by seed."""
+    runs = [p for p in Path(path).glob("seed_*") if (p / "meta.json").exists()]
+    return sorted(runs, key=lambda p: int(p.name.split("_", 1)[1]))
+
+
+def aggregate(rows: Sequence[Mapping[str, Any]], verdicts: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """A recipe over its training seeds: per cell the IQM of the per-episode RMSE with rliable's interval, the
+    IQM of the seeds' RMS torque and delay margins, crashes, and the count of seeds that dominate."""
+    from .study import iqm_interval
+
+    out: dict[str, Any] = {"seeds": len(rows), "dominating_seeds": sum(v["dominates"] for v in verdicts), "cells": {}}
+    for cell in DELAY_CELLS:
+        scores = np.array([r["cells"][cell]["rmse_deg"] for r in rows])
+        out["cells"][cell] = {"iqm_deg": list(iqm_interval(scores)), "crashes": int(sum(sum(r["cells"][cell]["crashed"])
+                              for r in rows))}  # fmt: skip
+    dms = [r["delay_margin_s"] for r in rows if r["delay_margin_s"] is not None]
+    out["delay_margin_s_iqm"] = S.iqm(np.array(dms)) if dms else None
+    out["effort_iqm"] = S.iqm(np.array([np.mean(r["cells"][NOMINAL]["effort"]) for r in rows]))
+    out["hard_crashes"] = int(sum(r["hard_crashes"] for r in rows))
+    return out
+
+
+def tradeoff(
+    policies: Mapping[str, Any],
+    studies: Mapping[str, Sequence[tuple[str, Any]]] | None = None,
+    *,
+    reference: str = "pid",
+    scenario: str = "default",
+    seeds: Sequence[int] = range(20),
+    hard_seeds: Sequence[int] = range(20),
+) -> dict[str, Any]:
+    """The trade-off of single ``policies`` ({name: policy}, ``reference`` among them) and recipes (``studies``:
+    {recipe: [(seed run name, policy), ...]}) on the delay cells of ``scenario``."""
+    if reference not in policies:
+        raise ValueError(f"reference {reference!r} must be one of the policies, got {sorted(policies)}")
+    rows = {name: policy_row(p, name, scenario, seeds, hard_seeds) for name, p in policies.items()}
+    ref = rows[reference]
+    out: dict[str, Any] = {"reference": reference, "scenario": scenario, "seeds": list(seeds),
+                           "hard_seeds": list(hard_seeds), "cells": {k: list(v) for k, v in DELAY_CELLS.items()},
+                           "no_worse": NO_WORSE, "policies": {}, "recipes": {}}  # fmt: skip
+    for name, row in rows.items():
+        out["policies"][name] = {**row, **verdict(row, ref)}
+    for recipe, runs in (studies or {}).items():
+        seed_rows = {run: policy_row(p, run, scenario, seeds, hard_seeds) for run, p in runs}
+        verdicts = {run: verdict(r, ref) for run, r in seed_rows.items()}
+        out["recipes"][recipe] = {"runs": {run: {**seed_rows[run], **verdicts[run]} for run in seed_rows},
+                                  **aggregate(list(seed_rows.values()), list(verdicts.values()))}  # fmt: skip
+    return out
+
+
+def _ms(s: float | None) -> str:
+    return "n/a" if s is None else f"{1e3 * s:.1f}"
+
+
+def _row_cells(row: Mapping[str, Any], ref: Mapping[str, Any]) -> list[str]:
+    out = []
+    for cell in DELAY_CELLS:
+        c = row["cells"][cell]
+        mean = float(np.mean(c["rmse_deg"]))
+        crash = f", {sum(c['crashed'])} crashed" if any(c["crashed"]) else ""
+        ratio = "" if row is ref else f" ({mean / np.mean(ref['cells'][cell]['rmse_deg']):.2f}x)"
+        out.append(f"{mean:.3f}{ratio}{crash}")
+    return out
+
+
+def markdown(result: Mapping[str, Any], shipped: Sequence[str] = ()) -> str:
+    """The trade-off table (single policies, then recipes as IQM over seeds with each seed below), and why each
+    non-dominating policy falls short."""
+    ref = result["policies"][result["reference"]]
+    head = " | ".join(f"{c} [deg]" for c in DELAY_CELLS)
+    lines = [f"Mean RMSE on `{result['scenario']}` and its delay cells, seeds {result['seeds'][0]}.."
+             f"{result['seeds'][-1]} (ratio to `{result['reference']}`); DM = worst-axis linear delay margin; "
+             f"torque = RMS commanded torque, nominal; `*` = shipped.", "",
+             f"| policy | {head} | DM [ms] | torque [N·m] | hard crashes | dominates |",
+             "|---|" + "---|" * (len(DELAY_CELLS) + 4)]  # fmt: skip
+    for name, row in result["policies"].items():
+        mark = " *" if name in shipped else ""
+        torque = float(np.mean(row["cells"][NOMINAL]["effort"]))
+        dom = "reference" if row is ref else ("yes" if row["dominates"] else "no")
+        lines.append(f"| `{name}`{mark} | " + " | ".join(_row_cells(row, ref))
+                     + f" | {_ms(row['delay_margin_s'])} | {torque:.3f} | {row['hard_crashes']} | {dom} |")  # fmt: skip
+    for recipe, agg in result["recipes"].items():
+        cells = []
+        for cell in DELAY_CELLS:
+            iqm, lo, hi = agg["cells"][cell]["iqm_deg"]
+            crash = f", {agg['cells'][cell]['crashes']} crashed" if agg["cells"][cell]["crashes"] else ""
+            cells.append(f"{iqm:.3f} [{lo:.3f}, {hi:.3f}]{crash}")
+        lines.append(f"| **{recipe}** (IQM, {agg['seeds']} seeds) | " + " | ".join(cells)
+                     + f" | {_ms(agg['delay_margin_s_iqm'])} | {agg['effort_iqm']:.3f} | {agg['hard_crashes']} | "
+                     f"{agg['dominating_seeds']}/{agg['seeds']} |")  # fmt: skip
+        for run, row in agg["runs"].items():
+            torque = float(np.mean(row["cells"][NOMINAL]["effort"]))
+            lines.append(f"| &nbsp; `{run}` | " + " | ".join(_row_cells(row, ref))
+                         + f" | {_ms(row['delay_margin_s'])} | {torque:.3f} | {row['hard_crashes']} | "
+                         f"{'yes' if row['dominates'] else 'no'} |")  # fmt: skip
+    lines += ["", "Why a policy does not dominate the reference:", ""]
+    for name, row in [*result["policies"].items(), *[(r, x) for a in result["recipes"].values()
+                                                       for r, x in a["runs"].items()]]:  # fmt: skip
+        if row is not ref and row["why_not"]:
+            lines.append(f"- `{name}`: " + "; ".join(row["why_not"]))
+    return "\n".join(lines) + "\n"
+
+
+def figure(result: Mapping[str, Any], shipped: Sequence[str] = ()) -> bytes:
+    """Nominal RMSE against the worst delay cell's, both as ratios to the reference (log axes): single policies
+    as labelled markers, each recipe's seeds as small markers around its IQM; the reference at (1, 1)."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def point(row):
+        r = row["ratio"]
+        worst = max(r[c] for c in DELAY_CELLS if c != NOMINAL)
+        crashed = any(any(row["cells"][c]["crashed"]) for c in DELAY_CELLS)
+        return r[NOMINAL], worst, crashed
+
+    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    for name, row in result["policies"].items():
+        x, y, crashed = point(row)
+        ax.scatter([x], [y], marker="*" if name in shipped else ("x" if crashed else "o"), s=90, color="k")
+        ax.annotate(name, (x, y), textcoords="offset points", xytext=(5, 4), fontsize=8)
+    for i, (recipe, agg) in enumerate(result["recipes"].items()):
+        pts = np.array([point(r)[:2] for r in agg["runs"].values()])
+        color = f"C{i}"
+        ax.scatter(pts[:, 0], pts[:, 1], s=18, color=color, alpha=0.6)
+        ref_cells = result["policies"][result["reference"]]["cells"]
+        ratios = {c: agg["cells"][c]["iqm_deg"][0] / np.mean(ref_cells[c]["rmse_deg"]) for c in DELAY_CELLS}
+        ax.scatter([ratios[NOMINAL]], [max(v for c, v in ratios.items() if c != NOMINAL)], s=120, color=color,
+                   edgecolor="k", label=f"{recipe} (IQM of {agg['seeds']} seeds)")  # fmt: skip
+    ax.axvline(1.0, color="0.6", lw=0.8)
+    ax.axhline(NO_WORSE, color="0.6", lw=0.8, ls="--")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(f"nominal RMSE / {result['reference']}'s")
+    ax.set_ylabel(f"worst delay cell's RMSE / {result['reference']}'s (dashed: {NO_WORSE}x)")
+    ax.set_title("Accuracy against delay robustness (lower left is better; x: a crash in some cell)")
+    if result["recipes"]:
+        ax.legend(fontsize=8, loc="upper left")
+    buf = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    return buf.getvalue()
