@@ -19,6 +19,8 @@ from typing import Any
 import torch as th
 from stable_baselines3.common.policies import ActorCriticPolicy
 
+from .residual import ZeroInitMlpPolicy
+
 
 class GainPenaltyPolicy(ActorCriticPolicy):
     """SB3's actor-critic MLP policy with the CAPS spatial gain penalty on its mean action.
@@ -77,3 +79,8 @@ class GainPenaltyPolicy(ActorCriticPolicy):
             (self.gain_penalty * penalty).backward()
         self.last_gain_penalty = float(penalty.detach())
         self._batch_obs = None
+
+
+class ZeroInitGainPenaltyPolicy(GainPenaltyPolicy, ZeroInitMlpPolicy):
+    """:class:`GainPenaltyPolicy` whose action mean starts at exactly zero, for a residual: the untrained agent is
+    its base, and the correction's feedback gain is priced from the first update."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -64,12 +65,34 @@ def test_a_study_trains_each_seed_and_writes_its_report(tmp_path):
     hp.write_text(
         "QuadAttitude-v0:\n  env_kwargs: {scenario: default, episode_seconds: 1}\n  n_envs: 4\n  n_timesteps: 512\n"
         "  policy: MlpPolicy\n  n_steps: 64\n  batch_size: 128\n  n_epochs: 1\n"
-        "  policy_kwargs: 'dict(net_arch=dict(pi=[8], vf=[8]))'\n"
+        "  policy_kwargs: 'dict(net_arch=dict(pi=[8], vf=[8]))'\n  select: {every: 256, episodes: 1}\n"
     )
     out = tmp_path / "study"
     args = ("--hyperparams", str(hp), "--seeds", "0-1", "--out", str(out), "--eval-freq", "256", "--eval-episodes", "1")
     run_script("train_ppo.py", *args, timeout=900).check_returncode()
     study = json.loads((out / "study.json").read_text())
     assert set(study["runs"]) == {"seed_0", "seed_1"} and study["selected_seed"] in (0, 1)
+    assert study["selection_rule"] == ST.DELAY_SELECTION_RULE  # a recipe with margin-aware selection
+    scores = {v["seed"]: v["validation_delay"] for v in study["runs"].values()}
+    assert study["selected_seed"] == ST.select_by_delay(scores)
     for name in ("study.md", "learning_curves.csv", "learning_curves.png"):
         assert (out / name).exists()
+
+
+def test_the_delay_rule_picks_the_lowest_score_then_the_lower_nominal():
+    table = {0: (0.9, 0.3), 1: (0.8, 0.35), 2: (0.8, 0.31), 3: (math.inf, 0.2)}  # seed: (score, nominal RMSE)
+    scores = {s: {"score": a, "rmse_mean_deg": {"nominal": b}} for s, (a, b) in table.items()}
+    assert ST.select_by_delay(scores) == 2
+
+
+def test_a_shipped_agent_records_its_study():
+    from quad_attitude_env.evaluation.shipping import study_record
+
+    run = {"validation_rmse_deg": 0.3, "wall_time_s": 50.0, "steps": 10, "scenarios": {"default": {"crashes": 0}},
+           "validation_delay": {"score": 0.8}}  # fmt: skip
+    study = {"runs": {f"seed_{s}": {**run, "seed": s} for s in range(5)}, "reference": "pid", "selected_seed": 3,
+             "selection_rule": ST.DELAY_SELECTION_RULE, "evaluation_seeds": [0, 1], "aggregate": {}}  # fmt: skip
+    record = study_record(study)
+    assert record["training_seeds"] == [0, 1, 2, 3, 4] and record["selected_seed"] == 3
+    assert record["per_seed"]["3"]["validation_delay"]["score"] == 0.8
+    assert record["selection_rule"].startswith("the training seed with the lowest delay score")

@@ -68,7 +68,8 @@ def study_after_training(cfg: TrainConfig, runs: list[Path]) -> None:
         from quad_attitude_env.evaluation.shipping import ship
 
         run = Path(study["runs"][f"seed_{study['selected_seed']}"]["dir"])
-        print(f"shipped {ship(run, cfg.ship, scenarios=tuple(cfg.ship_scenarios))} (seed {study['selected_seed']})")
+        shipped = ship(run, cfg.ship, scenarios=tuple(cfg.ship_scenarios), study=study)
+        print(f"shipped {shipped} (seed {study['selected_seed']})")
 
 
 def run(description: str, prog: str, module: str, **defaults) -> None:

@@ -31,11 +31,14 @@ def ship(
     dest: Path | None = None,
     baselines: tuple[str, ...] | None = None,
     scenarios: tuple[str, ...] = (),
+    study: dict[str, Any] | None = None,
 ) -> Path:
     """Copy a finished run into ``dest`` as ``<name>.zip``, ``<name>_vecnormalize.pkl``, ``<name>.json`` (its
     meta plus an evaluation on seeds ``0..episodes-1`` of its training scenario — and of ``scenarios`` — against
     the ``baselines`` that are available, with paired bootstrap intervals of the mean 3-axis RMSE) and
-    ``<name>_learning_curve.png``. ``dest`` defaults to ``agents/pretrained/``."""
+    ``<name>_learning_curve.png``. ``dest`` defaults to ``agents/pretrained/``. With the ``study`` the run was
+    picked from (:func:`quad_attitude_env.evaluation.study.evaluate_study`), the JSON also records it
+    (:func:`study_record`)."""
     run_dir = Path(run_dir)
     dest = pretrained_dir() if dest is None else Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
@@ -46,6 +49,8 @@ def ship(
     if (run_dir / "learning_curve.csv").exists():
         shutil.copyfile(run_dir / "learning_curve.csv", dest / f"{name}_learning_curve.csv")
     meta["eval"] = {}
+    if study is not None:
+        meta["study"] = study_record(study)
     _write_json(dest / f"{name}.json", meta)  # load_agent reads the wrappers from it
     meta["eval"] = _evaluations(meta, dest / f"{name}.zip", name, scenarios, episodes, baselines)
     _write_json(dest / f"{name}.json", meta)
@@ -53,6 +58,23 @@ def ship(
         first = next(iter(meta["eval"].values()))  # the training scenario's
         plot_learning_curve(run_dir / "learning_curve.csv", dest / f"{name}_learning_curve.png", first, name)
     return dest / f"{name}.zip"
+
+
+def study_record(study: dict[str, Any]) -> dict[str, Any]:
+    """What a shipped agent keeps of its training-seed study: the seeds, the rule that picked it, the picked seed
+    and per seed its validation scores and its evaluation on each scenario (mean RMSE, paired difference to the
+    reference, crashes)."""
+    per_seed = {}
+    for run in study["runs"].values():
+        entry = {"validation_rmse_deg": run["validation_rmse_deg"], "wall_time_s": run["wall_time_s"],
+                 "steps": run["steps"], "scenarios": run["scenarios"]}  # fmt: skip
+        if "validation_delay" in run:
+            entry["validation_delay"] = run["validation_delay"]
+        per_seed[str(run["seed"])] = entry
+    return {"training_seeds": [run["seed"] for run in study["runs"].values()], "reference": study["reference"],
+            "selection_rule": study["selection_rule"], "selected_seed": study["selected_seed"],
+            "evaluation_seeds": study["evaluation_seeds"], "per_seed": per_seed,
+            "aggregate": study["aggregate"]}  # fmt: skip
 
 
 def reevaluate(

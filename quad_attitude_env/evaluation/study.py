@@ -32,6 +32,11 @@ SELECTION_RULE = (
     "the training seed with the median mean RMSE on validation episodes 10000..10019 of its training scenario "
     "(the lower median for an even count)"
 )
+DELAY_SELECTION_RULE = (
+    "the training seed with the lowest delay score (its worst ratio of mean RMSE to the reference over the delay "
+    "cells nominal, +10 ms, +20 ms and 10 + 10 ms; a crash counts as infinite) on validation episodes "
+    "10000..10019 of its training scenario, ties to the lower nominal RMSE; for recipes with margin-aware selection"
+)
 BOOTSTRAP_REPS = 2000
 
 
@@ -68,6 +73,27 @@ def select_seed(validation: dict[int, float]) -> int:
     """The training seed :data:`SELECTION_RULE` picks from ``{seed: validation RMSE}``."""
     ranked = sorted(validation, key=lambda s: (validation[s], s))
     return ranked[(len(ranked) - 1) // 2]
+
+
+def delay_scores(runs: Sequence[Path], reference: str, scenario: str, episodes: int) -> dict[str, Any]:
+    """Per run (and the reference) the delay cells' mean RMSE on validation episodes and the delay score."""
+    from ..delay_cells import cell_rmse, delay_cells, delay_score
+    from ..scenarios import make_scenario
+    from .registry import make_policy
+
+    cells = delay_cells(make_scenario(scenario))
+    seeds = range(VALIDATION_SEED, VALIDATION_SEED + episodes)
+    ref = cell_rmse(make_policy(reference), cells, seeds)
+    out: dict[str, Any] = {"reference_rmse_mean_deg": ref, "runs": {}}
+    for r in runs:
+        rmse = cell_rmse(make_policy(str(r)), cells, seeds)
+        out["runs"][str(r)] = {"rmse_mean_deg": rmse, "score": delay_score(rmse, ref)}
+    return out
+
+
+def select_by_delay(scores: dict[int, dict[str, Any]]) -> int:
+    """The training seed :data:`DELAY_SELECTION_RULE` picks from ``{seed: {"score", "rmse_mean_deg"}}``."""
+    return min(scores, key=lambda s: (scores[s]["score"], scores[s]["rmse_mean_deg"]["nominal"], s))
 
 
 def evaluate_study(
@@ -139,6 +165,14 @@ def evaluate_study(
         }
     out["runs"] = per_run
     out["selected_seed"] = select_seed(validation)
+    if all("selection" in m for m in metas.values()):  # margin-aware recipes: shipped by their delay score
+        delay = delay_scores(runs, reference, train_scenario, validation_episodes)
+        by_seed = {seeds[r]: delay["runs"][str(r)] for r in runs}
+        for r in runs:
+            per_run[names[r]]["validation_delay"] = by_seed[seeds[r]]
+        out["reference_validation_delay_rmse_deg"] = delay["reference_rmse_mean_deg"]
+        out["selection_rule"] = DELAY_SELECTION_RULE
+        out["selected_seed"] = select_by_delay(by_seed)
     walls = [v["wall_time_s"] for v in per_run.values()]
     steps = [v["steps"] for v in per_run.values()]
     out["aggregate"]["wall_time_s"] = {"median": float(np.median(walls)), "min": min(walls), "max": max(walls)}
