@@ -8,8 +8,10 @@ than the PID anywhere"; the lowest score seen is kept. A recipe turns it on with
 
     select: {every: 500000, episodes: 8}
 
-and it runs whatever the learning-curve settings are (``--eval-freq 0`` included). The run's final ``model.zip``
-is then the selected policy; ``meta.json`` records the rule, every evaluation and the chosen step.
+and it runs whatever the learning-curve settings are (``--eval-freq 0`` included). The policy training starts
+from is scored first (a residual's base, an imitated controller), so the result is never worse on the validation
+cells than where it started. The run's final ``model.zip`` is then the selected policy; ``meta.json`` records
+the rule, every evaluation and the chosen step.
 """
 
 from __future__ import annotations

@@ -321,6 +321,8 @@ def _callbacks(
             self.last = self.num_timesteps
             if selection is not None and self.selector is None:
                 self.selector = selection_state(out, selection, curve_meta)
+                if not self.selector.history:  # the starting policy (a residual's base, an imitation) competes too
+                    self.evaluate()
 
         def _on_step(self) -> bool:
             if self.selector is not None and self.num_timesteps - self.last >= self.selector.rule.every:

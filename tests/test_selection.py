@@ -54,7 +54,7 @@ def test_a_run_keeps_its_best_scoring_policy_with_the_learning_curve_off(tmp_pat
     meta = train_meta(out, "--hyperparams", str(path), *flags, "--env-kwargs", '{"episode_seconds": 1}')
     selection = meta["selection"]
     steps = [h["step"] for h in selection["history"]]
-    assert len(steps) >= 4 and steps[-1] == meta["num_timesteps"]  # every 256 steps, and the end
+    assert steps[0] == 0 and len(steps) >= 5 and steps[-1] == meta["num_timesteps"]  # the start, every 256, the end
     best = min(selection["history"], key=lambda h: h["score"])
     assert selection["chosen"] == best["step"]
     assert set(selection["reference_rmse_mean_deg"]) == set(DELAY_CELLS)

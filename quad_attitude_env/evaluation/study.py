@@ -297,7 +297,10 @@ def markdown(study: dict[str, Any]) -> str:
     ]
     scen = [k for k, v in study["aggregate"].items() if "iqm_rmse_deg" in v]
     head = " | ".join(f"{k}: RMSE, − {ref} [95 % CI], crashes" for k in scen)
-    lines += [f"| seed | validation RMSE | {head} | wall [s] | steps |", "|---" * (4 + len(scen)) + "|"]
+    delay = all("validation_delay" in v for v in study["runs"].values())
+    dhead = " validation delay score |" if delay else ""
+    lines += [f"| seed | validation RMSE |{dhead} {head} | wall [s] | steps |",
+              "|---" * (4 + len(scen) + delay) + "|"]  # fmt: skip
     for v in study["runs"].values():
         cells = []
         for k in scen:
@@ -309,7 +312,9 @@ def markdown(study: dict[str, Any]) -> str:
             )
         mark = " (selected)" if v["seed"] == study["selected_seed"] else ""
         lines.append(
-            f"| {v['seed']}{mark} | {_f(v['validation_rmse_deg'])} | {' | '.join(cells)} | "
+            f"| {v['seed']}{mark} | {_f(v['validation_rmse_deg'])} | "
+            + (f"{v['validation_delay']['score']:.3f} | " if delay else "")
+            + f"{' | '.join(cells)} | "
             f"{v['wall_time_s']:.0f} | {v['steps']:,} |"
         )
     lines += ["", f"Selected to ship: seed {study['selected_seed']} ({study['selection_rule']}).", ""]
