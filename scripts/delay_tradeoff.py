@@ -49,11 +49,20 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     return args
 
 
+def load(args: argparse.Namespace) -> tuple[dict, dict]:
+    """The policies and the studies' seed runs, loaded before any rollout (one line naming what fails)."""
+    names = list(dict.fromkeys([args.reference, *args.policies]))
+    try:
+        policies = {Path(n).name if n not in BUILTIN_POLICIES else n: make_policy(n) for n in names}
+        studies = {Path(d).name: [(r.name, make_policy(str(r))) for r in study_runs(d)] for d in args.studies}
+    except (ValueError, FileNotFoundError) as exc:
+        sys.exit(f"delay_tradeoff.py: error: {str(exc).splitlines()[0]}")
+    return policies, studies
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
-    names = list(dict.fromkeys([args.reference, *args.policies]))
-    policies = {Path(n).name if n not in BUILTIN_POLICIES else n: make_policy(n) for n in names}
-    studies = {Path(d).name: [(r.name, make_policy(str(r))) for r in study_runs(d)] for d in args.studies}
+    policies, studies = load(args)
     seeds = range(args.seed_offset, args.seed_offset + args.episodes)
     result = tradeoff(policies, studies, reference=Path(args.reference).name, scenario=args.scenario, seeds=seeds,
                       hard_seeds=seeds)  # fmt: skip

@@ -74,3 +74,13 @@ def test_the_script_refuses_an_unknown_policy_before_any_work(tmp_path: Path):
     assert proc.returncode == 2
     assert "pidd" in proc.stderr and "pid" in proc.stderr.splitlines()[-1]
     assert not any(tmp_path.iterdir())
+
+
+def test_the_script_refuses_a_folder_without_an_agent_in_one_line(tmp_path: Path):
+    empty = tmp_path / "run"
+    empty.mkdir()
+    script = str(ROOT / "scripts" / "delay_tradeoff.py")
+    cmd = [sys.executable, script, "--policies", str(empty), "--out", str(tmp_path / "o")]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 1 and proc.stderr.count("\n") == 1
+    assert "no saved agent found" in proc.stderr and not (tmp_path / "o").exists()
