@@ -21,7 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def _row(rmse: dict[str, list[float]], crashed: dict[str, list[int]] | None = None, dm=0.02, hard=0) -> dict:
     crashed = crashed or {}
     return {"cells": {c: {"rmse_deg": v, "effort": [0.03] * len(v), "crashed": crashed.get(c, [0] * len(v))}
-                      for c, v in rmse.items()}, "hard_crashes": hard, "delay_margin_s": dm}  # fmt: skip
+                      for c, v in rmse.items()}, "hard_crashes": hard, "delay_margin_s": dm,
+            "measured_delay_margin_s": dm}  # fmt: skip
 
 
 REF = _row({c: [0.40, 0.42, 0.38, 0.41] for c in DELAY_CELLS})
@@ -40,7 +41,8 @@ def test_each_failed_condition_is_named():
     worse = _row(rmse, crashed={"10 + 10 ms": [0, 1, 0, 0]}, dm=0.01, hard=2)
     why = verdict(worse, REF)["why_not"]
     assert "1.24x at +20 ms" in why and "crashes at 10 + 10 ms" in why and "2 crashes on hard" in why
-    assert any("delay margin 10.0 ms" in w for w in why)
+    assert "measured delay margin 10.0 ms below the reference's 20.0" in why
+    assert "linear delay margin 10.0 ms below the reference's 20.0" in why
     assert "does not beat it nominally" in verdict(REF, REF)["why_not"]
 
 
@@ -62,7 +64,8 @@ def test_the_table_agrees_with_the_selections_cell_rmse():
     row = result["policies"]["pid_margins"]
     for cell, value in direct.items():
         assert np.mean(row["cells"][cell]["rmse_deg"]) == pytest.approx(value, rel=1e-12)
-    assert result["policies"]["pid"]["delay_margin_s"] > 0.01  # the PID's loop: ~27 ms
+    pid_row = result["policies"]["pid"]
+    assert pid_row["delay_margin_s"] > 0.02 and pid_row["measured_delay_margin_s"] > 0.02  # the PID's: ~25-27 ms
     table = markdown(result, shipped=["pid_margins"])
     assert "`pid_margins` *" in table and "**study** (IQM, 1 seeds)" in table
     assert figure(result)[:4] == b"\x89PNG"

@@ -4,16 +4,21 @@ against a reference (the PID), with its delay margin and its torque.
 Per policy, on identical seeds (episode ``k`` of every policy and cell reset with ``seed_offset + k``): the
 per-episode RMSE on each cell of :data:`quad_attitude_env.delay_cells.DELAY_CELLS`, its crashes, the nominal
 cell's RMS commanded torque (the ``effort`` column, N·m), the paired nominal difference to the reference with its
-bootstrap interval, crashes on ``hard`` and the linear delay margin of the worst axis (the margins instrument,
-:func:`quad_attitude_env.evaluation.margins.linear_margins_of`). A policy *dominates* the reference when it beats it
-nominally (paired 95 % interval below 0), is at most :data:`NO_WORSE` × its mean RMSE in every other cell, never
-crashes there nor on ``hard``, and has a delay margin at least the reference's. A recipe (a study directory of
-``seed_S`` runs) is aggregated over its training seeds: the IQM of the per-episode RMSE with rliable's stratified
-bootstrap interval, per cell, and how many seeds dominate.
+bootstrap interval, crashes on ``hard`` and the worst axis' delay margin by both methods of the margins
+instrument: the linear loop at the rest point (:func:`quad_attitude_env.evaluation.margins.linear_margins_of`) and
+the loop measured by a 2 % sinusoid injected at the actuator (:mod:`controllers.empirical_margins`, validation
+seeds 10000..10003). A policy *dominates* the reference when it beats it nominally (paired 95 % interval below 0),
+is at most :data:`NO_WORSE` × its mean RMSE in every other cell, never crashes there nor on ``hard``, and has a
+delay margin at least the reference's; the verdict is given for each margin method (a learned policy can chatter
+in a small limit cycle around an equilibrium its linearization calls unstable, while the loop it closes on
+signals of operating size keeps a margin). A recipe (a study directory of ``seed_S`` runs) is aggregated over its
+training seeds: the IQM of the per-episode RMSE with rliable's stratified bootstrap interval, per cell, and how
+many seeds dominate.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -62,8 +67,23 @@ def policy_row(policy: Any, name: str, scenario: Any, seeds: Sequence[int], hard
         "cells": cell_episodes(policy, scenario, seeds),
         "hard_crashes": hard_crashes(policy, hard_seeds),
         "delay_margin_s": None if worst is None else (worst["delay_margin_s"] if worst["closed_loop_stable"] else 0.0),
+        "measured_delay_margin_s": measured_delay_margin(policy, scenario),
         "margins_error": margins["errors"].get(name),
     }
+
+
+def measured_delay_margin(policy: Any, scenario: Any) -> float:
+    """The worst axis' delay margin [s] of the loop measured by injection at the actuator (0 where more than half
+    of an axis' injection episodes crash)."""
+    from controllers import empirical_margins as E
+
+    response = E.loop_response(policy, make_scenario(scenario))
+    w, out = response["frequencies_rad_s"], math.inf
+    for axis in E.AXES:
+        if sum(response[axis]["crashed"]) > len(w) * len(response["seeds"]) / 2:
+            return 0.0
+        out = min(out, E.response_margins(w, response[axis]["response"])["delay_margin_s"])
+    return float(out)
 
 
 def verdict(row: Mapping[str, Any], reference: Mapping[str, Any]) -> dict[str, Any]:
@@ -82,10 +102,15 @@ def verdict(row: Mapping[str, Any], reference: Mapping[str, Any]) -> dict[str, A
         why.append("does not beat it nominally")
     if row["hard_crashes"]:
         why.append(f"{row['hard_crashes']} crashes on hard")
-    dm, ref_dm = row["delay_margin_s"], reference["delay_margin_s"]
-    if dm is None or ref_dm is None or dm < ref_dm:
-        why.append("delay margin " + ("unknown" if dm is None else f"{1e3 * dm:.1f} ms") + " below the reference's")
-    return {"ratio": ratios, "nominal_paired": paired, "dominates": not why, "why_not": why}
+    margin_why = {}
+    for key, method in (("delay_margin_s", "linear"), ("measured_delay_margin_s", "measured")):
+        dm, ref_dm = row[key], reference[key]
+        ok = dm is not None and ref_dm is not None and dm >= ref_dm
+        value = "unknown" if dm is None else f"{1e3 * dm:.1f} ms"
+        margin_why[method] = [] if ok else [f"{method} delay margin {value} below the reference's {_ms(ref_dm)}"]
+    return {"ratio": ratios, "nominal_paired": paired, "dominates": not why and not margin_why["measured"],
+            "dominates_linear": not why and not margin_why["linear"],
+            "why_not": why + margin_why["measured"] + margin_why["linear"]}  # fmt: skip
 
 
 def study_runs(path: str | Path) -> list[Path]:
@@ -99,13 +124,15 @@ def aggregate(rows: Sequence[Mapping[str, Any]], verdicts: Sequence[Mapping[str,
     IQM of the seeds' RMS torque and delay margins, crashes, and the count of seeds that dominate."""
     from .study import iqm_interval
 
-    out: dict[str, Any] = {"seeds": len(rows), "dominating_seeds": sum(v["dominates"] for v in verdicts), "cells": {}}
+    out: dict[str, Any] = {"seeds": len(rows), "dominating_seeds": sum(v["dominates"] for v in verdicts),
+                           "dominating_seeds_linear": sum(v["dominates_linear"] for v in verdicts), "cells": {}}
     for cell in DELAY_CELLS:
         scores = np.array([r["cells"][cell]["rmse_deg"] for r in rows])
         out["cells"][cell] = {"iqm_deg": list(iqm_interval(scores)), "crashes": int(sum(sum(r["cells"][cell]["crashed"])
                               for r in rows))}  # fmt: skip
     dms = [r["delay_margin_s"] for r in rows if r["delay_margin_s"] is not None]
     out["delay_margin_s_iqm"] = S.iqm(np.array(dms)) if dms else None
+    out["measured_delay_margin_s_iqm"] = S.iqm(np.array([r["measured_delay_margin_s"] for r in rows]))
     out["effort_iqm"] = S.iqm(np.array([np.mean(r["cells"][NOMINAL]["effort"]) for r in rows]))
     out["hard_crashes"] = int(sum(r["hard_crashes"] for r in rows))
     return out
@@ -143,6 +170,14 @@ def _ms(s: float | None) -> str:
     return "n/a" if s is None else f"{1e3 * s:.1f}"
 
 
+def _dms(row: Mapping[str, Any]) -> str:
+    return f"{_ms(row['measured_delay_margin_s'])} / {_ms(row['delay_margin_s'])}"
+
+
+def _yes(row: Mapping[str, Any]) -> str:
+    return f"{'yes' if row['dominates'] else 'no'} / {'yes' if row['dominates_linear'] else 'no'}"
+
+
 def _row_cells(row: Mapping[str, Any], ref: Mapping[str, Any]) -> list[str]:
     out = []
     for cell in DELAY_CELLS:
@@ -161,15 +196,17 @@ def markdown(result: Mapping[str, Any], shipped: Sequence[str] = ()) -> str:
     head = " | ".join(f"{c} [deg]" for c in DELAY_CELLS)
     lines = [f"Mean RMSE on `{result['scenario']}` and its delay cells, seeds {result['seeds'][0]}.."
              f"{result['seeds'][-1]} (ratio to `{result['reference']}`); DM = worst-axis linear delay margin; "
-             f"torque = RMS commanded torque, nominal; `*` = shipped.", "",
-             f"| policy | {head} | DM [ms] | torque [N·m] | hard crashes | dominates |",
+             f"torque = RMS commanded torque, nominal; `*` = shipped. DM = the worst axis' delay margin, measured by "
+             "injection at the actuator / of the linear loop at rest; dominates = by the measured / the linear "
+             "margin.", "",
+             f"| policy | {head} | DM meas. / lin. [ms] | torque [N·m] | hard crashes | dominates |",
              "|---|" + "---|" * (len(DELAY_CELLS) + 4)]  # fmt: skip
     for name, row in result["policies"].items():
         mark = " *" if name in shipped else ""
         torque = float(np.mean(row["cells"][NOMINAL]["effort"]))
-        dom = "reference" if row is ref else ("yes" if row["dominates"] else "no")
-        lines.append(f"| `{name}`{mark} | " + " | ".join(_row_cells(row, ref))
-                     + f" | {_ms(row['delay_margin_s'])} | {torque:.3f} | {row['hard_crashes']} | {dom} |")  # fmt: skip
+        dom = "reference" if row is ref else _yes(row)
+        lines.append(f"| `{name}`{mark} | " + " | ".join(_row_cells(row, ref)) + f" | {_dms(row)} | {torque:.3f} | "
+                     f"{row['hard_crashes']} | {dom} |")  # fmt: skip
     for recipe, agg in result["recipes"].items():
         cells = []
         for cell in DELAY_CELLS:
@@ -177,13 +214,13 @@ def markdown(result: Mapping[str, Any], shipped: Sequence[str] = ()) -> str:
             crash = f", {agg['cells'][cell]['crashes']} crashed" if agg["cells"][cell]["crashes"] else ""
             cells.append(f"{iqm:.3f} [{lo:.3f}, {hi:.3f}]{crash}")
         lines.append(f"| **{recipe}** (IQM, {agg['seeds']} seeds) | " + " | ".join(cells)
-                     + f" | {_ms(agg['delay_margin_s_iqm'])} | {agg['effort_iqm']:.3f} | {agg['hard_crashes']} | "
-                     f"{agg['dominating_seeds']}/{agg['seeds']} |")  # fmt: skip
+                     + f" | {_ms(agg['measured_delay_margin_s_iqm'])} / {_ms(agg['delay_margin_s_iqm'])} | "
+                     f"{agg['effort_iqm']:.3f} | {agg['hard_crashes']} | {agg['dominating_seeds']}/{agg['seeds']} / "
+                     f"{agg['dominating_seeds_linear']}/{agg['seeds']} |")  # fmt: skip
         for run, row in agg["runs"].items():
             torque = float(np.mean(row["cells"][NOMINAL]["effort"]))
             lines.append(f"| &nbsp; `{run}` | " + " | ".join(_row_cells(row, ref))
-                         + f" | {_ms(row['delay_margin_s'])} | {torque:.3f} | {row['hard_crashes']} | "
-                         f"{'yes' if row['dominates'] else 'no'} |")  # fmt: skip
+                         + f" | {_dms(row)} | {torque:.3f} | {row['hard_crashes']} | {_yes(row)} |")
     lines += ["", "Why a policy does not dominate the reference:", ""]
     for name, row in [*result["policies"].items(), *[(r, x) for a in result["recipes"].values()
                                                        for r, x in a["runs"].items()]]:  # fmt: skip
