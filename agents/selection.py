@@ -17,6 +17,7 @@ the rule, every evaluation and the chosen step.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -29,16 +30,20 @@ VALIDATION_SEED = 10000
 
 @dataclasses.dataclass(frozen=True)
 class SelectionRule:
-    """A recipe's ``select`` entry: evaluate every ``every`` env steps on ``episodes`` validation seeds."""
+    """A recipe's ``select`` entry: evaluate every ``every`` env steps on ``episodes`` validation seeds; with
+    ``margin``, the score also counts the PID's measured delay margin over the policy's as one more ratio."""
 
     every: int = 500_000
     episodes: int = 8
+    margin: bool = False
 
     def __post_init__(self) -> None:
         for name in ("every", "episodes"):
             value = getattr(self, name)
-            if int(value) != value or value < 1:
+            if isinstance(value, bool) or int(value) != value or value < 1:
                 raise ValueError(f"select.{name} must be an integer >= 1, got {value!r}")
+        if not isinstance(self.margin, bool):
+            raise ValueError(f"select.margin must be true or false, got {self.margin!r}")
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any] | None) -> SelectionRule | None:
@@ -46,8 +51,8 @@ class SelectionRule:
             return None
         unknown = sorted(set(data) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
-            raise ValueError(f"unknown select field(s) {unknown}; valid fields: ['episodes', 'every']")
-        return cls(**{k: int(v) for k, v in data.items()})
+            raise ValueError(f"unknown select field(s) {unknown}; valid fields: ['episodes', 'every', 'margin']")
+        return cls(**{k: v if k == "margin" else int(v) for k, v in data.items()})
 
 
 class Selector:
@@ -62,8 +67,10 @@ class Selector:
         self.cells = delay_cells(self.scenario)
         self.seeds = list(range(VALIDATION_SEED, VALIDATION_SEED + rule.episodes))
         env = QuadAttitudeEnv(self.scenario)
-        self.reference = cell_rmse(CascadePID.from_env(env), self.cells, self.seeds)
+        pid = CascadePID.from_env(env)
         env.close()
+        self.reference = cell_rmse(pid, self.cells, self.seeds)
+        self.reference_margin = self._margin(pid) if rule.margin else None
         self.history: list[dict[str, Any]] = []
         self.best: dict[str, Any] | None = None
 
@@ -71,15 +78,26 @@ class Selector:
         """Evaluate ``policy`` at training step ``step``; True if it is the best so far."""
         rmse = cell_rmse(policy, self.cells, self.seeds)
         entry = {"step": int(step), "score": delay_score(rmse, self.reference), "rmse_mean_deg": rmse}
+        if self.rule.margin:
+            margin = self._margin(policy)
+            entry["measured_delay_margin_s"] = margin
+            entry["score"] = max(entry["score"], self.reference_margin / margin if margin > 0 else math.inf)
         self.history.append(entry)
         if self.best is None or entry["score"] < self.best["score"]:
             self.best = entry
             return True
         return False
 
+    def _margin(self, policy: Any) -> float:
+        from controllers.empirical_margins import measured_delay_margin
+
+        return measured_delay_margin(policy, self.scenario)
+
     def record(self) -> dict[str, Any]:
         """The selection's provenance: the rule, the PID's cell RMSEs, every evaluation and the chosen step."""
-        return {"rule": "lowest worst-cell RMSE ratio to the PID over the delay cells, validation seeds",
+        rule = "lowest worst-cell RMSE ratio to the PID over the delay cells, validation seeds" + (
+            "; the PID's measured delay margin over the policy's counts as one more ratio" if self.rule.margin else "")
+        return {"rule": rule, "reference_measured_delay_margin_s": self.reference_margin,
                 "every": self.rule.every, "seeds": self.seeds, "cells": {k: list(v) for k, v in DELAY_CELLS.items()},
                 "reference_rmse_mean_deg": self.reference, "history": self.history,
                 "chosen": None if self.best is None else self.best["step"]}  # fmt: skip

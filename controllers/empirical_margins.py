@@ -168,6 +168,20 @@ def response_margins(frequencies: Sequence[float], response: Sequence[complex]) 
     return out
 
 
+def measured_delay_margin(
+    policy: Any, scenario: str | Scenario = "default", seeds: Sequence[int] = range(10000, 10004)
+) -> float:
+    """The worst axis' delay margin [s] of the loop :func:`loop_response` measures (0 where more than half of an
+    axis' injection episodes crash: the loop does not survive the measurement)."""
+    response = loop_response(policy, scenario, seeds)
+    w, out = response["frequencies_rad_s"], math.inf
+    for axis in AXES:
+        if sum(response[axis]["crashed"]) > len(w) * len(response["seeds"]) / 2:
+            return 0.0
+        out = min(out, response_margins(w, response[axis]["response"])["delay_margin_s"])
+    return float(out)
+
+
 def latency_scenario(base: Scenario, extra_ms: float) -> Scenario:
     """``base`` with its actuation-latency range shifted by ``extra_ms`` [ms] (the robustness suite's axis)."""
     axis = next(a for a in ROBUSTNESS_AXES if a.name == "actuation_latency")

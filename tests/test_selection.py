@@ -61,3 +61,22 @@ def test_a_run_keeps_its_best_scoring_policy_with_the_learning_curve_off(tmp_pat
     assert json.loads((out / "selection.json").read_text())["chosen"] == best["step"]
     if best["step"] != meta["num_timesteps"]:  # the result is the selected policy, not the last one
         assert (out / "model.zip").read_bytes() == (out / "selected" / "model.zip").read_bytes()
+
+
+def test_with_margin_the_score_counts_the_pids_measured_delay_margin_over_the_policys():
+    from agents.selection import Selector
+    from controllers import CascadePID
+    from quad_attitude_env.env import QuadAttitudeEnv
+
+    with pytest.raises(ValueError, match="select.margin must be true or false"):
+        SelectionRule.from_dict({"margin": "yes"})
+    selector = Selector(SelectionRule(episodes=1, margin=True), "default")
+    assert 0.02 < selector.reference_margin < 0.03  # the PID's measured ~25 ms
+    env = QuadAttitudeEnv("default")
+    slow = CascadePID.from_env(env, "margins")
+    env.close()
+    selector.score(slow, 0)
+    entry = selector.history[-1]
+    ratio = selector.reference_margin / entry["measured_delay_margin_s"]
+    assert entry["score"] == pytest.approx(max(ratio, delay_score(entry["rmse_mean_deg"], selector.reference)))
+    assert selector.record()["rule"].endswith("counts as one more ratio")

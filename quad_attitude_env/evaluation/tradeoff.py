@@ -18,7 +18,6 @@ many seeds dominate.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -58,6 +57,7 @@ def policy_row(policy: Any, name: str, scenario: Any, seeds: Sequence[int], hard
     """One policy's cells, torque, ``hard`` crashes and worst-axis linear margins."""
     from ..env import QuadAttitudeEnv
     from .margins import linear_margins_of
+    from .registry import margin_tools
 
     env = QuadAttitudeEnv(make_scenario(scenario))
     margins = linear_margins_of({name: policy}, env)
@@ -67,23 +67,9 @@ def policy_row(policy: Any, name: str, scenario: Any, seeds: Sequence[int], hard
         "cells": cell_episodes(policy, scenario, seeds),
         "hard_crashes": hard_crashes(policy, hard_seeds),
         "delay_margin_s": None if worst is None else (worst["delay_margin_s"] if worst["closed_loop_stable"] else 0.0),
-        "measured_delay_margin_s": measured_delay_margin(policy, scenario),
+        "measured_delay_margin_s": margin_tools()[1].measured_delay_margin(policy, make_scenario(scenario)),
         "margins_error": margins["errors"].get(name),
     }
-
-
-def measured_delay_margin(policy: Any, scenario: Any) -> float:
-    """The worst axis' delay margin [s] of the loop measured by injection at the actuator (0 where more than half
-    of an axis' injection episodes crash)."""
-    from controllers import empirical_margins as E
-
-    response = E.loop_response(policy, make_scenario(scenario))
-    w, out = response["frequencies_rad_s"], math.inf
-    for axis in E.AXES:
-        if sum(response[axis]["crashed"]) > len(w) * len(response["seeds"]) / 2:
-            return 0.0
-        out = min(out, E.response_margins(w, response[axis]["response"])["delay_margin_s"])
-    return float(out)
 
 
 def verdict(row: Mapping[str, Any], reference: Mapping[str, Any]) -> dict[str, Any]:
