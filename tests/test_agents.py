@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import pickle
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -313,3 +314,15 @@ def test_integral_features_state_reset_and_predict():
     rate_err = batch[:, OBS_SLICES["ref_rates"]] - batch[:, OBS_SLICES["rates"]]
     np.testing.assert_allclose(f4[:, 31:34], np.tanh(rate_err / (10 * s)), rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(f4[:, 34:37], np.tanh(s4[:, 6:9] / s), rtol=1e-5, atol=1e-6)
+
+
+def test_ship_of_a_run_without_a_learning_curve_leaves_no_stale_curve(tiny_run: Path, tmp_path: Path):
+    from quad_attitude_env.evaluation.shipping import ship
+
+    (tmp_path / "tiny_learning_curve.png").write_bytes(b"an earlier agent's")
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    (run / "learning_curve.csv").write_text("timesteps,wall_s,rmse_mean_deg,return,terminations\n")  # --eval-freq 0
+    ship(run, "tiny", episodes=2, dest=tmp_path, baselines=("pid",))
+    assert (tmp_path / "tiny.zip").exists() and (tmp_path / "tiny.json").exists()
+    assert not (tmp_path / "tiny_learning_curve.png").exists() and not (tmp_path / "tiny_learning_curve.csv").exists()

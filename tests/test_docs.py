@@ -269,6 +269,8 @@ def small(command: str, variables: dict[str, str]) -> str | None:
         elif script == "benchmark.py":
             words = _set(words, "--quick")
             words = _set(words, "--repeats", "1")
+        elif script == "delay_tradeoff.py":
+            words = _set(words, "--episodes", "2")
         elif script == "fuzz.py":
             words = _set(_set(words, "--steps", "3000"), "--num-envs", "2")
         elif target == "rl_zoo3.train":

@@ -36,7 +36,8 @@ def ship(
     """Copy a finished run into ``dest`` as ``<name>.zip``, ``<name>_vecnormalize.pkl``, ``<name>.json`` (its
     meta plus an evaluation on seeds ``0..episodes-1`` of its training scenario — and of ``scenarios`` — against
     the ``baselines`` that are available, with paired bootstrap intervals of the mean 3-axis RMSE) and
-    ``<name>_learning_curve.png``. ``dest`` defaults to ``agents/pretrained/``. With the ``study`` the run was
+    ``<name>_learning_curve.png`` (the last two only for a run with learning-curve evaluations; an earlier
+    agent's of the same name are removed). ``dest`` defaults to ``agents/pretrained/``. With the ``study`` the run was
     picked from (:func:`quad_attitude_env.evaluation.study.evaluate_study`), the JSON also records it
     (:func:`study_record`)."""
     run_dir = Path(run_dir)
@@ -46,17 +47,21 @@ def ship(
     shutil.copyfile(run_dir / "model.zip", dest / f"{name}.zip")
     if (run_dir / "vecnormalize.pkl").exists():
         shutil.copyfile(run_dir / "vecnormalize.pkl", dest / f"{name}_vecnormalize.pkl")
-    if (run_dir / "learning_curve.csv").exists():
-        shutil.copyfile(run_dir / "learning_curve.csv", dest / f"{name}_learning_curve.csv")
+    curve = run_dir / "learning_curve.csv"
+    has_curve = curve.exists() and len(curve.read_text().splitlines()) > 1  # a header only: --eval-freq 0
+    for suffix in ("_learning_curve.csv", "_learning_curve.png"):  # an earlier agent's curve is not this one's
+        (dest / f"{name}{suffix}").unlink(missing_ok=True)
+    if has_curve:
+        shutil.copyfile(curve, dest / f"{name}_learning_curve.csv")
     meta["eval"] = {}
     if study is not None:
         meta["study"] = study_record(study)
     _write_json(dest / f"{name}.json", meta)  # load_agent reads the wrappers from it
     meta["eval"] = _evaluations(meta, dest / f"{name}.zip", name, scenarios, episodes, baselines)
     _write_json(dest / f"{name}.json", meta)
-    if (run_dir / "learning_curve.csv").exists():
+    if has_curve:
         first = next(iter(meta["eval"].values()))  # the training scenario's
-        plot_learning_curve(run_dir / "learning_curve.csv", dest / f"{name}_learning_curve.png", first, name)
+        plot_learning_curve(curve, dest / f"{name}_learning_curve.png", first, name)
     return dest / f"{name}.zip"
 
 
