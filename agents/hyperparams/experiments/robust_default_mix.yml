@@ -1,4 +1,4 @@
-# Learned control from scratch that keeps its delay margin: the `fast` recipe (PPO on the batched native vector
+# An experiment (robust.yml without `train` in the mix, with the gain penalty): learned control from scratch that keeps its delay margin: the `fast` recipe (PPO on the batched native vector
 # env, no imitation, no warm start, no classical base) with three additions aimed at the loop's gain:
 # - the CAPS spatial gain penalty on the actor (agents.regularized.GainPenaltyPolicy): E||dmu/ds||^2, the
 #   policy's feedback gain, is priced in the loss;
