@@ -32,6 +32,9 @@ from . import statistics as S
 
 NO_WORSE = 1.1
 """A cell is "no worse" than the reference's at most this ratio of mean RMSE."""
+MARGIN_RTOL = 1e-3
+"""Relative tolerance of "a delay margin at least the reference's" (the same loop through two code paths, e.g. a
+residual whose correction is still zero, differs from its base's in the last digits)."""
 NOMINAL = "nominal"
 
 
@@ -91,7 +94,7 @@ def verdict(row: Mapping[str, Any], reference: Mapping[str, Any]) -> dict[str, A
     margin_why = {}
     for key, method in (("delay_margin_s", "linear"), ("measured_delay_margin_s", "measured")):
         dm, ref_dm = row[key], reference[key]
-        ok = dm is not None and ref_dm is not None and dm >= ref_dm
+        ok = dm is not None and ref_dm is not None and dm >= ref_dm * (1.0 - MARGIN_RTOL)
         value = "unknown" if dm is None else f"{1e3 * dm:.1f} ms"
         margin_why[method] = [] if ok else [f"{method} delay margin {value} below the reference's {_ms(ref_dm)}"]
     return {"ratio": ratios, "nominal_paired": paired, "dominates": not why and not margin_why["measured"],
@@ -208,16 +211,18 @@ def markdown(result: Mapping[str, Any], shipped: Sequence[str] = ()) -> str:
             lines.append(f"| &nbsp; `{run}` | " + " | ".join(_row_cells(row, ref))
                          + f" | {_dms(row)} | {torque:.3f} | {row['hard_crashes']} | {_yes(row)} |")
     lines += ["", "Why a policy does not dominate the reference:", ""]
-    for name, row in [*result["policies"].items(), *[(r, x) for a in result["recipes"].values()
+    for name, row in [*result["policies"].items(), *[(f"{recipe}/{r}", x) for recipe, a in result["recipes"].items()
                                                        for r, x in a["runs"].items()]]:  # fmt: skip
         if row is not ref and row["why_not"]:
             lines.append(f"- `{name}`: " + "; ".join(row["why_not"]))
     return "\n".join(lines) + "\n"
 
 
-def figure(result: Mapping[str, Any], shipped: Sequence[str] = ()) -> bytes:
-    """Nominal RMSE against the worst delay cell's, both as ratios to the reference (log axes): single policies
-    as labelled markers, each recipe's seeds as small markers around its IQM; the reference at (1, 1)."""
+def figure(result: Mapping[str, Any], shipped: Sequence[str] = (), limits: tuple[float, float] = (0.4, 1.6)) -> bytes:
+    """Two panels, both against the nominal RMSE ratio to the reference: the worst delay cell's RMSE ratio (left)
+    and the measured delay margin (right). Single policies are labelled markers (a star if shipped, an x if it
+    crashes in some cell), each recipe's seeds small markers around its IQM; policies outside ``limits`` (the
+    ratio axes' range) are listed under the figure."""
     import io
 
     import matplotlib
@@ -225,36 +230,55 @@ def figure(result: Mapping[str, Any], shipped: Sequence[str] = ()) -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    def point(row):
-        r = row["ratio"]
-        worst = max(r[c] for c in DELAY_CELLS if c != NOMINAL)
-        crashed = any(any(row["cells"][c]["crashed"]) for c in DELAY_CELLS)
-        return r[NOMINAL], worst, crashed
+    ref_cells = result["policies"][result["reference"]]["cells"]
 
-    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    def ratios(cells):
+        return {c: float(np.mean(cells[c]["rmse_deg"]) / np.mean(ref_cells[c]["rmse_deg"])) for c in DELAY_CELLS}
+
+    def worst(r):
+        return max(v for c, v in r.items() if c != NOMINAL)
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 5.2))
+    outside = []
     for name, row in result["policies"].items():
-        x, y, crashed = point(row)
-        ax.scatter([x], [y], marker="*" if name in shipped else ("x" if crashed else "o"), s=90, color="k")
-        ax.annotate(name, (x, y), textcoords="offset points", xytext=(5, 4), fontsize=8)
+        r = ratios(row["cells"])
+        x, y, dm = r[NOMINAL], worst(r), 1e3 * row["measured_delay_margin_s"]
+        if not (limits[0] <= x <= limits[1] and limits[0] <= y <= limits[1]):
+            outside.append(f"{name} ({x:.1f}x, {y:.1f}x)")
+            continue
+        crashed = any(any(row["cells"][c]["crashed"]) for c in DELAY_CELLS)
+        marker = "*" if name in shipped else ("x" if crashed else "o")
+        for ax, yy in ((left, y), (right, dm)):
+            ax.scatter([x], [yy], marker=marker, s=110 if marker == "*" else 60, color="k", zorder=3)
+            ax.annotate(name, (x, yy), textcoords="offset points", xytext=(5, 4), fontsize=8)
     for i, (recipe, agg) in enumerate(result["recipes"].items()):
-        pts = np.array([point(r)[:2] for r in agg["runs"].values()])
         color = f"C{i}"
-        ax.scatter(pts[:, 0], pts[:, 1], s=18, color=color, alpha=0.6)
-        ref_cells = result["policies"][result["reference"]]["cells"]
-        ratios = {c: agg["cells"][c]["iqm_deg"][0] / np.mean(ref_cells[c]["rmse_deg"]) for c in DELAY_CELLS}
-        ax.scatter([ratios[NOMINAL]], [max(v for c, v in ratios.items() if c != NOMINAL)], s=120, color=color,
-                   edgecolor="k", label=f"{recipe} (IQM of {agg['seeds']} seeds)")  # fmt: skip
-    ax.axvline(1.0, color="0.6", lw=0.8)
-    ax.axhline(NO_WORSE, color="0.6", lw=0.8, ls="--")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel(f"nominal RMSE / {result['reference']}'s")
-    ax.set_ylabel(f"worst delay cell's RMSE / {result['reference']}'s (dashed: {NO_WORSE}x)")
-    ax.set_title("Accuracy against delay robustness (lower left is better; x: a crash in some cell)")
+        pts = [(ratios(r["cells"]), 1e3 * r["measured_delay_margin_s"]) for r in agg["runs"].values()]
+        left.scatter([p[NOMINAL] for p, _ in pts], [worst(p) for p, _ in pts], s=18, color=color, alpha=0.6)
+        right.scatter([p[NOMINAL] for p, _ in pts], [dm for _, dm in pts], s=18, color=color, alpha=0.6)
+        iqm = {c: agg["cells"][c]["iqm_deg"][0] / np.mean(ref_cells[c]["rmse_deg"]) for c in DELAY_CELLS}
+        left.scatter([iqm[NOMINAL]], [worst(iqm)], s=130, color=color, edgecolor="k", zorder=2,
+                     label=f"{recipe} (IQM of {agg['seeds']} seeds)")  # fmt: skip
+        right.scatter([iqm[NOMINAL]], [1e3 * agg["measured_delay_margin_s_iqm"]], s=130, color=color, edgecolor="k",
+                      zorder=2)  # fmt: skip
+    ref_dm = 1e3 * result["policies"][result["reference"]]["measured_delay_margin_s"]
+    left.axhline(NO_WORSE, color="0.6", lw=0.8, ls="--")
+    right.axhline(ref_dm, color="0.6", lw=0.8, ls="--")
+    for ax in (left, right):
+        ax.axvline(1.0, color="0.6", lw=0.8)
+        ax.set_xlim(*limits)
+        ax.set_xlabel(f"nominal RMSE / {result['reference']}'s (left of the line: more accurate)")
+    left.set_ylim(*limits)
+    left.set_ylabel(f"worst delay cell's RMSE / {result['reference']}'s (dashed: {NO_WORSE}x)")
+    right.set_ylabel(f"measured delay margin, worst axis [ms] (dashed: {result['reference']}'s)")
+    left.set_title("Accuracy against delay (lower left is better)")
+    right.set_title("Accuracy against margin (upper left is better)")
     if result["recipes"]:
-        ax.legend(fontsize=8, loc="upper left")
+        left.legend(fontsize=7, loc="upper left")
+    if outside:
+        fig.text(0.01, 0.01, "outside the ratio range: " + ", ".join(outside), fontsize=7)
     buf = io.BytesIO()
-    fig.tight_layout()
-    fig.savefig(buf, format="png", dpi=120)
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
     return buf.getvalue()
