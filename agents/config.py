@@ -37,11 +37,13 @@ ZOO_KEYS = (
     "vec_env_wrapper",
     "monitor_kwargs",
 )
-PROJECT_KEYS = ("algo", "mix", "mix_kwargs", "max_wall_s", "select")
+PROJECT_KEYS = ("algo", "mix", "mix_kwargs", "max_wall_s", "select", "imitation")
 """Keys of a hyperparameter file that this package's training reads and removes before the algorithm sees them:
 ``algo`` (an :data:`ALGOS` name; ``--algo`` overrides it), ``mix`` (a list of ``SCENARIO:N``, as ``--mix``),
 ``mix_kwargs`` (a list of env keyword mappings, as ``--mix-kwargs``), ``max_wall_s`` (the training wall-clock
-budget [s], as ``--max-wall-s``) and ``select`` (margin-aware checkpoint selection, :mod:`agents.selection`)."""
+budget [s], as ``--max-wall-s``), ``select`` (margin-aware checkpoint selection, :mod:`agents.selection`) and
+``imitation`` (settings of :func:`agents.imitation.imitate` for ``--imitate``: ``rounds``, ``epochs``, ``noise``,
+``batch_size``, ``learning_rate``)."""
 
 
 class LinearSchedule:
@@ -78,6 +80,8 @@ class Hyperparams:
     """The file's training wall-clock budget [s] (None: not given)."""
     select: dict[str, Any] | None = None
     """The file's ``select`` entry (:class:`agents.selection.SelectionRule` fields), or None: no selection."""
+    imitation: dict[str, Any] = field(default_factory=dict)
+    """The file's ``imitation`` entry: keyword arguments of :func:`agents.imitation.imitate` (empty: its defaults)."""
     algo_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments of the SB3 algorithm (``policy`` included), schedules and ``policy_kwargs`` built."""
     raw: dict[str, Any] = field(default_factory=dict)
@@ -164,6 +168,7 @@ def read_hyperparams(path: str | Path, env_id: str = ENV_ID) -> Hyperparams:
         mix_kwargs=_dict_list(hp.get("mix_kwargs"), "mix_kwargs", path),
         max_wall_s=_positive(hp.get("max_wall_s"), "max_wall_s", path),
         select=_select(hp.get("select"), path),
+        imitation=_imitation(hp.get("imitation"), path),
         algo_kwargs=algo,
         raw=raw,
     )
@@ -181,6 +186,18 @@ def _select(value: Any, path: Path) -> dict[str, Any] | None:
         SelectionRule.from_dict(value)
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{path}: {exc}") from exc
+    return dict(value)
+
+
+IMITATION_KEYS = ("rounds", "epochs", "noise", "batch_size", "learning_rate")
+
+
+def _imitation(value: Any, path: Path) -> dict[str, Any]:
+    """The ``imitation`` entry, checked for unknown keys (``ValueError`` naming the file and the valid keys)."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict) or set(value) - set(IMITATION_KEYS):
+        raise ValueError(f"{path}: imitation must be a mapping with keys from {list(IMITATION_KEYS)}, got {value!r}")
     return dict(value)
 
 

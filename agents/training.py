@@ -430,7 +430,7 @@ def train(cfg: TrainConfig) -> Path:
         if cfg.imitate is not None:
             from .imitation import imitate
 
-            record = imitate(model, cfg.imitate, "tuned", steps=cfg.imitate_steps, seed=cfg.seed)
+            record = imitate(model, cfg.imitate, "tuned", steps=cfg.imitate_steps, seed=cfg.seed, **hp.imitation)
             _write_json_atomic(out / "imitation.json", _jsonable(record))
             wall_offset = record["wall_s"]  # counted in the run's training wall time
             print(f"imitated {cfg.imitate}: action MSE per round {record['action_mse']}, {record['wall_s']} s")
