@@ -57,6 +57,11 @@ OBS_STEP = 1e-6
 envelope, ρ2∞ ≈ 3e-3 rad/s in ``tuned``, where Γ's curvature would bias a larger step)."""
 STATE_STEP = 1e-6
 """Central-difference step on the memory, relative to ``max(1, |m|)`` of each entry."""
+FLOAT32_STEPS = (3e-4, 1e-3)
+"""``(obs_step, state_step)`` for a policy that computes in float32: a central difference's rounding error is
+about ε₃₂·|value| / step (ε₃₂ ≈ 6e-8), 3e-3 of an integrator's gain at the default 1e-6, which moves a slow
+closed-loop pole (|z| ≈ 0.998) across the unit circle; at these steps it is ~1e-5, and the curvature error of the
+finest feature a learned agent has (tanh(e / 10 mrad)) ~(3e-4 / 1e-2)² / 3 = 3e-4."""
 FIXED_POINT_STEPS = 120
 """Steps the policy is stepped on one hover observation for its memory to settle (a learned agent's slowest memory,
 the rotor-lag estimate, contracts by e^(−dt/τ_m) ≈ 0.72 per step: 1e-17 after 120)."""
@@ -186,10 +191,12 @@ def finite_difference_jacobians(
 
 
 def policy_jacobians(policy: Any, observation: np.ndarray, state: Any) -> Jacobians:
-    """The policy's own :class:`Jacobians` if it is :class:`Linearizable`, else finite differences."""
+    """The policy's own :class:`Jacobians` if it is :class:`Linearizable`, else finite differences, with the
+    policy's ``finite_difference_steps`` ``(obs_step, state_step)`` if it declares them (a policy that computes
+    in float32 needs steps far above its rounding: :data:`FLOAT32_STEPS`)."""
     if callable(getattr(policy, "jacobians", None)):  # Linearizable
         return policy.jacobians(np.asarray(observation, dtype=float).reshape(OBS_DIM), state)
-    return finite_difference_jacobians(policy, observation, state)
+    return finite_difference_jacobians(policy, observation, state, *getattr(policy, "finite_difference_steps", ()))
 
 
 # ---- operating points ---------------------------------------------------------------------------------------

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.linear import FLOAT32_STEPS
 from quad_attitude_env.task import OBS_DIM
 
 HOST_FLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared")
@@ -74,6 +75,9 @@ class CPolicy:
     """A compiled exported policy behind ``predict`` (batch ``(n, 19)`` or one observation ``(19,)``); the state is
     an ``(n, qa_state_size())`` uint8 array, reset where ``episode_start`` is True (and by the C itself where the
     observation's time is ≤ 0). Actions are the C's float32 values."""
+
+    finite_difference_steps = FLOAT32_STEPS
+    """Its finite-difference steps for linearization (it computes in float32)."""
 
     def __init__(self, library: str | Path):
         self.path = Path(library)
