@@ -23,6 +23,8 @@ import yaml
 from quad_attitude_env.cli import check_writable_dir, option
 from quad_attitude_env.scenarios import SCENARIOS, make_scenario
 
+from .residual_policy import BASES
+
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 ENV_ID = "QuadAttitude-v0"
 
@@ -274,7 +276,7 @@ class TrainConfig:
         None,
         "warm start a PPO run by imitating this classical controller (its robust 'tuned' preset; DAgger, "
         "agents.imitation) before training",
-        choices=("pid", "ppn_pi"),
+        choices=BASES,
     )
     imitate_steps: int = option(200_000, "env steps per imitation round (2 rounds)")
     max_wall_s: float | None = option(

@@ -11,22 +11,21 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from controllers import pid, ppn_pi
+from controllers.laws import LiveView, law_named, residual_bases
 
-BASES = ("ppn_pi", "pid")
-"""Classical controllers a residual can sit on."""
-BASE_PRESETS = {"ppn_pi": tuple(sorted(ppn_pi.PRESETS)), "pid": tuple(sorted(pid.PRESETS))}
+BASES = LiveView(residual_bases)
+"""Classical laws a residual can sit on (``Law.residual_base``, :mod:`controllers.laws`)."""
+BASE_PRESETS = LiveView(lambda: {name: tuple(sorted(law.presets)) for name, law in residual_bases().items()})
 """The parameter presets of each base (``base_params`` by name)."""
 
 
 def make_base(env: gym.Env, base: str = "ppn_pi", base_params: str | dict | None = "tuned"):
-    """A classical controller built from ``env`` (dt, torque scale, nominal inertia): ``"ppn_pi"`` →
-    :class:`controllers.PPNPICascade`, ``"pid"`` → :class:`controllers.CascadePID`; ``base_params`` is a preset
-    name or a dict of fields."""
-    classes = {"ppn_pi": ppn_pi.PPNPICascade, "pid": pid.CascadePID}
-    if base not in classes:
-        raise ValueError(f"unknown residual base {base!r}; available: {sorted(classes)}")
-    return classes[base].from_env(env, params=base_params if base_params is not None else "tuned")
+    """A classical controller built from ``env`` (dt, torque scale, nominal inertia): the registered law ``base``
+    (``"ppn_pi"`` → :class:`controllers.PPNPICascade`, ``"pid"`` → :class:`controllers.CascadePID`, or any
+    law registered as a residual base); ``base_params`` is a preset name or a dict of fields."""
+    if base not in residual_bases():
+        raise ValueError(f"unknown residual base {base!r}; available: {sorted(residual_bases())}")
+    return law_named(base).build(env, base_params if base_params is not None else "tuned")
 
 
 def mix(base_action, residual, beta: float) -> np.ndarray:

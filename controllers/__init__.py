@@ -7,6 +7,8 @@
 - :class:`CascadePID` / :class:`PIDParams` — PX4-style cascade PID, gains tuned on ``default``: robust
   (``PIDParams.tuned()``, the default of ``CascadePID.from_env``) or nominal-only (``PIDParams.nominal()``).
 
+- :mod:`controllers.laws` — the one registry of classical laws (:class:`Law`: class, presets, policy names,
+  search space, C block, ONNX law, analytic loop, residual base); every consumer reads it.
 - :func:`stability_margins` — gain, phase, delay and disk margins of each axis's loop for any policy, linearized at
   its hover operating point (:mod:`controllers.linear`; the model-free measurement is
   :mod:`controllers.empirical_margins`).
@@ -16,12 +18,23 @@ Both controllers take one observation or a batch and keep per-env memory in the 
 """
 
 from .base import TUNED_GAINS_PATH, BatchController
-from .pid import CascadePID, PIDParams
+from .laws import LAWS, Law, law_named, law_of, register
+
+# The laws register in import order, and the evaluation lists their policies in that order.
+# isort: off
 from .ppn_pi import PPNPICascade, PPNPIParams, gamma, rho
+from .pid import CascadePID, PIDParams
+
+# isort: on
 
 __all__ = [
     "TUNED_GAINS_PATH",
     "BatchController",
+    "LAWS",
+    "Law",
+    "law_named",
+    "law_of",
+    "register",
     "CascadePID",
     "PIDParams",
     "PPNPICascade",

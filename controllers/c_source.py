@@ -1,6 +1,6 @@
 """The classical control laws as C99 (float32, libm only, no allocation), generated from a controller object.
 
-:func:`law_block` turns a :class:`~controllers.CascadePID` or :class:`~controllers.PPNPICascade` into a
+:func:`law_block` turns any registered classical law (its ``c_block``, :mod:`controllers.laws`) into a
 :class:`CBlock`: its constants (the object's own gains, envelope, clamps, filter coefficient, output scale, ``dt``),
 its state (integrators, filter) and a function ``<prefix>_step(state, fresh, obs, action)`` that computes the
 clipped action of one observation exactly as the Python law does, in float32. :func:`program` assembles blocks
@@ -24,8 +24,7 @@ import numpy as np
 
 from quad_attitude_env.task import OBS_DIM, OBS_SLICES
 
-from .pid import CascadePID
-from .ppn_pi import PPNPICascade
+from .laws import law_of
 
 ACT_DIM = 3
 OBS_COLUMNS = {name: s.start for name, s in OBS_SLICES.items()}
@@ -96,120 +95,20 @@ static void qa_feedforward(const float *obs, float ff[3]) {
 """
 
 
-def _per_axis(ctrl: Any) -> dict[str, np.ndarray]:
+def per_axis(ctrl: Any) -> dict[str, np.ndarray]:
     gains = {k: np.asarray(v, dtype=np.float64) for k, v in ctrl._gains.items()}
     if any(v.shape != (3,) for v in gains.values()):
         raise ValueError(f"{type(ctrl).__name__}: only a controller with one gain set exports (not a stacked one)")
     return gains
 
 
-def _pid_block(ctrl: CascadePID, prefix: str) -> CBlock:
-    g, p = _per_axis(ctrl), prefix.upper()
-    consts = "".join(c_array(f"{p}_{k.upper()}", g[k]) for k in CascadePID.GAINS)
-    consts += c_array(f"{p}_OUT_SCALE", ctrl._out_scale)
-    consts += f"static const float {p}_LPF = {c_float(ctrl._lpf)};\nstatic const float {p}_DT = {c_float(ctrl.dt)};\n"
-    ff = ctrl._feedforward
-    fn = f"""\
-/* Cascade PID (controllers.pid.CascadePID): attitude P -> rate setpoint, rate PID with D on the low-passed
-   measured rate, conditional integration and a clamped integrator. Writes the action clipped to [-1, 1]. */
-static void {prefix}_step({prefix}_state_t *s, int fresh, const float *obs, float action[3]) {{
-    float ff[3] = {{0.0f, 0.0f, 0.0f}};
-{"    qa_feedforward(obs, ff);" if ff else "    (void)ff;"}
-    for (int j = 0; j < 3; ++j) {{
-        const float z1 = obs[QA_ANGLE_ERROR + j], w = obs[QA_RATES + j];
-        const float sp = qa_clip({p}_ATT_P[j] * z1{" + ff[j]" if ff else ""}, -{p}_RATE_MAX[j], {p}_RATE_MAX[j]);
-        const float wf_prev = fresh ? w : s->wf[j];
-        const float wf = wf_prev + {p}_LPF * (w - wf_prev);
-        const float err = sp - w;
-        const float d = {p}_RATE_D[j] * (wf - wf_prev) / {p}_DT;
-        const float u = ({p}_RATE_P[j] * err + s->integ[j] - d) * {p}_OUT_SCALE[j];
-        const int pushes = (u >= 1.0f && err > 0.0f) || (u <= -1.0f && err < 0.0f);
-        const float step = pushes ? 0.0f : {p}_RATE_I[j] * err * {p}_DT;
-        s->integ[j] = qa_clip(s->integ[j] + step, -{p}_I_LIMIT[j], {p}_I_LIMIT[j]);
-        s->wf[j] = wf;
-        action[j] = qa_clip(u, -1.0f, 1.0f);
-    }}
-}}
-"""
-    desc = [
-        f"{prefix}: cascade PID, params {ctrl.params.to_dict()}",
-        f"  dt {ctrl.dt} s, D low-pass coefficient {ctrl._lpf!r}, output scale {list(ctrl._out_scale)}",
-    ]
-    return CBlock(prefix, consts, "    float integ[3];\n    float wf[3];\n", fn, desc)
-
-
-def _decay_groups(decay: np.ndarray) -> list[int]:
-    """For each axis, the first axis with the same decay rate (one ``expf`` per distinct rate)."""
-    return [next(k for k in range(3) if decay[k] == decay[j]) for j in range(3)]
-
-
-def _ppn_pi_block(ctrl: PPNPICascade, prefix: str) -> CBlock:
-    g, p = _per_axis(ctrl), prefix.upper()
-    consts = ""
-    for i in (1, 2):
-        consts += c_array(f"{p}_RHO{i}_SPAN", g[f"rho{i}_0"] - g[f"rho{i}_inf"])  # ρ0 − ρ∞, in float64
-        consts += c_array(f"{p}_RHO{i}_INF", g[f"rho{i}_inf"])
-    for k in ("lambda_p", "lambda_i", "k_p", "k_i", "upsilon_max"):
-        consts += c_array(f"{p}_{k.upper()}", g[k])
-    consts += c_array(f"{p}_OUT_SCALE", ctrl._out_scale)
-    consts += f"static const float {p}_DT = {c_float(ctrl.dt)};\n"
-    exps = []
-    for i in (1, 2):
-        decay = g[f"l{i}"]
-        groups = _decay_groups(decay)
-        for j in range(3):
-            if groups[j] == j:
-                exps.append(f"    const float e{i}_{j} = expf(-{c_float(decay[j])} * t);")
-        exps.append(f"    const float e{i}[3] = {{{', '.join(f'e{i}_{k}' for k in groups)}}};")
-    ff, aw = ctrl._feedforward, ctrl._anti_windup
-    fn = f"""\
-static float {prefix}_gamma(float y) {{
-    const float y2 = y * y;
-    return y * (1.0f + y2 * (1.0f / 3.0f + y2 / 5.0f));
-}}
-
-/* PPN-PI cascade (controllers.ppn_pi.PPNPICascade): normalized errors on the decaying envelopes, the quintic
-   Gamma, nonlinear PI outer (angle) and inner (rate) loops. Writes the action clipped to [-1, 1]. */
-static void {prefix}_step({prefix}_state_t *s, int fresh, const float *obs, float action[3]) {{
-    const float t = obs[QA_TIME];
-    float ff[3] = {{0.0f, 0.0f, 0.0f}};
-    (void)fresh;
-{"    qa_feedforward(obs, ff);" if ff else "    (void)ff;"}
-{chr(10).join(exps)}
-    for (int j = 0; j < 3; ++j) {{
-        const float clip = {p}_UPSILON_MAX[j];
-        const float y1 = obs[QA_ANGLE_ERROR + j] / ({p}_RHO1_SPAN[j] * e1[j] + {p}_RHO1_INF[j]);
-        float g1 = {prefix}_gamma(qa_clip(y1, -clip, clip));
-        const float alpha = {p}_LAMBDA_P[j] * g1 + {p}_LAMBDA_I[j] * s->i1[j]{" + ff[j]" if ff else ""};
-        const float y2 = (alpha - obs[QA_RATES + j]) / ({p}_RHO2_SPAN[j] * e2[j] + {p}_RHO2_INF[j]);
-        float g2 = {prefix}_gamma(qa_clip(y2, -clip, clip));
-        const float u = ({p}_K_P[j] * g2 + {p}_K_I[j] * s->i2[j]) * {p}_OUT_SCALE[j];
-{
-        '''        if ((u >= 1.0f && g1 > 0.0f) || (u <= -1.0f && g1 < 0.0f)) g1 = 0.0f;
-        if ((u >= 1.0f && g2 > 0.0f) || (u <= -1.0f && g2 < 0.0f)) g2 = 0.0f;'''
-        if aw
-        else ""
-    }
-        s->i1[j] += g1 * {p}_DT;
-        s->i2[j] += g2 * {p}_DT;
-        action[j] = qa_clip(u, -1.0f, 1.0f);
-    }}
-}}
-"""
-    desc = [
-        f"{prefix}: PPN-PI cascade, params {ctrl.params.to_dict()}",
-        f"  dt {ctrl.dt} s, Upsilon clip {list(g['upsilon_max'])}, output scale {list(ctrl._out_scale)}",
-    ]
-    return CBlock(prefix, consts, "    float i1[3];\n    float i2[3];\n", fn, desc)
-
-
 def law_block(ctrl: Any, prefix: str = "base") -> CBlock:
-    """The :class:`CBlock` of a classical controller object (its actual parameters)."""
-    if isinstance(ctrl, CascadePID):
-        return _pid_block(ctrl, prefix)
-    if isinstance(ctrl, PPNPICascade):
-        return _ppn_pi_block(ctrl, prefix)
-    raise TypeError(f"no C form for {type(ctrl).__name__} (classical: CascadePID, PPNPICascade)")
+    """The :class:`CBlock` of a classical controller object (its actual parameters): its law's ``c_block``
+    (:mod:`controllers.laws`)."""
+    law = law_of(ctrl)
+    if law is None or law.c_block is None:
+        raise TypeError(f"no C form for {type(ctrl).__name__} (a registered law with a c_block has one)")
+    return law.c_block(ctrl, prefix)
 
 
 def header(name: str) -> str:

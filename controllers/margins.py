@@ -52,97 +52,36 @@ state-space models; the controller realized with the law's own states, so no mod
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import control
 import numpy as np
-import scipy.linalg
-import scipy.optimize
 
+from quad_attitude_env.loops.plant import (  # noqa: F401  (re-exported: the plant and the margins live in the core)
+    AXES,
+    MARGIN_KEYS,
+    N_GRID,
+    W_MIN,
+    _crossings,
+    _plant_of,
+    attitude_plant,
+    frequency_response,
+    loop_margins,
+    nominal_latency_s,
+    zoh_with_delay,
+)
 from quad_attitude_env.scenarios import Scenario
-from quad_attitude_env.task import AttitudeTask
 
-from .pid import CascadePID
-from .ppn_pi import PPNPICascade
-
-AXES = ("roll", "pitch", "yaw")
-MARGIN_KEYS = ("gain_margin_db", "phase_margin_deg", "delay_margin_s", "crossover_rad_s")
-
-
-# ---- plant ------------------------------------------------------------------------------------------------
-def zoh_with_delay(a: np.ndarray, b: np.ndarray, c: np.ndarray, dt: float, delay_s: float = 0.0) -> control.StateSpace:
-    """Exact zero-order-hold discretization at ``dt`` [s] of ``ẋ = A·x + B·u(t − delay_s)``, ``y = C·x`` (SISO
-    input). With ``delay_s = m·dt + τ'`` (0 ≤ τ' < dt) the input history ``u[k−1] … u[k−m−1]`` joins the state:
-    ``x⁺ = Φ·x + Γ0·u[k − m] + Γ1·u[k − m − 1]``, Φ = e^{A·dt}, Γ0 = ∫_0^{dt−τ'} e^{A·s} ds·B,
-    Γ1 = e^{A·(dt−τ')}·∫_0^{τ'} e^{A·s} ds·B."""
-    if not math.isfinite(delay_s) or delay_s < 0:
-        raise ValueError(f"delay_s must be a finite number >= 0, got {delay_s!r}")
-    a, b, c = np.atleast_2d(a).astype(float), np.reshape(b, (-1, 1)).astype(float), np.atleast_2d(c).astype(float)
-    n = a.shape[0]
-    m = int(math.floor(delay_s / dt + 1e-12))
-    frac = max(delay_s - m * dt, 0.0)
-
-    def phi_gamma(h: float) -> tuple[np.ndarray, np.ndarray]:
-        blk = np.zeros((n + 1, n + 1))
-        blk[:n, :n], blk[:n, n:] = a * h, b * h
-        e = scipy.linalg.expm(blk)
-        return e[:n, :n], e[:n, n:]
-
-    phi, _ = phi_gamma(dt)
-    phi_rest, gamma0 = phi_gamma(dt - frac)
-    _, gamma_frac = phi_gamma(frac)
-    gamma1 = phi_rest @ gamma_frac
-    # state: x (n), then the input history u[k-1], ..., u[k-m-1] (m + 1 values)
-    h = m + 1
-    ad = np.zeros((n + h, n + h))
-    bd = np.zeros((n + h, 1))
-    ad[:n, :n] = phi
-    taps = {m: gamma0, m + 1: gamma1}  # input delayed by j steps enters through taps[j]
-    for j, g in taps.items():
-        if j == 0:
-            bd[:n] += g
-        else:
-            ad[:n, n + j - 1 : n + j] += g
-    bd[n, 0] = 1.0
-    for j in range(1, h):
-        ad[n + j, n + j - 1] = 1.0
-    cd = np.hstack((c, np.zeros((c.shape[0], h))))
-    return control.ss(ad, bd, cd, np.zeros((c.shape[0], 1)), dt)
-
-
-def attitude_plant(
-    inertia: float, motor_tau: float, torque_per_u: float, dt: float, delay_s: float = 0.0
-) -> control.StateSpace:
-    """One axis's discrete plant from the law's output u to (θ [rad], ω [rad/s]): torque ``torque_per_u·u``
-    [N·m] through the rotor lag ``1/(τ_m·s + 1)``, the body ``1/(J·s)`` and ``1/s``, ZOH at ``dt`` with the
-    loop delay ``delay_s`` [s] (:func:`zoh_with_delay`). States (τ, ω, θ)."""
-    a = np.array([[-1.0 / motor_tau, 0.0, 0.0], [1.0 / inertia, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    b = np.array([torque_per_u / motor_tau, 0.0, 0.0])
-    c = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
-    return zoh_with_delay(a, b, c, dt, delay_s)
-
-
-def nominal_latency_s(scenario: Scenario) -> float:
-    """The scenario's nominal loop latency [s]: actuation + sensing of its ``latency`` disturbance model if it
-    has one and it is enabled (a ``(low, high)`` range counts as its midpoint), else 0."""
-    latency = getattr(scenario.disturbances, "latency", None)
-    if latency is None or not getattr(latency, "enabled", True):
-        return 0.0
-    total = 0.0
-    for name in ("actuation_s", "sensing_s"):
-        v = getattr(latency, name, 0.0)
-        total += float(np.mean(v)) if np.ndim(v) else float(v)
-    return total
+from .laws import law_of
 
 
 # ---- controllers ------------------------------------------------------------------------------------------
-def _pi(kp: float, ki: float, dt: float) -> control.StateSpace:
+def discrete_pi(kp: float, ki: float, dt: float) -> control.StateSpace:
     """``kp + ki·dt/(z − 1)``: a PI with the controllers' left-rectangle integrator (state: the integral)."""
     return control.ss([[1.0]], [[dt]], [[ki]], [[kp]], dt)
 
 
-def _on(system: control.StateSpace, weights: tuple[float, float]) -> control.StateSpace:
+def fed_by(system: control.StateSpace, weights: tuple[float, float]) -> control.StateSpace:
     """``system`` fed by ``weights[0]·θ + weights[1]·ω``: a 1×2 system on (θ, ω) with ``system``'s states."""
     w = np.array([weights], dtype=float)
     return control.ss(system.A, system.B @ w, system.C, system.D @ w, system.dt)
@@ -150,99 +89,15 @@ def _on(system: control.StateSpace, weights: tuple[float, float]) -> control.Sta
 
 def controller_row(controller, axis: int) -> control.StateSpace:
     """The law of one axis linearized at zero error as a 1×2 discrete system K with ``u = −K·(θ, ω)`` (see the
-    module docstring), realized with the law's own states (no duplicated integrator). Supports
-    :class:`CascadePID` and :class:`PPNPICascade`."""
-    dt = controller.dt
-    p = controller.params
-    if isinstance(controller, CascadePID):
-        a, kd = controller._lpf, p.rate_d[axis]
-        # D on the filtered measurement: wf⁺ = wf + a·(ω − wf); D = kd·(wf_k − wf_{k−1})/dt, state wf_{k−1}
-        d_term = control.ss([[1.0 - a]], [[a]], [[-kd * a / dt]], [[kd * a / dt]], dt)
-        pi = _pi(p.rate_p[axis], p.rate_i[axis], dt)
-        return control.parallel(_on(pi, (p.att_p[axis], 1.0)), _on(d_term, (0.0, 1.0)))
-    if isinstance(controller, PPNPICascade):
-        inner = _pi(p.k_p[axis] / p.rho2_inf[axis], p.k_i[axis] / p.rho2_inf[axis], dt)
-        outer = _pi(p.lambda_p[axis] / p.rho1_inf[axis], p.lambda_i[axis] / p.rho1_inf[axis], dt)
-        # α − ω with α = −outer·θ (zero reference); u = inner·(α − ω) = −inner·(outer·θ + ω)
-        rate_error = control.parallel(_on(outer, (1.0, 0.0)), control.ss([], [], [], [[0.0, 1.0]], dt))
-        return control.series(rate_error, inner)
-    raise TypeError(f"stability_margins supports CascadePID and PPNPICascade, got {type(controller).__name__}")
-
-
-# ---- margins ----------------------------------------------------------------------------------------------
-N_GRID = 4000
-"""Log-spaced frequencies from :data:`W_MIN` to the Nyquist frequency on which crossings are bracketed."""
-W_MIN = 1e-3
-"""Lowest frequency searched for crossings [rad/s]."""
-
-
-def _crossings(f, w: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Roots of the scalar function ``f`` bracketed by the sign changes of ``values = f(w)`` (refined by Brent)."""
-    idx = np.nonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0)[0]
-    return np.array([scipy.optimize.brentq(f, w[i], w[i + 1], xtol=1e-12, rtol=1e-13) for i in idx])
-
-
-def frequency_response(loop: control.StateSpace, w: np.ndarray) -> np.ndarray:
-    """``L(exp(jω·dt))`` of a discrete SISO state-space ``loop`` at frequencies ``w`` [rad/s], exactly
-    (``C·(zI − A)⁻¹·B + D``, one batched solve; python-control's evaluation solves one frequency at a time)."""
-    z = np.exp(1j * np.asarray(w, dtype=float).reshape(-1) * float(loop.dt))
-    a, b, c, d = (np.asarray(m, dtype=float) for m in (loop.A, loop.B, loop.C, loop.D))
-    resolvent = z[:, None, None] * np.eye(a.shape[0]) - a
-    x = np.linalg.solve(resolvent, np.broadcast_to(b.astype(complex), (z.size, *b.shape)))
-    return (c @ x)[:, 0, 0] + d[0, 0]
-
-
-def loop_margins(loop: control.StateSpace) -> dict[str, Any]:
-    """Margins of a discrete SISO loop ``loop`` (negative feedback ``1/(1 + L)``); keys :data:`MARGIN_KEYS`
-    plus ``closed_loop_stable`` (definitions in the module docstring).
-
-    The crossings are found on the exact frequency response ``L(exp(jω·dt))`` of the state-space model
-    (bracketed on a log grid, refined by Brent's method), not by ``control.stability_margins``: python-control
-    0.10.2 loses or misplaces crossings on these loops once a fractional delay is in (its polynomial method
-    finds no gain crossing with 12.3 ms and a phase margin of −9.6° instead of 12.1° with 20 ms; its FRD
-    method interpolates), while it agrees with the exact response to 1e-3° without delay."""
-    dt = float(loop.dt)
-    response = lambda x: complex(frequency_response(loop, np.array([x]))[0])  # noqa: E731
-    w = np.geomspace(W_MIN, np.pi / dt * (1.0 - 1e-9), N_GRID)
-    h = frequency_response(loop, w)
-    w_gain = _crossings(lambda x: abs(response(x)) - 1.0, w, np.abs(h) - 1.0)
-    w_phase = _crossings(lambda x: response(x).imag, w, h.imag)
-    at_phase = np.array([response(x) for x in w_phase])
-    gains = list(-1.0 / at_phase[at_phase.real < 0].real)  # critical gain factors on the negative real axis
-    at_nyquist = frequency_response(loop, np.array([np.pi / dt]))[
-        0
-    ].real  # z = −1 is real: a crossing exactly at the Nyquist frequency
-    if at_nyquist < 0:
-        gains.append(-1.0 / at_nyquist)
-    gain_margin = float(np.min(np.abs(20.0 * np.log10(gains)))) if gains else math.inf
-    if w_gain.size:
-        pm = np.array([180.0 + math.degrees(np.angle(response(x))) for x in w_gain])  # in (0, 360]
-        i = int(np.argmin(np.where(pm > 180.0, pm - 360.0, pm)))
-        phase_margin, crossover = float(pm[i] - 360.0 if pm[i] > 180.0 else pm[i]), float(w_gain[i])
-        delay_margin = float(np.min(np.deg2rad(np.mod(pm, 360.0)) / w_gain))
-    else:
-        phase_margin, crossover, delay_margin = math.inf, math.nan, math.inf
-    closed = control.feedback(loop, 1)
-    radius = float(np.abs(closed.poles()).max())
-    stable = radius < 1.0
-    if not stable:
-        gain_margin, delay_margin = -gain_margin, 0.0
-    return {
-        "gain_margin_db": gain_margin,
-        "phase_margin_deg": phase_margin,
-        "delay_margin_s": delay_margin,
-        "crossover_rad_s": crossover,
-        "closed_loop_stable": stable,
-        "spectral_radius": radius,
-    }
-
-
-def _plant_of(env) -> tuple[Scenario, np.ndarray]:
-    """(scenario, env torque scale [N·m per unit action]) of a gym env, a vector env or a :class:`Scenario`."""
-    if isinstance(env, Scenario):
-        return env, np.asarray(AttitudeTask(env).torque_scale, dtype=float)
-    base = getattr(env, "unwrapped", env)
-    return base.scenario, np.asarray(base.torque_scale, dtype=float)
+    module docstring), realized with the law's own states (no duplicated integrator): its law's ``linear_row``
+    (:mod:`controllers.laws`); a law without one gets its margins from :mod:`controllers.linear`
+    (:func:`analytic_margins`)."""
+    law = law_of(controller)
+    if law is None:
+        raise TypeError(f"controller_row needs a registered classical law, got {type(controller).__name__}")
+    if law.linear_row is None:
+        raise TypeError(f"law {law.name!r} has no analytic loop (its margins come from controllers.linear)")
+    return law.linear_row(controller, axis)
 
 
 def loop_transfer(controller, env, axis: int, extra_delay_s: float = 0.0) -> control.StateSpace:
@@ -260,9 +115,15 @@ def loop_transfer(controller, env, axis: int, extra_delay_s: float = 0.0) -> con
 
 def analytic_margins(controller, env) -> dict[str, dict[str, Any]]:
     """Per axis ("roll", "pitch", "yaw"): ``{gain_margin_db, phase_margin_deg, delay_margin_s, crossover_rad_s,
-    closed_loop_stable, spectral_radius}`` of ``controller`` (a :class:`CascadePID` or :class:`PPNPICascade`) on
-    ``env`` (a gym env, vector env or :class:`Scenario`: nominal plant, control rate and latency), from the
-    law's analytic loop at zero error (:func:`loop_transfer`)."""
+    closed_loop_stable, spectral_radius}`` of a classical ``controller`` on ``env`` (a gym env, vector env or
+    :class:`Scenario`: nominal plant, control rate and latency), from the law's analytic loop at zero error
+    (:func:`loop_transfer`); a law without an analytic loop (``Law.linear_row`` None) is linearized by
+    :func:`controllers.linear.stability_margins` (its Jacobians, or finite differences of its ``predict``)."""
+    law = law_of(controller)
+    if law is not None and law.linear_row is None:
+        from .linear import stability_margins
+
+        return stability_margins(controller, env)
     return {name: loop_margins(loop_transfer(controller, env, j)) for j, name in enumerate(AXES)}
 
 
@@ -291,7 +152,7 @@ def describing_gain(amplitude: float, upsilon_max: float, n: int = 512) -> float
 class _UpsilonProbe:
     """A PPN-PI cascade that also keeps (Υ1, Υ2) of every ``predict`` call (its state's last normalized errors)."""
 
-    def __init__(self, controller: PPNPICascade):
+    def __init__(self, controller: Any):
         self.controller = controller
         self.upsilon: list[np.ndarray] = []
 
@@ -301,7 +162,7 @@ class _UpsilonProbe:
         return action, state
 
 
-def operating_point(controller: PPNPICascade, scenario: Scenario, seeds) -> dict[str, Any]:
+def operating_point(controller: Any, scenario: Scenario, seeds) -> dict[str, Any]:
     """PPN-PI's loops as they fly: ``controller`` on one episode of ``scenario`` per seed (the env core's
     ``rollout_batch``), Υ1 and Υ2 of every step until each episode ends. Per loop (:data:`LOOPS`) and axis:
 
@@ -316,8 +177,8 @@ def operating_point(controller: PPNPICascade, scenario: Scenario, seeds) -> dict
     ``linear_fraction ≥`` :data:`REPRESENTATIVE_FRACTION`."""
     from quad_attitude_env.rollout import METRICS, rollout_batch
 
-    if not isinstance(controller, PPNPICascade):
-        raise TypeError(f"operating_point needs a PPNPICascade, got {type(controller).__name__}")
+    if not callable(getattr(controller, "normalized_errors", None)):
+        raise TypeError(f"operating_point needs a PPN-PI cascade (normalized errors), got {type(controller).__name__}")
     seeds = [int(s) for s in seeds]
     probe = _UpsilonProbe(controller)
     trajectories = rollout_batch(probe, None, seeds, scenario=scenario, fingerprints=False, record=METRICS)
@@ -340,7 +201,7 @@ def operating_point(controller: PPNPICascade, scenario: Scenario, seeds) -> dict
         lambda_p=tuple(np.asarray(p.lambda_p) * n1), lambda_i=tuple(np.asarray(p.lambda_i) * n1),
         k_p=tuple(np.asarray(p.k_p) * n2), k_i=tuple(np.asarray(p.k_i) * n2),
     )  # fmt: skip
-    effective = PPNPICascade(scaled, dt=controller.dt, torque_scale=controller.torque_scale,
+    effective = type(controller)(scaled, dt=controller.dt, torque_scale=controller.torque_scale,
                              inertia=controller.inertia)  # fmt: skip
     return {
         "loops": per_loop,

@@ -38,6 +38,7 @@ import numpy as np
 
 from quad_attitude_env.task import OBS_SLICES
 
+from . import onnx_ops as ox
 from .base import (
     ERR_COL,
     RATE_COL,
@@ -52,6 +53,9 @@ from .base import (
     load_tuned,
     pushes_saturation,
 )
+from .c_source import CBlock, c_array, c_float, per_axis
+from .laws import Law, register
+from .space import RP, YAW, SearchSpace
 
 _RATE, _ERR = OBS_SLICES["rates"], OBS_SLICES["angle_error"]
 
@@ -194,3 +198,95 @@ class CascadePID(BatchController):
         ]
         action, integ, wf = zip(*cols)
         return action, [*integ, *wf, 1.0]
+
+
+# ---- its forms for export and margins, and its registration ----------------------------------------------
+def c_block(ctrl: CascadePID, prefix: str) -> CBlock:
+    """The law in C99 (:mod:`controllers.c_source`): constants, state and ``<prefix>_step``."""
+    g, p = per_axis(ctrl), prefix.upper()
+    consts = "".join(c_array(f"{p}_{k.upper()}", g[k]) for k in CascadePID.GAINS)
+    consts += c_array(f"{p}_OUT_SCALE", ctrl._out_scale)
+    consts += f"static const float {p}_LPF = {c_float(ctrl._lpf)};\nstatic const float {p}_DT = {c_float(ctrl.dt)};\n"
+    ff = ctrl._feedforward
+    fn = f"""\
+/* Cascade PID (controllers.pid.CascadePID): attitude P -> rate setpoint, rate PID with D on the low-passed
+   measured rate, conditional integration and a clamped integrator. Writes the action clipped to [-1, 1]. */
+static void {prefix}_step({prefix}_state_t *s, int fresh, const float *obs, float action[3]) {{
+    float ff[3] = {{0.0f, 0.0f, 0.0f}};
+{"    qa_feedforward(obs, ff);" if ff else "    (void)ff;"}
+    for (int j = 0; j < 3; ++j) {{
+        const float z1 = obs[QA_ANGLE_ERROR + j], w = obs[QA_RATES + j];
+        const float sp = qa_clip({p}_ATT_P[j] * z1{" + ff[j]" if ff else ""}, -{p}_RATE_MAX[j], {p}_RATE_MAX[j]);
+        const float wf_prev = fresh ? w : s->wf[j];
+        const float wf = wf_prev + {p}_LPF * (w - wf_prev);
+        const float err = sp - w;
+        const float d = {p}_RATE_D[j] * (wf - wf_prev) / {p}_DT;
+        const float u = ({p}_RATE_P[j] * err + s->integ[j] - d) * {p}_OUT_SCALE[j];
+        const int pushes = (u >= 1.0f && err > 0.0f) || (u <= -1.0f && err < 0.0f);
+        const float step = pushes ? 0.0f : {p}_RATE_I[j] * err * {p}_DT;
+        s->integ[j] = qa_clip(s->integ[j] + step, -{p}_I_LIMIT[j], {p}_I_LIMIT[j]);
+        s->wf[j] = wf;
+        action[j] = qa_clip(u, -1.0f, 1.0f);
+    }}
+}}
+"""
+    desc = [
+        f"{prefix}: cascade PID, params {ctrl.params.to_dict()}",
+        f"  dt {ctrl.dt} s, D low-pass coefficient {ctrl._lpf!r}, output scale {list(ctrl._out_scale)}",
+    ]
+    return CBlock(prefix, consts, "    float integ[3];\n    float wf[3];\n", fn, desc)
+
+
+def onnx_law(g: ox.Graph, ctrl: CascadePID, obs: str, st: ox.State, fresh: str) -> str:
+    """The law as ONNX nodes on ``g`` (:mod:`controllers.onnx_ops`); returns the clipped action."""
+    k = {n: np.asarray(v, np.float64) for n, v in ctrl._gains.items()}
+    integ, wf_old = st.take(3, fresh), st.take(3, fresh)
+    z1, w = ox.block(g, obs, "angle_error"), ox.block(g, obs, "rates")
+    sp = g.bin("Mul", z1, k["att_p"])
+    if ctrl._feedforward:
+        sp = g.op("Add", sp, ox.feedforward(g, obs))
+    sp = g.clip(sp, -k["rate_max"], k["rate_max"])
+    wf_prev = g.op("Where", fresh, w, wf_old)
+    wf = g.op("Add", wf_prev, g.bin("Mul", g.op("Sub", w, wf_prev), np.float32(ctrl._lpf)))
+    err = g.op("Sub", sp, w)
+    d = g.bin("Div", g.bin("Mul", g.op("Sub", wf, wf_prev), k["rate_d"]), np.float32(ctrl.dt))
+    u = g.bin("Mul", g.op("Sub", g.op("Add", g.bin("Mul", err, k["rate_p"]), integ), d), ctrl._out_scale)
+    step = g.op(
+        "Where", ox.pushes(g, u, err), g.const(0.0), g.bin("Mul", g.bin("Mul", err, k["rate_i"]), np.float32(ctrl.dt))
+    )
+    st.put(g.clip(g.op("Add", integ, step), -k["i_limit"], k["i_limit"]))
+    st.put(wf)
+    return g.clip(u, -1.0, 1.0)
+
+
+def linear_row(controller: CascadePID, axis: int):
+    """Axis ``axis`` linearized at zero error as a 1×2 discrete system on (θ, ω) (:mod:`controllers.margins`):
+    ``C_ω = K_p + K_i·dt/(z − 1) + K_d·a·(z − 1)/(dt·(z − (1 − a)))`` and ``C_θ = K_att·(K_p + K_i·dt/(z − 1))``."""
+    import control
+
+    from .margins import discrete_pi, fed_by
+
+    dt, p = controller.dt, controller.params
+    a, kd = controller._lpf, p.rate_d[axis]
+    # D on the filtered measurement: wf⁺ = wf + a·(ω − wf); D = kd·(wf_k − wf_{k−1})/dt, state wf_{k−1}
+    d_term = control.ss([[1.0 - a]], [[a]], [[-kd * a / dt]], [[kd * a / dt]], dt)
+    pi = discrete_pi(p.rate_p[axis], p.rate_i[axis], dt)
+    return control.parallel(fed_by(pi, (p.att_p[axis], 1.0)), fed_by(d_term, (0.0, 1.0)))
+
+
+LAW = register(
+    Law(
+        name="pid",
+        cls=CascadePID,
+        policies={"pid": "tuned", "pid_nominal": "nominal", "pid_margins": "margins"},
+        space=SearchSpace(
+            controller=CascadePID,
+            start=PIDParams(rate_d=(0.7, 0.7, 0.05)),  # yaw D 0 -> 0.05 so that its log exists
+            dims=tuple((f, ax) for f in ("att_p", "rate_p", "rate_i", "rate_d") for ax in (RP, YAW)),
+        ),
+        c_block=c_block,
+        onnx_law=onnx_law,
+        linear_row=linear_row,
+    )
+)
+"""The cascade PID in the law registry (:mod:`controllers.laws`)."""

@@ -75,6 +75,7 @@ import numpy as np
 from quad_attitude_env.metrics import rho as performance_bound
 from quad_attitude_env.task import OBS_SLICES
 
+from . import onnx_ops as ox
 from .base import (
     ERR_COL,
     RATE_COL,
@@ -90,6 +91,9 @@ from .base import (
     load_tuned,
     pushes_saturation,
 )
+from .c_source import CBlock, c_array, c_float, per_axis
+from .laws import Law, register
+from .space import RP, YAW, SearchSpace
 
 _RATE, _ERR, _TIME = OBS_SLICES["rates"], OBS_SLICES["angle_error"], OBS_SLICES["time"]
 UPSILON_CLIP = 1e6
@@ -277,3 +281,151 @@ class PPNPICascade(BatchController):
         passed to the :meth:`predict` call that returned ``state``. |Υ| ≥ 1 is an envelope violation."""
         state = np.atleast_2d(np.asarray(state, dtype=float))
         return state[:, 6:9].copy(), state[:, 9:12].copy()
+
+
+# ---- its forms for export and margins, and its registration ----------------------------------------------
+def _decay_groups(decay: np.ndarray) -> list[int]:
+    """For each axis, the first axis with the same decay rate (one ``expf`` per distinct rate)."""
+    return [next(k for k in range(3) if decay[k] == decay[j]) for j in range(3)]
+
+
+def c_block(ctrl: PPNPICascade, prefix: str) -> CBlock:
+    """The law in C99 (:mod:`controllers.c_source`): constants, state and ``<prefix>_step``."""
+    g, p = per_axis(ctrl), prefix.upper()
+    consts = ""
+    for i in (1, 2):
+        consts += c_array(f"{p}_RHO{i}_SPAN", g[f"rho{i}_0"] - g[f"rho{i}_inf"])  # ρ0 − ρ∞, in float64
+        consts += c_array(f"{p}_RHO{i}_INF", g[f"rho{i}_inf"])
+    for k in ("lambda_p", "lambda_i", "k_p", "k_i", "upsilon_max"):
+        consts += c_array(f"{p}_{k.upper()}", g[k])
+    consts += c_array(f"{p}_OUT_SCALE", ctrl._out_scale)
+    consts += f"static const float {p}_DT = {c_float(ctrl.dt)};\n"
+    exps = []
+    for i in (1, 2):
+        decay = g[f"l{i}"]
+        groups = _decay_groups(decay)
+        for j in range(3):
+            if groups[j] == j:
+                exps.append(f"    const float e{i}_{j} = expf(-{c_float(decay[j])} * t);")
+        exps.append(f"    const float e{i}[3] = {{{', '.join(f'e{i}_{k}' for k in groups)}}};")
+    ff, aw = ctrl._feedforward, ctrl._anti_windup
+    fn = f"""\
+static float {prefix}_gamma(float y) {{
+    const float y2 = y * y;
+    return y * (1.0f + y2 * (1.0f / 3.0f + y2 / 5.0f));
+}}
+
+/* PPN-PI cascade (controllers.ppn_pi.PPNPICascade): normalized errors on the decaying envelopes, the quintic
+   Gamma, nonlinear PI outer (angle) and inner (rate) loops. Writes the action clipped to [-1, 1]. */
+static void {prefix}_step({prefix}_state_t *s, int fresh, const float *obs, float action[3]) {{
+    const float t = obs[QA_TIME];
+    float ff[3] = {{0.0f, 0.0f, 0.0f}};
+    (void)fresh;
+{"    qa_feedforward(obs, ff);" if ff else "    (void)ff;"}
+{chr(10).join(exps)}
+    for (int j = 0; j < 3; ++j) {{
+        const float clip = {p}_UPSILON_MAX[j];
+        const float y1 = obs[QA_ANGLE_ERROR + j] / ({p}_RHO1_SPAN[j] * e1[j] + {p}_RHO1_INF[j]);
+        float g1 = {prefix}_gamma(qa_clip(y1, -clip, clip));
+        const float alpha = {p}_LAMBDA_P[j] * g1 + {p}_LAMBDA_I[j] * s->i1[j]{" + ff[j]" if ff else ""};
+        const float y2 = (alpha - obs[QA_RATES + j]) / ({p}_RHO2_SPAN[j] * e2[j] + {p}_RHO2_INF[j]);
+        float g2 = {prefix}_gamma(qa_clip(y2, -clip, clip));
+        const float u = ({p}_K_P[j] * g2 + {p}_K_I[j] * s->i2[j]) * {p}_OUT_SCALE[j];
+{
+        '''        if ((u >= 1.0f && g1 > 0.0f) || (u <= -1.0f && g1 < 0.0f)) g1 = 0.0f;
+        if ((u >= 1.0f && g2 > 0.0f) || (u <= -1.0f && g2 < 0.0f)) g2 = 0.0f;'''
+        if aw
+        else ""
+    }
+        s->i1[j] += g1 * {p}_DT;
+        s->i2[j] += g2 * {p}_DT;
+        action[j] = qa_clip(u, -1.0f, 1.0f);
+    }}
+}}
+"""
+    desc = [
+        f"{prefix}: PPN-PI cascade, params {ctrl.params.to_dict()}",
+        f"  dt {ctrl.dt} s, Upsilon clip {list(g['upsilon_max'])}, output scale {list(ctrl._out_scale)}",
+    ]
+    return CBlock(prefix, consts, "    float i1[3];\n    float i2[3];\n", fn, desc)
+
+
+def _onnx_gamma(g: ox.Graph, y: str) -> str:
+    y2 = g.op("Mul", y, y)
+    inner = g.bin("Add", g.bin("Div", y2, np.float32(5.0)), np.float32(1.0 / 3.0))
+    return g.op("Mul", y, g.bin("Add", g.op("Mul", y2, inner), np.float32(1.0)))
+
+
+def onnx_law(g: ox.Graph, ctrl: PPNPICascade, obs: str, st: ox.State, fresh: str) -> str:
+    """The law as ONNX nodes on ``g`` (:mod:`controllers.onnx_ops`); returns the clipped action."""
+    k = {n: np.asarray(v, np.float64) for n, v in ctrl._gains.items()}
+    i1, i2 = st.take(3, fresh), st.take(3, fresh)
+    t = g.cols(obs, ox.COL["time"], ox.COL["time"] + 1)
+
+    def rho(i: int) -> str:
+        e = g.op("Exp", g.bin("Mul", t, -k[f"l{i}"]))
+        return g.bin("Add", g.bin("Mul", e, k[f"rho{i}_0"] - k[f"rho{i}_inf"]), k[f"rho{i}_inf"])
+
+    c = k["upsilon_max"]
+    g1 = _onnx_gamma(g, g.clip(g.op("Div", ox.block(g, obs, "angle_error"), rho(1)), -c, c))
+    alpha = g.op("Add", g.bin("Mul", g1, k["lambda_p"]), g.bin("Mul", i1, k["lambda_i"]))
+    if ctrl._feedforward:
+        alpha = g.op("Add", alpha, ox.feedforward(g, obs))
+    g2 = _onnx_gamma(g, g.clip(g.op("Div", g.op("Sub", alpha, ox.block(g, obs, "rates")), rho(2)), -c, c))
+    u = g.bin("Mul", g.op("Add", g.bin("Mul", g2, k["k_p"]), g.bin("Mul", i2, k["k_i"])), ctrl._out_scale)
+    if ctrl._anti_windup:
+        zero = g.const(0.0)
+        g1 = g.op("Where", ox.pushes(g, u, g1), zero, g1)
+        g2 = g.op("Where", ox.pushes(g, u, g2), zero, g2)
+    st.put(g.op("Add", i1, g.bin("Mul", g1, np.float32(ctrl.dt))))
+    st.put(g.op("Add", i2, g.bin("Mul", g2, np.float32(ctrl.dt))))
+    return g.clip(u, -1.0, 1.0)
+
+
+def linear_row(controller: PPNPICascade, axis: int):
+    """Axis ``axis`` linearized at zero error as a 1×2 discrete system on (θ, ω) (:mod:`controllers.margins`):
+    Γ'(0) = 1 and ρ = ρ∞, so ``C_ω = (K_P + K_I·dt/(z − 1))/ρ2∞`` and ``C_θ = C_ω·(Λ_P + Λ_I·dt/(z − 1))/ρ1∞``."""
+    import control
+
+    from .margins import discrete_pi, fed_by
+
+    dt, p = controller.dt, controller.params
+    inner = discrete_pi(p.k_p[axis] / p.rho2_inf[axis], p.k_i[axis] / p.rho2_inf[axis], dt)
+    outer = discrete_pi(p.lambda_p[axis] / p.rho1_inf[axis], p.lambda_i[axis] / p.rho1_inf[axis], dt)
+    # α − ω with α = −outer·θ (zero reference); u = inner·(α − ω) = −inner·(outer·θ + ω)
+    rate_error = control.parallel(fed_by(outer, (1.0, 0.0)), control.ss([], [], [], [[0.0, 1.0]], dt))
+    return control.series(rate_error, inner)
+
+
+def operating_point(controller: PPNPICascade, scenario, seeds):
+    """Its loops as they fly (:func:`controllers.margins.operating_point`)."""
+    from .margins import operating_point as measure
+
+    return measure(controller, scenario, seeds)
+
+
+LAW = register(
+    Law(
+        name="ppn_pi",
+        cls=PPNPICascade,
+        policies={"ppn_pi": "paper", "ppn_pi_tuned": "tuned", "ppn_pi_nominal": "nominal", "ppn_pi_margins": "margins"},
+        space=SearchSpace(
+            controller=PPNPICascade,
+            start=PPNPIParams.paper(upsilon_max=2.0),
+            dims=(
+                *(
+                    (f, ax)
+                    for f in ("lambda_p", "lambda_i", "k_p", "k_i", "rho1_scale", "rho2_scale")
+                    for ax in (RP, YAW)
+                ),
+                ("upsilon_max", None),
+            ),
+            fixed={"anti_windup": True, "feedforward": True, "units": "accel"},
+        ),
+        c_block=c_block,
+        onnx_law=onnx_law,
+        linear_row=linear_row,
+        operating_point=operating_point,
+    )
+)
+"""The PPN-PI cascade in the law registry (:mod:`controllers.laws`)."""

@@ -65,9 +65,9 @@ from quad_attitude_env.scenarios import Scenario, make_scenario
 from quad_attitude_env.task import AttitudeTask
 
 from .base import TUNED_GAINS_PATH, load_tuned
+from .laws import LAWS, LiveView
 from .margins import AXES, analytic_margins
-from .pid import CascadePID, PIDParams
-from .ppn_pi import PPNPICascade, PPNPIParams
+from .space import RP, SCALES, SPAN, YAW, SearchSpace  # noqa: F401  (re-exported)
 from .study_workers import (
     Heartbeat,
     ask,
@@ -80,8 +80,6 @@ from .study_workers import (
     worker_id,
 )
 
-SPAN = 30.0
-"""Each log-gain ranges over [start/SPAN, start·SPAN]."""
 INFEASIBLE_COST = 1000.0
 """Objective floor of an infeasible trial (a margin violation, or under the simulation criterion a crash or an
 RMSE ratio above k in any cell; a crash under the margin criterion costs at most 2·crash_penalty)."""
@@ -230,80 +228,8 @@ def run_criterion(
 
 
 # ---- search spaces ----------------------------------------------------------------------------------------
-RP, YAW = (0, 1), (2,)
-SCALES = {"rho1_scale": ("rho1_0", "rho1_inf"), "rho2_scale": ("rho2_0", "rho2_inf")}
-"""Pseudo-fields: a factor on both ρ0 and ρ∞ of a PPN-PI loop."""
-
-
-@dataclass(frozen=True)
-class SearchSpace:
-    """What is tuned for one controller: log-gains ``dims`` (field, axes; axes None for a scalar field) around
-    ``start``, with ``fixed`` fields set on every candidate."""
-
-    controller: type
-    start: Any
-    dims: tuple[tuple[str, tuple[int, ...] | None], ...]
-    fixed: dict[str, Any] = dataclasses.field(default_factory=dict)
-
-    @staticmethod
-    def param_name(field: str, axes: tuple[int, ...] | None) -> str:
-        return field if axes is None else f"{field}_{'rp' if axes == RP else 'yaw'}"
-
-    def start_value(self, field: str, axes: tuple[int, ...] | None) -> float:
-        if field in SCALES:
-            return 1.0
-        value = getattr(self.start, field)
-        return float(value if axes is None else value[axes[0]])
-
-    def distributions(self) -> dict[str, optuna.distributions.FloatDistribution]:
-        """Optuna distributions: log-uniform over a factor :data:`SPAN` either side of the start."""
-        return {
-            self.param_name(f, ax): optuna.distributions.FloatDistribution(
-                self.start_value(f, ax) / SPAN, self.start_value(f, ax) * SPAN, log=True
-            )
-            for f, ax in self.dims
-        }
-
-    def start_values(self) -> dict[str, float]:
-        return {self.param_name(f, ax): self.start_value(f, ax) for f, ax in self.dims}
-
-    def params_of(self, values: dict[str, float]):
-        """The controller's params for Optuna's ``values`` (a dict of :meth:`param_name` → value)."""
-        changes: dict[str, Any] = {}
-        for f, ax in self.dims:
-            value = float(values[self.param_name(f, ax)])
-            if ax is None:
-                changes[f] = value
-                continue
-            for name in SCALES.get(f, (f,)):
-                vec = changes.setdefault(name, list(getattr(self.start, name)))
-                for a in ax:
-                    vec[a] = value * vec[a] if f in SCALES else value
-        return self.start.replace(**changes, **self.fixed)
-
-    def describe(self) -> list[dict[str, Any]]:
-        return [
-            {"param": self.param_name(f, ax), "field": f, "axes": "all" if ax is None else [AXES[a] for a in ax]}
-            for f, ax in self.dims
-        ]
-
-
-SPACES: dict[str, SearchSpace] = {
-    "pid": SearchSpace(
-        controller=CascadePID,
-        start=PIDParams(rate_d=(0.7, 0.7, 0.05)),  # yaw D 0 -> 0.05 so that its log exists
-        dims=tuple((f, ax) for f in ("att_p", "rate_p", "rate_i", "rate_d") for ax in (RP, YAW)),
-    ),
-    "ppn_pi": SearchSpace(
-        controller=PPNPICascade,
-        start=PPNPIParams.paper(upsilon_max=2.0),
-        dims=(
-            *((f, ax) for f in ("lambda_p", "lambda_i", "k_p", "k_i", "rho1_scale", "rho2_scale") for ax in (RP, YAW)),
-            ("upsilon_max", None),
-        ),
-        fixed={"anti_windup": True, "feedforward": True, "units": "accel"},
-    ),
-}
+SPACES = LiveView(lambda: {name: law.space for name, law in LAWS.items() if law.space is not None})
+"""The search space of every registered law that has one (:attr:`controllers.laws.Law.space`), by law name."""
 STARTS = ("default", "margins")
 """Where a search is centred: the space's own start gains, or the controller's margin-tuned set."""
 

@@ -32,6 +32,7 @@ import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import optuna
@@ -241,25 +242,27 @@ def trade_off_configuration(args: Args) -> dict:
     return {"command": "trade-off", "scenario": args.scenario, "episodes": args.episodes}
 
 
-TRADE_OFF_POLICIES = {
-    "pid": "pid",
-    "pid_margins": "pid_margins",
-    "pid_nominal": "pid_nominal",
-    "pid_hand": ("CascadePID", "hand"),
-    "ppn_pi": "ppn_pi",
-    "ppn_pi_tuned": "ppn_pi_tuned",
-    "ppn_pi_margins": "ppn_pi_margins",
-    "ppn_pi_nominal": "ppn_pi_nominal",
-}
-"""Every controller preset: a registry name, or (class, preset) for one that has no built-in name."""
+def trade_off_policies() -> dict[str, Any]:
+    """Every preset of every registered law (:mod:`controllers.laws`): its built-in policy name, or
+    ``(law name, preset)`` for a preset that has no built-in name (``<law>_<preset>``)."""
+    from controllers.laws import LAWS
+
+    out: dict[str, Any] = {}
+    for law in LAWS.values():
+        named = {preset: name for name, preset in law.policies.items()}
+        for preset in (*law.policies.values(), *(p for p in law.presets if p not in named)):
+            out[named.get(preset, f"{law.name}_{preset}")] = named.get(preset, (law.name, preset))
+    return out
+
+
 EXTRA_ACTUATION_S = (0.0, 0.010, 0.020)
 
 
 def trade_off(scenario: str, episodes: int) -> tuple[str, dict]:
     """Margins (nominal latency) and mean RMSE [deg] / crashes on seeds 0 … episodes − 1 of every preset of
-    :data:`TRADE_OFF_POLICIES`, with the scenario's actuation latency (a range) shifted by each
+    :func:`trade_off_policies`, with the scenario's actuation latency (a range) shifted by each
     :data:`EXTRA_ACTUATION_S`. Returns (Markdown, data)."""
-    import controllers
+    from controllers.laws import law_named
     from quad_attitude_env.env import QuadAttitudeEnv
     from quad_attitude_env.evaluation import evaluate
 
@@ -267,8 +270,8 @@ def trade_off(scenario: str, episodes: int) -> tuple[str, dict]:
     latency = env.scenario.disturbances.latency
     base = latency.actuation_s if isinstance(latency.actuation_s, tuple) else (latency.actuation_s,) * 2
     policies = {
-        name: spec if isinstance(spec, str) else getattr(controllers, spec[0]).from_env(env, spec[1])
-        for name, spec in TRADE_OFF_POLICIES.items()
+        name: spec if isinstance(spec, str) else law_named(spec[0]).build(env, spec[1])
+        for name, spec in trade_off_policies().items()
     }
     runs = {}
     for extra in EXTRA_ACTUATION_S:

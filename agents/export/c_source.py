@@ -17,8 +17,7 @@ from typing import Any
 import numpy as np
 
 from controllers.c_source import CBlock, c_array, c_float, controller_program, law_block, program
-from controllers.pid import CascadePID
-from controllers.ppn_pi import PPNPICascade
+from controllers.laws import law_of
 
 from ..features import FINE_RATE_RATIO
 from ..policy import LearnedAgent
@@ -218,7 +217,7 @@ static void {prefix}_step({prefix}_state_t *s, int fresh, const float *obs, floa
 
 def policy_program(policy: Any, name: str) -> tuple[str, str]:
     """(header, source) of any exportable policy object: a classical controller, a learned agent or a residual."""
-    if isinstance(policy, CascadePID | PPNPICascade):
+    if law_of(policy) is not None:
         return controller_program(policy, name)
     if isinstance(policy, LearnedAgent):
         if type(policy) is not LearnedAgent:

@@ -156,12 +156,9 @@ def _build_agent(cfg: dict[str, Any], arrays: Any, meta: dict[str, Any]) -> Lear
 
 
 def _build_controller(cfg: dict[str, Any]) -> Any:
-    from controllers import CascadePID, PPNPICascade
+    from controllers.laws import law_of_class
 
-    classes = {c.__name__: c for c in (CascadePID, PPNPICascade)}
-    if cfg["class"] not in classes:
-        raise ValueError(f"unknown base controller class {cfg['class']!r}; valid: {sorted(classes)}")
-    cls = classes[cfg["class"]]
+    cls = law_of_class(cfg["class"]).cls
     return cls(
         cls.PARAMS.from_dict(cfg["params"]), dt=cfg["dt"], torque_scale=cfg["torque_scale"], inertia=cfg["inertia"]
     )
