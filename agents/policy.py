@@ -13,12 +13,16 @@ from .inference import MlpMeanAction
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 BUILTIN = {
     "ppo": "ppo_default",
-    "ppo_dagger": "ppo_dagger_default",
     "residual": "residual_default",
     "residual_pid": "residual_pid_default",
+    "ppo_dagger": "ppo_dagger_default",
     "residual_dagger": "residual_dagger_default",
 }
-"""Names of the shipped models in ``agents/pretrained/``."""
+"""The shipped agents: built-in name → model stem in ``agents/pretrained/``, in listing order (the one list of
+these names; the evaluation reads it through :mod:`agents.policies`). ``ppo`` (PPO from scratch), ``residual`` (a
+zero-initialized correction of bounded authority on the tuned PPN-PI), ``residual_pid`` (the same on the tuned
+PID), ``ppo_dagger`` and ``residual_dagger`` (warm-started by imitating the PID; the latter a full-authority
+correction on the tuned PPN-PI)."""
 
 
 class LearnedAgent:

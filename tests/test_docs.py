@@ -148,7 +148,8 @@ def test_python_snippet_runs(where, body, tmp_path, monkeypatch):
 
     matplotlib.use("Agg")
     monkeypatch.chdir(tmp_path)
-    exec(compile(body, where, "exec"), {"__name__": "__snippet__"})  # noqa: S102
+    # dont_inherit: the snippet runs as written, without this file's `from __future__ import annotations`
+    exec(compile(body, where, "exec", dont_inherit=True), {"__name__": "__snippet__"})  # noqa: S102
 
 
 # ---- shell commands ----------------------------------------------------------------------------------------------

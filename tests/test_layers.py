@@ -1,11 +1,11 @@
-"""The layer rules and the single episode loop, checked on the source (``quad_attitude_env.evaluation.imports``)."""
+"""The layer rules and the single episode loop, checked on the source (``quad_attitude_env.layers``)."""
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
-from quad_attitude_env.evaluation import imports
+from quad_attitude_env import layers as imports
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,24 +44,47 @@ def test_from_package_import_submodule_is_an_edge_to_the_submodule(tmp_path):
     }
 
 
-def test_the_rules_catch_wrong_way_and_eager_registry_imports(tmp_path):
+def test_the_rules_catch_every_upward_import_lazy_ones_included(tmp_path):
     files = {
         "quad_attitude_env/__init__.py": "",
         "quad_attitude_env/env.py": "def f():\n    import controllers\n",  # lazy, still wrong-way
         "quad_attitude_env/evaluation/__init__.py": "",
-        "quad_attitude_env/evaluation/registry.py": "import agents\n",  # the registry, but eager
-        "quad_attitude_env/evaluation/run.py": "def g():\n    from controllers import pid\n",  # not the registry
+        "quad_attitude_env/evaluation/registry.py": "def g():\n    import agents\n",  # the registry too, lazily
+        "quad_attitude_env/evaluation/run.py": "def g():\n    from controllers import pid\n",
         "controllers/__init__.py": "",
         "controllers/pid.py": "from ..quad_attitude_env import env\n",  # relative, allowed (core)
+        "controllers/tuning.py": "def h():\n    from agents import policy\n",  # controllers never reach agents
         "agents/__init__.py": "import importlib\nimportlib.import_module('quad_attitude_env.evaluation.run')\n",
+        "agents/policy.py": "from controllers import pid\n",  # allowed: agents sit on controllers
     }
     for name, text in files.items():
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_text(text)
     _, edges = imports.import_graph(tmp_path)
     found = sorted({v.split(":")[0] for v in imports.violations(edges)})
-    assert found == ["agents", "quad_attitude_env.env", "quad_attitude_env.evaluation.registry",
+    assert found == ["agents", "controllers.tuning", "quad_attitude_env.env", "quad_attitude_env.evaluation.registry",
                      "quad_attitude_env.evaluation.run"]  # fmt: skip
+
+
+def test_the_evaluation_imports_no_policy_package_and_finds_them_by_entry_point():
+    _, edges = imports.import_graph(ROOT)
+    up = [e for e in edges if imports.layer(e.source) in ("core", "evaluation")
+          and imports.layer(e.target) in ("controllers", "agents")]  # fmt: skip
+    assert up == []
+    down = [e for e in edges if imports.layer(e.source) == "controllers" and imports.layer(e.target) == "agents"]
+    assert down == []
+    from importlib.metadata import entry_points
+
+    from quad_attitude_env.providers import GROUP
+
+    assert {ep.value for ep in entry_points(group=GROUP)} >= {"controllers.policies:PROVIDER",
+                                                              "agents.policies:PROVIDER"}  # fmt: skip
+
+
+def test_the_old_checker_path_is_the_same_module():
+    from quad_attitude_env.evaluation import imports as old
+
+    assert old is imports
 
 
 def test_the_installed_commands_are_the_scripts_layer(tmp_path):
@@ -123,3 +146,37 @@ def test_import_graph_command_runs(capsys):
     assert imports.main([str(ROOT)]) == 0
     out = capsys.readouterr().out
     assert "# layer violations: 0" in out and "[evaluation] quad_attitude_env.evaluation.registry ->" in out
+
+
+def test_make_policy_resolves_both_kinds_after_a_bare_import_of_the_evaluation():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, quad_attitude_env.evaluation as E\n"
+        "assert not any(m.split('.')[0] in ('controllers', 'agents') for m in sys.modules)\n"
+        "print(type(E.make_policy('pid')).__name__, type(E.make_policy('ppo')).__name__)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.split()
+    assert out == ["CascadePID", "LearnedAgent"]
+
+
+LAW_CLASSES = ("CascadePID", "PPNPICascade", "PIDParams", "PPNPIParams")
+LAW_MODULES = {"controllers/pid.py", "controllers/ppn_pi.py"}
+
+
+def test_no_module_dispatches_on_a_law_type_outside_its_own():
+    """Consumers ask the law registry (``controllers.laws``), they do not test for a law's class."""
+    found = []
+    for pkg in imports.PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            rel = path.relative_to(ROOT).as_posix()
+            if rel in LAW_MODULES:
+                continue
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Call) and getattr(node.func, "id", None) in ("isinstance", "issubclass"):
+                    names = {n.id for n in ast.walk(node.args[1]) if isinstance(n, ast.Name)}
+                    names |= {n.attr for n in ast.walk(node.args[1]) if isinstance(n, ast.Attribute)}
+                    if names & set(LAW_CLASSES):
+                        found.append(f"{rel}:{node.lineno}")
+    assert found == []

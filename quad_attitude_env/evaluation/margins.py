@@ -1,19 +1,21 @@
 """Stability margins of every evaluated policy, classical or learned, computed here and handed to the reports.
 
-Two instruments of the controllers layer (reached through :func:`~.registry.margin_tools`):
+Two instruments of the env core, policy-agnostic (:mod:`quad_attitude_env.loops`, reached through
+:func:`~.registry.margin_tools`):
 
-- **linear** (:mod:`controllers.linear`): the policy's loop linearized at its hover operating point (its trim,
-  or zero error where it has none), broken at one axis' actuator with the other two closed: gain, phase, delay
-  and disk margins, the crossover; and the same along trajectories (median and 10th percentile over sampled
+- **linear** (:mod:`quad_attitude_env.loops.linear`): the policy's loop linearized at its hover operating point
+  (its trim, or zero error where it has none), broken at one axis' actuator with the other two closed: gain,
+  phase, delay and disk margins, the crossover; and the same along trajectories (median and 10th percentile over sampled
   operating points). Fast (about a second per policy): :func:`linear_margins_of` runs with every evaluation that
   asks for margins (``evaluate(..., margins=True)``, ``scripts/evaluate.py`` by default);
-- **empirical** (:mod:`controllers.empirical_margins`): the loop transfer measured by a sinusoid injected at the
-  actuator while the policy flies the scenario (its describing function at the operating amplitude), and the
+- **empirical** (:mod:`quad_attitude_env.loops.empirical`): the loop transfer measured by a sinusoid injected at
+  the actuator while the policy flies the scenario (its describing function at the operating amplitude), and the
   delay tolerance under added actuation latency. :func:`full_margins` runs both, with the rank correlation
   between the linear delay margin and the empirical delay tolerance (``scripts/evaluate.py --margins``).
 
-A PPN-PI cascade also gets its operating-point analysis (:func:`controllers.margins.operating_point`): the share
-of steps it flies inside its linear regime, which flags its zero-error margins as representative or not.
+A PPN-PI cascade also gets its operating-point analysis (from its provider,
+:func:`controllers.margins.operating_point`): the share of steps it flies inside its linear regime, which flags
+its zero-error margins as representative or not.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..serialization import jsonable
-from .registry import margin_tools, ppn_pi_operating_point
+from .registry import margin_tools, operating_point
 
 OPERATING_POINT_EPISODES = 20
 """Episodes (the evaluation's first seeds) over which a PPN-PI policy's operating point is measured."""
@@ -80,7 +82,7 @@ def linear_margins_of(
             continue
         found[name], worst[name], points[name] = axes, _worst(axes), point.describe()
         if operating_seeds:
-            op = ppn_pi_operating_point(policy, scenario, list(operating_seeds))
+            op = operating_point(policy, scenario, list(operating_seeds))
             if op is not None:
                 operating[name] = op
     return jsonable({"nominal_latency_s": margins.nominal_latency_s(scenario), "policies": found, "worst": worst,

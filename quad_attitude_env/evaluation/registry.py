@@ -1,6 +1,9 @@
 """The name registry: the names :func:`make_policy` turns into policy objects, and what the evaluation records
-about a policy (:func:`policy_config`). The only module that imports ``controllers`` and ``agents`` (lazily,
-when a name is resolved).
+about a policy (:func:`policy_config`).
+
+The built-in names are not written here: each belongs to a policy provider (:mod:`quad_attitude_env.providers`)
+that a package registers through an entry point (``controllers``: the classical laws; ``agents``: the shipped
+agents and saved runs). The evaluation imports neither package; it asks the providers.
 
 Any object with SB3's ``predict(observation, state, episode_start, deterministic) -> (action, state)`` is a
 policy (classical controllers, PPO models, residual agents).
@@ -15,29 +18,18 @@ from typing import Any
 import numpy as np
 
 from ..env import QuadAttitudeEnv
+from ..providers import builtin_names, provider_of, providers
 from ..serialization import jsonable
 
-CONTROLLER_PRESETS = {
-    "ppn_pi": ("PPNPICascade", "paper"),
-    "ppn_pi_tuned": ("PPNPICascade", "tuned"),
-    "ppn_pi_nominal": ("PPNPICascade", "nominal"),
-    "ppn_pi_margins": ("PPNPICascade", "margins"),
-    "pid": ("CascadePID", "tuned"),
-    "pid_nominal": ("CascadePID", "nominal"),
-    "pid_margins": ("CascadePID", "margins"),
-}
-"""Built-in controller names → (class in ``controllers``, ``from_env`` preset): the paper's PPN-PI, the robust
-tuned gains (``tuned``, tuned under the simulation criterion of :mod:`controllers.tuning`), the gains tuned under
-linear-margin constraints at zero error (``margins``) and the nominal-only tuned gains (``nominal``)."""
-CONTROLLER_POLICIES = tuple(CONTROLLER_PRESETS)
-"""Built-in names that build a classical controller from ``controllers``."""
-LEARNED_POLICIES = ("ppo", "residual", "residual_pid", "ppo_dagger", "residual_dagger")
-"""Built-in names that load a shipped agent."""
-BUILTIN_POLICIES = CONTROLLER_POLICIES + LEARNED_POLICIES
-"""Names :func:`make_policy` resolves: ``ppo`` (PPO from scratch), ``residual`` (a zero-initialized correction of
-bounded authority on the tuned PPN-PI), ``residual_pid`` (the same on the tuned PID), ``ppo_dagger`` and
-``residual_dagger`` (warm-started by imitating the PID; the latter a full-authority correction on the tuned PPN-PI)
-load the shipped agents via ``agents.load_agent``."""
+LISTS = {"BUILTIN_POLICIES": None, "CONTROLLER_POLICIES": "classical", "LEARNED_POLICIES": "learned"}
+"""Module attributes computed from the providers on access: every built-in name, the classical ones (the laws of
+``controllers``), the learned ones (the shipped agents of ``agents``)."""
+
+
+def __getattr__(name: str):
+    if name in LISTS:
+        return builtin_names(LISTS[name])
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class ZeroPolicy:
@@ -73,19 +65,20 @@ def _import_spec(spec: str, env: QuadAttitudeEnv) -> Any:
 def _unknown(name: str) -> ValueError:
     import difflib
 
-    valid = [*BUILTIN_POLICIES, "zero"]
+    valid = [*builtin_names(), "zero"]
     close = difflib.get_close_matches(name, valid, n=1)
     hint = f" Did you mean {close[0]!r}?" if close else ""
     return ValueError(
-        f"unknown policy {name!r}.{hint} Built-in policies: classical {', '.join(CONTROLLER_POLICIES)}; learned "
-        f"{', '.join(LEARNED_POLICIES)}; zero. Or a saved agent (run directory or .zip) or package.module:attr."
+        f"unknown policy {name!r}.{hint} Built-in policies: "
+        + "; ".join(f"{p.kind} {', '.join(p.names())}" for p in providers())
+        + "; zero. Or a saved agent (run directory or .zip) or package.module:attr."
     )
 
 
 def check_spec(name: str) -> None:
     """``ValueError`` listing every built-in name (with a did-you-mean) unless ``name`` is a built-in, an
-    existing path or a ``package.module:attr`` spec. Cheap: imports nothing."""
-    if name in BUILTIN_POLICIES or name == "zero" or os.path.exists(name):
+    existing path or a ``package.module:attr`` spec. Cheap: the providers list names without loading policies."""
+    if name == "zero" or os.path.exists(name) or provider_of(name) is not None:
         return
     if ":" in name and not name.startswith(("/", ".")):
         return
@@ -116,46 +109,46 @@ def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
     is_path = os.path.exists(name)
     if ":" in name and not is_path and not name.startswith(("/", ".")):
         return _import_spec(name, env)
-    if name in CONTROLLER_POLICIES:
-        import controllers
-
-        cls, preset = CONTROLLER_PRESETS[name]
-        try:
-            return getattr(controllers, cls).from_env(env, preset)
-        except (FileNotFoundError, KeyError) as exc:
-            raise ValueError(f"policy {name!r} is not available: {exc}") from exc
+    provider = provider_of(name)
+    if provider is not None:
+        return provider.make(name, env)
     check_spec(name)
-    from agents import load_agent
-
-    try:
-        return load_agent(name)
-    except (FileNotFoundError, KeyError) as exc:
-        raise ValueError(f"policy {name!r}: no saved agent found ({exc})") from exc
+    for provider in providers():
+        load = getattr(provider, "load", None)
+        if callable(load):
+            policy = load(name)
+            if policy is not None:
+                return policy
+    raise ValueError(f"policy {name!r}: no provider loads saved agents (is the agents package installed?)")
 
 
 def margin_tools():
-    """The margin instruments of the controllers layer, imported on first use: ``(controllers.linear,
-    controllers.empirical_margins, controllers.margins)`` (python-control and scipy take ~1 s to import)."""
-    from controllers import empirical_margins, linear, margins
+    """The margin instruments, imported on first use: ``(quad_attitude_env.loops.linear,
+    quad_attitude_env.loops.empirical, quad_attitude_env.loops.plant)`` (python-control and scipy take ~1 s to
+    import)."""
+    from ..loops import empirical, linear, plant
 
-    return linear, empirical_margins, margins
+    return linear, empirical, plant
 
 
-def ppn_pi_operating_point(policy: Any, scenario: Any, seeds) -> dict[str, Any] | None:
-    """For a PPN-PI cascade (the policy itself, not a residual's base): its loops as they fly on ``scenario`` over
-    ``seeds`` (:func:`controllers.margins.operating_point`: linear-regime fractions, describing-function gains and
-    the margins at that operating point). ``None`` for any other policy."""
-    from controllers import PPNPICascade
-    from controllers.margins import operating_point
-
-    return operating_point(policy, scenario, seeds) if isinstance(policy, PPNPICascade) else None
+def operating_point(policy: Any, scenario: Any, seeds) -> dict[str, Any] | None:
+    """A provider's analysis of ``policy``'s loops as they fly on ``scenario`` over ``seeds`` (the classical
+    provider's: a PPN-PI cascade's linear-regime fractions, describing-function gains and the margins at that
+    operating point, :func:`controllers.margins.operating_point`). ``None`` if no provider has one for it."""
+    for provider in providers():
+        fn = getattr(provider, "operating_point", None)
+        found = fn(policy, scenario, seeds) if callable(fn) else None
+        if found is not None:
+            return found
+    return None
 
 
 def pretrained_dir():
-    """The folder of the shipped agents (``agents.PRETRAINED_DIR``)."""
-    from agents import PRETRAINED_DIR
-
-    return PRETRAINED_DIR
+    """The folder of the shipped agents (the learned provider's ``pretrained_dir``)."""
+    for provider in providers():
+        if getattr(provider, "pretrained_dir", None) is not None:
+            return provider.pretrained_dir
+    raise ValueError("no policy provider ships pretrained agents (is the agents package installed?)")
 
 
 def available_policies(skipped: dict[str, str] | None = None) -> list[str]:
@@ -163,10 +156,11 @@ def available_policies(skipped: dict[str, str] | None = None) -> list[str]:
     If ``skipped`` is a dict, the reason each other built-in is unavailable is stored in it."""
     out = []
     env = QuadAttitudeEnv("default", episode_seconds=0.1)
-    for name in BUILTIN_POLICIES:
-        if name in LEARNED_POLICIES and _agent_path(name) is None:  # skip the seconds-long SB3 import
+    for name in builtin_names():
+        why = getattr(provider_of(name), "unavailable", lambda _: None)(name)  # cheap: no seconds-long SB3 import
+        if why is not None:
             if skipped is not None:
-                skipped[name] = "no shipped model in agents/pretrained/"
+                skipped[name] = why
             continue
         try:
             make_policy(name, env)
@@ -208,7 +202,7 @@ def policy_config(policy: Any, spec: Any = None) -> dict[str, Any]:
         cfg["base"] = policy_config(base)
         if hasattr(policy, "beta"):
             cfg["beta"] = jsonable(policy.beta)
-    if "path" not in cfg and isinstance(spec, str | os.PathLike) and spec not in CONTROLLER_POLICIES:
+    if "path" not in cfg and isinstance(spec, str | os.PathLike):
         path = _agent_path(os.fspath(spec))
         if path is not None:
             cfg["path"] = path
@@ -217,16 +211,12 @@ def policy_config(policy: Any, spec: Any = None) -> dict[str, Any]:
 
 
 def _agent_path(spec: str) -> str | None:
-    """The model file a saved-agent spec refers to (built-in names via ``agents.policy``), if it exists."""
-    try:
-        from agents import policy as agents_policy
-
-        builtin = getattr(agents_policy, "BUILTIN", {})
-        if spec in builtin:
-            path = os.path.join(os.fspath(agents_policy.PRETRAINED_DIR), f"{builtin[spec]}.zip")
-            return path if os.path.exists(path) else None
-    except ImportError:
-        pass
+    """The model file a saved-agent spec refers to, if it exists: a built-in name's provider says which
+    (``model_path``; a classical law has none), a path is itself or its run directory's ``model.zip``."""
+    provider = provider_of(spec)
+    if provider is not None:
+        fn = getattr(provider, "model_path", None)
+        return fn(spec) if callable(fn) else None
     if os.path.isdir(spec) and os.path.exists(os.path.join(spec, "model.zip")):
         return os.path.abspath(os.path.join(spec, "model.zip"))
     if os.path.isfile(spec):
