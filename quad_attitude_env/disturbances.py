@@ -170,22 +170,44 @@ class DisturbanceConfig:
     sensor_noise: SensorNoise = field(default_factory=SensorNoise)
     rotor_failure: RotorFailure = field(default_factory=RotorFailure)
     latency: Latency = field(default_factory=Latency)
+    models: tuple = ()
+    """Plug-in torque models (:mod:`quad_attitude_env.models` registered from outside the package) that this
+    scenario configures: ``((name, config), ...)``. A registered plug-in not named here is off."""
 
     def __post_init__(self) -> None:
         check_fields(self, "disturbances")
         for name, cls in _MODELS.items():
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"disturbances.{name} must be a {cls.__name__}")
+        for entry in self.models:
+            if not (isinstance(entry, tuple) and len(entry) == 2 and isinstance(entry[0], str)):
+                raise ValueError(f"disturbances.models must hold (name, config) pairs, got {entry!r}")
+
+    def plugin(self, name: str) -> Any:
+        """The config of plug-in model ``name`` in this scenario (None if it does not configure it)."""
+        return dict(self.models).get(name)
 
     def updated(self, overrides: dict[str, Any] | None) -> DisturbanceConfig:
         """A copy with overrides, e.g. ``{"gust": {"std": (0.02, 0.02, 0.01)}, "sensor_noise": False}``.
         ``False``/``True`` switch a model off/on; dicts update its fields; unknown names raise."""
         if not overrides:
             return self
-        changes = {}
+        from .models import REGISTRY, plugin_default
+
+        changes: dict[str, Any] = {}
+        plugins = dict(self.models)
         for name, value in overrides.items():
+            if name not in _MODELS and name in REGISTRY:  # a plug-in: off unless configured
+                current = plugins.get(name) or plugin_default(REGISTRY[name])
+                if isinstance(value, bool):
+                    value = {"enabled": value}
+                plugins[name] = replace_validated(current, value, f"disturbances.{name}") if isinstance(value, dict) \
+                    else value  # fmt: skip
+                changes["models"] = tuple(plugins.items())
+                continue
             if name not in _MODELS:
-                raise ValueError(f"unknown disturbance model {name!r}; valid: {sorted(_MODELS)}")
+                valid = sorted({*_MODELS, *(n for n in REGISTRY if n not in _MODELS)})
+                raise ValueError(f"unknown disturbance model {name!r}; valid: {valid}")
             current = getattr(self, name)
             if isinstance(value, bool):
                 value = {"enabled": value}
@@ -195,7 +217,10 @@ class DisturbanceConfig:
         return replace_validated(self, changes, "disturbances")
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        out = asdict(self)
+        if not self.models:  # as before plug-ins were configured: the same records and suite cell keys
+            del out["models"]
+        return out
 
 
 @dataclass(frozen=True)

@@ -165,7 +165,9 @@ class Scenario:
         return int(round(self.episode_seconds * self.control_hz))
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        out = dataclasses.asdict(self)
+        out["disturbances"] = self.disturbances.to_dict()
+        return out
 
 
 def _seed() -> Scenario:

@@ -55,8 +55,12 @@ BACKENDS = ["numpy", "numba"] if jit.numba_available() else ["numpy"]
 ACTIONS = np.random.default_rng(4).uniform(-0.3, 0.3, (40, 3))
 
 
-def _single(backend):
-    env = gym.make("QuadAttitude-v0", scenario="default").unwrapped
+ON = {"disturbances": {"toy_kick": True}}
+"""The scenario override that turns the plug-in on (a registered plug-in is off unless a scenario configures it)."""
+
+
+def _single(backend, **overrides):
+    env = gym.make("QuadAttitude-v0", scenario="default", **overrides).unwrapped
     env.task.backend = backend
     obs, _ = env.reset(seed=7)
     rows = [(obs, 0.0, np.zeros(3))]
@@ -69,8 +73,8 @@ def _single(backend):
 def test_a_model_defined_outside_the_package_runs_everywhere_and_moves_no_other_draw():
     plain = {b: _single(b) for b in BACKENDS}
     with models.registered(TOY):  # the one registration line (a module would write `register(Model(...))`)
-        toy = {b: _single(b) for b in BACKENDS}
-        venv = QuadAttitudeVectorEnv(3, scenario="default", backend=BACKENDS[-1])
+        toy = {b: _single(b, **ON) for b in BACKENDS}
+        venv = QuadAttitudeVectorEnv(3, scenario="default", backend=BACKENDS[-1], **ON)
         vobs, _ = venv.reset(seed=[5, 7, 9])
         vrows = [vobs[1]]
         for a in ACTIONS:
@@ -108,3 +112,23 @@ def test_model_declarations_are_checked():
         models.Model("toy", tuple, toy_pack, toy_start, toy_torque)
     with pytest.raises(ValueError, match="already registered"):
         models.register(models.Model("gust", ToyKick, toy_pack, toy_start, toy_torque))
+
+
+def test_a_registered_plug_in_is_off_unless_a_scenario_turns_it_on():
+    from quad_attitude_env.scenarios import make_scenario
+
+    backend = BACKENDS[-1]
+    plain = _single(backend)[1]
+    with models.registered(TOY):
+        off = _single(backend)[1]  # registered, not configured: off
+        for (o, _, d), (po, _, pd) in zip(off, plain):
+            np.testing.assert_array_equal(o, po)
+            np.testing.assert_array_equal(d, pd)
+        seed = make_scenario("seed")
+        assert models.config_of(seed.disturbances, TOY).enabled is False  # off in `seed` too
+        on = make_scenario("default", disturbances={"toy_kick": {"enabled": True, "amplitude": (0.0, 0.0, 0.01)}})
+        cfg = models.config_of(on.disturbances, TOY)
+        assert cfg.enabled and cfg.amplitude == (0.0, 0.0, 0.01) and on.disturbances.plugin("toy_kick") == cfg
+        assert "models" in on.to_dict()["disturbances"] and "models" not in seed.to_dict()["disturbances"]
+    with pytest.raises(ValueError, match="unknown disturbance model 'toy_kick'"):
+        make_scenario("default", disturbances={"toy_kick": True})  # not registered any more

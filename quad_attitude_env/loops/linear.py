@@ -220,7 +220,9 @@ def quiet_scenario(scenario: Any) -> Any:
 
     lat = scenario.disturbances.latency
     (a_lo, a_hi), (s_lo, s_hi) = lat.ranges()
-    off = {f.name: False for f in dataclasses.fields(scenario.disturbances) if f.name != "latency"}
+    names = [f.name for f in dataclasses.fields(scenario.disturbances) if f.name not in ("latency", "models")]
+    names += [name for name, _ in scenario.disturbances.models]  # the plug-ins it turns on
+    off = dict.fromkeys(names, False)
     quiet = make_scenario(
         scenario,
         disturbances={**off, "latency": {"enabled": lat.enabled, "actuation_s": 0.5 * (a_lo + a_hi),

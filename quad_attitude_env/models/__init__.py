@@ -106,12 +106,19 @@ def registered(model: Model) -> Iterator[Model]:
         unregister(model.name)
 
 
+def plugin_default(model: Model) -> Any:
+    """A plug-in's config where a scenario does not configure it: its defaults, switched off."""
+    return dataclasses.replace(model.config(), enabled=False)
+
+
 def config_of(disturbances: Any, model: Model) -> Any:
-    """The scenario's config of ``model``: the field of that name of ``disturbances`` if it has one, else a
-    registered plug-in's entry in ``disturbances.models``, else the model's default config."""
+    """The scenario's config of ``model``: the field of that name of ``disturbances`` if it has one (the
+    built-in models), else the plug-in's entry in ``disturbances.models`` (set per scenario, e.g.
+    ``make_scenario("default", disturbances={"my_model": True})``), else its defaults switched off: a
+    registered plug-in runs only where a scenario turns it on."""
     if hasattr(disturbances, model.name):
         return getattr(disturbances, model.name)
-    return dict(getattr(disturbances, "models", ())).get(model.name) or model.config()
+    return dict(getattr(disturbances, "models", ())).get(model.name) or plugin_default(model)
 
 
 # ---- composition -----------------------------------------------------------------------------------------
