@@ -253,6 +253,8 @@ def _train() -> Scenario:
 
 
 SCENARIOS = {"seed": _seed, "seed_ideal": _seed_ideal, "default": _default, "hard": _hard, "train": _train}
+REPORT_SCENARIOS = ("default", "hard")
+"""The scenarios a trained agent, a seed study and an export check are reported on (besides the training one)."""
 
 
 def make_scenario(name: str = "default", **overrides: Any) -> Scenario:

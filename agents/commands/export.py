@@ -26,9 +26,10 @@ from pathlib import Path
 from quad_attitude_env.cli import check_writable_dir, fail, option, parse
 from quad_attitude_env.evaluation.outputs import OutputInUse, OutputMismatch, claim, default_out
 from quad_attitude_env.evaluation.registry import BUILTIN_POLICIES, CONTROLLER_POLICIES, LEARNED_POLICIES
+from quad_attitude_env.scenarios import REPORT_SCENARIOS
 
 FORMATS = ("c", "onnx", "npz")
-SCENARIOS = ("default", "hard")
+SCENARIOS = REPORT_SCENARIOS
 
 DESCRIPTION = """\
 Write a policy in one format (--format with --out), or check it (--verify: the C against the Python policy in

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..provenance import atomic_write
+from ..scenarios import REPORT_SCENARIOS
 from . import statistics as S
 from .registry import make_policy, pretrained_dir
 from .run import evaluate
@@ -56,7 +57,7 @@ def ship(
 
 
 def reevaluate(
-    name: str, scenarios: tuple[str, ...] = ("default", "hard"), episodes: int = 20, dest: Path | None = None
+    name: str, scenarios: tuple[str, ...] = REPORT_SCENARIOS, episodes: int = 20, dest: Path | None = None
 ) -> dict:
     """Replace the ``eval`` entries of the shipped agent ``name`` (``dest/<name>.json``) by a fresh
     :func:`compare` on its training scenario and ``scenarios`` against today's baselines (run after the kernel or
@@ -210,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(description="Re-evaluate shipped agents against today's baselines.")
     parser.add_argument("names", nargs="+", help="shipped agents (agents/pretrained/<name>.json)")
-    parser.add_argument("--scenarios", nargs="+", default=["default", "hard"], help="besides the training one")
+    parser.add_argument("--scenarios", nargs="+", default=list(REPORT_SCENARIOS), help="besides the training one")
     parser.add_argument("--episodes", type=int, default=20, help="seeds 0..episodes-1")
     args = parser.parse_args(argv)
     for name in args.names:

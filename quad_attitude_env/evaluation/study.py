@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..provenance import atomic_write
+from ..scenarios import REPORT_SCENARIOS
 from . import statistics as S
 from .run import evaluate
 
@@ -73,7 +74,7 @@ def select_seed(validation: dict[int, float]) -> int:
 def evaluate_study(
     runs: Sequence[Path],
     reference: str = "pid",
-    scenarios: Sequence[str] = ("default", "hard"),
+    scenarios: Sequence[str] = REPORT_SCENARIOS,
     episodes: int = 20,
     validation_episodes: int = 20,
 ) -> dict[str, Any]:
@@ -286,7 +287,7 @@ def write_study(
     out: str | Path,
     runs: Sequence[Path],
     reference: str = "pid",
-    scenarios: Sequence[str] = ("default", "hard"),
+    scenarios: Sequence[str] = REPORT_SCENARIOS,
     episodes: int = 20,
 ) -> dict[str, Any]:
     """Evaluate the study and write ``study.json``, ``study.md``, ``learning_curves.csv`` and ``.png`` into
@@ -311,7 +312,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("dirs", nargs="+", help="study directories (holding seed_*/meta.json)")
     parser.add_argument("--reference", default="pid", help="reference policy (default pid)")
-    parser.add_argument("--scenarios", nargs="+", default=["default", "hard"])
+    parser.add_argument("--scenarios", nargs="+", default=list(REPORT_SCENARIOS))
     parser.add_argument("--episodes", type=int, default=20)
     args = parser.parse_args(argv)
     for d in args.dirs:
