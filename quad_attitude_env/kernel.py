@@ -523,14 +523,29 @@ def score(s, a, p, t, ref, ref_rate, c):
     return s, euler, (e0, e1, e2), (finite, tilted, spinning, terminated), rewards
 
 
+def _no_terms(e, re, a, p, terminated, t, c):
+    return ()
+
+
+def _with_term(before: Callable, term: Callable, at: int) -> Callable:
+    """``before``'s terms and then ``term`` weighted by ``c[at]`` (a closure over both: numba compiles the
+    captured functions as direct calls)."""
+
+    @jitable
+    def reward_terms(e, re, a, p, terminated, t, c):
+        return before(e, re, a, p, terminated, t, c) + (term(c[at], e, re, a, p, terminated, t),)
+
+    return reward_terms
+
+
 def _table_sum(table) -> Callable:
     """``reward_terms(e, re, a, p, terminated, t, c)``: the tuple of every term of ``table`` (:data:`REWARDS`)
-    with its weight from ``c``, written out as one function (numba compiles calls, not loops over functions)."""
-    w = CONST.at.reward_weights
-    calls = ", ".join(f"_t{j}(c[{w + j}], e, re, a, p, terminated, t)" for j in range(len(table)))
-    namespace = {f"_t{j}": fn for j, (_, fn, _) in enumerate(table)}
-    exec(f"def reward_terms(e, re, a, p, terminated, t, c):\n    return ({calls},)\n", namespace)
-    return jitable(namespace["reward_terms"])
+    with its weight from ``c``, in the table's order: a chain of closures, one per row (numba compiles calls,
+    not loops over functions; no source is written)."""
+    terms, w = jitable(_no_terms), CONST.at.reward_weights
+    for j, (_, fn, _) in enumerate(table):
+        terms = _with_term(terms, fn, w + j)
+    return terms
 
 
 _reward_terms = _table_sum(REWARDS)
