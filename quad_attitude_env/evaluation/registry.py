@@ -143,6 +143,10 @@ def operating_point(policy: Any, scenario: Any, seeds) -> dict[str, Any] | None:
     return None
 
 
+ppn_pi_operating_point = operating_point
+"""The old name of :func:`operating_point` (it now asks the providers, so it also serves a registered law's own)."""
+
+
 def pretrained_dir():
     """The folder of the shipped agents (the learned provider's ``pretrained_dir``)."""
     for provider in providers():
