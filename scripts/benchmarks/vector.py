@@ -90,18 +90,19 @@ def _resets(repeats: int, quick: bool) -> None:
     rng = np.random.default_rng(0)
     randoms = [rng.uniform(-1, 1, (n, 3)).astype(np.float32) for _ in range(16)]
     it = iter(range(10**9))
-    rand_rate = np.median(
-        [vector_rate(venv, n, 30 if quick else 100, lambda o: randoms[next(it) % 16]) for _ in range(repeats)]
-    )
+
+    def random_rate(env) -> float:
+        """Median env-steps/s with random actions (episodes ~35 steps: reset-bound), the actions cycled."""
+        runs = [vector_rate(env, n, 30 if quick else 100, lambda o: randoms[next(it) % 16]) for _ in range(repeats)]
+        return float(np.median(runs))
+
+    rand_rate = random_rate(venv)
     record(
         "vector_N1024_random_actions",
         rand_rate,
         f"N=1024 random actions (episodes ~35 steps, reset-bound, measured): {rand_rate:,.0f} env-steps/s",
     )
-    venv_nofp = QuadAttitudeVectorEnv(n, num_threads=1, fingerprints=False)
-    rand_nofp = np.median(
-        [vector_rate(venv_nofp, n, 30 if quick else 100, lambda o: randoms[next(it) % 16]) for _ in range(repeats)]
-    )
+    rand_nofp = random_rate(QuadAttitudeVectorEnv(n, num_threads=1, fingerprints=False))
     record(
         "vector_N1024_random_actions_nofp",
         rand_nofp,
