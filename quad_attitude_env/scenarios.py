@@ -165,7 +165,9 @@ class Scenario:
         return int(round(self.episode_seconds * self.control_hz))
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        out = dataclasses.asdict(self)
+        out["disturbances"] = self.disturbances.to_dict()
+        return out
 
 
 def _seed() -> Scenario:
@@ -251,6 +253,8 @@ def _train() -> Scenario:
 
 
 SCENARIOS = {"seed": _seed, "seed_ideal": _seed_ideal, "default": _default, "hard": _hard, "train": _train}
+REPORT_SCENARIOS = ("default", "hard")
+"""The scenarios a trained agent, a seed study and an export check are reported on (besides the training one)."""
 
 
 def make_scenario(name: str = "default", **overrides: Any) -> Scenario:
