@@ -74,7 +74,9 @@ class QuadAttitudeEnv(gym.Env):
     ``gym.make("QuadAttitude-v0", scenario="default", **overrides)`` with the presets ``seed``, ``default``
     and ``hard`` and the overrides of :func:`~quad_attitude_env.scenarios.make_scenario`
     (``control_hz``, ``substeps``, ``episode_seconds``, ``max_tilt_deg``, ``params``, ``reference``,
-    ``initial``, ``disturbances``, ``reward``); ``render_mode`` ``"rgb_array"`` or ``"human"``.
+    ``initial``, ``disturbances``, ``reward``, and ``airframe``: a preset name of
+    :mod:`quad_attitude_env.airframes` or a YAML/JSON file; default ``"paper"``, Table 1); ``render_mode``
+    ``"rgb_array"`` or ``"human"``.
 
     ## Version History
     - v0: initial release.
@@ -123,7 +125,8 @@ class QuadAttitudeEnv(gym.Env):
         task.start(self._arrays, task.rows(1), [self.np_random], self._uniforms, options, obs)
         self._started = True
         self._steps = 0
-        info = {"fingerprint": fingerprint(self._arrays, 0), "torque_scale": self.torque_scale.copy(), "time": 0.0}
+        info = {"fingerprint": fingerprint(self._arrays, 0, self.scenario.airframe),
+                "torque_scale": self.torque_scale.copy(), "time": 0.0}  # fmt: skip
         return obs[0], info
 
     def step(self, action):

@@ -84,6 +84,9 @@ class Scenario:
     """Episode length [s]; the time limit truncates."""
     max_tilt_deg: float = 60.0
     """Termination when |φ| or |θ| exceeds this [deg] (and when the true body rate exceeds :data:`SPIN_LIMIT`)."""
+    airframe: str = "paper"
+    """Name of the vehicle :attr:`params` describe (:mod:`quad_attitude_env.airframes`; set by
+    :func:`make_scenario`'s ``airframe``). ``"paper"``: the seed paper's Table 1."""
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -165,7 +168,10 @@ class Scenario:
         return int(round(self.episode_seconds * self.control_hz))
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        if self.airframe == "paper":  # the default vehicle's records stay as they were before airframes existed
+            del d["airframe"]
+        return d
 
 
 def _seed() -> Scenario:
@@ -253,15 +259,24 @@ def _train() -> Scenario:
 SCENARIOS = {"seed": _seed, "seed_ideal": _seed_ideal, "default": _default, "hard": _hard, "train": _train}
 
 
-def make_scenario(name: str = "default", **overrides: Any) -> Scenario:
+def make_scenario(name: str = "default", airframe: Any = None, **overrides: Any) -> Scenario:
     """A preset with keyword overrides. ``params``, ``reference``, ``initial`` and ``reward`` take a dict of
-    fields (or the dataclass); ``disturbances`` takes the form of :meth:`DisturbanceConfig.updated`."""
+    fields (or the dataclass); ``disturbances`` takes the form of :meth:`DisturbanceConfig.updated`.
+
+    ``airframe`` (a preset name or a YAML/JSON file, :func:`~quad_attitude_env.airframes.load_airframe`) sets the
+    vehicle before the overrides: its parameters replace the preset's (keeping what the preset itself changes,
+    e.g. ``seed_ideal``'s rotor lag), and the preset's disturbance torques are scaled per axis by the vehicle's
+    torque authority over the paper vehicle's (:func:`~quad_attitude_env.airframes.disturbance_scale`), so
+    ``default`` and ``hard`` mean the same difficulty on every vehicle; torques given in ``overrides`` stay in
+    N·m. ``None`` or ``"paper"`` leaves the preset exactly as it is."""
     if isinstance(name, Scenario):
         base = name
     elif name in SCENARIOS:
         base = SCENARIOS[name]()
     else:
         raise ValueError(f"unknown scenario {name!r}; available: {sorted(SCENARIOS)}")
+    if airframe is not None:
+        base = with_airframe(base, airframe)
     changes: dict[str, Any] = {}
     nested = {"params": QuadParams, "reference": ReferenceConfig, "initial": InitialStateConfig, "reward": RewardConfig}
     for key, value in overrides.items():
@@ -273,3 +288,29 @@ def make_scenario(name: str = "default", **overrides: Any) -> Scenario:
             value = base.disturbances.updated(value)
         changes[key] = value
     return replace_validated(base, changes, "scenario")
+
+
+def with_airframe(base: Scenario, airframe: Any) -> Scenario:
+    """``base`` flown by ``airframe`` (see :func:`make_scenario`); ``base`` itself for the ``paper`` preset."""
+    from .airframes import load_airframe, warn_implausible
+
+    af = load_airframe(airframe)
+    warn_implausible(af)
+    if af.is_default and base.airframe == "paper":
+        return base
+    if base.airframe != "paper":
+        raise ValueError(f"airframe: scenario {base.name!r} already flies airframe {base.airframe!r}")
+    nominal = QuadParams()
+    kept = {f.name: getattr(base.params, f.name) for f in dataclasses.fields(QuadParams)
+            if getattr(base.params, f.name) != getattr(nominal, f.name)}  # fmt: skip
+    params = dataclasses.replace(af.params, **kept)
+    scale = np.asarray(params.torque_limits) / np.asarray(base.params.torque_limits)
+    d = base.disturbances
+    sn, gust = d.sinusoid_noise, d.gust
+    disturbances = dataclasses.replace(
+        d,
+        sinusoid_noise=dataclasses.replace(sn, amplitude=tuple(float(v) for v in scale * np.asarray(sn.amplitude)),
+                                           noise_std=tuple(float(v) for v in scale * np.asarray(sn.noise_std))),
+        gust=dataclasses.replace(gust, std=tuple(float(v) for v in scale * np.asarray(gust.std))),
+    )  # fmt: skip
+    return dataclasses.replace(base, params=params, disturbances=disturbances, airframe=af.name)

@@ -374,20 +374,23 @@ class AttitudeTask:
 _SHA256 = hashlib.sha256()
 
 
-def fingerprint(a: EnvArrays, i: int) -> str:
+def fingerprint(a: EnvArrays, i: int, airframe: str = "paper") -> str:
     """Short SHA-256 of the exogenous inputs of the episode in row ``i`` of ``a``, taken when it starts
     (``a.k[i] == 0``); equal fingerprints mean identical episodes.
 
     It hashes the episode key (which fixes every per-step noise value, :mod:`quad_attitude_env.noise`), the
     model row (every per-episode constant: plant draw, sinusoid torque, sensor biases, reference
     coefficients) and the initial state. The scenario's constants (noise strengths, timing) are not hashed:
-    compare fingerprints within one scenario."""
+    compare fingerprints within one scenario. An ``airframe`` other than ``"paper"`` is hashed too (the paper
+    vehicle's fingerprints are those from before airframes existed)."""
     if a.k[i] != 0:
         raise ValueError(f"fingerprint of row {i} must be taken at the start of its episode, k = {a.k[i]}")
     h = _SHA256.copy()  # a copy of an empty hash: building one anew looks the digest up in OpenSSL each time
     h.update(a.key[i : i + 1])
     h.update(a.model[i])
     h.update(a.x[i])
+    if airframe != "paper":
+        h.update(airframe.encode())
     return h.hexdigest()[:16]
 
 

@@ -155,7 +155,7 @@ class QuadAttitudeVectorEnv(VectorEnv):
         task.start(self._arrays, idx, [rngs[i] for i in idx.tolist()], self._uniforms, options, obs)
         if self.fingerprints:
             for i in idx.tolist():
-                self._fingerprints[i] = fingerprint(self._arrays, i)
+                self._fingerprints[i] = fingerprint(self._arrays, i, self.scenario.airframe)
 
     def reset(
         self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
