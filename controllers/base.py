@@ -185,12 +185,21 @@ class ParamsMixin:
         return dataclasses.replace(self, **changes)
 
 
-def load_tuned(key: str, path: Path | str | None = None) -> dict[str, Any]:
-    """The ``params`` dict of entry ``key`` of the tuned-gains JSON (see ``scripts/tune_controllers.py``)."""
+def load_tuned(key: str, path: Path | str | None = None, airframe: str = "paper") -> dict[str, Any]:
+    """The ``params`` dict of entry ``key`` of the tuned-gains JSON (see ``scripts/tune_controllers.py``); for an
+    ``airframe`` other than ``"paper"``, of its entry under ``airframes.<airframe>``."""
     path = Path(path) if path is not None else TUNED_GAINS_PATH
     if not path.exists():
         raise FileNotFoundError(f"{path} not found; run `python scripts/tune_controllers.py` to create it")
     data = json.loads(path.read_text())
+    if airframe != "paper":
+        entries = data.get("airframes", {}).get(airframe, {})
+        if key not in entries:
+            controller = key.rsplit("_", 1)[0]
+            raise KeyError(f"{path} has no gains {key!r} for airframe {airframe!r} (has {sorted(entries)}); tune "
+                           f"them: scripts/tune_controllers.py --controller {controller} --airframe {airframe}, "
+                           "then --export --install")  # fmt: skip
+        return entries[key]["params"]
     if key not in data.get("controllers", {}):
         raise KeyError(f"{path} has no entry {key!r} (has {sorted(data.get('controllers', {}))})")
     return data["controllers"][key]["params"]
@@ -214,6 +223,9 @@ class BatchController:
     PRESETS: ClassVar[dict[str, Any]] = {}
     """Preset name -> function returning the parameters."""
     DEFAULT_PRESET: ClassVar[str] = ""
+    TUNED_ENTRIES: ClassVar[dict[str, str]] = {}
+    """Preset name -> entry of the gains file: on an env whose airframe is not ``paper``, :meth:`from_env` takes
+    these presets from that airframe's entries (``airframes.<name>.<entry>``)."""
     LABEL: ClassVar[str] = ""
     """Name of the controller in messages."""
     """Keys of ``_gains`` in the order the law unpacks them (``_out_scale`` is appended as the last one)."""
@@ -255,7 +267,10 @@ class BatchController:
         object, a dict of fields, or a name of :attr:`PRESETS` (default :attr:`DEFAULT_PRESET`); ``overrides``
         replace single fields, e.g. ``from_env(env, units="torque")``."""
         params = cls.DEFAULT_PRESET if params is None else params
-        if isinstance(params, str):
+        airframe = getattr(getattr(env.unwrapped, "scenario", None), "airframe", "paper")
+        if isinstance(params, str) and airframe != "paper" and params in cls.TUNED_ENTRIES:
+            params = cls.PARAMS.from_dict(load_tuned(cls.TUNED_ENTRIES[params], airframe=airframe))
+        elif isinstance(params, str):
             if params not in cls.PRESETS:
                 raise ValueError(f"unknown {cls.LABEL} preset {params!r}; available: {sorted(cls.PRESETS)}")
             params = cls.PRESETS[params]()

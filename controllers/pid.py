@@ -132,6 +132,7 @@ class CascadePID(BatchController):
     state_dim = 7
     GAINS = PIDParams.VECTOR_FIELDS
     PARAMS, PRESETS, DEFAULT_PRESET, LABEL = PIDParams, PRESETS, "tuned", "PID"
+    TUNED_ENTRIES = {p: f"pid_{p}" for p in ("tuned", "margins", "nominal")}
     """``from_env`` presets: "tuned" (default; the simulation criterion's robust gains), "margins" (the
     margin-tuned gains), "nominal" (the nominal-only tuned gains) or "hand" (the hand-set defaults)."""
 

@@ -212,6 +212,7 @@ class PPNPICascade(BatchController):
     state_dim = 12
     GAINS = (*PPNPIParams.VECTOR_FIELDS, "upsilon_max")
     PARAMS, PRESETS, DEFAULT_PRESET, LABEL = PPNPIParams, PRESETS, "paper", "PPN-PI"
+    TUNED_ENTRIES = {p: f"ppn_pi_{p}" for p in ("tuned", "margins", "nominal")}
     """``from_env`` presets: "paper" (default), "tuned" (the simulation criterion, the shipped robust set),
     "margins" (margin constraints at zero error) or "nominal" (nominal-only)."""
 

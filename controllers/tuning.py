@@ -392,6 +392,9 @@ class TuningConfig:
     k: float = 3.0
     prefilter: bool = False
     start: str = "default"
+    airframe: str = "paper"
+    """The vehicle: a preset name or an airframe file (:mod:`quad_attitude_env.airframes`); its gains are exported
+    under ``airframes.<its name>`` of the gains file."""
 
     def __post_init__(self) -> None:
         if self.controller not in SPACES:
@@ -418,10 +421,14 @@ class TuningConfig:
         return list(range(self.seed_base, self.seed_base + self.episodes))
 
     def make_scenario(self) -> Scenario:
-        return make_scenario(self.scenario, episode_seconds=self.episode_seconds)
+        airframe = None if self.airframe == "paper" else self.airframe
+        return make_scenario(self.scenario, airframe=airframe, episode_seconds=self.episode_seconds)
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        if self.airframe == "paper":  # the paper vehicle's studies and entries read as before airframes existed
+            del d["airframe"]
+        return d
 
 
 def make_sampler(config: TuningConfig, seed: int) -> optuna.samplers.BaseSampler:
@@ -803,6 +810,10 @@ def export_best(
     out = Path(out)
     data = json.loads(out.read_text()) if out.exists() else {}
     entries = data.setdefault("controllers", {})
+    if config.airframe != "paper":  # another vehicle's gains: their own entries, the paper vehicle's untouched
+        from quad_attitude_env.airframes import load_airframe
+
+        entries = data.setdefault("airframes", {}).setdefault(load_airframe(config.airframe).name, {})
     key = f"{config.controller}_{preset}"
     nominal = f"{config.controller}_nominal"
     if preset == "tuned" and key in entries and "study" not in entries[key] and nominal not in entries:

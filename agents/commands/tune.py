@@ -121,6 +121,11 @@ class Args:
     sampler: str = field(default="cmaes", metadata={"help": "Optuna sampler."})
     seed: int = field(default=0, metadata={"help": "Sampler seed (give each worker of one study its own)."})
     scenario: str = field(default="default", metadata={"help": "Tuning scenario."})
+    airframe: str = field(
+        default="paper",
+        metadata={"help": "The vehicle: an airframe preset (quad_attitude_env.airframes) or a YAML/JSON file; "
+                  "--export writes its gains under airframes.<name> of the gains file."},
+    )  # fmt: skip
     seed_base: int = field(
         default=TUNING_SEED_BASE,
         metadata={"help": "First tuning seed (evaluation 0..19, validation 10000+, held-out 20000+)."},
@@ -215,11 +220,23 @@ def _tuning_config(args: Args) -> TuningConfig:
         controller=args.controller, scenario=args.scenario, episodes=args.episodes, seed_base=args.seed_base,
         episode_seconds=args.episode_seconds, sampler=args.sampler, criterion=args.criterion, k=args.k,
         prefilter=args.prefilter, start=args.start,
+        airframe="paper" if _airframe_name(args.airframe) == "paper" else args.airframe,
     )  # fmt: skip
 
 
+def _airframe_name(value: str) -> str:
+    """The airframe's name (a file's own name), after checking it loads (one line naming the field if not)."""
+    from quad_attitude_env.airframes import load_airframe
+
+    try:
+        return load_airframe(value).name
+    except ValueError as exc:
+        sys.exit(f"tune_controllers.py: error: {exc}")
+
+
 def _study_name(args: Args) -> str:
-    return args.study_name or f"{args.controller}-{args.criterion}-{args.scenario}-{args.sampler}"
+    airframe = "" if args.airframe == "paper" else f"-{_airframe_name(args.airframe)}"
+    return args.study_name or f"{args.controller}-{args.criterion}-{args.scenario}-{args.sampler}{airframe}"
 
 
 def study_configuration(config: TuningConfig, study_name: str) -> dict:
