@@ -250,6 +250,9 @@ class TrainConfig:
         "scenario preset of the training env (default: the file's env_kwargs.scenario, else default)",
         choices=sorted(SCENARIOS),
     )
+    airframe: str | None = option(
+        None, "the vehicle: an airframe preset (quad_attitude_env.airframes) or a YAML/JSON file (default: paper)"
+    )
     algo: str | None = option(None, "SB3 algorithm (default: the file's algo, else ppo)", choices=ALGOS)
     timesteps: int | None = option(None, "total environment steps (default: the file's n_timesteps)")
     seed: int = option(0, "random seed of the run")
@@ -399,6 +402,8 @@ def _check_env_kwargs(hp: Hyperparams, cfg: TrainConfig) -> None:
     """Build the scenario of the run's env keyword arguments (the file's ``env_kwargs``, ``--scenario``,
     ``--env-kwargs``) and of each ``--mix`` block (with its ``--mix-kwargs``): a bad field fails here, named."""
     base = {**hp.env_kwargs, "scenario": cfg.scenario, **cfg.env_overrides}
+    if cfg.airframe is not None:
+        base["airframe"] = cfg.airframe
     blocks = [("--env-kwargs", base)]
     for k, entry in enumerate(cfg.mix):
         extra = {}

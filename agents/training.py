@@ -116,6 +116,8 @@ def env_kwargs_for(hp: Hyperparams, cfg: TrainConfig) -> dict[str, Any]:
     kwargs = dict(hp.env_kwargs)
     kwargs["scenario"] = cfg.scenario or kwargs.get("scenario") or "default"
     kwargs.update(cfg.env_overrides)
+    if cfg.airframe is not None:
+        kwargs["airframe"] = cfg.airframe
     return kwargs
 
 

@@ -32,6 +32,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--studies", nargs="*", default=[], metavar="DIR", help="training-seed study directories")
     p.add_argument("--reference", default="pid", help="the policy every ratio is to (default: pid)")
     p.add_argument("--scenario", default="default", choices=sorted(SCENARIOS))
+    p.add_argument("--airframe", default=None, help="the vehicle: an airframe preset or a YAML/JSON file "
+                   "(default: paper); the scenario's torques and the controllers' gains follow it")  # fmt: skip
     p.add_argument("--episodes", type=int, default=20, help="episodes per cell (default: 20)")
     p.add_argument("--seed-offset", type=int, default=0, help="episode k uses seed OFFSET + k (default: 0)")
     p.add_argument("--out", required=True, help="output directory")
@@ -52,11 +54,16 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
     names = list(dict.fromkeys([args.reference, *args.policies]))
-    policies = {Path(n).name if n not in BUILTIN_POLICIES else n: make_policy(n) for n in names}
-    studies = {Path(d).name: [(r.name, make_policy(str(r))) for r in study_runs(d)] for d in args.studies}
+    env = None
+    if args.airframe is not None:
+        from quad_attitude_env.env import QuadAttitudeEnv
+
+        env = QuadAttitudeEnv(args.scenario, airframe=args.airframe)  # the policies' gains and torque scale
+    policies = {Path(n).name if n not in BUILTIN_POLICIES else n: make_policy(n, env) for n in names}
+    studies = {Path(d).name: [(r.name, make_policy(str(r), env)) for r in study_runs(d)] for d in args.studies}
     seeds = range(args.seed_offset, args.seed_offset + args.episodes)
     result = tradeoff(policies, studies, reference=Path(args.reference).name, scenario=args.scenario, seeds=seeds,
-                      hard_seeds=seeds)  # fmt: skip
+                      hard_seeds=seeds, airframe=args.airframe)  # fmt: skip
     result["command"] = " ".join(["scripts/delay_tradeoff.py", *(argv if argv is not None else sys.argv[1:])])
     out = Path(args.out)
     shipped = [n for n in SHIPPED if n in policies]

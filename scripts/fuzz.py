@@ -142,10 +142,12 @@ def _count_nonfinite(*arrays) -> int:
     return sum(int(np.size(a) - np.count_nonzero(np.isfinite(a))) for a in arrays)
 
 
-def fuzz_cell(config: str, mode: str, num_envs: int, vector_steps: int, seed: int) -> Cell:
-    """Run one pair for ``vector_steps`` steps of ``num_envs`` envs."""
+def fuzz_cell(config: str, mode: str, num_envs: int, vector_steps: int, seed: int, airframe: str | None = None) -> Cell:
+    """Run one pair for ``vector_steps`` steps of ``num_envs`` envs (on ``airframe``, default the paper's)."""
     cell = Cell(config, mode)
     preset, overrides = CONFIGS[config]
+    if airframe is not None:
+        overrides = {**overrides, "airframe": airframe}
     try:
         env = QuadAttitudeVectorEnv(num_envs, preset, **overrides)
         rng = np.random.default_rng(seed)
@@ -173,7 +175,7 @@ def fuzz_cell(config: str, mode: str, num_envs: int, vector_steps: int, seed: in
 
 
 def fuzz(total_steps: int, num_envs: int = 64, seed: int = 0, configs=None, modes=None,
-         progress: Callable[[Cell], None] | None = None) -> list[Cell]:  # fmt: skip
+         progress: Callable[[Cell], None] | None = None, airframe: str | None = None) -> list[Cell]:  # fmt: skip
     """Every pair of ``configs`` × ``modes`` (default: all) for an equal share of ``total_steps`` env steps."""
     configs = list(configs or CONFIGS)
     modes = list(modes or ACTION_MODES)
@@ -181,7 +183,7 @@ def fuzz(total_steps: int, num_envs: int = 64, seed: int = 0, configs=None, mode
     cells = []
     for i, config in enumerate(configs):
         for j, mode in enumerate(modes):
-            cells.append(fuzz_cell(config, mode, num_envs, vector_steps, seed + 1000 * i + j))
+            cells.append(fuzz_cell(config, mode, num_envs, vector_steps, seed + 1000 * i + j, airframe))
             if progress is not None:
                 progress(cells[-1])
     return cells
@@ -227,13 +229,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--num-envs", type=int, default=64, help="envs of each vector env")
     parser.add_argument("--seed", type=int, default=0, help="first reset seed (each pair adds its index)")
     parser.add_argument("--out", default=None, help="also write the table to this file (atomically)")
+    parser.add_argument("--airframe", default=None,
+                        help="the vehicle: an airframe preset or a YAML/JSON file (default: paper)")  # fmt: skip
     args = parser.parse_args(argv)
     if args.steps < 1 or args.num_envs < 1:
         parser.error("--steps and --num-envs must be >= 1")
+    if args.airframe is not None:
+        from quad_attitude_env.airframes import load_airframe
+
+        try:
+            load_airframe(args.airframe)
+        except ValueError as exc:
+            parser.error(str(exc))
     start = time.perf_counter()
     cells = fuzz(args.steps, args.num_envs, args.seed,
                  progress=lambda c: print(f"  {c.config} / {c.mode}: {c.steps:,} steps, {c.ends}", file=sys.stderr,
-                                          flush=True))  # fmt: skip
+                                          flush=True), airframe=args.airframe)  # fmt: skip
     text = table(cells, time.perf_counter() - start)
     print(text)
     if args.out:

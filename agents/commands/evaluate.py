@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quad_attitude_env.airframes import PRESETS as AIRFRAMES
 from quad_attitude_env.cli import check_writable_dir, fail, option, parse
 from quad_attitude_env.evaluation import BACKENDS, BUILTIN_POLICIES
 from quad_attitude_env.evaluation.outputs import OutputInUse, OutputMismatch, claim, default_out
@@ -76,6 +77,11 @@ class EvaluateArgs:
         metavar="POLICY",
     )
     scenario: str = option("default", "scenario preset", choices=sorted(SCENARIOS))
+    airframe: str | None = option(
+        None,
+        f"the vehicle: a preset ({', '.join(AIRFRAMES)}) or a YAML/JSON airframe file (default: paper, Table 1); "
+        "the scenario's disturbance torques scale with its torque authority",
+    )
     episodes: int = option(20, "episodes per policy")
     seed_offset: int = option(0, "episode k uses reset seed SEED_OFFSET + k")
     out: str | None = option(
@@ -135,7 +141,8 @@ class EvaluateArgs:
 
 def _overrides(a: EvaluateArgs) -> dict:
     """The scenario overrides given on the command line."""
-    given = {"episode_seconds": a.episode_seconds, "reference": a.reference, "disturbances": a.disturbances}
+    given = {"episode_seconds": a.episode_seconds, "reference": a.reference, "disturbances": a.disturbances,
+             "airframe": a.airframe}  # fmt: skip
     return {key: value for key, value in given.items() if value is not None}
 
 
@@ -148,7 +155,7 @@ def _checks(a: EvaluateArgs) -> None:
         raise ValueError(f"--plot-episode must be in 0..{a.episodes - 1}, got {a.plot_episode}")
     for name in a.policies or ():
         check_spec(name)
-    if a.suite and _overrides(a):
+    if a.suite and set(_overrides(a)) - {"airframe"}:
         raise ValueError("--episode-seconds, --reference and --disturbances do not apply to --suite")
     make_scenario(a.scenario, **_overrides(a))  # a bad override fails here, naming the field
     default_run = configuration(dataclasses.replace(EvaluateArgs(), scenario=a.scenario, suite=a.suite))
@@ -156,9 +163,9 @@ def _checks(a: EvaluateArgs) -> None:
     check_writable_dir(a.out)
 
 
-RESULT_FIELDS = ("policies", "scenario", "episodes", "seed_offset", "episode_seconds", "reference", "disturbances",
-                 "settling_band_deg", "n_boot", "stochastic", "suite", "reference_policy", "paper_table",
-                 "plot_episode", "no_plots", "margins")  # fmt: skip
+RESULT_FIELDS = ("policies", "scenario", "airframe", "episodes", "seed_offset", "episode_seconds", "reference",
+                 "disturbances", "settling_band_deg", "n_boot", "stochastic", "suite", "reference_policy",
+                 "paper_table", "plot_episode", "no_plots", "margins")  # fmt: skip
 """The options that decide what ``--out`` holds (not: --out, --force, --backend, --jobs, --quiet)."""
 
 def configuration(a: EvaluateArgs) -> dict:
@@ -256,11 +263,14 @@ def run_suite(args: EvaluateArgs, policies: list[str]) -> int:
     reference = args.reference_policy if args.reference_policy in policies else None
     start = time.perf_counter()
     try:
-        done = S.run_suite(policies, args.out, base=args.scenario, axes=suite.axes, seeds=seeds,
+        base = args.scenario if args.airframe is None else make_scenario(args.scenario, airframe=args.airframe)
+        done = S.run_suite(policies, args.out, base=base, axes=suite.axes, seeds=seeds,
                            progress=not args.quiet, combinations=suite.combinations, jobs=args.jobs)  # fmt: skip
     except (ValueError, PolicyError) as exc:
         raise SystemExit(f"evaluate.py: error: {exc}") from exc
     config = S.suite_configuration(policies, args.scenario, seeds, "vector")
+    if args.airframe is not None:
+        config["airframe"] = args.airframe
     if suite.combinations:
         config["stress"] = {"version": S.STRESS_VERSION, "seed": S.STRESS_SEED, "k": args.stress_k,
                             "digest": S.list_digest(suite.combinations)}  # fmt: skip

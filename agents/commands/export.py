@@ -48,6 +48,11 @@ class ExportArgs:
         metavar="NAME|PATH",
     )
     format: str | None = option(None, "what to write into --out", choices=FORMATS)
+    airframe: str | None = option(
+        None,
+        "the vehicle the exported policy flies (an airframe preset or a YAML/JSON file): controllers take its "
+        "tuned gains and its torque scale, and the C header names it and defines QA_TORQUE_SCALE_* [N·m]",
+    )
     out: str | None = option(
         None,
         "output directory (checked writable before any work); default with --format: exports/<format>-<policies>-"
@@ -92,6 +97,10 @@ def _check(args: ExportArgs) -> None:
                     f"--format {args.format} is for learned policies ({', '.join(LEARNED_POLICIES)} or a saved "
                     f"agent); {', '.join(classical)} export to --format c"
                 )
+    if args.airframe is not None:
+        from quad_attitude_env.airframes import load_airframe
+
+        load_airframe(args.airframe)  # an unknown name or a bad file fails here, naming the field
     if args.out is not None:
         check_writable_dir(args.out)
     if args.seeds < 1:
@@ -103,6 +112,8 @@ def _check(args: ExportArgs) -> None:
 def configuration(args: ExportArgs) -> dict:
     """What decides the files an ``--out`` holds: the format, the policies and the checks with their sizes."""
     config: dict = {"command": "export", "format": args.format, "policies": _names(args)}
+    if args.airframe is not None:
+        config["airframe"] = args.airframe
     if args.verify:
         config.update(verify=True, scenarios=list(args.scenarios), seeds=args.seeds)
     if args.measure:
@@ -110,10 +121,14 @@ def configuration(args: ExportArgs) -> dict:
     return config
 
 
-def _load(name: str):
+def _load(name: str, airframe: str | None = None):
     from quad_attitude_env.evaluation.registry import make_policy
 
-    return make_policy(name)
+    if airframe is None:
+        return make_policy(name)
+    from quad_attitude_env.env import QuadAttitudeEnv
+
+    return make_policy(name, QuadAttitudeEnv("default", airframe=airframe))
 
 
 def _stem(name: str) -> str:
@@ -279,7 +294,13 @@ def _run(args: ExportArgs, names: list[str]) -> int:
         from agents.export.writer import export
 
         for name in names:
-            paths = export(_load(name), _stem(name), args.format, args.out, _source(name))
+            airframe = None
+            if args.airframe is not None:
+                from quad_attitude_env.airframes import load_airframe
+
+                airframe = load_airframe(args.airframe)
+            paths = export(_load(name, args.airframe), _stem(name), args.format, args.out, _source(name),
+                           airframe=airframe)  # fmt: skip
             print(f"{name}: wrote {', '.join(str(p) for p in paths)}")
     ok = True
     if args.verify:

@@ -19,9 +19,12 @@ def is_learned(policy: Any) -> bool:
     return isinstance(policy, LearnedAgent | ResidualPolicy)
 
 
-def export(policy: Any, name: str, fmt: str, out: str | Path, source: str | Path | None = None) -> list[Path]:
+def export(policy: Any, name: str, fmt: str, out: str | Path, source: str | Path | None = None,
+           airframe: Any = None) -> list[Path]:  # fmt: skip
     """Write ``policy`` as ``fmt`` into ``out`` under ``name``; the files written. ``source`` is the model file a
-    learned policy was loaded from (recorded, with its sha256, in the npz config)."""
+    learned policy was loaded from (recorded, with its sha256, in the npz config). ``airframe`` (an
+    :class:`~quad_attitude_env.airframes.Airframe`): the C header names it and defines its torque scale, the N·m
+    of action 1.0 per axis (``QA_TORQUE_SCALE_ROLL/PITCH/YAW``)."""
     if fmt not in FORMATS:
         raise ValueError(f"format must be one of {FORMATS}, got {fmt!r}")
     out = Path(out)
@@ -29,7 +32,10 @@ def export(policy: Any, name: str, fmt: str, out: str | Path, source: str | Path
         from .build import write_sources
         from .c_source import policy_program
 
-        return list(write_sources(*policy_program(policy, name), name, out))
+        header, source_text = policy_program(policy, name)
+        if airframe is not None:
+            header = airframe_header(header, airframe)
+        return list(write_sources(header, source_text, name, out))
     if not is_learned(policy):
         raise ValueError(f"{name}: format {fmt!r} is for learned policies; a classical controller exports to 'c'")
     if fmt == "npz":
@@ -43,6 +49,19 @@ def export(policy: Any, name: str, fmt: str, out: str | Path, source: str | Path
     path = out / f"{name}.onnx"
     _atomic_write(path, lambda tmp: Path(tmp).write_bytes(model.SerializeToString()))
     return [path]
+
+
+def airframe_header(header: str, airframe: Any) -> str:
+    """``header`` with the airframe's name and torque scale [N·m per unit action] after its opening comment."""
+    scale = [float(v) for v in airframe.params.torque_limits]
+    block = (f'/* Airframe "{airframe.name}" ({airframe.description or "airframe file"}): action 1.0 commands the '
+             f"torque scale [N·m] of each axis at hover thrust, roll {scale[0]:.6g}, pitch {scale[1]:.6g}, "
+             f"yaw {scale[2]:.6g}. */\n"
+             f'#define QA_AIRFRAME "{airframe.name}"\n'
+             + "".join(f"#define QA_TORQUE_SCALE_{axis} {v:.9g}f\n"
+                       for axis, v in zip(("ROLL", "PITCH", "YAW"), scale)))  # fmt: skip
+    end = header.index("*/") + 3
+    return header[:end] + block + header[end:]
 
 
 class Recording:

@@ -128,9 +128,35 @@ def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
     from agents import load_agent
 
     try:
-        return load_agent(name)
+        agent = load_agent(name)
     except (FileNotFoundError, KeyError) as exc:
         raise ValueError(f"policy {name!r}: no saved agent found ({exc})") from exc
+    warn_airframe(agent, name, env)
+    return agent
+
+
+def trained_airframe(policy: Any) -> str:
+    """The airframe a learned policy was trained on (its ``meta.json`` env keyword arguments; ``paper`` if none)."""
+    meta = getattr(policy, "meta", None) or {}
+    value = (meta.get("env_kwargs") or {}).get("airframe") if isinstance(meta, Mapping) else None
+    if value is None:
+        return "paper"
+    from ..airframes import load_airframe
+
+    try:
+        return load_airframe(value).name
+    except ValueError:
+        return os.path.splitext(os.path.basename(str(value)))[0]
+
+
+def warn_airframe(policy: Any, name: str, env: QuadAttitudeEnv) -> None:
+    """Warn when a learned policy trained on one airframe is flown on another, naming both."""
+    import warnings
+
+    trained, flown = trained_airframe(policy), env.unwrapped.scenario.airframe
+    if trained != flown:
+        warnings.warn(f"policy {name!r} was trained on airframe {trained!r} and is flown on airframe {flown!r}",
+                      UserWarning, stacklevel=3)  # fmt: skip
 
 
 def margin_tools():

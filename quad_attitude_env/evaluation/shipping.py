@@ -147,13 +147,16 @@ def compare(
 ) -> dict:
     """Evaluate ``agent_path`` and the available ``baselines`` on seeds ``0..episodes-1`` of ``scenario``
     (:func:`~.run.evaluate`); mean 3-axis RMSE per policy and paired differences agent − baseline."""
-    policies: dict[str, Any] = {name: make_policy(str(agent_path))}
+    from ..env import QuadAttitudeEnv
+
+    env = QuadAttitudeEnv(scenario, **env_kwargs)  # the baselines' gains and torque scale: the run's airframe
+    policies: dict[str, Any] = {name: make_policy(str(agent_path), env)}
     skipped = {}
     for b in baselines:
         if b == name:
             continue
         try:
-            policies[b] = make_policy(b)
+            policies[b] = make_policy(b, env)
         except ValueError as exc:
             skipped[b] = str(exc)
     res = evaluate(policies, scenario=scenario, seeds=range(episodes), keep_trajectories=False, **env_kwargs)

@@ -44,23 +44,27 @@ def cell_episodes(policy: Any, scenario: Any, seeds: Sequence[int]) -> dict[str,
     return out
 
 
-def hard_crashes(policy: Any, seeds: Sequence[int]) -> int:
-    """Episodes of ``hard`` (on ``seeds``) that end in a crash."""
-    return sum(int(t.terminated) for t in rollout_batch(policy, None, list(seeds), scenario="hard", record=METRICS))
+def hard_crashes(policy: Any, seeds: Sequence[int], airframe: str | None = None) -> int:
+    """Episodes of ``hard`` (on ``seeds``, flown by ``airframe``) that end in a crash."""
+    hard = "hard" if airframe is None else make_scenario("hard", airframe=airframe)
+    return sum(int(t.terminated) for t in rollout_batch(policy, None, list(seeds), scenario=hard, record=METRICS))
 
 
-def policy_row(policy: Any, name: str, scenario: Any, seeds: Sequence[int], hard_seeds: Sequence[int]) -> dict:
-    """One policy's cells, torque, ``hard`` crashes and worst-axis linear margins."""
+def policy_row(policy: Any, name: str, scenario: Any, seeds: Sequence[int], hard_seeds: Sequence[int],
+               airframe: str | None = None) -> dict:  # fmt: skip
+    """One policy's cells, torque, ``hard`` crashes and worst-axis linear margins (on ``airframe``)."""
     from ..env import QuadAttitudeEnv
     from .margins import linear_margins_of
 
+    if airframe is not None:
+        scenario = make_scenario(scenario, airframe=airframe)
     env = QuadAttitudeEnv(make_scenario(scenario))
     margins = linear_margins_of({name: policy}, env)
     env.close()
     worst = margins["worst"].get(name)
     return {
         "cells": cell_episodes(policy, scenario, seeds),
-        "hard_crashes": hard_crashes(policy, hard_seeds),
+        "hard_crashes": hard_crashes(policy, hard_seeds, airframe),
         "delay_margin_s": None if worst is None else (worst["delay_margin_s"] if worst["closed_loop_stable"] else 0.0),
         "margins_error": margins["errors"].get(name),
     }
@@ -119,20 +123,23 @@ def tradeoff(
     scenario: str = "default",
     seeds: Sequence[int] = range(20),
     hard_seeds: Sequence[int] = range(20),
+    airframe: str | None = None,
 ) -> dict[str, Any]:
     """The trade-off of single ``policies`` ({name: policy}, ``reference`` among them) and recipes (``studies``:
-    {recipe: [(seed run name, policy), ...]}) on the delay cells of ``scenario``."""
+    {recipe: [(seed run name, policy), ...]}) on the delay cells of ``scenario`` flown by ``airframe``."""
     if reference not in policies:
         raise ValueError(f"reference {reference!r} must be one of the policies, got {sorted(policies)}")
-    rows = {name: policy_row(p, name, scenario, seeds, hard_seeds) for name, p in policies.items()}
+    rows = {name: policy_row(p, name, scenario, seeds, hard_seeds, airframe) for name, p in policies.items()}
     ref = rows[reference]
     out: dict[str, Any] = {"reference": reference, "scenario": scenario, "seeds": list(seeds),
                            "hard_seeds": list(hard_seeds), "cells": {k: list(v) for k, v in DELAY_CELLS.items()},
                            "no_worse": NO_WORSE, "policies": {}, "recipes": {}}  # fmt: skip
+    if airframe is not None:
+        out["airframe"] = airframe
     for name, row in rows.items():
         out["policies"][name] = {**row, **verdict(row, ref)}
     for recipe, runs in (studies or {}).items():
-        seed_rows = {run: policy_row(p, run, scenario, seeds, hard_seeds) for run, p in runs}
+        seed_rows = {run: policy_row(p, run, scenario, seeds, hard_seeds, airframe) for run, p in runs}
         verdicts = {run: verdict(r, ref) for run, r in seed_rows.items()}
         out["recipes"][recipe] = {"runs": {run: {**seed_rows[run], **verdicts[run]} for run in seed_rows},
                                   **aggregate(list(seed_rows.values()), list(verdicts.values()))}  # fmt: skip
