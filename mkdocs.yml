@@ -16,6 +16,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - The environment: environment.md
+  - Airframes: airframes.md
   - Controllers and tuning: controllers.md
   - Learned agents:
       - Agents: agents.md

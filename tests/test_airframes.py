@@ -175,3 +175,39 @@ def test_export_header_names_the_airframe_and_its_torque_scale(tmp_path):
     header = next(p for p in paths if p.suffix == ".h").read_text()
     assert '#define QA_AIRFRAME "x500"' in header
     assert f"QA_TORQUE_SCALE_ROLL {float(af.params.torque_limits[0]):.9g}f" in header
+
+
+def test_controllers_take_the_airframes_gains_or_say_how_to_tune_them(tmp_path, monkeypatch):
+    import controllers.base as base
+    from controllers import CascadePID
+    from quad_attitude_env.evaluation import make_policy
+
+    shipped = json.loads(base.TUNED_GAINS_PATH.read_text())
+    mine = {**shipped, "airframes": {"x500": {"pid_tuned": {"params": {**shipped["controllers"]["pid_tuned"]["params"],
+                                                                         "att_p": [1.0, 2.0, 3.0]}}}}}  # fmt: skip
+    path = tmp_path / "gains.json"
+    path.write_text(json.dumps(mine))
+    monkeypatch.setattr(base, "TUNED_GAINS_PATH", path)
+    x500 = make_policy("pid", QuadAttitudeEnv("default", airframe="x500"))
+    assert isinstance(x500, CascadePID) and list(x500.params.att_p) == [1.0, 2.0, 3.0]
+    paper = make_policy("pid", QuadAttitudeEnv("default"))
+    assert list(paper.params.att_p) == list(shipped["controllers"]["pid_tuned"]["params"]["att_p"])
+    with pytest.raises(ValueError, match="tune_controllers.py --controller pid --airframe fpv5"):
+        make_policy("pid", QuadAttitudeEnv("default", airframe="fpv5"))
+    # the paper's PPN-PI gains are model-free: they fly on any airframe
+    assert make_policy("ppn_pi", QuadAttitudeEnv("default", airframe="fpv5")) is not None
+
+
+def test_an_agent_flown_on_another_airframe_warns_naming_both():
+    from quad_attitude_env.evaluation.registry import warn_airframe
+
+    class Agent:
+        meta = {"env_kwargs": {"scenario": "default", "airframe": "fpv5"}}
+
+    with pytest.warns(UserWarning, match="trained on airframe 'fpv5' and is flown on airframe 'x500'"):
+        warn_airframe(Agent(), "mine", QuadAttitudeEnv("default", airframe="x500"))
+    with pytest.warns(UserWarning, match="trained on airframe 'paper' and is flown on airframe 'x500'"):
+        warn_airframe(type("Old", (), {"meta": {}})(), "old", QuadAttitudeEnv("default", airframe="x500"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warn_airframe(Agent(), "mine", QuadAttitudeEnv("default", airframe="fpv5"))
