@@ -827,7 +827,8 @@ def export_best(
         "Controller gains with provenance. <controller>_tuned: the shipped robust gains; <controller>_simulation "
         "and <controller>_margins: the gains of each tuning criterion (controllers/tuning.py) where exported under "
         "that name; <controller>_nominal: the earlier nominal-only gains. Load with PIDParams.tuned() / "
-        "PPNPIParams.tuned() (.simulation(), .nominal())."
+        "PPNPIParams.tuned() (.simulation(), .nominal()). airframes.<name>: the same entries for another airframe "
+        "(quad_attitude_env.airframes), which from_env takes on an env of that airframe."
     )
     atomic_write(out, json.dumps(data, indent=2) + "\n")
     return entry

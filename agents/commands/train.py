@@ -43,6 +43,8 @@ def run_configuration(cfg: TrainConfig, prog: str) -> dict:
     """What decides a training run directory's contents: the script and every option but
     :data:`NOT_CONFIGURATION`."""
     fields = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name not in NOT_CONFIGURATION}
+    if fields.get("airframe") is None:  # the paper vehicle's runs keep the --out and configuration they had
+        fields.pop("airframe", None)
     return {"command": prog, **fields}
 
 
