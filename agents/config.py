@@ -403,6 +403,12 @@ def _check_env_kwargs(hp: Hyperparams, cfg: TrainConfig) -> None:
     ``--env-kwargs``) and of each ``--mix`` block (with its ``--mix-kwargs``): a bad field fails here, named."""
     base = {**hp.env_kwargs, "scenario": cfg.scenario, **cfg.env_overrides}
     if cfg.airframe is not None:
+        from quad_attitude_env.airframes import load_airframe
+
+        try:
+            load_airframe(cfg.airframe)
+        except ValueError as exc:
+            raise ValueError(f"--airframe: {exc}") from None
         base["airframe"] = cfg.airframe
     blocks = [("--env-kwargs", base)]
     for k, entry in enumerate(cfg.mix):
