@@ -54,6 +54,7 @@ SLOW_WORDS = (
     "--ship",
     "--policy all",
     "--margins",
+    "delay_tradeoff.py",
 )
 
 
@@ -271,6 +272,8 @@ def small(command: str, variables: dict[str, str]) -> str | None:
             words = _set(words, "--repeats", "1")
         elif script == "fuzz.py":
             words = _set(_set(words, "--steps", "3000"), "--num-envs", "2")
+        elif script == "delay_tradeoff.py":
+            words = _set(words, "--episodes", "2")
         elif target == "rl_zoo3.train":
             words = [*words, "-n", "512", "--log-folder", "zoo", "--eval-freq", "-1"]
         elif target == "quad_attitude_env.evaluation.study":
