@@ -13,8 +13,9 @@ rad_s_max: 2332.0         # rad/s: where c_T n^2 reaches the 8.5 N thrust limit 
 sources:
   all: "Foehn et al., 'Agilicious: Open-source and open-hardware agile quadrotor for vision-based flight',
     Science Robotics 2022, and Bauersfeld et al., 'NeuroBEM: Hybrid Aerodynamic Quadrotor Model', RSS 2021
-    (same 5-inch platform); values as in the agilicious quadrotor parameter file (kingfisher.yaml: mass, inertia,
-    thrust_map, kappa, motor_tau, motor_omega_min/max, thrust_max), transcribed, not re-identified here"
+    (same 5-inch platform); the values of the agilicious quadrotor parameter file (kingfisher.yaml: mass, inertia,
+    thrust_map, kappa, motor_tau, motor_omega_min/max, thrust_max) as recalled, NOT checked against that file or
+    the papers when this preset was written: verify before relying on them"
   mass: "agilicious kingfisher: 0.752 kg"
   inertia: "agilicious kingfisher / NeuroBEM: diag(2.5e-3, 2.1e-3, 4.3e-3) kg m^2"
   arm: "agilicious kingfisher: rotor positions (±0.075, ±0.10) m"
