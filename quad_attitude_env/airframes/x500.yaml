@@ -12,10 +12,10 @@ rad_s_min: 0.0            # rad/s
 rad_s_max: 1000.0         # rad/s
 sources:
   all: "PX4-Autopilot Tools/simulation/gz/models/x500_base/model.sdf (inertial) and x500/model.sdf
-    (MulticopterMotorModel plugins); rotor positions from ROMFS airframe 4001_gz_x500 (CA_ROTORn_PX/PY)"
+    (MulticopterMotorModel plugins); rotor positions from the PX4 ROMFS airframe 'Gazebo x500' (CA_ROTORn_PX/PY)"
   mass: "x500_base model.sdf: <mass>2.0</mass>"
   inertia: "x500_base model.sdf: ixx = iyy = 0.021667, izz = 0.04 kg m^2"
-  arm: "4001_gz_x500: CA_ROTOR0_PX = CA_ROTOR0_PY = 0.175 m"
+  arm: "PX4 ROMFS airframe Gazebo x500: CA_ROTOR0_PX = CA_ROTOR0_PY = 0.175 m"
   thrust_coef_rad_s: "x500 model.sdf: motorConstant 8.54858e-06 N/(rad/s)^2"
   drag_coef_rad_s: "x500 model.sdf: momentConstant 0.016 m"
   motor_tau: "x500 model.sdf: timeConstantDown 0.025 s (timeConstantUp 0.0125 s; one lag here, the slower)"
