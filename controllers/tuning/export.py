@@ -207,6 +207,11 @@ def write(entry: dict[str, Any], out: Path | str, controller: str, preset: str) 
     out = Path(out)
     data = json.loads(out.read_text()) if out.exists() else {}
     entries = data.setdefault("controllers", {})
+    airframe = entry.get("config", {}).get("airframe", "paper")
+    if airframe != "paper":  # another vehicle's gains: their own entries, the paper vehicle's untouched
+        from quad_attitude_env.airframes import load_airframe
+
+        entries = data.setdefault("airframes", {}).setdefault(load_airframe(airframe).name, {})
     key, nominal = f"{controller}_{preset}", f"{controller}_nominal"
     if preset == "tuned" and key in entries and "study" not in entries[key] and nominal not in entries:
         entries[nominal] = entries[key]
@@ -219,6 +224,7 @@ def write(entry: dict[str, Any], out: Path | str, controller: str, preset: str) 
         "Controller gains with provenance. <controller>_tuned: the shipped robust gains; <controller>_simulation "
         "and <controller>_margins: the gains of each tuning criterion (controllers/tuning/) where exported under "
         "that name; <controller>_nominal: the earlier nominal-only gains. Load with PIDParams.tuned() / "
-        "PPNPIParams.tuned() (.simulation(), .nominal())."
+        "PPNPIParams.tuned() (.simulation(), .nominal()). airframes.<name>: the same entries for another airframe "
+        "(quad_attitude_env.airframes), which from_env takes on an env of that airframe."
     )
     atomic_write(out, json.dumps(data, indent=2) + "\n")

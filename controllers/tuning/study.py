@@ -73,6 +73,9 @@ class TuningConfig:
     k: float = 3.0
     prefilter: bool = False
     start: str = "default"
+    airframe: str = "paper"
+    """The vehicle: a preset name or an airframe file (:mod:`quad_attitude_env.airframes`); its gains are exported
+    under ``airframes.<its name>`` of the gains file."""
 
     def __post_init__(self) -> None:
         if self.controller not in SPACES:
@@ -99,10 +102,14 @@ class TuningConfig:
         return list(range(self.seed_base, self.seed_base + self.episodes))
 
     def make_scenario(self) -> Scenario:
-        return make_scenario(self.scenario, episode_seconds=self.episode_seconds)
+        airframe = None if self.airframe == "paper" else self.airframe
+        return make_scenario(self.scenario, airframe=airframe, episode_seconds=self.episode_seconds)
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        if self.airframe == "paper":  # the paper vehicle's studies and entries read as before airframes existed
+            del d["airframe"]
+        return d
 
 
 def make_sampler(config: TuningConfig, seed: int) -> optuna.samplers.BaseSampler:

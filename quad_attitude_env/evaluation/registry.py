@@ -111,15 +111,46 @@ def make_policy(name: str, env: QuadAttitudeEnv | None = None) -> Any:
         return _import_spec(name, env)
     provider = provider_of(name)
     if provider is not None:
-        return provider.make(name, env)
+        policy = provider.make(name, env)
+        warn_airframe(policy, name, env)
+        return policy
     check_spec(name)
     for provider in providers():
         load = getattr(provider, "load", None)
         if callable(load):
             policy = load(name)
             if policy is not None:
+                warn_airframe(policy, name, env)
                 return policy
     raise ValueError(f"policy {name!r}: no provider loads saved agents (is the agents package installed?)")
+
+
+def trained_airframe(policy: Any) -> str:
+    """The airframe a learned policy was trained on (its ``meta.json`` env keyword arguments; ``paper`` if none)."""
+    meta = getattr(policy, "meta", None) or {}
+    value = (meta.get("env_kwargs") or {}).get("airframe") if isinstance(meta, Mapping) else None
+    if value is None:
+        return "paper"
+    from ..airframes import load_airframe
+
+    try:
+        return load_airframe(value).name
+    except ValueError:
+        return os.path.splitext(os.path.basename(str(value)))[0]
+
+
+def warn_airframe(policy: Any, name: str, env: QuadAttitudeEnv) -> None:
+    """Warn when a learned policy (one with a run's ``meta``) trained on one airframe is flown on another, naming
+    both."""
+    import warnings
+
+    if getattr(policy, "meta", None) is None:
+        return  # a classical law: its gains are the env's airframe's (from_env)
+
+    trained, flown = trained_airframe(policy), env.unwrapped.scenario.airframe
+    if trained != flown:
+        warnings.warn(f"policy {name!r} was trained on airframe {trained!r} and is flown on airframe {flown!r}",
+                      UserWarning, stacklevel=3)  # fmt: skip
 
 
 def margin_tools():
