@@ -15,14 +15,15 @@ BUILTIN = {
     "ppo": "ppo_default",
     "residual": "residual_default",
     "residual_pid": "residual_pid_default",
-    "ppo_dagger": "ppo_dagger_default",
-    "residual_dagger": "residual_dagger_default",
 }
 """The shipped agents: built-in name → model stem in ``agents/pretrained/``, in listing order (the one list of
-these names; the evaluation reads it through :mod:`agents.policies`). ``ppo`` (PPO from scratch), ``residual`` (a
-zero-initialized correction of bounded authority on the tuned PPN-PI), ``residual_pid`` (the same on the tuned
-PID), ``ppo_dagger`` and ``residual_dagger`` (warm-started by imitating the PID; the latter a full-authority
-correction on the tuned PPN-PI)."""
+these names; the evaluation reads it through :mod:`agents.policies`). Each is the seed a fixed rule picked from a
+5-seed study, recorded in its JSON's ``study``: ``ppo`` (PPO warm-started by imitating the tuned PID, then refined
+with delay-randomized envs and delay-aware selection: ``fast_imitation``), ``residual`` (a full-authority
+correction on the tuned PPN-PI started the same way: ``fast_residual_imitation``) and ``residual_pid`` (a
+zero-initialized correction of bounded authority on the tuned PID: ``robust_residual_pid``). The earlier
+single-run agents ``ppo_dagger_default`` and ``residual_dagger_default`` stay loadable by path
+(``agents/pretrained/<stem>.zip``)."""
 
 
 class LearnedAgent:

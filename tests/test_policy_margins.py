@@ -5,6 +5,7 @@ linear loop against the loop measured in the simulator, and the bad-input paths.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -81,6 +82,9 @@ def test_the_quiet_scenario_has_nothing_to_track_or_reject():
     assert quiet.reference.amplitude_deg == (0.0, 0.0, 0.0)
 
 
+PRETRAINED = Path(__file__).resolve().parents[1] / "agents" / "pretrained"
+
+
 def _learned(name: str):
     from agents import load_agent
 
@@ -126,7 +130,7 @@ def test_the_linear_loop_is_the_loop_the_simulator_closes():
     # a quiet scenario and a small injection: the policy stays in its linear regime, so the loop measured by
     # injection at the actuator is the linear model (a learned agent's prev_action path included)
     quiet = quiet_scenario(SCENARIO)
-    policy = _learned("ppo_dagger")
+    policy = _learned(str(PRETRAINED / "ppo_dagger_default.zip"))  # a single-run agent, loadable by path
     w = frequency_grid(quiet, n=8, low=10.0, high=120.0)  # |L| ≫ 1 below: u = d/(1 + L) is lost in rounding
     measured = loop_response(policy, quiet, seeds=[0], frequencies=w, amplitude=0.002)
     model = loops(policy, quiet)
