@@ -22,3 +22,14 @@ def train_meta(out: Path, *args: str) -> dict[str, Any]:
     proc = run_script("train_ppo.py", *args, "--out", str(out), timeout=300)
     proc.check_returncode()
     return json.loads((Path(out) / "meta.json").read_text())
+
+
+def recipe_file(path: Path, base: str, **changes: Any) -> Path:
+    """Write the recipe ``base`` (a shipped hyperparameter file's name) with ``changes`` to its keys as ``path``."""
+    import yaml
+
+    from agents.config import read_hyperparams
+
+    recipe = {**read_hyperparams(base).raw, **changes}
+    path.write_text(yaml.safe_dump({"QuadAttitude-v0": recipe}))
+    return path

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from script_runs import run_script, train_meta
+from script_runs import recipe_file, run_script, train_meta
 
 import quad_attitude_env  # noqa: F401
 from quad_attitude_env import make_scenario
@@ -226,21 +226,15 @@ def test_the_file_sets_scenario_algo_and_mix_unless_a_flag_is_given(tmp_path):
 
 
 def test_the_recipe_sets_the_imitation_and_refuses_unknown_settings(tmp_path: Path):
-    import yaml
-
     from agents.config import read_hyperparams
 
-    recipe = read_hyperparams("ppo_imitation").raw
-    recipe["imitation"] = {"rounds": 3, "epochs": 2}
-    path = tmp_path / "deeper.yml"
-    path.write_text(yaml.safe_dump({"QuadAttitude-v0": recipe}))
+    path = recipe_file(tmp_path / "deeper.yml", "ppo_imitation", imitation={"rounds": 3, "epochs": 2})
     meta = train_meta(
         tmp_path / "run",
         *["--hyperparams", str(path), "--mix", "train:1", "--n-envs", "2", "--imitate", "pid"],
         *["--imitate-steps", "256", "--timesteps", "512", "--eval-freq", "0", "--no-progress"],
     )
     assert meta["imitation"]["rounds"] == 3 and len(meta["imitation"]["action_mse"]) == 3
-    recipe["imitation"] = {"round": 3}
-    path.write_text(yaml.safe_dump({"QuadAttitude-v0": recipe}))
+    recipe_file(path, "ppo_imitation", imitation={"round": 3})
     with pytest.raises(ValueError, match=r"imitation must be a mapping with keys from \['rounds'"):
         read_hyperparams(path)

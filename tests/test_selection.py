@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from script_runs import train_meta
+from script_runs import recipe_file, train_meta
 
 from agents.config import read_hyperparams
 from agents.selection import SelectionRule
@@ -43,12 +43,7 @@ def test_a_bad_select_entry_names_the_field(tmp_path: Path):
 
 
 def test_a_run_keeps_its_best_scoring_policy_with_the_learning_curve_off(tmp_path: Path):
-    recipe = read_hyperparams("fast").raw
-    recipe["select"] = {"every": 256, "episodes": 1}
-    path = tmp_path / "selecting.yml"
-    import yaml
-
-    path.write_text(yaml.safe_dump({"QuadAttitude-v0": recipe}))
+    path = recipe_file(tmp_path / "selecting.yml", "fast", select={"every": 256, "episodes": 1})
     out = tmp_path / "run"
     flags = ["--timesteps", "1024", "--n-envs", "2", "--eval-freq", "0", "--checkpoint-freq", "100000", "--no-progress"]
     meta = train_meta(out, "--hyperparams", str(path), *flags, "--env-kwargs", '{"episode_seconds": 1}')
