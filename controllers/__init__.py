@@ -24,6 +24,7 @@ from .laws import LAWS, Law, law_named, law_of, register
 # isort: off
 from .ppn_pi import PPNPICascade, PPNPIParams, gamma, rho
 from .pid import CascadePID, PIDParams
+from .indi import INDIController, INDIParams
 
 # isort: on
 
@@ -37,6 +38,8 @@ __all__ = [
     "register",
     "CascadePID",
     "PIDParams",
+    "INDIController",
+    "INDIParams",
     "PPNPICascade",
     "PPNPIParams",
     "gamma",
