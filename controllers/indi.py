@@ -464,48 +464,6 @@ def float32_law(ctrl: INDIController, obs: np.ndarray, state: np.ndarray, fresh)
     return action, new
 
 
-def _structural_reduction(loop):
-    """``loop`` without the states its input cannot reach or its output cannot see through the nonzero pattern of
-    its matrices (exact: the transfer function is unchanged). The coupled three-axis loop of a decoupled law
-    shrinks to its own axis, which makes its margins ~10× cheaper."""
-    import control
-
-    a, b, c, d = (np.asarray(m, dtype=float) for m in (loop.A, loop.B, loop.C, loop.D))
-    adj = a != 0
-
-    def closure(seed: np.ndarray, graph: np.ndarray) -> np.ndarray:
-        seen = seed.copy()
-        while True:
-            grown = seen | graph[:, seen].any(axis=1)
-            if (grown == seen).all():
-                return seen
-            seen = grown
-
-    keep = closure(b.any(axis=1), adj) & closure(c.any(axis=0), adj.T)
-    return control.ss(a[np.ix_(keep, keep)], b[keep], c[:, keep], d, loop.dt)
-
-
-def margins(controller: INDIController, env) -> dict[str, dict[str, Any]]:
-    """Per axis the margins of :func:`controllers.margins.loop_margins` of INDI's loop linearized at its rest
-    point (zero error, rates, action and memory: the trim of the law, exact) on ``env``'s nominal plant
-    (:func:`controllers.linear.loops`, this law's own Jacobians), each loop reduced to the states its axis
-    reaches (:func:`_structural_reduction`): what the tuner records on every trial (the PID's analytic loop's
-    counterpart)."""
-    from .linear import OperatingPoint, loops
-    from .margins import AXES, _plant_of, loop_margins
-
-    scenario, _ = _plant_of(env)
-    obs = np.zeros(OBS_DIM)
-    obs[OBS_SLICES["time"].start] = scenario.episode_seconds
-    state = np.zeros((1, controller.state_dim))
-    state[0, -1] = 1.0
-    point = OperatingPoint(obs, state, "trim", 0.0)
-    return {
-        name: loop_margins(_structural_reduction(loop))
-        for name, loop in zip(AXES, loops(controller, env, point), strict=True)
-    }
-
-
 class PIDDisturbanceObserver:
     """The cascade PID with INDI's disturbance estimate fed forward (a control experiment: what
     the estimate buys without the inversion's rate loop)::

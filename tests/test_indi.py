@@ -221,8 +221,8 @@ def test_desired_rates_and_prev_action_columns(env):
 
 
 def test_tuner_margins_match_the_generic_linear_margins(env):
-    """The tuner's per-trial margins (controllers.margins.analytic_margins → controllers.indi.margins, per-axis
-    reduced loops at the rest point) are the generic linear margins at the hover point."""
+    """The tuner's per-trial margins (controllers.margins.analytic_margins: a law without an analytic loop goes to
+    the generic linearization, here through INDI's own Jacobians) are the generic linear margins at the hover point."""
     from controllers.linear import linear_margins
     from controllers.margins import analytic_margins
     from controllers.tuning import SPACES, controller_args
