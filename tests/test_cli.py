@@ -84,7 +84,10 @@ def test_each_script_has_its_own_description_and_residual_flags():
     helps = {s: _run(s, "--help").stdout for s in SCRIPTS}
     descriptions = {s: h.split("options:")[0].split("\n\n", 1)[1].strip() for s, h in helps.items()}
     assert len(set(descriptions.values())) == 3
-    assert "--base {ppn_pi,pid}" in helps["train_residual.py"] and "--base-preset" in helps["train_residual.py"]
+    from controllers.laws import residual_bases
+
+    bases = "{" + ",".join(residual_bases()) + "}"  # every registered law a residual may sit on
+    assert f"--base {bases}" in helps["train_residual.py"] and "--base-preset" in helps["train_residual.py"]
     assert "--base" not in helps["train_ppo.py"]
     assert "--scenario {default,hard,seed,seed_ideal,train}" in helps["evaluate.py"]
 
