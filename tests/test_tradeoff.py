@@ -87,3 +87,12 @@ def test_the_script_refuses_a_folder_without_an_agent_in_one_line(tmp_path: Path
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 1 and proc.stderr.count("\n") == 1
     assert "no saved agent found" in proc.stderr and not (tmp_path / "o").exists()
+
+
+def test_a_missing_path_is_named_as_a_missing_file_not_an_unknown_policy():
+    from quad_attitude_env.evaluation.registry import check_spec
+
+    with pytest.raises(ValueError, match="'runs/nope': no such file or directory"):
+        check_spec("runs/nope")
+    with pytest.raises(ValueError, match="unknown policy 'pidd'"):
+        check_spec("pidd")

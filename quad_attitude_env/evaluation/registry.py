@@ -82,6 +82,8 @@ def check_spec(name: str) -> None:
         return
     if ":" in name and not name.startswith(("/", ".")):
         return
+    if os.sep in name or name.endswith(".zip"):  # meant as a path: say what is missing, not "unknown policy"
+        raise ValueError(f"policy {name!r}: no such file or directory (a saved agent is a run directory or a .zip)")
     raise _unknown(name)
 
 
