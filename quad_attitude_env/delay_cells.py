@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .metrics import rmse_deg
+from .metrics import control_effort, rmse_deg
 from .rollout import METRICS, rollout_batch
 from .scenarios import Scenario, make_scenario
 
@@ -37,14 +37,23 @@ def delay_cells(scenario: Scenario) -> dict[str, Scenario]:
     return out
 
 
-def cell_rmse(policy: Any, cells: Mapping[str, Scenario], seeds: Sequence[int]) -> dict[str, float]:
-    """Mean RMSE [deg] of ``policy`` per cell over ``seeds`` (``math.inf`` for a cell with a crash)."""
+def cell_episodes(policy: Any, cells: Mapping[str, Scenario], seeds: Sequence[int]) -> dict[str, dict[str, list]]:
+    """Per cell: per-episode RMSE [deg], RMS commanded torque [N·m] and crash flags of ``policy`` over ``seeds``."""
     out = {}
     for name, scenario in cells.items():
         trajs = rollout_batch(policy, None, list(seeds), scenario=scenario, record=METRICS)
-        crashed = any(t.terminated for t in trajs)
-        out[name] = math.inf if crashed else float(np.mean([np.mean(rmse_deg(t.angle_error)) for t in trajs]))
+        out[name] = {
+            "rmse_deg": [float(np.mean(rmse_deg(t.angle_error))) for t in trajs],
+            "effort": [control_effort(t.torque_cmd, t.dt) for t in trajs],
+            "crashed": [int(t.terminated) for t in trajs],
+        }
     return out
+
+
+def cell_rmse(policy: Any, cells: Mapping[str, Scenario], seeds: Sequence[int]) -> dict[str, float]:
+    """Mean RMSE [deg] of ``policy`` per cell over ``seeds`` (``math.inf`` for a cell with a crash)."""
+    episodes = cell_episodes(policy, cells, seeds)
+    return {name: math.inf if any(e["crashed"]) else float(np.mean(e["rmse_deg"])) for name, e in episodes.items()}
 
 
 def delay_score(rmse: Mapping[str, float], reference: Mapping[str, float]) -> float:

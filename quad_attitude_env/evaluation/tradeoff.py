@@ -24,8 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ..delay_cells import DELAY_CELLS, delay_cells
-from ..metrics import control_effort, rmse_deg
+from ..delay_cells import DELAY_CELLS, cell_episodes, delay_cells
 from ..rollout import METRICS, rollout_batch
 from ..scenarios import make_scenario
 from . import statistics as S
@@ -36,19 +35,6 @@ MARGIN_RTOL = 1e-3
 """Relative tolerance of "a delay margin at least the reference's" (the same loop through two code paths, e.g. a
 residual whose correction is still zero, differs from its base's in the last digits)."""
 NOMINAL = "nominal"
-
-
-def cell_episodes(policy: Any, scenario: Any, seeds: Sequence[int]) -> dict[str, dict[str, Any]]:
-    """Per delay cell of ``scenario``: per-episode RMSE [deg], RMS torque [N·m] and crash flags over ``seeds``."""
-    out = {}
-    for name, cell in delay_cells(make_scenario(scenario)).items():
-        trajs = rollout_batch(policy, None, list(seeds), scenario=cell, record=METRICS)
-        out[name] = {
-            "rmse_deg": [float(np.mean(rmse_deg(t.angle_error))) for t in trajs],
-            "effort": [control_effort(t.torque_cmd, t.dt) for t in trajs],
-            "crashed": [int(t.terminated) for t in trajs],
-        }
-    return out
 
 
 def hard_crashes(policy: Any, seeds: Sequence[int], airframe: str | None = None) -> int:
@@ -64,17 +50,16 @@ def policy_row(policy: Any, name: str, scenario: Any, seeds: Sequence[int], hard
     from .margins import linear_margins_of
     from .registry import margin_tools
 
-    if airframe is not None:
-        scenario = make_scenario(scenario, airframe=airframe)
-    env = QuadAttitudeEnv(make_scenario(scenario))
+    scenario = make_scenario(scenario) if airframe is None else make_scenario(scenario, airframe=airframe)
+    env = QuadAttitudeEnv(scenario)
     margins = linear_margins_of({name: policy}, env)
     env.close()
     worst = margins["worst"].get(name)
     return {
-        "cells": cell_episodes(policy, scenario, seeds),
+        "cells": cell_episodes(policy, delay_cells(scenario), seeds),
         "hard_crashes": hard_crashes(policy, hard_seeds, airframe),
         "delay_margin_s": None if worst is None else (worst["delay_margin_s"] if worst["closed_loop_stable"] else 0.0),
-        "measured_delay_margin_s": margin_tools()[1].measured_delay_margin(policy, make_scenario(scenario)),
+        "measured_delay_margin_s": margin_tools()[1].measured_delay_margin(policy, scenario),
         "margins_error": margins["errors"].get(name),
     }
 
@@ -180,7 +165,7 @@ def _row_cells(row: Mapping[str, Any], ref: Mapping[str, Any]) -> list[str]:
         c = row["cells"][cell]
         mean = float(np.mean(c["rmse_deg"]))
         crash = f", {sum(c['crashed'])} crashed" if any(c["crashed"]) else ""
-        ratio = "" if row is ref else f" ({mean / np.mean(ref['cells'][cell]['rmse_deg']):.2f}x)"
+        ratio = "" if row is ref else f" ({row['ratio'][cell]:.2f}x)"
         out.append(f"{mean:.3f}{ratio}{crash}")
     return out
 
@@ -239,16 +224,13 @@ def figure(result: Mapping[str, Any], shipped: Sequence[str] = (), limits: tuple
 
     ref_cells = result["policies"][result["reference"]]["cells"]
 
-    def ratios(cells):
-        return {c: float(np.mean(cells[c]["rmse_deg"]) / np.mean(ref_cells[c]["rmse_deg"])) for c in DELAY_CELLS}
-
     def worst(r):
         return max(v for c, v in r.items() if c != NOMINAL)
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 5.2))
     outside = []
     for name, row in result["policies"].items():
-        r = ratios(row["cells"])
+        r = row["ratio"]
         x, y, dm = r[NOMINAL], worst(r), 1e3 * row["measured_delay_margin_s"]
         if not (limits[0] <= x <= limits[1] and limits[0] <= y <= limits[1]):
             outside.append(f"{name} ({x:.1f}x, {y:.1f}x)")
@@ -260,7 +242,7 @@ def figure(result: Mapping[str, Any], shipped: Sequence[str] = (), limits: tuple
             ax.annotate(name, (x, yy), textcoords="offset points", xytext=(5, 4), fontsize=8)
     for i, (recipe, agg) in enumerate(result["recipes"].items()):
         color = f"C{i}"
-        pts = [(ratios(r["cells"]), 1e3 * r["measured_delay_margin_s"]) for r in agg["runs"].values()]
+        pts = [(r["ratio"], 1e3 * r["measured_delay_margin_s"]) for r in agg["runs"].values()]
         left.scatter([p[NOMINAL] for p, _ in pts], [worst(p) for p, _ in pts], s=18, color=color, alpha=0.6)
         right.scatter([p[NOMINAL] for p, _ in pts], [dm for _, dm in pts], s=18, color=color, alpha=0.6)
         iqm = {c: agg["cells"][c]["iqm_deg"][0] / np.mean(ref_cells[c]["rmse_deg"]) for c in DELAY_CELLS}
