@@ -98,20 +98,11 @@ def empirical_margins(
     max_latency_ms: float = 50.0,
 ) -> dict[str, Any]:
     """Both empirical measurements of one policy: per axis the loop transfer and the margins read off it
-    (:func:`controllers.empirical_margins.response_margins`; zero, with ``crashed`` the count, where more than half
-    of the injection episodes crashed), and the delay tolerance."""
+    (:func:`quad_attitude_env.loops.empirical.axis_margins`), and the delay tolerance."""
     _, empirical, _ = margin_tools()
     kwargs = {} if amplitude is None else {"amplitude": amplitude}
     response = empirical.loop_response(policy, scenario, response_seeds, **kwargs)
-    w = response["frequencies_rad_s"]
-    axes = {}
-    for a in empirical.AXES:
-        crashed = sum(response[a]["crashed"])
-        if crashed > len(w) * len(response["seeds"]) / 2:  # the loop does not survive the measurement
-            axes[a] = {"gain_margin_db": 0.0, "phase_margin_deg": 0.0, "delay_margin_s": 0.0,
-                       "crossover_rad_s": math.nan, "crashed": crashed}  # fmt: skip
-        else:
-            axes[a] = {**empirical.response_margins(w, response[a]["response"]), "crashed": crashed}
+    axes = empirical.axis_margins(response)
     tolerance = empirical.delay_tolerance(policy, scenario, tolerance_seeds, max_ms=max_latency_ms)
     return {"axes": axes, "worst": {k: min(v[k] for v in axes.values())
                                     for k in ("delay_margin_s", "phase_margin_deg", "gain_margin_db")},

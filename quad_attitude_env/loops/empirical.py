@@ -168,18 +168,27 @@ def response_margins(frequencies: Sequence[float], response: Sequence[complex]) 
     return out
 
 
+def axis_margins(response: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Per axis the margins read off a :func:`loop_response` (:func:`response_margins`) with ``crashed``, the count
+    of its crashed injection episodes; all zero where more than half of them crashed (the loop does not survive
+    the measurement)."""
+    w = response["frequencies_rad_s"]
+    out = {}
+    for axis in AXES:
+        crashed = sum(response[axis]["crashed"])
+        if crashed > len(w) * len(response["seeds"]) / 2:
+            out[axis] = {"gain_margin_db": 0.0, "phase_margin_deg": 0.0, "delay_margin_s": 0.0,
+                         "crossover_rad_s": math.nan, "crashed": crashed}  # fmt: skip
+        else:
+            out[axis] = {**response_margins(w, response[axis]["response"]), "crashed": crashed}
+    return out
+
+
 def measured_delay_margin(
     policy: Any, scenario: str | Scenario = "default", seeds: Sequence[int] = range(10000, 10004)
 ) -> float:
-    """The worst axis' delay margin [s] of the loop :func:`loop_response` measures (0 where more than half of an
-    axis' injection episodes crash: the loop does not survive the measurement)."""
-    response = loop_response(policy, scenario, seeds)
-    w, out = response["frequencies_rad_s"], math.inf
-    for axis in AXES:
-        if sum(response[axis]["crashed"]) > len(w) * len(response["seeds"]) / 2:
-            return 0.0
-        out = min(out, response_margins(w, response[axis]["response"])["delay_margin_s"])
-    return float(out)
+    """The worst axis' delay margin [s] of the loop :func:`loop_response` measures (:func:`axis_margins`)."""
+    return float(min(m["delay_margin_s"] for m in axis_margins(loop_response(policy, scenario, seeds)).values()))
 
 
 def latency_scenario(base: Scenario, extra_ms: float) -> Scenario:
