@@ -6,7 +6,8 @@ Everything about INDI lives in this module: the law (:class:`INDIController`), i
 (:meth:`INDIController.jacobians`, the :class:`controllers.linear.Linearizable` protocol), its C block
 (:meth:`INDIController.c_block`, a :class:`controllers.c_source.CBlock`), its law as a float32 numpy function
 (:func:`float32_law`, what the C code computes) and its one registration in :mod:`controllers.laws`
-(:data:`LAW`: policy names ``indi`` and ``indi_margins``, the tuner's search space, the C block), through
+(:data:`LAW`: policy names ``indi`` and ``indi_margins``, the tuner's search space, the C block, its ONNX
+form :func:`onnx_law`), through
 which every consumer sees it.
 
 Per axis j, each control step (all from the observation, normalized actions, ``G = g_scale·torque_scale/J``
@@ -50,6 +51,7 @@ import numpy as np
 
 from quad_attitude_env.task import OBS_DIM, OBS_SLICES
 
+from . import onnx_ops as ox
 from .base import (
     ERR_COL,
     RATE_COL,
@@ -465,6 +467,44 @@ def float32_law(ctrl: INDIController, obs: np.ndarray, state: np.ndarray, fresh)
     return action, new
 
 
+def onnx_law(g: ox.Graph, ctrl: INDIController, obs: str, st: ox.State, fresh: str) -> str:
+    """The law as ONNX nodes on ``g`` (:mod:`controllers.onnx_ops`), what :func:`float32_law` computes, state
+    in the C block's order; returns the clipped action."""
+    f32, n = np.float32, ctrl.order
+    k = {name: np.asarray(v, np.float64) for name, v in ctrl._gains.items()}
+    w_prev, tau, h1, h2 = (st.take(3, fresh) for _ in range(4))
+    acc_old = [st.take(3, fresh) for _ in range(n)]
+    u_old = [st.take(3, fresh) for _ in range(n)]
+    ff_prev = st.take(3, fresh)
+    z1, w, a_prev = ox.block(g, obs, "angle_error"), ox.block(g, obs, "rates"), ox.block(g, obs, "prev_action")
+    sp = g.bin("Mul", z1, k["att_p"])
+    ff = ox.feedforward(g, obs) if ctrl._feedforward else None
+    if ff is not None:
+        sp = g.op("Add", sp, ff)
+    nu = g.bin("Mul", g.op("Sub", g.clip(sp, -k["rate_max"], k["rate_max"]), w), k["rate_p"])
+    if ctrl._accel_ff:
+        ref_acc = g.bin("Div", g.op("Sub", ff, ff_prev), f32(ctrl.dt))
+        nu = g.op("Add", nu, g.op("Where", fresh, g.const(np.zeros((1, 3))), ref_acc))
+    hist, m, df = (a_prev, h1, h2), ctrl._delay_m, ctrl._delay_f
+    if df == 0.0:
+        a_d = hist[m]
+    else:
+        a_d = g.op("Add", g.bin("Mul", hist[m], f32(1.0 - df)), g.bin("Mul", hist[m + 1], f32(df)))
+    lag = g.op("Sub", tau, a_d)
+    x = g.op("Where", fresh, g.const(np.zeros((1, 3))), g.bin("Div", g.op("Sub", w, w_prev), f32(ctrl.dt)))
+    y = g.op("Add", a_d, g.bin("Mul", lag, f32(ctrl._c)))
+    acc, u = [], []
+    for old_x, old_y in zip(acc_old, u_old):
+        x = g.op("Add", old_x, g.bin("Mul", g.op("Sub", x, old_x), k["lpf"]))
+        y = g.op("Add", old_y, g.bin("Mul", g.op("Sub", y, old_y), k["lpf"]))
+        acc.append(x)
+        u.append(y)
+    for part in (w, g.op("Add", a_d, g.bin("Mul", lag, f32(ctrl._e))), a_prev, h1, *acc, *u):
+        st.put(part)
+    st.put(ff if ff is not None else g.bin("Mul", w, f32(0.0)))
+    return g.clip(g.op("Add", y, g.bin("Mul", g.op("Sub", nu, x), k["inv_g"])), -1.0, 1.0)
+
+
 class PIDDisturbanceObserver:
     """The cascade PID with INDI's disturbance estimate fed forward (a control experiment: what
     the estimate buys without the inversion's rate loop)::
@@ -524,6 +564,7 @@ LAW = register(
             dims=tuple((f, ax) for f in ("att_p", "rate_p", "g_scale", "filter_hz") for ax in (RP, YAW)),
         ),
         c_block=INDIController.c_block,
+        onnx_law=onnx_law,
         # no linear_row: the margins come from its own Jacobians (controllers.linear, the Linearizable protocol)
     )
 )

@@ -1,7 +1,7 @@
 """INDI reaches every consumer through its one registration (controllers/indi.py: ``LAW``), as the plug-in law of
 tests/test_plugin_controller.py does: the policy names, both suites, the tuner, the margins, C export (alone and
-as a residual's base), the residual bases and the trade-off presets. Nothing outside controllers/indi.py names it
-(beyond the built-ins' import line in controllers/__init__.py)."""
+as a residual's base), ONNX export as a residual's base, the residual bases and the trade-off presets. Nothing
+outside controllers/indi.py names it (beyond the built-ins' import line in controllers/__init__.py)."""
 
 from __future__ import annotations
 
@@ -78,13 +78,13 @@ def test_it_is_a_residual_base_and_a_trade_off_preset():
     assert presets["indi_hand"] == ("indi", "hand")
 
 
-def _residual_on_it():
+def _residual_on_it(**overrides):
     from agents.residual_policy import ResidualPolicy
     from quad_attitude_env.evaluation import make_policy
 
     shipped = make_policy("residual_pid")  # a memoryless network; here on the INDI base
-    return ResidualPolicy(INDIController.from_env(QuadAttitudeEnv()), shipped.agent, shipped.beta,
-                          shipped.include_base_action)  # fmt: skip
+    base = INDIController.from_env(QuadAttitudeEnv(), "tuned", **overrides)
+    return ResidualPolicy(base, shipped.agent, shipped.beta, shipped.include_base_action)
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="no host C compiler")
@@ -100,10 +100,21 @@ def test_c_export_flies_like_python_alone_and_under_a_residual(tmp_path):
         assert r.replay_action_diff <= parity.REPLAY_TOL and r.passed, r.row()
 
 
-def test_a_residual_on_it_has_no_onnx_form_yet():
-    """INDI registers no ``onnx_law``: a residual on it is refused by the ONNX export (not exported as another law)."""
-    from agents.export.onnx_graph import onnx_model
+@pytest.mark.parametrize(
+    ("scenario", "overrides"),
+    [("default", {}), ("hard", {}), ("default", {"delay_s": 0.015, "filter_order": 3})],  # a fractional delay
+)
+def test_a_residual_on_it_exports_to_onnx_and_flies_like_python(scenario, overrides):
+    """INDI's ``onnx_law`` is its registered ONNX form: a residual on it replays its own actions through
+    onnxruntime (a refused or wrong base law fails here)."""
+    pytest.importorskip("onnxruntime")
+    from agents.export import parity
+    from agents.export.onnx_graph import OnnxPolicy, onnx_model
+    from agents.export.writer import Recording
+    from quad_attitude_env.rollout import rollout_batch
 
-    assert LAW.onnx_law is None
-    with pytest.raises(TypeError, match="no ONNX form"):
-        onnx_model(_residual_on_it(), "x")
+    assert LAW.onnx_law is not None
+    policy = _residual_on_it(**overrides)
+    rec = Recording(policy)
+    trajs = rollout_batch(rec, seeds=range(2), scenario=scenario, record="metrics")
+    assert parity.replay(OnnxPolicy(onnx_model(policy, "residual_indi")), rec, [len(t.time) for t in trajs]) <= 1e-5
