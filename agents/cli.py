@@ -14,7 +14,7 @@ from pathlib import Path
 from quad_attitude_env.cli import option, parse
 
 from .config import TrainConfig, check_config
-from .residual import BASE_PRESETS, BASES
+from .residual_policy import BASE_PRESETS, BASES
 from .training import train
 
 PRESET_NAMES = tuple(sorted({p for presets in BASE_PRESETS.values() for p in presets}))

@@ -380,7 +380,7 @@ def check_config(cfg: TrainConfig) -> None:
         if value is not None and value < 1:
             raise ValueError(f"{flag} must be >= 1, got {value}")
     if cfg.base is not None or cfg.base_preset is not None:
-        from .residual import BASE_PRESETS
+        from .residual_policy import BASE_PRESETS
 
         entry = next((kw for name, kw in hp.env_wrapper if name.endswith("ResidualWrapper")), None)
         if entry is None:

@@ -58,13 +58,43 @@ def _weights_beside(zip_path: Path) -> Path | None:
     return npz
 
 
+SB3_MODULES = ("torch", "stable_baselines3")
+"""What reading an SB3 ``.zip`` model (and its pickled ``VecNormalize``) imports: the ``[train]`` extra's."""
+
+
+def reads_sb3_model(path_or_name: str | Path, source: str = "auto") -> bool:
+    """Whether :func:`load_agent` of ``path_or_name`` reads an SB3 ``.zip`` (needs torch and SB3, the ``[train]``
+    extra) rather than plain weights: a shipped name or saved agent without a matching ``.npz`` beside its
+    model, or ``source="zip"``. False for anything that is not a saved agent (load_agent says why it fails)."""
+    if str(path_or_name).endswith(".npz"):
+        return False
+    try:
+        zip_path, _, _ = _resolve(path_or_name)
+    except FileNotFoundError:
+        return False
+    if zip_path.suffix != ".zip":
+        return False
+    return source == "zip" or (source == "auto" and _weights_beside(zip_path) is None)
+
+
+def require_sb3(path_or_name: str | Path, source: str = "auto", command: bool = False) -> None:
+    """:func:`~quad_attitude_env.extras.require_extra` of ``[train]`` when loading ``path_or_name`` reads an SB3
+    ``.zip`` (:func:`reads_sb3_model`); ``command=True`` for a command's check before its work (one line, exit 2),
+    else :class:`~quad_attitude_env.extras.MissingExtra`."""
+    if reads_sb3_model(path_or_name, source):
+        from quad_attitude_env.extras import require_extra
+
+        require_extra("train", f"loading the SB3 model {path_or_name}", SB3_MODULES, command=command)
+
+
 def load_agent(path_or_name: str | Path, device: str = "cpu", source: str = "auto"):
     """Load a trained agent: ``"ppo"``, ``"residual"`` (the shipped models), a run directory, a ``.zip``
     (its ``<stem>_vecnormalize.pkl``/``vecnormalize.pkl`` and ``<stem>.json``/``meta.json`` beside it) or an
     exported ``.npz`` (:mod:`agents.export.weights`; no torch). With ``source="auto"`` (see :data:`SOURCES`) a
     model with plain weights exported beside it is loaded from them, without SB3 or torch (deterministic
-    ``predict`` only). Residual runs (``meta["kind"] == "residual"``) come back as a
-    :class:`~agents.residual_policy.ResidualPolicy` with the base controller rebuilt from the recorded
+    ``predict`` only); reading the model itself needs the ``[train]`` extra
+    (:class:`~quad_attitude_env.extras.MissingExtra` without it). Residual runs (``meta["kind"] == "residual"``)
+    come back as a :class:`~agents.residual_policy.ResidualPolicy` with the base controller rebuilt from the recorded
     configuration."""
     if source not in SOURCES:
         raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
@@ -80,6 +110,9 @@ def load_agent(path_or_name: str | Path, device: str = "cpu", source: str = "aut
         return weights.load(npz)
     if source == "weights":
         raise FileNotFoundError(f"no plain weights exported beside {zip_path} (scripts/export.py --format npz)")
+    from quad_attitude_env.extras import require_extra
+
+    require_extra("train", f"loading the SB3 model {zip_path}", SB3_MODULES)
     from .config import algo_class
 
     meta = json.loads(meta_path.read_text()) if meta_path else {}

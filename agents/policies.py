@@ -22,8 +22,17 @@ class LearnedPolicies:
         return tuple(BUILTIN)
 
     def unavailable(self, name: str) -> str | None:
-        """Why a shipped agent cannot load here (its model is missing), without importing SB3."""
-        return None if self.model_path(name) is not None else "no shipped model in agents/pretrained/"
+        """Why a shipped agent cannot load here (its model is missing, or it has no plain weights and SB3 is not
+        installed), without importing SB3."""
+        if self.model_path(name) is None:
+            return "no shipped model in agents/pretrained/"
+        from quad_attitude_env.extras import missing_modules
+
+        from .loading import SB3_MODULES, reads_sb3_model
+
+        if reads_sb3_model(name) and missing_modules(SB3_MODULES):
+            return "no plain weights beside its SB3 model, which needs the [train] extra"
+        return None
 
     def make(self, name: str, env: Any) -> Any:
         return self.load(name)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.loading import require_sb3
 from quad_attitude_env.airframes import PRESETS as AIRFRAMES
 from quad_attitude_env.cli import check_writable_dir, fail, option, parse
 from quad_attitude_env.evaluation import BACKENDS, BUILTIN_POLICIES
@@ -155,6 +156,7 @@ def _checks(a: EvaluateArgs) -> None:
         raise ValueError(f"--plot-episode must be in 0..{a.episodes - 1}, got {a.plot_episode}")
     for name in a.policies or ():
         check_spec(name)
+        require_sb3(name, command=True)  # a saved SB3 model without plain weights beside it needs [train]
     if a.suite and set(_overrides(a)) - {"airframe"}:
         raise ValueError("--episode-seconds, --reference and --disturbances do not apply to --suite")
     make_scenario(a.scenario, **_overrides(a))  # a bad override fails here, naming the field

@@ -23,9 +23,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from agents.loading import SB3_MODULES, require_sb3
 from quad_attitude_env.cli import check_writable_dir, fail, option, parse
 from quad_attitude_env.evaluation.outputs import OutputInUse, OutputMismatch, claim, default_out
 from quad_attitude_env.evaluation.registry import BUILTIN_POLICIES, CONTROLLER_POLICIES, LEARNED_POLICIES
+from quad_attitude_env.extras import require_extra
 from quad_attitude_env.scenarios import REPORT_SCENARIOS
 
 FORMATS = ("c", "onnx", "npz")
@@ -108,6 +110,22 @@ def _check(args: ExportArgs) -> None:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
     if args.trace_steps < 1:
         raise ValueError(f"--trace-steps must be >= 1, got {args.trace_steps}")
+    _check_extras(args)
+
+
+def _check_extras(args: ExportArgs) -> None:
+    """The optional parts this export needs, before any work (one line naming the extra, exit 2): ONNX (the
+    ``[export]`` extra) for ``--format onnx`` and for ``--verify`` of a learned policy (its ONNX replay), torch and
+    SB3 (``[train]``) for ``--ship`` and for a saved agent read from its SB3 model."""
+    if args.ship:
+        require_extra("train", "--ship (it reads the shipped SB3 models)", SB3_MODULES, command=True)
+    names = _names(args)
+    if args.format == "onnx":
+        require_extra("export", "ONNX export", command=True)
+    if args.verify and any(n not in CONTROLLER_POLICIES for n in names):
+        require_extra("export", "--verify of a learned policy (its ONNX replay)", command=True)
+    for name in names:
+        require_sb3(name, command=True)
 
 
 def configuration(args: ExportArgs) -> dict:

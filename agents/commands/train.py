@@ -20,6 +20,7 @@ from agents.config import TrainConfig
 from quad_attitude_env.cli import fail
 from quad_attitude_env.evaluation.outputs import OutputInUse, OutputMismatch, claim, default_out
 from quad_attitude_env.evaluation.preflight import StudyImportError, check_study_imports
+from quad_attitude_env.extras import require_extra
 
 DESCRIPTION = """\
 Train a PPO agent on QuadAttitude-v0 with the hyperparameters of an rl-zoo3 file (agents/hyperparams/). Writes
@@ -78,14 +79,16 @@ def run(description: str, prog: str, module: str, **defaults) -> None:
     """A training command's entry point: :func:`agents.cli.main` with the shipping and study steps and the ``--out``
     lock and configuration check (``--force``); a default ``--out`` from the configuration; a held or
     mismatched ``--out`` ends the command with one line, and so does a study whose report could not be made
-    (:func:`~quad_attitude_env.evaluation.preflight.check_study_imports`, before the first seed trains).
-    ``module`` is the command's own module: a study runs each seed as ``python -m module ...``."""
+    (:func:`~quad_attitude_env.evaluation.preflight.check_study_imports`, before the first seed trains) and an
+    install without the ``[train]`` extra (:func:`~quad_attitude_env.extras.require_extra`, before anything but
+    ``--help``). ``module`` is the command's own module: a study runs each seed as ``python -m module ...``."""
     argv = sys.argv[1:]
     force = "--force" in argv
     argv = [a for a in argv if a != "--force"]
     residual = bool(defaults.get("residual"))
     options = {k: v for k, v in defaults.items() if k != "residual"}
     if "-h" not in argv and "--help" not in argv:
+        require_extra("train", "training", command=True)
         cfg = parse_args(argv, description, prog, residual, **options)
         config = run_configuration(cfg, prog)
         if not any(a == "--out" or a.startswith("--out=") for a in argv):

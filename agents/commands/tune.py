@@ -32,32 +32,32 @@ import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import optuna
 
 from controllers.base import TUNED_GAINS_PATH
-from controllers.study_workers import GRACE_PERIOD_S, HEARTBEAT_INTERVAL_S
-from controllers.tuning import (
+from controllers.tuning import (  # the names a command line lists: no Optuna (that comes lazily, with the study)
     CRITERIA,
     EXPORT_BACK_OFF,
+    GRACE_PERIOD_S,
+    HEARTBEAT_INTERVAL_S,
     SAMPLERS,
     SPACES,
     STARTS,
     TUNING_SEED_BASE,
-    TuningConfig,
-    convergence,
-    export_best,
-    make_storage,
-    open_study,
-    run_trials,
 )
 from quad_attitude_env.evaluation.outputs import OutputInUse, OutputMismatch, claim, default_out
 from quad_attitude_env.evaluation.reports import margins_markdown
+from quad_attitude_env.extras import require_extra
 from quad_attitude_env.provenance import atomic_write
 from quad_attitude_env.scenarios import SCENARIOS
 from quad_attitude_env.serialization import json_dumps
+
+if TYPE_CHECKING:
+    import optuna
+
+    from controllers.tuning import TuningConfig
 
 
 @dataclass
@@ -217,6 +217,8 @@ def parse_args(argv=None) -> Args:
 
 
 def _tuning_config(args: Args) -> TuningConfig:
+    from controllers.tuning import TuningConfig
+
     return TuningConfig(
         controller=args.controller, scenario=args.scenario, episodes=args.episodes, seed_base=args.seed_base,
         episode_seconds=args.episode_seconds, sampler=args.sampler, criterion=args.criterion, k=args.k,
@@ -358,7 +360,13 @@ def write_convergence(history: dict, title: str, out: Path) -> None:
 
 
 def main(argv=None) -> int:
+    if not {"-h", "--help"} & set(sys.argv[1:] if argv is None else argv):
+        require_extra("tune", "tuning", command=True)
     args = parse_args(argv)
+    import optuna
+
+    from controllers.tuning import TuningConfig
+
     config = _tuning_config(args)
     storage = args.storage or f"sqlite:///{(args.out / 'optuna.db').resolve()}"
     study_name = _study_name(args)
@@ -390,6 +398,8 @@ def main(argv=None) -> int:
 def export(args: Args, storage: str, study_name: str) -> int:
     """``--export``: ``OUT/tuned_gains.json`` = the shipped gains file with the study's best feasible trial as
     entry ``<controller>_<preset>``; with ``--install`` the shipped file is replaced by it."""
+    from controllers.tuning import export_best
+
     gains = args.out / TUNED_GAINS_PATH.name
     if not gains.exists() and TUNED_GAINS_PATH.exists():
         atomic_write(gains, TUNED_GAINS_PATH.read_text())  # start from the shipped entries
@@ -411,6 +421,8 @@ def export(args: Args, storage: str, study_name: str) -> int:
 
 def convergence_files(args: Args, study: optuna.Study) -> int:
     """``--convergence``: ``OUT/convergence.csv``/``.png`` of the study."""
+    from controllers.tuning import convergence
+
     history = convergence(study)
     if not history["trials"]:
         sys.exit(f"tune_controllers.py: error: study {study.study_name!r} has no complete trial")
@@ -425,6 +437,10 @@ def convergence_files(args: Args, study: optuna.Study) -> int:
 
 def tune(args: Args, config: TuningConfig, storage: str, study_name: str) -> None:
     """Open (or join, or repair) the study and run this worker's trials."""
+    import optuna
+
+    from controllers.tuning import make_storage, open_study, run_trials
+
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     try:
         heartbeat = {"heartbeat_interval": args.heartbeat_interval, "grace_period": args.grace_period}

@@ -46,7 +46,13 @@ The package, one module per concern: :mod:`.criterion` (margin constraints, the 
 scores, the rollouts), :mod:`.spaces` (the registered laws' search spaces), :mod:`.study` (configuration, sampler,
 storage, the ask/roll-out/tell loop), :mod:`.workers` (heartbeats, reaping, the shared trial target) and
 :mod:`.export` (select, validate, write the chosen trial). Every name is also importable from here.
+
+The modules that need Optuna (:mod:`.study`, :mod:`.workers`, :mod:`.export`) are imported on first use of one of
+their names (:data:`_LAZY`), so the light ones (:mod:`.criterion`, :mod:`.spaces`: the choices a command line
+lists) import without the ``[tune]`` extra.
 """
+
+import importlib
 
 from ..space import RP, SCALES, SPAN, YAW, SearchSpace  # noqa: F401
 from .criterion import (  # noqa: F401
@@ -54,6 +60,8 @@ from .criterion import (  # noqa: F401
     CONSTRAINT_NAMES,
     CRITERIA,
     EXPORT_BACK_OFF,
+    GRACE_PERIOD_S,
+    HEARTBEAT_INTERVAL_S,
     INFEASIBLE_COST,
     SAMPLERS,
     SELECTION_SEED_BASE,
@@ -70,48 +78,56 @@ from .criterion import (  # noqa: F401
     rollout_costs,
     run_criterion,
 )
-from .export import (  # noqa: F401
-    _builder,
-    _entry,
-    _ratios_within,
-    _redact,
-    export_best,
-    select,
-    validate,
-    write,
-)
 from .spaces import (  # noqa: F401
     SPACES,
     STARTS,
     search_space,
 )
-from .study import (  # noqa: F401
-    TuningConfig,
-    _flat_margins,
-    _run_batch,
-    _violated,
-    code_commit,
-    convergence,
-    feasible_trials,
-    make_sampler,
-    make_storage,
-    open_study,
-    progress_line,
-    run_trials,
-)
-from .workers import (  # noqa: F401
-    GRACE_PERIOD_S,
-    HEARTBEAT_INTERVAL_S,
-    MAX_RETRY,
-    Heartbeat,
-    _dead_here,
-    _Retry,
-    ask,
-    grace_period,
-    heartbeat_interval,
-    heartbeat_storage,
-    reap,
-    room,
-    tell,
-    worker_id,
-)
+
+_LAZY = {
+    "_builder": "export",
+    "_entry": "export",
+    "_ratios_within": "export",
+    "_redact": "export",
+    "export_best": "export",
+    "select": "export",
+    "validate": "export",
+    "write": "export",
+    "TuningConfig": "study",
+    "_flat_margins": "study",
+    "_run_batch": "study",
+    "_violated": "study",
+    "code_commit": "study",
+    "convergence": "study",
+    "feasible_trials": "study",
+    "make_sampler": "study",
+    "make_storage": "study",
+    "open_study": "study",
+    "progress_line": "study",
+    "run_trials": "study",
+    "MAX_RETRY": "workers",
+    "Heartbeat": "workers",
+    "_dead_here": "workers",
+    "_Retry": "workers",
+    "ask": "workers",
+    "grace_period": "workers",
+    "heartbeat_interval": "workers",
+    "heartbeat_storage": "workers",
+    "reap": "workers",
+    "room": "workers",
+    "tell": "workers",
+    "worker_id": "workers",
+}
+"""Name -> the submodule that defines it, for the names imported on first use (the Optuna side)."""
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})

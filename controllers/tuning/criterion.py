@@ -76,6 +76,13 @@ EXPORT_BACK_OFF = 0.9
 tuning episodes, and the margin is what lets it meet ``k`` itself on seeds it was not chosen on (the held-out
 check)."""
 
+# ---- the workers' liveness (defined here, beside the other numbers a command line shows, as this module needs no
+# Optuna; :mod:`.workers` uses them) -------------------------------------------------------------------------------
+HEARTBEAT_INTERVAL_S = 10
+"""Seconds between two heartbeats of a trial in flight (Optuna takes whole seconds)."""
+GRACE_PERIOD_S = 60
+"""Seconds without a heartbeat after which a RUNNING trial's worker counts as dead."""
+
 
 def _cell(name: str, **levels: Any) -> Perturbation:
     return Perturbation(name, tuple(levels.items()))

@@ -29,10 +29,8 @@ import optuna
 from optuna.storages._heartbeat import BaseHeartbeat
 from optuna.trial import TrialState
 
-HEARTBEAT_INTERVAL_S = 10
-"""Seconds between two heartbeats of a trial in flight (Optuna takes whole seconds)."""
-GRACE_PERIOD_S = 60
-"""Seconds without a heartbeat after which a RUNNING trial's worker counts as dead."""
+from .criterion import GRACE_PERIOD_S, HEARTBEAT_INTERVAL_S
+
 MAX_RETRY = 3
 """Times a dead worker's trial is enqueued again."""
 

@@ -15,6 +15,7 @@ validation episodes ``10000..`` of the training scenario, never by the evaluatio
 from __future__ import annotations
 
 import json
+import sys
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -348,6 +349,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     its trained ``seed_*`` runs (e.g. after the reference policy changed); the models are untouched."""
     import argparse
 
+    from ..extras import require_extra
+
+    if not {"-h", "--help"} & set(sys.argv[1:] if argv is None else argv):
+        require_extra("train", "a training-seed study's report", ("rliable", "pandas"), command=True)
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("dirs", nargs="+", help="study directories (holding seed_*/meta.json)")
     parser.add_argument("--reference", default="pid", help="reference policy (default pid)")
