@@ -1,46 +1,29 @@
 #!/usr/bin/env bash
-# The package as a user installs it from an index: its wheel in a fresh venv with the latest version of every
+# The package as a user installs it from an index: its wheel with the [train,tune] extras (scripts/smoke_core.sh
+# checks the core alone) in a fresh venv with the latest version of every
 # dependency (no constraints.txt; only torch pinned, to the local CPU build, as an unpinned torch pulls a
 # multi-GB CUDA build), run from a directory outside the checkout through its console commands: the imports,
 # gym.make, a 2-episode evaluation of built-in policies (the shipped gains and agents) and a 2-seed training study
 # at a tiny budget (whose report needs rliable and matplotlib). Called by .ci/run after the test suite.
 #
 #   bash scripts/smoke_unpinned.sh              # SMOKE_KEEP=1 keeps the temp dir; SMOKE_TORCH overrides the pin
-set -euo pipefail
-ROOT=$(cd "$(dirname "$0")/.." && pwd)
-PY=${PYTHON:-python3}
-BUILD_PY=$ROOT/.venv/bin/python
-[ -x "$BUILD_PY" ] || BUILD_PY=$PY
+NAME=smoke_unpinned
+source "$(dirname "$0")/smoke_lib.sh"
 TORCH=${SMOKE_TORCH:-torch==2.13.0}
-WORK=$(mktemp -d "${TMPDIR:-/tmp}/quad-attitude-smoke.XXXXXX")
-if [ "${SMOKE_KEEP:-0}" = 1 ]; then echo "smoke: keeping $WORK"; else trap 'rm -rf "$WORK"' EXIT; fi
-START=$(date +%s)
-STEP=start
-trap 'echo "smoke_unpinned: FAILED at step \"$STEP\" after $(( $(date +%s) - START )) s" >&2' ERR
-export TQDM_DISABLE=1  # no progress bars in the log
-pip_quiet() {  # pip -q, without the warnings about the mirror's missing index pages
-  "$@" 2>&1 | { grep -v "^WARNING: Location '.*' is ignored" || true; }
-}
-step() {
-  STEP=$1
-  echo "smoke: [$(( $(date +%s) - START )) s] $1"
-}
 
 step "wheel"
-# the files the tests see (tracked, and new files not ignored), copied so the build writes nothing in the checkout
-mkdir -p "$WORK/src" "$WORK/run"
-(cd "$ROOT" && git ls-files -z --cached --others --exclude-standard \
-  | tar --null -T - --ignore-failed-read -cf - 2>/dev/null) | tar -xf - -C "$WORK/src"
+copy_checkout "$WORK/src"
+mkdir -p "$WORK/run"
 pip_quiet "$BUILD_PY" -m pip wheel -q --no-deps -w "$WORK/dist" "$WORK/src"
 WHEEL=$(ls "$WORK"/dist/quad_attitude-*.whl)
-echo "smoke: $(basename "$WHEEL")"
+echo "$NAME: $(basename "$WHEEL")"
 
-step "fresh venv, $TORCH, then the wheel without constraints"
+step "fresh venv, $TORCH, then the wheel with [train,tune] without constraints"
 "$PY" -m venv "$WORK/venv"
 V=$WORK/venv/bin
 pip_quiet "$V/python" -m pip install -q --upgrade pip
 pip_quiet "$V/python" -m pip install -q "$TORCH"
-pip_quiet "$V/python" -m pip install -q "$WHEEL"
+pip_quiet "$V/python" -m pip install -q "$WHEEL[train,tune]"
 
 cd "$WORK/run"  # outside the checkout: imports the installed package
 step "imports and gym.make"
@@ -84,4 +67,4 @@ done
 
 STEP=done
 echo "smoke_unpinned: OK: $(basename "$WHEEL") installed without constraints.txt ($TORCH), imported outside the" \
-  "checkout, evaluated 4 built-in policies and trained a 2-seed study in $(( $(date +%s) - START )) s"
+  "checkout, evaluated 4 built-in policies and trained a 2-seed study in $(elapsed) s"
