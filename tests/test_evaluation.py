@@ -350,3 +350,30 @@ def test_chirp_evaluation_draws_the_closed_loop_bode_figure():
     figures = all_figures(res)
     assert figures["bode.png"][:4] == b"\x89PNG"
     assert "bode.png" not in all_figures(evaluate(["pid"], "default", seeds=[0], episode_seconds=0.5))
+
+
+def test_summary_table_marks_never_settled_and_has_a_legend():
+    """A policy that never settles shows — (not the episode length) as its settling time in the terminal table and
+    in summary.md, a legend under the table says what every column is; summary.json keeps its numbers."""
+    from quad_attitude_env.evaluation.reports import _fmt, run_configuration, short_summary, summarize, summary_markdown
+
+    res = evaluate({"zero": ZeroPolicy(), "pid": "pid"}, "default", seeds=range(2), episode_seconds=3.0)
+    assert not res.column("settled", "zero").any() and res.column("settled", "pid").all()
+    summary = summarize(res, n_boot=50)
+    assert np.isfinite(summary["per_policy"]["zero"]["settling_time_s"]["mean"])  # JSON: censored, numeric
+    text = short_summary(res, summary)
+    head, *rows = text.splitlines()
+    width = 12  # the policy column (its names are shorter)
+    cells = {r.split()[0]: [r[width + 1 + 11 * i : width + 11 * (i + 1)].strip() for i in range(9)] for r in rows[:2]}
+    heads = [head[width + 1 + 11 * i : width + 11 * (i + 1)].strip() for i in range(9)]
+    assert heads[4:6] == ["settle s", "settled"]
+    assert cells["zero"][4:6] == ["—", "0%"]
+    assert cells["pid"][4] == _fmt(float(np.mean(res.column("settling_time_s", "pid"))))
+    assert cells["pid"][5] == "100%"
+    legend = "\n".join(rows[2:])
+    for words in ("RMSE: root mean square", "[deg]", "settle s: mean settling time of the episodes that settled",
+                  "— = never settled within the episode", "effort: RMS of the commanded torque norm [N·m]",
+                  "return: the sum of the env's reward over the episode", "crashed: share of episodes"):  # fmt: skip
+        assert words in legend, words
+    md = summary_markdown(res, summary, run_configuration(res))
+    assert "| settling_time_s (settled episodes) | — | " in md and "— = never settled within the episode" in md

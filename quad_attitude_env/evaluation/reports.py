@@ -215,12 +215,22 @@ def summary_markdown(results: Results, summary: dict[str, Any], config: dict[str
     ]
     pp = summary["per_policy"]
     metrics = [c for c in METRIC_COLUMNS if c in pp[pols[0]]]
+    boot = {"n_boot": summary["bootstrap"]["n_boot"], "seed": summary["bootstrap"]["seed"]}
+    settled = {p: S.describe(settled_times(results, p), **boot) for p in pols}
+
+    def stat(p: str, col: str) -> dict:  # the settling time over the episodes that settled
+        return settled[p] if col == "settling_time_s" else pp[p][col]
+
+    def label(col: str) -> str:
+        return f"{col} (settled episodes)" if col == "settling_time_s" else col
+
     for col in metrics:
-        lines.append(_row(col, (_ci(pp[p][col], "mean") for p in pols)))
+        lines.append(_row(label(col), (_ci(stat(p, col), "mean") for p in pols)))
     lines.append(_row("settled fraction", (_fmt(pp[p]["settled_fraction"]) for p in pols)))
+    lines += ["", SETTLING_LEGEND_MD]
     lines += ["", "## IQM [95 % CI]", "", *_header("metric", pols)]
     for col in metrics:
-        lines.append(_row(col, (_ci(pp[p][col], "iqm") for p in pols)))
+        lines.append(_row(label(col), (_ci(stat(p, col), "iqm") for p in pols)))
     if summary.get("vs_reference"):
         ref = summary["reference"]
         others = list(summary["vs_reference"])
@@ -300,11 +310,43 @@ SHORT_MARGINS = (("DM ms", "delay_margin_s", 1e3), ("PM°", "phase_margin_deg", 
 largest crossover (:func:`~.margins.linear_margins_of`)."""
 
 
+def settled_times(results: Results, name: str) -> np.ndarray:
+    """The policy's per-episode settling times [s], NaN for an episode that never settled (episodes.csv and
+    summary.json count it at the episode length, with ``settled`` 0)."""
+    times = np.asarray(results.column("settling_time_s", name), dtype=float)
+    return np.where(np.asarray(results.column("settled", name), dtype=bool), times, np.nan)
+
+
+SETTLING_LEGEND_MD = (
+    "settling_time_s: over the episodes that settled (their share: settled fraction); — = never settled within "
+    "the episode. The paired differences below and summary.json count an episode that never settled at the "
+    "episode length (`settled` 0 in episodes.csv). return: the sum of the env's reward over the episode."
+)
+"""The note under ``summary.md``'s table of means."""
+
+
+def short_legend(results: Results) -> list[str]:
+    """The lines under :func:`short_summary`'s table: what each column is, its unit, and what — means."""
+    band = float(results.config.get("settling_band_rad", M.SETTLING_BAND))
+    n = len(results.seeds)
+    return [
+        f"means over {n} episode{'s' if n != 1 else ''} per policy. RMSE: root mean square of the true attitude "
+        "error per axis (φ roll, θ pitch, ψ yaw) [deg], mean = the mean of the three",
+        f"settle s: mean settling time of the episodes that settled (all three angle errors inside "
+        f"±{np.rad2deg(band):.3g}° to the end, for at least the last 1 s) [s]; — = never settled within the "
+        "episode; settled: share of the episodes that did",
+        "effort: RMS of the commanded torque norm [N·m]; return: the sum of the env's reward over the episode "
+        "(higher is better); crashed: share of episodes ended by a crash",
+    ]
+
+
 def short_summary(results: Results, summary: dict[str, Any]) -> str:
     """A compact plain-text table of the headline means for the terminal, with each policy's linear margins (worst
-    axis) beside its effort when the evaluation computed them."""
-    cols = ("rmse_roll_deg", "rmse_pitch_deg", "rmse_yaw_deg", "rmse_mean_deg", "settling_time_s", "effort", "return")
-    heads = ["RMSE φ°", "RMSE θ°", "RMSE ψ°", "RMSE mean°", "settle s", "effort N·m", "return", "crashed"]
+    axis) beside its effort when the evaluation computed them, and a legend of its columns under it
+    (:func:`short_legend`). Its settling time is the mean over the episodes that settled (— if none did)."""
+    cols = ("rmse_roll_deg", "rmse_pitch_deg", "rmse_yaw_deg", "rmse_mean_deg")
+    heads = ["RMSE φ°", "RMSE θ°", "RMSE ψ°", "RMSE mean°", "settle s", "settled", "effort N·m", "return",
+             "crashed"]  # fmt: skip
     worst = summary.get("stability_margins", {}).get("worst", {})
     if worst:
         heads += [h for h, _, _ in SHORT_MARGINS]
@@ -312,12 +354,17 @@ def short_summary(results: Results, summary: dict[str, Any]) -> str:
     lines = [f"{'policy':<{width}} " + " ".join(f"{h:>10}" for h in heads)]
     for p in results.policies:
         st = summary["per_policy"][p]
-        cells = [f"{_fmt(st[c]['mean']):>10}" for c in cols] + [f"{st['termination_rate']:>10.0%}"]
+        times = settled_times(results, p)
+        settle = float(np.nanmean(times)) if np.isfinite(times).any() else None
+        cells = [f"{_fmt(st[c]['mean']):>10}" for c in cols]
+        cells += [f"{_fmt(settle):>10}", f"{st['settled_fraction']:>10.0%}"]
+        cells += [f"{_fmt(st[c]['mean']):>10}" for c in ("effort", "return")] + [f"{st['termination_rate']:>10.0%}"]
         if worst:
             w = worst.get(p)
             cells += [f"{'—' if w is None else _fmt(w[k] * f) + ('' if w['closed_loop_stable'] else '!'):>10}"
                       for _, k, f in SHORT_MARGINS]  # fmt: skip
         lines.append(f"{p:<{width}} " + " ".join(cells))
+    lines += short_legend(results)
     if worst:
         lines.append("margins: worst axis, linear at hover (! = the linearized loop is unstable; DM 0); "
                      "summary.md has every axis")
