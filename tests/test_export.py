@@ -4,6 +4,7 @@ observations), ONNX against ``predict``, plain weights loaded without torch, the
 from __future__ import annotations
 
 import ctypes
+import importlib.util
 import json
 import re
 import shutil
@@ -248,9 +249,41 @@ def test_cli_writes_c(tmp_path):
     run = run_script("export.py", "--policy", "pid", "--format", "c", "--out", str(tmp_path))
     assert run.returncode == 0, run.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == [".config.json", "pid.c", "pid.h"]
-    again = run_script("export.py", "--policy", "pid", "ppn_pi", "--format", "c", "--out", str(tmp_path))
-    assert again.returncode == 2 and "differs in: policies" in again.stderr and "--force" in again.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".config.json", "pid.c", "pid.h"]
+    more = run_script("export.py", "--policy", "pid", "ppn_pi", "--format", "c", "--out", str(tmp_path))
+    assert more.returncode == 0, more.stderr  # one --out gathers any policies (each policy's files named after it)
+    files = [".config.json", "pid.c", "pid.h", "ppn_pi.c", "ppn_pi.h"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == files
+    other = run_script("export.py", "--policy", "pid", "--format", "c", "--airframe", "fpv5", "--out", str(tmp_path))
+    assert other.returncode == 2 and "differs in: airframe" in other.stderr and "--force" in other.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == files
+    help_text = run_script("export.py", "--help").stdout
+    assert "--force" in help_text and "another --airframe" in " ".join(help_text.split())
+
+
+@needs_cc
+def test_the_documented_export_commands_share_one_out(tmp_path):
+    """docs/export.md's commands, in their order, all into one exports/ (here a copy of the list at a small size:
+    one learned and one classical policy, --verify at one seed): none refuses the folder the ones before it made."""
+    from script_runs import run_script
+
+    out = str(tmp_path / "exports")
+    commands = [
+        ["--policy", "pid", "--format", "c"],
+        ["--policy", "pid", "ppo", "--format", "c"],
+        *([["--policy", "ppo", "--format", "onnx"]] if importlib.util.find_spec("onnxruntime") else []),
+        ["--policy", "ppo", "--format", "npz"],
+        ["--policy", "pid", "--verify", "--seeds", "1", "--scenarios", "default"],
+    ]
+    for args in commands:
+        run = run_script("export.py", *args, "--out", out)
+        assert run.returncode == 0, (args, run.stderr)
+    names = {p.name for p in Path(out).iterdir()}
+    assert {"pid.c", "pid.h", "ppo.c", "ppo.h", "ppo.npz", "ppo.policy.json", "parity.json"} <= names
+    evaluation = tmp_path / "eval"
+    evaluation.mkdir()
+    (evaluation / "summary.json").write_text("{}")  # another command's files: still refused
+    run = run_script("export.py", "--policy", "pid", "--format", "c", "--out", str(evaluation))
+    assert run.returncode == 2 and "without a recorded configuration" in run.stderr
 
 
 @needs_cc

@@ -59,9 +59,12 @@ class ExportArgs:
     out: str | None = option(
         None,
         "output directory (checked writable before any work); default with --format: exports/<format>-<policies>-"
-        "<hash of the configuration>. An --out holding another configuration's files is refused (see --force)",
+        "<hash of the configuration>. One --out gathers any policies, formats and checks (each policy's files are "
+        "named after it); an --out of another command or another --airframe is refused (see --force)",
     )
-    force: bool = option(False, "write into an --out that holds the files of a different configuration")
+    force: bool = option(
+        False, "write into an --out that another command or an export for another --airframe wrote (refused without)"
+    )
     verify: bool = option(False, "closed-loop parity of the C (and ONNX) against the Python policy")
     measure: bool = option(False, "Cortex-M4F size and instructions (needs gcc-arm-none-eabi and qemu-system-arm)")
     ship: bool = option(False, "write the npz exports of the shipped agents into agents/pretrained/")
@@ -138,6 +141,13 @@ def configuration(args: ExportArgs) -> dict:
     if args.measure:
         config.update(measure=True, trace_steps=args.trace_steps)
     return config
+
+
+GATHERED = ("format", "policies", "verify", "scenarios", "seeds", "measure", "trace_steps")
+"""The configuration keys that may differ between the exports one ``--out`` gathers: each policy's files are named
+after it and each format has its own suffix, and ``--verify``/``--measure`` add ``parity.json``/``measure.json``
+beside them (docs/export.md's commands all write ``exports/``). What stays refused is an ``--out`` of another
+command, or of exports for another ``--airframe`` (its files would mix two vehicles' constants under one name)."""
 
 
 def _load(name: str, airframe: str | None = None):
@@ -301,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is None:
         return _run(args, names)
     try:
-        with claim(args.out, config=configuration(args), force=args.force):
+        with claim(args.out, config=configuration(args), force=args.force, ignore=GATHERED):
             return _run(args, names)
     except (OutputInUse, OutputMismatch) as exc:
         fail(str(exc), "export.py")
