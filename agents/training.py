@@ -345,7 +345,58 @@ def _callbacks(
                     vecnorm.save(str(keep / "vecnormalize.pkl"))
             _write_json_atomic(out / "selection.json", self.selector.record())
 
-    return [Checkpoint(), Curve(), WallClock(), Select()]
+    callbacks = [Checkpoint(), Curve(), WallClock(), Select()]
+    if cfg.progress:
+        callbacks.append(progress_bar())
+    return callbacks
+
+
+def steps_to_run(asked: int, n_envs: int, n_steps: int = 1) -> int:
+    """The environment steps ``learn(asked)`` runs: SB3 stops only after a whole rollout, so ``asked`` rounded up to
+    whole ``n_steps`` × ``n_envs`` batches (on-policy: PPO's ``n_steps``; off-policy algorithms step ``n_envs`` at a
+    time, ``n_steps=1``). E.g. 1,500,000 asked of PPO with 2048 × 16: 1,507,328."""
+    batch = max(1, int(n_steps)) * max(1, int(n_envs))
+    return -(-int(asked) // batch) * batch
+
+
+def progress_bar():
+    """The training progress bar (SB3's ``progress_bar=True`` bar, which counts past its total by up to a rollout):
+    its total is :func:`steps_to_run` and its label says so when that is more than asked, and its count stops at the
+    total (a run stopped early by ``--max-wall-s`` ends short of it)."""
+    import warnings
+
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class ProgressBar(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.pbar, self.total, self.count = None, 0, 0
+
+        def _on_training_start(self) -> None:
+            from tqdm import TqdmExperimentalWarning
+            from tqdm.rich import tqdm
+
+            asked = self.locals["total_timesteps"] - self.model.num_timesteps
+            n_steps = getattr(self.model, "n_steps", 1)
+            self.total = steps_to_run(asked, self.training_env.num_envs, n_steps)
+            label = "steps"
+            if self.total != asked:
+                label = f"steps ({asked:,} asked, whole {n_steps * self.training_env.num_envs:,}-step rollouts)"
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", TqdmExperimentalWarning)
+                self.pbar = tqdm(total=self.total, desc=label)
+
+        def _on_step(self) -> bool:
+            step = min(self.training_env.num_envs, self.total - self.count)
+            self.count += step
+            self.pbar.update(step)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.pbar.refresh()
+            self.pbar.close()
+
+    return ProgressBar()
 
 
 def selection_state(out: Path, rule: Any, curve_meta: dict[str, Any]):
@@ -454,7 +505,6 @@ def train(cfg: TrainConfig) -> Path:
                 remaining,
                 callback=callbacks,
                 reset_num_timesteps=ckpt is None,
-                progress_bar=cfg.progress,
                 tb_log_name=algo.__name__,
             )
     finally:

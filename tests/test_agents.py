@@ -326,3 +326,24 @@ def test_ship_of_a_run_without_a_learning_curve_leaves_no_stale_curve(tiny_run: 
     ship(run, "tiny", episodes=2, dest=tmp_path, baselines=("pid",))
     assert (tmp_path / "tiny.zip").exists() and (tmp_path / "tiny.json").exists()
     assert not (tmp_path / "tiny_learning_curve.png").exists() and not (tmp_path / "tiny_learning_curve.csv").exists()
+
+
+def test_the_training_progress_bar_ends_at_its_total(monkeypatch):
+    """SB3 runs whole rollouts (n_steps x n_envs), so learn(100) of a PPO with 32 x 2 runs 128 steps: the bar's
+    total is the 128 that run, its label says 100 were asked, and its count stops at the total."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from agents.training import progress_bar, steps_to_run
+    from quad_attitude_env.env import QuadAttitudeEnv
+
+    assert steps_to_run(1_500_000, 16, 2048) == 1_507_328  # the 1,507,328/1,500,000 the old bar ended at
+    assert steps_to_run(1_507_328, 16, 2048) == 1_507_328 and steps_to_run(5, 2) == 6
+    monkeypatch.delenv("TQDM_DISABLE", raising=False)
+    venv = make_vec_env(lambda: QuadAttitudeEnv("default", episode_seconds=0.5), n_envs=2)
+    model = PPO("MlpPolicy", venv, n_steps=32, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    bar = progress_bar()
+    model.learn(100, callback=bar)
+    assert model.num_timesteps == 128
+    assert bar.total == 128 and bar.count == 128 and bar.pbar.total == 128
+    assert "100 asked" in bar.pbar.desc and "64-step rollouts" in bar.pbar.desc
