@@ -23,9 +23,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from agents.loading import SB3_MODULES, require_sb3
 from quad_attitude_env.cli import check_writable_dir, fail, option, parse
 from quad_attitude_env.evaluation.outputs import OutputInUse, OutputMismatch, claim, default_out
 from quad_attitude_env.evaluation.registry import BUILTIN_POLICIES, CONTROLLER_POLICIES, LEARNED_POLICIES
+from quad_attitude_env.extras import require_extra
 from quad_attitude_env.scenarios import REPORT_SCENARIOS
 
 FORMATS = ("c", "onnx", "npz")
@@ -57,9 +59,12 @@ class ExportArgs:
     out: str | None = option(
         None,
         "output directory (checked writable before any work); default with --format: exports/<format>-<policies>-"
-        "<hash of the configuration>. An --out holding another configuration's files is refused (see --force)",
+        "<hash of the configuration>. One --out gathers any policies, formats and checks (each policy's files are "
+        "named after it); an --out of another command or another --airframe is refused (see --force)",
     )
-    force: bool = option(False, "write into an --out that holds the files of a different configuration")
+    force: bool = option(
+        False, "write into an --out that another command or an export for another --airframe wrote (refused without)"
+    )
     verify: bool = option(False, "closed-loop parity of the C (and ONNX) against the Python policy")
     measure: bool = option(False, "Cortex-M4F size and instructions (needs gcc-arm-none-eabi and qemu-system-arm)")
     ship: bool = option(False, "write the npz exports of the shipped agents into agents/pretrained/")
@@ -108,6 +113,22 @@ def _check(args: ExportArgs) -> None:
         raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
     if args.trace_steps < 1:
         raise ValueError(f"--trace-steps must be >= 1, got {args.trace_steps}")
+    _check_extras(args)
+
+
+def _check_extras(args: ExportArgs) -> None:
+    """The optional parts this export needs, before any work (one line naming the extra, exit 2): ONNX (the
+    ``[export]`` extra) for ``--format onnx`` and for ``--verify`` of a learned policy (its ONNX replay), torch and
+    SB3 (``[train]``) for ``--ship`` and for a saved agent read from its SB3 model."""
+    if args.ship:
+        require_extra("train", "--ship (it reads the shipped SB3 models)", SB3_MODULES, command=True)
+    names = _names(args)
+    if args.format == "onnx":
+        require_extra("export", "ONNX export", command=True)
+    if args.verify and any(n not in CONTROLLER_POLICIES for n in names):
+        require_extra("export", "--verify of a learned policy (its ONNX replay)", command=True)
+    for name in names:
+        require_sb3(name, command=True)
 
 
 def configuration(args: ExportArgs) -> dict:
@@ -120,6 +141,13 @@ def configuration(args: ExportArgs) -> dict:
     if args.measure:
         config.update(measure=True, trace_steps=args.trace_steps)
     return config
+
+
+GATHERED = ("format", "policies", "verify", "scenarios", "seeds", "measure", "trace_steps")
+"""The configuration keys that may differ between the exports one ``--out`` gathers: each policy's files are named
+after it and each format has its own suffix, and ``--verify``/``--measure`` add ``parity.json``/``measure.json``
+beside them (docs/export.md's commands all write ``exports/``). What stays refused is an ``--out`` of another
+command, or of exports for another ``--airframe`` (its files would mix two vehicles' constants under one name)."""
 
 
 def _load(name: str, airframe: str | None = None):
@@ -283,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is None:
         return _run(args, names)
     try:
-        with claim(args.out, config=configuration(args), force=args.force):
+        with claim(args.out, config=configuration(args), force=args.force, ignore=GATHERED):
             return _run(args, names)
     except (OutputInUse, OutputMismatch) as exc:
         fail(str(exc), "export.py")
