@@ -452,6 +452,31 @@ def test_export_chooses_among_the_best_tuning_trials_on_selection_seeds(tmp_path
     assert entry["criterion"]["validation_feasible"]  # the held-out check of the chosen trial
 
 
+def test_export_walks_down_the_ranking_until_a_pool_holds_a_feasible_candidate(tmp_path):
+    # both enqueued trials break the rotor-loss bound on the selection seeds; the third-ranked start does not
+    config, url, study, fragile, sturdy = _study_of_two_pid_trials(tmp_path, "walk")
+
+    def rollout(controllers, scenario, seeds, crash_penalty):
+        n, s = len(controllers), len(seeds)
+        rmse = np.array([{30.0: 1.0, 20.0: 1.1}.get(c.params.rate_p[0], 1.5) for c in controllers])
+        if "rotor" in scenario.name and seeds[0] < 30_000:
+            rmse = np.where(rmse < 1.5, 5.0, rmse)
+        rmse = np.broadcast_to(rmse[:, None, None], (n, s, 3))
+        return {"rmse_deg": rmse, "terminated": np.zeros((n, s)), "survived": np.ones((n, s)),
+                "cost": rmse.mean(axis=2)}  # fmt: skip
+
+    run_trials(study, config, n_trials=3, batch=3, rollout=rollout, log=lambda _: None)
+    ranked = feasible_trials(study)
+    assert [t.params for t in ranked[:2]] == [fragile, sturdy] and len(ranked) == 3
+    gains = tmp_path / "gains.json"
+    entry = export_best(url, "walk", out=gains, validation_episodes=1, selection_episodes=1, candidates=2,
+                        rollout=rollout)
+    sel = entry["selection"]
+    assert [c["selection_feasible"] for c in sel["candidates"]] == [False, False, True]  # two pools scored
+    assert sel["chosen_trial"] == ranked[2].number and sel["pool_size"] == 2
+    assert PIDParams.tuned(gains) == SPACES["pid"].params_of(ranked[2].params)
+
+
 def test_export_backs_off_from_the_ratio_bound(tmp_path):
     # both trials are feasible at k = 3; the better one's rotor-loss ratio (2.9) is outside 0.9 k = 2.7
     config, url, study, edgy, inside = _study_of_two_pid_trials(tmp_path, "back-off")

@@ -146,7 +146,8 @@ class Args:
     candidates: int = field(
         default=16,
         metadata={"help": "With --export under the simulation criterion: the best feasible trials scored again on "
-                  "selection seeds 10000+; the best feasible there is exported (1: the best tuning trial)."},
+                  "selection seeds 10000+, this many at a time down the ranking until one is feasible there; the best "
+                  "feasible there is exported (1: the best tuning trial)."},
     )  # fmt: skip
     back_off: float = field(
         default=EXPORT_BACK_OFF,

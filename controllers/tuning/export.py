@@ -70,13 +70,14 @@ def export_best(
 
     Three steps: :func:`select` the trial, :func:`validate` it on held-out seeds, :func:`write` its entry.
     Chosen: under the margins criterion the best feasible trial. Under the simulation criterion the best
-    feasible trials sit on the constraints of 6 tuning episodes, so the ``candidates`` best of those that
-    also meet the backed-off bound ``back_off · k`` on the tuning seeds (:data:`EXPORT_BACK_OFF`; 1: no
-    back-off) are scored again by the criterion with that bound on ``selection_episodes`` selection seeds
-    from ``selection_seed_base`` (10000+; more than the check's ``validation_episodes``: a bounded cell's mean
-    can rest on a few of its episodes), and the one with the lowest objective among those feasible there is
-    chosen (the best of the pool if none is); the held-out seeds (``validation_seed_base``, 20000+) check the
-    choice against ``k`` itself. ``rollout``: as in :func:`run_trials` (default :func:`rollout_costs`).
+    feasible trials sit on the constraints of 6 tuning episodes, so the best of those that also meet the
+    backed-off bound ``back_off · k`` on the tuning seeds (:data:`EXPORT_BACK_OFF`; 1: no back-off) are scored
+    again by the criterion with that bound on ``selection_episodes`` selection seeds from ``selection_seed_base``
+    (10000+; more than the check's ``validation_episodes``: a bounded cell's mean can rest on a few of its
+    episodes), ``candidates`` at a time down the ranking until a pool holds one feasible there, and the one with
+    the lowest objective among those feasible is chosen (the best tuning trial if no trial is); the held-out
+    seeds (``validation_seed_base``, 20000+) check the choice against ``k`` itself. ``rollout``: as in
+    :func:`run_trials` (default :func:`rollout_costs`).
     Returns the entry. ``ValueError`` if the study has no feasible trial, ``back_off`` is not in (0, 1] or
     ``selection_episodes`` < 1."""
     if not 0 < back_off <= 1:
@@ -111,23 +112,30 @@ def select(ok: list, config: TuningConfig, candidates: int, back_off: float, sel
         return ok[0], None
     build = _builder(config)
     bound = back_off * config.k
-    pool = [t for t in ok if _ratios_within(t, back_off)][:candidates] or ok[:candidates]
+    ranked = [t for t in ok if _ratios_within(t, back_off)] or ok
     sel_config = dataclasses.replace(config, k=bound)
-    s_obj, s_cons, _ = run_criterion([build(t) for t in pool], sel_config, sel_seeds, rollout)
-    s_ok = [i for i in range(len(pool)) if max(s_cons[i]) <= 0]
-    best = pool[min(s_ok, key=lambda i: s_obj[i]) if s_ok else 0]
+    scored: list[tuple[Any, float, bool]] = []  # (trial, selection objective, feasible there), in ranked order
+    for start in range(0, len(ranked), candidates):  # pool after pool until one holds a feasible candidate
+        pool = ranked[start : start + candidates]
+        s_obj, s_cons, _ = run_criterion([build(t) for t in pool], sel_config, sel_seeds, rollout)
+        scored += [(t, float(s_obj[i]), max(s_cons[i]) <= 0) for i, t in enumerate(pool)]
+        if any(f for _, _, f in scored):
+            break
+    feasible = [x for x in scored if x[2]]
+    best = min(feasible, key=lambda x: x[1])[0] if feasible else scored[0][0]
     return best, {
         "rule": "lowest criterion objective on the selection seeds among the candidates feasible there "
-        "with the ratio bound back_off x k (the best of the pool if none is); the pool: the best tuning "
-        "trials within that bound on the tuning seeds",
+        "with the ratio bound back_off x k; the candidates: the best tuning trials within that bound on the "
+        "tuning seeds, scored in pools of `pool_size` down the ranking until a pool holds a feasible one (the "
+        "best tuning trial if none does)",
         "back_off": back_off,
         "ratio_bound": bound,
+        "pool_size": candidates,
         "seeds": sel_seeds,
         "candidates": [
-            {"trial": t.number, "tuning_objective": t.value, "selection_objective": float(s_obj[i]),
-             "selection_feasible": i in s_ok}
-            for i, t in enumerate(pool)
-        ],  # fmt: skip
+            {"trial": t.number, "tuning_objective": t.value, "selection_objective": obj, "selection_feasible": f}
+            for t, obj, f in scored
+        ],
         "chosen_trial": best.number,
     }
 
