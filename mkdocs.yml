@@ -3,6 +3,8 @@ site_description: A Gymnasium testbed for quadrotor attitude control, with class
 docs_dir: docs
 site_dir: site
 strict: true
+exclude_docs: |
+  hooks/
 
 theme:
   name: material
@@ -53,6 +55,8 @@ plugins:
           paths: [.]
           options:
             docstring_style: google
+            extensions:
+              - docs/hooks/sphinx_roles.py:SphinxRoles
             show_submodules: true
             show_source: false
             show_root_heading: true

@@ -1,6 +1,8 @@
 """The README and the docs site are checked like code.
 
 - ``mkdocs build --strict`` passes (broken links, anchors, missing images and docstring warnings fail it);
+- the built site shows no raw Sphinx role (``:class:``, ``:func:``, ...): the docstrings keep them, and
+  ``docs/hooks/sphinx_roles.py`` renders them as code, linked where the target is on an API page;
 - the README stays short, keeps its two commands, and nothing shown points at issues or notes a reader cannot see;
 - every fenced block names its language, so no snippet or command escapes the checks below;
 - every ```python block of README.md and docs/*.md runs as written, in a fresh namespace inside a temporary
@@ -103,18 +105,39 @@ def test_nothing_shown_points_at_issues_or_notes():
     assert not found, "\n".join(found)
 
 
-def test_mkdocs_build_is_strict(tmp_path):
+@pytest.fixture(scope="module")
+def site(tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path]:
+    """The docs site, built once for the tests that read it: the build's process and the site's directory."""
+    out = tmp_path_factory.mktemp("site") / "site"
     mkdocs = Path(sys.executable).with_name("mkdocs")
     proc = subprocess.run(
-        [str(mkdocs), "build", "--strict", "-f", str(ROOT / "mkdocs.yml"), "-d", str(tmp_path / "site")],
+        [str(mkdocs), "build", "--strict", "-f", str(ROOT / "mkdocs.yml"), "-d", str(out)],
         cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=600,
         env={**os.environ, "NO_MKDOCS_2_WARNING": "1"},
     )
+    return proc, out
+
+
+def test_mkdocs_build_is_strict(site):
+    proc, out = site
     assert proc.returncode == 0, proc.stderr[-4000:]
-    assert (tmp_path / "site" / "api" / "controllers" / "index.html").exists()
+    assert (out / "api" / "controllers" / "index.html").exists()
+
+
+SPHINX_ROLE = re.compile(r":(?:py:)?(?:class|func|meth|mod|attr|data|obj|exc|const|type|ref|term|doc)(?::|&#58;)")
+
+
+def test_site_shows_no_sphinx_roles(site):
+    """The docstrings' roles reach the API pages as code (linked where their target is shown), never raw."""
+    proc, out = site
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    shown = [*out.rglob("*.html"), out / "search" / "search_index.json"]
+    found = {str(p.relative_to(out)): len(SPHINX_ROLE.findall(p.read_text())) for p in shown}
+    found = {page: n for page, n in found.items() if n}
+    assert not found, f"raw Sphinx roles in the built site: {found}"
 
 
 def test_every_figure_is_made_by_a_documented_command():
