@@ -16,25 +16,30 @@ theme:
 
 nav:
   - Home: index.md
-  - Getting started: getting-started.md
-  - The environment: environment.md
-  - Airframes: airframes.md
-  - Controllers and tuning: controllers.md
-  - Learned agents:
-      - Agents: agents.md
-      - Two-minute recipes and seed studies: learning.md
-  - Evaluation and statistics: evaluation.md
-  - Robustness and stress suites: suites.md
-  - Findings: findings.md
-  - Benchmarks: benchmarks.md
-  - Export: export.md
-  - Reliability: reliability.md
-  - How to extend: extending.md
-  - API:
-      - quad_attitude_env: api/quad_attitude_env.md
-      - quad_attitude_env.evaluation: api/evaluation.md
-      - controllers: api/controllers.md
-      - agents: api/agents.md
+  - Tutorials:
+      - The first episode: tutorials/first-episode.md
+  - How-to guides:
+      - Seed studies: how-to/seed-studies.md
+      - Extend the package: how-to/extend.md
+  - Reference:
+      - The environment: reference/environment.md
+      - Airframes: reference/airframes.md
+      - Controllers and tuning: reference/controllers.md
+      - Learned agents: reference/agents.md
+      - Evaluation and statistics: reference/evaluation.md
+      - Robustness and stress suites: reference/suites.md
+      - Export: reference/export.md
+      - Reliability: reference/reliability.md
+      - API:
+          - quad_attitude_env: reference/api/quad_attitude_env.md
+          - quad_attitude_env.evaluation: reference/api/evaluation.md
+          - controllers: reference/api/controllers.md
+          - agents: reference/api/agents.md
+  - Explanation:
+      - Findings: explanation/findings.md
+      - Benchmarks: explanation/benchmarks.md
+      - "Learning under delay: the trade-off": explanation/learning-under-delay.md
+      - History: explanation/history.md
 
 markdown_extensions:
   - admonition

@@ -5,7 +5,7 @@
   ``docs/hooks/sphinx_roles.py`` renders them as code, linked where the target is on an API page;
 - the README stays short, keeps its two commands, and nothing shown points at issues or notes a reader cannot see;
 - every fenced block names its language, so no snippet or command escapes the checks below;
-- every ```python block of README.md and docs/*.md runs as written, in a fresh namespace inside a temporary
+- every ```python block of README.md and every page under docs/ runs as written, in a fresh namespace inside a temporary
   directory; a block is skipped only if its first line is ``# not run: <reason>``, a reason the reader sees too;
 - every ```bash block runs, as one bash script inside a temporary workspace, with each command rewritten to a
   small size by :func:`small` (fewer episodes, trials and steps; the same script, seeds and other flags).
@@ -27,7 +27,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
-PAGES = [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]
+PAGES = [ROOT / "README.md", *sorted(DOCS.rglob("*.md"))]
 FENCE = re.compile(r"^(?P<indent>[ ]*)```(?P<lang>[^\n`]*)\n(?P<body>.*?)^(?P=indent)```[ ]*$", re.M | re.S)
 README_COMMANDS = (
     "bash scripts/setup.sh && .venv/bin/python scripts/evaluate.py",
@@ -124,7 +124,7 @@ def site(tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path]:
 def test_mkdocs_build_is_strict(site):
     proc, out = site
     assert proc.returncode == 0, proc.stderr[-4000:]
-    assert (out / "api" / "controllers" / "index.html").exists()
+    assert (out / "reference" / "api" / "controllers" / "index.html").exists()
 
 
 SPHINX_ROLE = re.compile(r":(?:py:)?(?:class|func|meth|mod|attr|data|obj|exc|const|type|ref|term|doc)(?::|&#58;)")
