@@ -17,6 +17,7 @@ from typing import Any
 import griffe
 
 ROLE = re.compile(r":(?:py:)?(?P<role>[a-z]+):`(?P<body>[^`]+)`")
+CODE_SPAN = re.compile(r"(``.+?``)", re.S)
 
 
 def _target(obj: griffe.Object, name: str) -> str:
@@ -34,27 +35,36 @@ def _target(obj: griffe.Object, name: str) -> str:
         return full
 
 
-def convert(text: str, obj: griffe.Object) -> str:
-    """``text`` with every Sphinx role replaced by an optional cross-reference around a code span."""
+def _parts(body: str) -> tuple[str, str, bool]:
+    """A role's ``(title, target, linked)``: ``title <target>``, ``~a.b`` (title ``b``), ``!a`` (not linked)."""
+    body = body.strip()
+    titled = re.fullmatch(r"(?P<title>.*?)\s*<(?P<target>[^<>]+)>", body)
+    title, name = (titled["title"], titled["target"]) if titled else (None, body)
+    linked, short = not name.startswith("!"), name.startswith("~")
+    name = name.lstrip("!~").lstrip(".")
+    if title is None:
+        title = name.rsplit(".", 1)[-1] if short else name
+    return title, name, linked
 
-    def replace(m: re.Match[str]) -> str:
-        body = m["body"].strip()
-        titled = re.fullmatch(r"(?P<title>.*?)\s*<(?P<target>[^<>]+)>", body)
-        if titled:
-            title, name = titled["title"], titled["target"]
-        else:
-            title, name = None, body
-        nolink = name.startswith("!")
-        short = name.startswith("~")
-        name = name.lstrip("!~").lstrip(".")
-        if title is None:
-            title = name.rsplit(".", 1)[-1] if short else name
+
+def convert(text: str, obj: griffe.Object) -> str:
+    """``text`` with every Sphinx role replaced by an optional cross-reference around a code span; a role inside a
+    code span (````...````) becomes its bare title there, as code cannot hold a link."""
+
+    def link(m: re.Match[str]) -> str:
+        title, name, linked = _parts(m["body"])
         code = f"<code>{html.escape(title)}</code>"
-        if nolink:
+        if not linked:
             return code
         return f'<autoref identifier="{html.escape(_target(obj, name), quote=True)}" optional>{code}</autoref>'
 
-    return ROLE.sub(replace, text)
+    pieces = CODE_SPAN.split(text)
+    for i, piece in enumerate(pieces):
+        if i % 2:  # a code span
+            pieces[i] = ROLE.sub(lambda m: _parts(m["body"])[0], piece)
+        else:
+            pieces[i] = ROLE.sub(link, piece)
+    return "".join(pieces)
 
 
 def _walk(obj: griffe.Object, seen: set[int]):
