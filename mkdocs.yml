@@ -18,8 +18,22 @@ nav:
   - Home: index.md
   - Tutorials:
       - The first episode: tutorials/first-episode.md
+      - Your own controller against the PID: tutorials/your-controller.md
+      - Make a scenario: tutorials/scenario.md
+      - Train an agent in 30 s: tutorials/train-in-30-s.md
+      - Run the suites: tutorials/suites.md
+      - Export to C and run it: tutorials/export-to-c.md
   - How-to guides:
-      - Seed studies: how-to/seed-studies.md
+      - Install, test, build the docs: how-to/install.md
+      - Evaluate policies: how-to/evaluate.md
+      - Tune a controller: how-to/tune-a-controller.md
+      - Tune on many machines: how-to/multi-machine-tuning.md
+      - Margins of a policy: how-to/margins.md
+      - Train an agent: how-to/train-an-agent.md
+      - A residual on a classical base: how-to/residual.md
+      - Run a seed study: how-to/seed-studies.md
+      - Fly your own airframe: how-to/your-airframe.md
+      - Export a policy: how-to/export.md
       - Extend the package: how-to/extend.md
   - Reference:
       - The environment: reference/environment.md
@@ -30,6 +44,7 @@ nav:
       - Robustness and stress suites: reference/suites.md
       - Export: reference/export.md
       - Reliability: reference/reliability.md
+      - CLI commands: reference/cli.md
       - API:
           - quad_attitude_env: reference/api/quad_attitude_env.md
           - quad_attitude_env.evaluation: reference/api/evaluation.md
@@ -37,9 +52,13 @@ nav:
           - agents: reference/api/agents.md
   - Explanation:
       - Findings: explanation/findings.md
-      - Benchmarks: explanation/benchmarks.md
       - "Learning under delay: the trade-off": explanation/learning-under-delay.md
+      - Benchmarks: explanation/benchmarks.md
       - History: explanation/history.md
+      - Design: explanation/design.md
+      - Tuning, measured: explanation/tuning.md
+      - Learning recipes, measured: explanation/learning-recipes.md
+      - Suite leaderboards: explanation/suite-leaderboards.md
 
 markdown_extensions:
   - admonition
