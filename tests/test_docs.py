@@ -5,6 +5,9 @@
   ``docs/hooks/sphinx_roles.py`` renders them as code, linked where the target is on an API page;
 - the README stays short, keeps its two commands, and nothing shown points at issues or notes a reader cannot see;
 - every fenced block names its language, so no snippet or command escapes the checks below;
+- every command shown uses the venv's interpreter (``.venv/bin/python``, ``.venv/bin/mkdocs``), in bash blocks
+  and in code spans; every home, tutorial, how-to and reference page opens with a line saying what it is for
+  (and, where it has commands, that they run after ``bash scripts/setup.sh``);
 - every ```python block of README.md and every page under docs/ runs as written, in a fresh namespace inside a temporary
   directory; a block is skipped only if its first line is ``# not run: <reason>``, a reason the reader sees too;
 - every ```bash block runs, as one bash script inside a temporary workspace, with each command rewritten to a
@@ -76,6 +79,49 @@ def blocks(lang: str | None = None) -> list[tuple[str, str, str]]:
 def test_every_fenced_block_names_its_language():
     unnamed = [where for where, lang, _ in blocks() if not lang]
     assert not unnamed, f"fenced blocks without a language (python, bash, text, c): {unnamed}"
+
+
+BARE_INTERPRETER = re.compile(r"(?<![\w/.-])(?:python3?|mkdocs)(?= )(?! -c\b)")
+
+
+def test_every_command_uses_the_venv_interpreter():
+    """One form in every command shown: ``.venv/bin/python scripts/...``, ``.venv/bin/python -m ...``,
+    ``.venv/bin/mkdocs ...``, which work with or without the venv activated (a bare ``python`` is another
+    interpreter, or none); in the bash blocks and in the code spans of the text."""
+    bare = []
+    for where, _, body in blocks("bash"):
+        for command in commands(body):
+            if BARE_INTERPRETER.search(command):
+                bare.append(f"{where}: {command}")
+    spans = re.compile(r"`([^`]+)`")
+    for page in PAGES:
+        text = FENCE.sub("", page.read_text())
+        for span in spans.findall(text):
+            if re.match(r"(?:python3?|mkdocs) (?!-c\b)", span.strip()):
+                bare.append(f"{page.relative_to(ROOT)}: `{span}`")
+    assert not bare, "commands without .venv/bin/:\n" + "\n".join(bare)
+
+
+GUIDED = ("index.md", "tutorials", "how-to", "reference")
+
+
+def test_every_page_says_what_it_is_for():
+    """Every page of the home, tutorials, how-to guides and reference opens (after its title) with one italic
+    line saying what it is for; a page with commands or snippets says they run after ``bash scripts/setup.sh``."""
+    missing = []
+    for page in sorted(DOCS.rglob("*.md")):
+        rel = page.relative_to(DOCS)
+        if rel.parts[0] not in GUIDED:
+            continue
+        text = page.read_text()
+        paragraphs = text.split("\n\n")
+        opening = paragraphs[1].strip() if len(paragraphs) > 1 else ""
+        if not (opening.startswith("*") and opening.endswith("*")):
+            missing.append(f"{rel}: no opening line saying what it is for")
+            continue
+        if re.search(r"^ *```(?:bash|python)", text, re.M) and "bash scripts/setup.sh" not in opening:
+            missing.append(f"{rel}: has commands, but its opening line does not say they run after setup")
+    assert not missing, "\n".join(missing)
 
 
 def test_readme_is_short_and_keeps_the_two_commands():
@@ -247,7 +293,7 @@ def small(command: str, variables: dict[str, str]) -> str | None:
         if words[0] == "cp":
             out.append(shlex.join(words))
             continue
-        if words[0] not in (".venv/bin/python", "python"):
+        if words[0] != ".venv/bin/python":
             raise ValueError(f"no small-size rule for: {part}")
         words = [sys.executable, *words[1:]]
         target = words[2] if words[1] == "-m" else words[1]
