@@ -336,7 +336,7 @@ def small(command: str, variables: dict[str, str]) -> str | None:
             # --verify keeps its documented --seeds: at one seed two chaotic loops on `hard` (pid_nominal,
             # ppn_pi_simulation) fail the closed-loop check that 20 seeds pass, so the verdict needs the full size
             if "--ship" in words:
-                words = [*_drop(words, "--ship"), "--policy", "all", "--format", "npz", "--out", "exports"]
+                words = [*_drop(words, "--ship"), "--policy", "all", "--format", "npz", "--out", "exports/ship"]
         elif script == "benchmark.py":
             words = _set(words, "--quick")
             words = _set(words, "--repeats", "1")
