@@ -1,9 +1,14 @@
 """The README and the docs site are checked like code.
 
 - ``mkdocs build --strict`` passes (broken links, anchors, missing images and docstring warnings fail it);
+- the built site shows no raw Sphinx role (``:class:``, ``:func:``, ...): the docstrings keep them, and
+  ``docs/hooks/sphinx_roles.py`` renders them as code, linked where the target is on an API page;
 - the README stays short, keeps its two commands, and nothing shown points at issues or notes a reader cannot see;
 - every fenced block names its language, so no snippet or command escapes the checks below;
-- every ```python block of README.md and docs/*.md runs as written, in a fresh namespace inside a temporary
+- every command shown uses the venv's interpreter (``.venv/bin/python``, ``.venv/bin/mkdocs``), in bash blocks
+  and in code spans; every home, tutorial, how-to and reference page opens with a line saying what it is for
+  (and, where it has commands, that they run after ``bash scripts/setup.sh``);
+- every ```python block of README.md and every page under docs/ runs as written, in a fresh namespace inside a temporary
   directory; a block is skipped only if its first line is ``# not run: <reason>``, a reason the reader sees too;
 - every ```bash block runs, as one bash script inside a temporary workspace, with each command rewritten to a
   small size by :func:`small` (fewer episodes, trials and steps; the same script, seeds and other flags).
@@ -25,7 +30,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
-PAGES = [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]
+PAGES = [ROOT / "README.md", *sorted(DOCS.rglob("*.md"))]
 FENCE = re.compile(r"^(?P<indent>[ ]*)```(?P<lang>[^\n`]*)\n(?P<body>.*?)^(?P=indent)```[ ]*$", re.M | re.S)
 README_COMMANDS = (
     "bash scripts/setup.sh && .venv/bin/python scripts/evaluate.py",
@@ -76,6 +81,49 @@ def test_every_fenced_block_names_its_language():
     assert not unnamed, f"fenced blocks without a language (python, bash, text, c): {unnamed}"
 
 
+BARE_INTERPRETER = re.compile(r"(?<![\w/.-])(?:python3?|mkdocs)(?= )(?! -c\b)")
+
+
+def test_every_command_uses_the_venv_interpreter():
+    """One form in every command shown: ``.venv/bin/python scripts/...``, ``.venv/bin/python -m ...``,
+    ``.venv/bin/mkdocs ...``, which work with or without the venv activated (a bare ``python`` is another
+    interpreter, or none); in the bash blocks and in the code spans of the text."""
+    bare = []
+    for where, _, body in blocks("bash"):
+        for command in commands(body):
+            if BARE_INTERPRETER.search(command):
+                bare.append(f"{where}: {command}")
+    spans = re.compile(r"`([^`]+)`")
+    for page in PAGES:
+        text = FENCE.sub("", page.read_text())
+        for span in spans.findall(text):
+            if re.match(r"(?:python3?|mkdocs) (?!-c\b)", span.strip()):
+                bare.append(f"{page.relative_to(ROOT)}: `{span}`")
+    assert not bare, "commands without .venv/bin/:\n" + "\n".join(bare)
+
+
+GUIDED = ("index.md", "tutorials", "how-to", "reference")
+
+
+def test_every_page_says_what_it_is_for():
+    """Every page of the home, tutorials, how-to guides and reference opens (after its title) with one italic
+    line saying what it is for; a page with commands or snippets says they run after ``bash scripts/setup.sh``."""
+    missing = []
+    for page in sorted(DOCS.rglob("*.md")):
+        rel = page.relative_to(DOCS)
+        if rel.parts[0] not in GUIDED:
+            continue
+        text = page.read_text()
+        paragraphs = text.split("\n\n")
+        opening = paragraphs[1].strip() if len(paragraphs) > 1 else ""
+        if not (opening.startswith("*") and opening.endswith("*")):
+            missing.append(f"{rel}: no opening line saying what it is for")
+            continue
+        if re.search(r"^ *```(?:bash|python)", text, re.M) and "bash scripts/setup.sh" not in opening:
+            missing.append(f"{rel}: has commands, but its opening line does not say they run after setup")
+    assert not missing, "\n".join(missing)
+
+
 def test_readme_is_short_and_keeps_the_two_commands():
     readme = (ROOT / "README.md").read_text()
     assert len(readme.splitlines()) <= 150
@@ -103,18 +151,39 @@ def test_nothing_shown_points_at_issues_or_notes():
     assert not found, "\n".join(found)
 
 
-def test_mkdocs_build_is_strict(tmp_path):
+@pytest.fixture(scope="module")
+def site(tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path]:
+    """The docs site, built once for the tests that read it: the build's process and the site's directory."""
+    out = tmp_path_factory.mktemp("site") / "site"
     mkdocs = Path(sys.executable).with_name("mkdocs")
     proc = subprocess.run(
-        [str(mkdocs), "build", "--strict", "-f", str(ROOT / "mkdocs.yml"), "-d", str(tmp_path / "site")],
+        [str(mkdocs), "build", "--strict", "-f", str(ROOT / "mkdocs.yml"), "-d", str(out)],
         cwd=ROOT,
         capture_output=True,
         text=True,
         timeout=600,
         env={**os.environ, "NO_MKDOCS_2_WARNING": "1"},
     )
+    return proc, out
+
+
+def test_mkdocs_build_is_strict(site):
+    proc, out = site
     assert proc.returncode == 0, proc.stderr[-4000:]
-    assert (tmp_path / "site" / "api" / "controllers" / "index.html").exists()
+    assert (out / "reference" / "api" / "controllers" / "index.html").exists()
+
+
+SPHINX_ROLE = re.compile(r":(?:py:)?(?:class|func|meth|mod|attr|data|obj|exc|const|type|ref|term|doc)(?::|&#58;)")
+
+
+def test_site_shows_no_sphinx_roles(site):
+    """The docstrings' roles reach the API pages as code (linked where their target is shown), never raw."""
+    proc, out = site
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    shown = [*out.rglob("*.html"), out / "search" / "search_index.json"]
+    found = {str(p.relative_to(out)): len(SPHINX_ROLE.findall(p.read_text())) for p in shown}
+    found = {page: n for page, n in found.items() if n}
+    assert not found, f"raw Sphinx roles in the built site: {found}"
 
 
 def test_every_figure_is_made_by_a_documented_command():
@@ -224,7 +293,7 @@ def small(command: str, variables: dict[str, str]) -> str | None:
         if words[0] == "cp":
             out.append(shlex.join(words))
             continue
-        if words[0] not in (".venv/bin/python", "python"):
+        if words[0] != ".venv/bin/python":
             raise ValueError(f"no small-size rule for: {part}")
         words = [sys.executable, *words[1:]]
         target = words[2] if words[1] == "-m" else words[1]
@@ -267,7 +336,7 @@ def small(command: str, variables: dict[str, str]) -> str | None:
             # --verify keeps its documented --seeds: at one seed two chaotic loops on `hard` (pid_nominal,
             # ppn_pi_simulation) fail the closed-loop check that 20 seeds pass, so the verdict needs the full size
             if "--ship" in words:
-                words = [*_drop(words, "--ship"), "--policy", "all", "--format", "npz", "--out", "exports"]
+                words = [*_drop(words, "--ship"), "--policy", "all", "--format", "npz", "--out", "exports/ship"]
         elif script == "benchmark.py":
             words = _set(words, "--quick")
             words = _set(words, "--repeats", "1")
