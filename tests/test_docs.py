@@ -3,7 +3,7 @@
 - ``mkdocs build --strict`` passes (broken links, anchors, missing images and docstring warnings fail it);
 - the README stays short, keeps its two commands, and nothing shown points at issues or notes a reader cannot see;
 - every fenced block names its language, so no snippet or command escapes the checks below;
-- every ```python block of README.md and docs/*.md runs as written, in a fresh namespace inside a temporary
+- every ```python block of README.md and docs/**/*.md runs as written, in a fresh namespace inside a temporary
   directory; a block is skipped only if its first line is ``# not run: <reason>``, a reason the reader sees too;
 - every ```bash block runs, as one bash script inside a temporary workspace, with each command rewritten to a
   small size by :func:`small` (fewer episodes, trials and steps; the same script, seeds and other flags).
@@ -25,7 +25,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
-PAGES = [ROOT / "README.md", *sorted(DOCS.glob("*.md"))]
+PAGES = [ROOT / "README.md", *sorted(DOCS.rglob("*.md"))]
 FENCE = re.compile(r"^(?P<indent>[ ]*)```(?P<lang>[^\n`]*)\n(?P<body>.*?)^(?P=indent)```[ ]*$", re.M | re.S)
 README_COMMANDS = (
     "bash scripts/setup.sh && .venv/bin/python scripts/evaluate.py",
@@ -273,6 +273,8 @@ def small(command: str, variables: dict[str, str]) -> str | None:
             words = _set(words, "--repeats", "1")
         elif script == "delay_tradeoff.py":
             words = _set(words, "--episodes", "2")
+        elif script == "docs_numbers.py":
+            pass  # reads the results the block's commands wrote (small or not), writes docs/results/ in the workspace
         elif script == "fuzz.py":
             words = _set(_set(words, "--steps", "3000"), "--num-envs", "2")
         elif script == "delay_tradeoff.py":
