@@ -274,7 +274,9 @@ def small(command: str, variables: dict[str, str]) -> str | None:
         elif script == "delay_tradeoff.py":
             words = _set(words, "--episodes", "2")
         elif script == "docs_numbers.py":
-            pass  # reads the results the block's commands wrote (small or not), writes docs/results/ in the workspace
+            # --snapshot reads the results the block's commands wrote (small or not) and writes docs/results/ in the
+            # workspace; --write would rewrite the checkout's pages, so it is checked instead
+            words = [w if w != "--write" else "--check" for w in words]
         elif script == "fuzz.py":
             words = _set(_set(words, "--steps", "3000"), "--num-envs", "2")
         elif script == "delay_tradeoff.py":
