@@ -8,7 +8,7 @@
 - every command shown uses the venv's interpreter (``.venv/bin/python``, ``.venv/bin/mkdocs``), in bash blocks
   and in code spans; every home, tutorial, how-to and reference page opens with a line saying what it is for
   (and, where it has commands, that they run after ``bash scripts/setup.sh``);
-- every ```python block of README.md and every page under docs/ runs as written, in a fresh namespace inside a temporary
+- every ```python block of README.md and docs/**/*.md runs as written, in a fresh namespace inside a temporary
   directory; a block is skipped only if its first line is ``# not run: <reason>``, a reason the reader sees too;
 - every ```bash block runs, as one bash script inside a temporary workspace, with each command rewritten to a
   small size by :func:`small` (fewer episodes, trials and steps; the same script, seeds and other flags).
@@ -342,6 +342,10 @@ def small(command: str, variables: dict[str, str]) -> str | None:
             words = _set(words, "--repeats", "1")
         elif script == "delay_tradeoff.py":
             words = _set(words, "--episodes", "2")
+        elif script == "docs_numbers.py":
+            # --snapshot reads the results the block's commands wrote (small or not) and writes docs/results/ in the
+            # workspace; --write would rewrite the checkout's pages, so it is checked instead
+            words = [w if w != "--write" else "--check" for w in words]
         elif script == "fuzz.py":
             words = _set(_set(words, "--steps", "3000"), "--num-envs", "2")
         elif script == "delay_tradeoff.py":
