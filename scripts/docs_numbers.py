@@ -6,9 +6,10 @@
 
 ``results/`` is not committed, so the files the pages quote are: ``docs/results/<name>/<file>`` is the part of
 ``results/<name>/<file>`` that the pages quote (the keys their markers read, nothing else, plus a ``_snapshot``
-entry naming the command that wrote the file), written by ``--snapshot results/<name>``. Every snapshot is made
-by a documented command: a ```bash block of the pages runs the command that writes ``results/<name>`` and then
-``--snapshot results/<name>`` (``tests/test_doc_numbers.py``).
+entry naming the command that wrote the file; a file holding a list of rows is kept whole, under ``_rows``),
+written by ``--snapshot results/<name>``. Every snapshot is made by a documented command: a ```bash block of the
+pages runs the command that writes ``results/<name>`` and then ``--snapshot results/<name>``
+(``tests/test_doc_numbers.py``).
 
 Markers are HTML comments, invisible on GitHub and in the mkdocs site:
 
@@ -394,7 +395,8 @@ class Snapshots:
             path = self.root / SNAPSHOTS / file
             if not path.exists():
                 raise FileNotFoundError(f"no snapshot {path.relative_to(self.root)}")
-            self.cache[file] = json.loads(path.read_text())
+            data = json.loads(path.read_text())
+            self.cache[file] = data["_rows"] if isinstance(data, dict) and "_rows" in data else data
         return self.cache[file]
 
 
@@ -549,8 +551,11 @@ def snapshot(results: str, root: Path = ROOT, cwd: Path | None = None) -> list[P
             continue
         data = full(file)
         out: dict[str, Any] = {}
-        for path in sorted(set(paths)):
-            project(data, path, out)
+        if isinstance(data, list):  # a table of rows (export's measure.json, parity.json): kept whole
+            out["_rows"] = data
+        else:
+            for path in sorted(set(paths)):
+                project(data, path, out)
         conf = data.get("configuration", {}) if isinstance(data, dict) else {}
         out["_snapshot"] = {"of": f"results/{file}", "argv": conf.get("argv"), "git": conf.get("git")}
         dest = cwd / SNAPSHOTS / file

@@ -348,7 +348,7 @@ def small(command: str, variables: dict[str, str]) -> str | None:
             words = [w if w != "--write" else "--check" for w in words]
         elif script == "fuzz.py":
             words = _set(_set(words, "--steps", "3000"), "--num-envs", "2")
-        elif script == "delay_tradeoff.py":
+        elif script == "disturbance_table.py":
             words = _set(words, "--episodes", "2")
         elif target == "rl_zoo3.train":
             words = [*words, "-n", "512", "--log-folder", "zoo", "--eval-freq", "-1"]
