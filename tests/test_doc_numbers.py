@@ -39,7 +39,6 @@ STILL_TO_CONVERT = {
     "suite-leaderboards.md",
     "suites.md",
     "train-in-30-s.md",
-    "tuning.md",
     "your-controller.md",
 }
 FENCE = re.compile(r"^(?P<indent>[ ]*)```bash\n(?P<body>.*?)^(?P=indent)```[ ]*$", re.M | re.S)
