@@ -32,7 +32,6 @@ STILL_TO_CONVERT = {
     "evaluation.md",
     "export.md",
     "first-episode.md",
-    "learning-recipes.md",
     "margins.md",
     "reliability.md",
     "seed-studies.md",
