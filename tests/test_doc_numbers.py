@@ -35,7 +35,6 @@ STILL_TO_CONVERT = {
     "margins.md",
     "reliability.md",
     "seed-studies.md",
-    "suite-leaderboards.md",
     "suites.md",
     "train-in-30-s.md",
     "your-controller.md",
