@@ -32,14 +32,11 @@ STILL_TO_CONVERT = {
     "evaluation.md",
     "export.md",
     "first-episode.md",
-    "learning-recipes.md",
     "margins.md",
     "reliability.md",
     "seed-studies.md",
-    "suite-leaderboards.md",
     "suites.md",
     "train-in-30-s.md",
-    "tuning.md",
     "your-controller.md",
 }
 FENCE = re.compile(r"^(?P<indent>[ ]*)```bash\n(?P<body>.*?)^(?P=indent)```[ ]*$", re.M | re.S)
