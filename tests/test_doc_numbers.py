@@ -25,22 +25,12 @@ _spec.loader.exec_module(dn)
 
 STILL_TO_CONVERT = {
     # pages (by file name, wherever they move under docs/) that still have hand-typed result numbers
-    "agents.md",
     "airframes.md",
-    "cli.md",
     "environment.md",
-    "evaluation.md",
     "export.md",
-    "first-episode.md",
     "learning-recipes.md",
-    "margins.md",
-    "reliability.md",
-    "seed-studies.md",
     "suite-leaderboards.md",
-    "suites.md",
-    "train-in-30-s.md",
     "tuning.md",
-    "your-controller.md",
 }
 FENCE = re.compile(r"^(?P<indent>[ ]*)```bash\n(?P<body>.*?)^(?P=indent)```[ ]*$", re.M | re.S)
 
