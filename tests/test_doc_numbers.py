@@ -25,7 +25,6 @@ _spec.loader.exec_module(dn)
 
 STILL_TO_CONVERT = {
     # pages (by file name, wherever they move under docs/) that still have hand-typed result numbers
-    "export.md",
     "learning-recipes.md",
     "suite-leaderboards.md",
     "tuning.md",
