@@ -23,22 +23,8 @@ _spec = importlib.util.spec_from_file_location("docs_numbers", ROOT / "scripts" 
 dn = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(dn)
 
-STILL_TO_CONVERT = {
-    # pages (by file name, wherever they move under docs/) that still have hand-typed result numbers
-    "agents.md",
-    "airframes.md",
-    "cli.md",
-    "environment.md",
-    "evaluation.md",
-    "export.md",
-    "first-episode.md",
-    "margins.md",
-    "reliability.md",
-    "seed-studies.md",
-    "suites.md",
-    "train-in-30-s.md",
-    "your-controller.md",
-}
+STILL_TO_CONVERT: set[str] = set()
+"""Pages (by file name, wherever they sit under docs/) that still have hand-typed result numbers: none."""
 FENCE = re.compile(r"^(?P<indent>[ ]*)```bash\n(?P<body>.*?)^(?P=indent)```[ ]*$", re.M | re.S)
 
 
