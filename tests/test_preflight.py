@@ -47,7 +47,7 @@ def test_a_study_with_a_broken_report_dependency_fails_before_its_first_seed(tmp
     started = []
     monkeypatch.setattr(agents.study, "train_seeds", lambda *a, **k: started.append(a))
     monkeypatch.setattr(agents.cli, "train", lambda *a, **k: started.append(a))
-    for module in ("rliable", "rliable.library", "rliable.metrics"):
+    for module in ("rliable.library", "rliable.metrics"):  # rliable installed, its report modules broken
         monkeypatch.setitem(sys.modules, module, None)
     out = tmp_path / "study"
     monkeypatch.setattr(sys, "argv", ["train_ppo.py", "--hyperparams", "fast", "--seeds", "0-1", "--out", str(out)])
