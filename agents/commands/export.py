@@ -185,9 +185,7 @@ def verify(names: list[str], scenarios: list[str], seeds: int, out: str | None) 
     from quad_attitude_env.rollout import rollout_batch
 
     rows, ok = [], True
-    print("| policy | scenario | Python RMSE [°] | C RMSE [°] | abs diff [°] | Python loop sensitivity [°] | crashes "
-          "Py/C | max action diff, closed loop | max action diff, replay | ONNX replay | pass |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print(PARITY_HEADER)
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
             policy = _load(name)
@@ -206,17 +204,7 @@ def verify(names: list[str], scenarios: list[str], seeds: int, out: str | None) 
                 row["passed"] = passed
                 ok &= passed
                 rows.append(row)
-                verdict = "yes" if passed else "NO"
-                if passed and not r.closed_loop_ok:
-                    verdict = "replay only (loop chaotic)"
-                onnx_text = "—" if onnx_diff is None else f"{onnx_diff:.1e}"
-                moved = " (crash moved)" if r.sensitivity_crashes else ""
-                print(
-                    f"| {r.policy} | {scenario} | {r.python_rmse_deg:.6f} | {r.c_rmse_deg:.6f} | {r.rmse_gap_deg:.1e} "
-                    f"| {r.sensitivity_deg:.1e}{moved} | {r.python_crashes}/{r.c_crashes} "
-                    f"| {r.closed_loop_action_diff:.1e} | {r.replay_action_diff:.1e} | {onnx_text} | {verdict} |",
-                    flush=True,
-                )
+                print(parity_line(row), flush=True)
     print(f"\nreplay tolerance {REPLAY_TOL}, ONNX 1e-5; closed loop: mean RMSE within 1e-3° and the same crashes "
           "(within 5 steps), unless the Python loop is chaotic: its actions moved by the C's replay error (at "
           "least 1e-7) move an episode's RMSE by more than 1e-3° or change a crash (sensitivity column: max over "
@@ -228,8 +216,8 @@ def verify(names: list[str], scenarios: list[str], seeds: int, out: str | None) 
 
 def measure(names: list[str], steps: int, out: str | None) -> None:
     from agents.export.build import host_step_ns
-    from agents.export.mcu import CLOCK_HZ, missing_tools
     from agents.export.mcu import measure as mcu_measure
+    from agents.export.mcu import missing_tools
     from agents.export.writer import trace
 
     why = missing_tools()
@@ -237,10 +225,7 @@ def measure(names: list[str], steps: int, out: str | None) -> None:
         print(f"--measure skipped: {why}")
         return
     rows = []
-    print("| policy | flash, object [B] | flash, with libm [B] | RAM: state + stack + static [B] | instructions per "
-          f"qa_step, mean (max) | CPI (model) | cycles | µs at {CLOCK_HZ / 1e6:.0f} MHz | share of a 1 kHz loop "
-          "| ARM vs Python max action diff | host C µs/step | Python predict µs/step |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print(measure_header())
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
             policy = _load(name)
@@ -250,19 +235,88 @@ def measure(names: list[str], steps: int, out: str | None) -> None:
             r = mcu_measure(stem, c_path, Path(tmp) / f"arm_{stem}", (obs, act))
             host_us = host_step_ns(c_path, obs, Path(tmp) / f"host_{stem}") / 1e3
             py_us = _python_us(policy, obs)
-            rows.append({**r.__dict__, "ram": r.ram, "host_c_us": host_us, "python_predict_us": py_us})
-            print(
-                f"| {stem} | {r.object_flash} | {r.image_flash} | {r.state_bytes} + {r.stack_bytes} + {r.ram_static} "
-                f"= {r.ram} | {r.mean_instructions:.0f} ({r.max_instructions:.0f}) | {r.cpi:.2f} | {r.cycles():.0f} "
-                f"| {r.us_at_clock():.1f} | {r.us_at_clock() / 10:.1f} % | {r.max_action_diff:.1e} "
-                f"| {host_us:.2f} | {py_us:.1f} |",
-                flush=True,
-            )
+            rows.append({**r.__dict__, "ram": r.ram, "cycles": r.cycles(), "us_at_clock": r.us_at_clock(),
+                         "host_c_us": host_us, "python_predict_us": py_us})  # fmt: skip
+            print(measure_line(rows[-1]), flush=True)
     print(f"\ninstructions: QEMU {'mps2-an386'} -icount, replaying {steps} steps of the default seed-0 episode; "
           "cycles = instructions x CPI, the CPI of a few profiled steps under the Cortex-M4 TRM's cycle counts with "
           "zero-wait-state memory (an estimate, docs/export.md)")  # fmt: skip
     if out is not None:
         _write_json(Path(out) / "measure.json", rows)
+
+
+# ---- the two tables (printed by --verify and --measure, rendered from their JSON rows by the docs) -------------
+
+PARITY_HEADER = (
+    "| policy | scenario | Python RMSE [°] | C RMSE [°] | abs diff [°] | Python loop sensitivity [°] | crashes Py/C "
+    "| max action diff, closed loop | max action diff, replay | ONNX replay | pass |\n"
+    "|---|---|---|---|---|---|---|---|---|---|---|"
+)
+
+
+def parity_line(row: dict) -> str:
+    """One row of the parity table from one row of ``parity.json`` (:meth:`agents.export.parity.Parity.row`)."""
+    verdict = "yes" if row["passed"] else "NO"
+    if row["passed"] and not row["closed_loop_ok"]:
+        verdict = "replay only (loop chaotic)"
+    onnx = row.get("onnx_replay_action_diff")
+    onnx_text = "—" if onnx is None else f"{onnx:.1e}"
+    moved = " (crash moved)" if row["sensitivity_crashes"] else ""
+    return (
+        f"| {row['policy']} | {row['scenario']} | {row['python_rmse_deg']:.6f} | {row['c_rmse_deg']:.6f} "
+        f"| {row['rmse_gap_deg']:.1e} | {row['sensitivity_deg']:.1e}{moved} | {row['python_crashes']}/"
+        f"{row['c_crashes']} | {row['closed_loop_action_diff']:.1e} | {row['replay_action_diff']:.1e} "
+        f"| {onnx_text} | {verdict} |"
+    )
+
+
+def parity_markdown(rows: list[dict]) -> str:
+    """The parity table of ``--verify`` from the rows of its ``parity.json``."""
+    return "\n".join([PARITY_HEADER, *(parity_line(r) for r in rows)])
+
+
+PARITY_KEYS = ("policy", "scenario", "python_rmse_deg", "c_rmse_deg", "rmse_gap_deg", "sensitivity_deg",
+               "sensitivity_crashes", "python_crashes", "c_crashes", "closed_loop_action_diff", "replay_action_diff",
+               "onnx_replay_action_diff", "passed", "closed_loop_ok")  # fmt: skip
+"""The keys of a ``parity.json`` row the table reads."""
+
+def measure_header() -> str:
+    """The header of the size table (its time column at :data:`agents.export.mcu.CLOCK_HZ`)."""
+    from agents.export.mcu import CLOCK_HZ
+
+    return (
+        "| policy | flash, object [B] | flash, with libm [B] | RAM: state + stack + static [B] | instructions per "
+        f"qa_step, mean (max) | CPI (model) | cycles | µs at {CLOCK_HZ / 1e6:.0f} MHz | share of a 1 kHz loop "
+        "| ARM vs Python max action diff | host C µs/step | Python predict µs/step |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|"
+    )
+
+
+def measure_line(row: dict) -> str:
+    """One row of the size table from one row of ``measure.json`` (an :class:`agents.export.mcu.McuReport` with
+    the host timings)."""
+    from dataclasses import fields
+
+    from agents.export.mcu import McuReport
+
+    r = McuReport(**{f.name: row[f.name] for f in fields(McuReport)})
+    return (
+        f"| {r.policy} | {r.object_flash} | {r.image_flash} | {r.state_bytes} + {r.stack_bytes} + {r.ram_static} "
+        f"= {r.ram} | {r.mean_instructions:.0f} ({r.max_instructions:.0f}) | {r.cpi:.2f} | {r.cycles():.0f} "
+        f"| {r.us_at_clock():.1f} | {r.us_at_clock() / 10:.1f} % | {r.max_action_diff:.1e} "
+        f"| {row['host_c_us']:.2f} | {row['python_predict_us']:.1f} |"
+    )
+
+
+def measure_markdown(rows: list[dict]) -> str:
+    """The size and instruction table of ``--measure`` from the rows of its ``measure.json``."""
+    return "\n".join([measure_header(), *(measure_line(r) for r in rows)])
+
+
+MEASURE_KEYS = ("policy", "object_flash", "image_flash", "ram_static", "state_bytes", "stack_bytes", "steps",
+                "mean_instructions", "max_instructions", "max_action_diff", "cpi", "host_c_us",
+                "python_predict_us")  # fmt: skip
+"""The keys of a ``measure.json`` row the table reads."""
 
 
 def _python_us(policy, obs, rounds: int = 3) -> float:
