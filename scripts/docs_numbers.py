@@ -18,15 +18,18 @@ Markers are HTML comments, invisible on GitHub and in the mkdocs site:
     (``default/summary.json``). ``EXPR`` is a ``PATH``, ``FN(PATH)``, a number, or ``EXPR/EXPR`` (a ratio, or a
     unit change: ``PATH/1000``). A ``PATH`` is dotted keys (``summary.per_policy.pid.rmse_mean_deg.mean``; a key
     holding dots, ``rotor_loss=0.7``, is matched whole; no ``/``); ``*`` is every key or element, ``{a,b}`` the
-    keys ``a`` and ``b``, ``policy=pid`` (on a list) the element whose ``policy`` is ``pid``, a number an index.
-    ``FN`` aggregates what a wildcard path selects (lists flattened): ``min``, ``max``, ``mean``, ``count``,
-    ``range`` (rendered ``lo–hi``). Quote a token holding spaces (``"cells.+20 ms.mean"``).
+    keys ``a`` and ``b``, ``policy=pid`` (on a list) the elements whose ``policy`` is ``pid`` (``policy=pid|indi``
+    either, ``policy=pid,scenario=hard`` both), a number an index.
+    ``FN`` aggregates what a wildcard or a selector of several elements selects (lists flattened): ``min``,
+    ``max``, ``mean``, ``sum`` (``true`` counts 1), ``count``, ``range`` (rendered ``lo–hi``). Quote a token
+    holding spaces (``"cells.+20 ms.mean"``).
     ``FORMAT`` is a Python format spec followed by a unit, ``_`` standing for a space: ``.3f°``, ``.1f_ms``,
     ``.2f×``, ``.0f_%``, ``d``. It is unit-aware: ``ms`` renders a value whose key ends in ``_s`` in
     milliseconds, ``%`` a fraction in per cent. A minus sign renders as ``−``.
 ``<!-- generated FILE VIEW [KEY=VALUE ...] -->`` … ``<!-- /generated -->``
     a table, the markers on lines of their own, rendered from a snapshot by a view of :data:`VIEWS`
-    (``leaderboard``, ``tradeoff``, ``margins``, ``means``, ``operating_point``; each names the keys it reads).
+    (``leaderboard``, ``tradeoff``, ``margins``, ``means``, ``operating_point``, and an export's ``parity`` and
+    ``measure``; each names the keys it reads).
 ``<!-- input -->2.5 ms<!-- /input -->``
     a parameter or input that reads like a result, or a whole table of them (on lines of their own); exempt from
     the scan below. Numbers quoted from the source document are inputs too.
@@ -60,7 +63,7 @@ VALUE = re.compile(r"<!-- value (?P<spec>[^>]*?) -->(?P<text>[^<]*)<!-- /value -
 BLOCK = re.compile(r"<!-- generated (?P<spec>[^>]*?) -->\n(?P<body>.*?)<!-- /generated -->", re.S)
 RECORD = re.compile(r"<!-- record: (?P<why>[^>]*?) -->(?P<body>.*?)<!-- /record -->", re.S)
 INPUT = re.compile(r"<!-- input -->(?P<text>.*?)<!-- /input -->", re.S)
-EXPR = re.compile(r"^(?:(?P<fn>min|max|mean|count|range)\((?P<inner>.*)\)|(?P<path>.*))$")
+EXPR = re.compile(r"^(?:(?P<fn>min|max|mean|sum|count|range)\((?P<inner>.*)\)|(?P<path>.*))$")
 FORMAT = re.compile(r"^(?P<spec>[+ ]?\d*(?:\.\d+)?[dfeg%]?)(?P<unit>.*)$")
 
 
@@ -93,12 +96,12 @@ def _steps(node: Any, tokens: list[str], i: int) -> Iterable[tuple[Any, str, int
             yield from ((v, str(n), i + 1) for n, v in enumerate(node))
         elif tok.lstrip("-").isdigit():
             yield node[int(tok)], tok, i + 1
-        elif "=" in tok:
-            k, v = tok.split("=", 1)
-            found = [x for x in node if isinstance(x, dict) and str(x.get(k)) == v]
+        elif "=" in tok:  # policy=pid, policy=pid|indi, policy=pid,scenario=hard: every element that matches
+            conditions = [(k, set(v.split("|"))) for k, v in (c.split("=", 1) for c in tok.split(","))]
+            found = [x for x in node if isinstance(x, dict) and all(str(x.get(k)) in vs for k, vs in conditions)]
             if not found:
                 raise KeyError(tok)
-            yield found[0], tok, i + 1
+            yield from ((x, tok, i + 1) for x in found)
         else:
             raise KeyError(tok)
         return
@@ -178,7 +181,7 @@ def evaluate(data: Any, expr: str) -> tuple[Any, str, bool]:
     if m["path"] is not None:
         found = select(data, m["path"])
         if len(found) != 1:
-            raise ValueError(f"{expr} selects {len(found)} values: aggregate them with min/max/mean/count/range")
+            raise ValueError(f"{expr} selects {len(found)} values: aggregate them with min/max/mean/sum/count/range")
         return found[0][0], found[0][1], False
     found = select(data, m["inner"])
     values = [v for v, _ in found]
@@ -191,7 +194,7 @@ def evaluate(data: Any, expr: str) -> tuple[Any, str, bool]:
     nums = [float(v) for v in flat if v is not None]
     if m["fn"] == "range":
         return (min(nums), max(nums)), key, True
-    return {"min": min, "max": max, "mean": lambda v: sum(v) / len(v)}[m["fn"]](nums), key, False
+    return {"min": min, "max": max, "sum": sum, "mean": lambda v: sum(v) / len(v)}[m["fn"]](nums), key, False
 
 
 def render_value(spec: str, load: Callable[[str], Any]) -> str:
@@ -355,6 +358,39 @@ def reads_operating_point(file: str, args: dict[str, str], data: Any) -> list[tu
     return [(file, "summary.stability_margins.operating_point")]
 
 
+def _rows(args: dict[str, str], rows: list[dict]) -> list[dict]:
+    keep = set(_policies(args, [r["policy"] for r in rows]))
+    return [r for r in rows if r["policy"] in keep]
+
+
+def view_parity(file: str, args: dict[str, str], load: Callable[[str], Any]) -> str:
+    """The C-vs-Python parity table of an export's ``parity.json`` (a list of rows), as ``--verify`` prints it;
+    ``policies=a,b`` keeps those rows."""
+    from agents.commands.export import parity_markdown
+
+    return parity_markdown(_rows(args, load(file)))
+
+
+def reads_parity(file: str, args: dict[str, str], data: Any) -> list[tuple[str, str]]:
+    from agents.commands.export import PARITY_KEYS
+
+    return [(file, f"*.{k}") for k in PARITY_KEYS]
+
+
+def view_measure(file: str, args: dict[str, str], load: Callable[[str], Any]) -> str:
+    """The Cortex-M4F size and instruction table of an export's ``measure.json`` (a list of rows), as
+    ``--measure`` prints it; ``policies=a,b`` keeps those rows."""
+    from agents.commands.export import measure_markdown
+
+    return measure_markdown(_rows(args, load(file)))
+
+
+def reads_measure(file: str, args: dict[str, str], data: Any) -> list[tuple[str, str]]:
+    from agents.commands.export import MEASURE_KEYS
+
+    return [(file, f"*.{k}") for k in MEASURE_KEYS]
+
+
 def _fmt(x: float) -> str:
     return "—" if x is None or not math.isfinite(x) else (f"{x:.3g}" if abs(x) >= 10 else f"{x:.3f}")
 
@@ -365,6 +401,8 @@ VIEWS: dict[str, tuple[Callable[..., str], Callable[..., list[tuple[str, str]]]]
     "margins": (view_margins, reads_margins),
     "means": (view_means, reads_means),
     "operating_point": (view_operating_point, reads_operating_point),
+    "parity": (view_parity, reads_parity),
+    "measure": (view_measure, reads_measure),
 }
 """View name → (render, the paths it reads). Each renders a Markdown table from one snapshot file."""
 
