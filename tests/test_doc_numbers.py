@@ -80,6 +80,9 @@ DATA = {
     "policies": {"pid": {"dm_s": 0.0267, "rmse": [0.3, 0.5]}, "ppo": {"dm_s": 0.0056, "rmse": [0.2, 0.4]}},
     "board": [{"policy": "pid", "cells": ["a", "b"]}, {"policy": "ppo", "cells": []}],
     "cells": {"rotor_loss=0.7": {"mean": -1.25}},
+    "rows": [{"policy": "pid", "scenario": "default", "ok": True, "us": 3.9},
+             {"policy": "pid", "scenario": "hard", "ok": False, "us": 4.1},
+             {"policy": "ppo", "scenario": "hard", "ok": True, "us": 290.0}],  # fmt: skip
 }
 
 
@@ -95,6 +98,11 @@ DATA = {
         ("cells.rotor_loss=0.7.mean", ".2f°", "−1.25°"),
         ("policies.ppo.dm_s/policies.pid.dm_s", ".2f×", "0.21×"),
         ("policies.pid.dm_s", ".0f_%", "3 %"),
+        ("rows.policy=pid,scenario=hard.us", ".1f", "4.1"),
+        ("max(rows.policy=pid.us)", ".1f", "4.1"),
+        ("max(rows.policy=pid|ppo.us)", ".0f_µs", "290 µs"),
+        ("sum(rows.*.ok)", "d", "2"),
+        ("count(rows.ok=True,scenario=hard)", "d", "1"),
     ],
 )
 def test_value_syntax(expr, fmt, text):
