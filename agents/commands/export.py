@@ -280,6 +280,7 @@ PARITY_KEYS = ("policy", "scenario", "python_rmse_deg", "c_rmse_deg", "rmse_gap_
                "onnx_replay_action_diff", "passed", "closed_loop_ok")  # fmt: skip
 """The keys of a ``parity.json`` row the table reads."""
 
+
 def measure_header() -> str:
     """The header of the size table (its time column at :data:`agents.export.mcu.CLOCK_HZ`)."""
     from agents.export.mcu import CLOCK_HZ
