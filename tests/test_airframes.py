@@ -7,6 +7,7 @@ import dataclasses
 import json
 import math
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -69,6 +70,11 @@ def test_paper_consistency_names_the_yaw_findings():
 
         airframes._WARNED.clear()
         make_scenario("default", airframe="paper")
+
+
+def test_the_reference_page_shows_the_consistency_table_as_the_code_computes_it():
+    page = (Path(__file__).resolve().parents[1] / "docs" / "reference" / "airframes.md").read_text()
+    assert consistency_table().strip() in page, "paste quad_attitude_env.airframes.consistency_table() into the page"
 
 
 def test_paper_leaves_every_scenario_as_it_was():
