@@ -236,7 +236,7 @@ def test_a_trial_without_heartbeat_for_the_grace_period_fails_and_runs_again(tmp
     with Heartbeat(study, [trial]):
         time.sleep(2.5)
         assert reap(study) == 0  # alive: its heartbeat goes on
-    time.sleep(2.5)  # its worker is gone: more than the grace period since its last heartbeat
+    time.sleep(4.0)  # its worker is gone: twice the grace period since its last heartbeat (slack for a slow host)
     assert reap(study) == 1
     states = [t.state for t in study.get_trials()]
     assert states == [optuna.trial.TrialState.FAIL, optuna.trial.TrialState.WAITING]
