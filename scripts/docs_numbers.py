@@ -278,22 +278,12 @@ def reads_tradeoff(file: str, args: dict[str, str], data: Any) -> list[tuple[str
 def view_margins(file: str, args: dict[str, str], load: Callable[[str], Any]) -> str:
     """Both margin methods, worst axis, with the delay tolerance (``margins.json``), as the second table of
     ``margins.md``; ``rmse=FILE`` takes the nominal RMSE from that ``summary.json``; ``policies=a,b`` keeps rows."""
-    from quad_attitude_env.evaluation.margin_figures import _ms
+    from quad_attitude_env.evaluation.margin_figures import tolerance_table
 
     margins = load(file)
-    rmse = load(args["rmse"])["summary"]["per_policy"] if "rmse" in args else {}
-    lines = ["| policy | nominal RMSE [°] | linear DM, worst axis [ms] | measured DM, worst axis [ms] | stable [ms] | "
-             "2× RMSE [ms] |", "|---|---|---|---|---|---|"]  # fmt: skip
-    for name in _policies(args, margins["empirical"]):
-        entry = margins["empirical"][name]
-        tol = entry["delay_tolerance"]
-        sign = "≥ " if tol["censored"] else ""
-        worst = margins["worst"].get(name)
-        nominal = f"{rmse[name]['rmse_mean_deg']['mean']:.3f}" if name in rmse else "—"
-        lines.append(f"| `{name}` | {nominal} | {'—' if worst is None else _ms(worst['delay_margin_s'])} | "
-                     f"{_ms(entry['worst']['delay_margin_s'])} | {sign}{_ms(tol['stable_s'])} | "
-                     f"{sign}{_ms(tol['tolerance_s'])} |")  # fmt: skip
-    return "\n".join(lines)
+    per = load(args["rmse"])["summary"]["per_policy"] if "rmse" in args else {}
+    rmse = {name: s["rmse_mean_deg"]["mean"] for name, s in per.items()}
+    return "\n".join(tolerance_table(margins, rmse, _policies(args, margins["empirical"])))
 
 
 def reads_margins(file: str, args: dict[str, str], data: Any) -> list[tuple[str, str]]:
@@ -333,25 +323,10 @@ def reads_means(file: str, args: dict[str, str], data: Any) -> list[tuple[str, s
 
 def view_operating_point(file: str, args: dict[str, str], load: Callable[[str], Any]) -> str:
     """PPN-PI at its operating point (``summary.json``), as the section of that name in ``summary.md`` prints it."""
-    from quad_attitude_env.evaluation.reports import MARGIN_COLUMNS, _fmt, _header, _row
-
-    def num(x: Any, factor: float) -> str:
-        return _fmt(None if x is None else x * factor)
+    from quad_attitude_env.evaluation.reports import operating_point_table
 
     operating = load(file)["summary"]["stability_margins"]["operating_point"]
-    lines = _header("policy", ["axis", "linear fraction outer / inner", "at clip inner", "N outer / inner",
-                               *(h for h, _, _ in MARGIN_COLUMNS), "closed loop"])  # fmt: skip
-    for name in _policies(args, operating):
-        op = operating[name]
-        loops = op["loops"]
-        for j, (axis, m) in enumerate(op["margins"].items()):
-            frac = f"{loops['outer']['linear_fraction'][j]:.2f} / {loops['inner']['linear_fraction'][j]:.2f}"
-            gains = f"{_fmt(loops['outer']['gain'][j])} / {_fmt(loops['inner']['gain'][j])}"
-            cells = [num(m[key], factor) for _, key, factor in MARGIN_COLUMNS]
-            state = "stable" if m["closed_loop_stable"] else "UNSTABLE"
-            clip = f"{loops['inner']['clip_fraction'][j]:.2f}"
-            lines.append(_row(f"`{name}`", [axis, frac, clip, gains, *cells, state]))
-    return "\n".join(lines)
+    return "\n".join(operating_point_table(operating, _policies(args, operating)))
 
 
 def reads_operating_point(file: str, args: dict[str, str], data: Any) -> list[tuple[str, str]]:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -113,6 +113,29 @@ def _deg(x: float) -> str:
     return "∞" if math.isinf(x) else f"{x:.1f}"
 
 
+def tolerance_table(margins: Mapping[str, Any], nominal_rmse: Mapping[str, float] | None = None,
+                    names: Sequence[str] | None = None) -> list[str]:  # fmt: skip
+    """The lines of ``margins.md``'s second table: per policy (``names``, default every measured one) its nominal
+    RMSE, both delay margins at the worst axis and the delay tolerance [ms]."""
+    lines = [
+        "| policy | nominal RMSE [°] | linear DM, worst axis [ms] | measured DM, worst axis [ms] | stable [ms] | "
+        "2× RMSE [ms] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in margins["empirical"] if names is None else names:
+        entry = margins["empirical"][name]
+        tol = entry["delay_tolerance"]
+        sign = "≥ " if tol["censored"] else ""
+        worst = margins["worst"].get(name)
+        rmse = "—" if not nominal_rmse or name not in nominal_rmse else f"{nominal_rmse[name]:.3f}"
+        lines.append(
+            f"| `{name}` | {rmse} | {'—' if worst is None else _ms(worst['delay_margin_s'])} | "
+            f"{_ms(entry['worst']['delay_margin_s'])} | {sign}{_ms(tol['stable_s'])} | "
+            f"{sign}{_ms(tol['tolerance_s'])} |"
+        )
+    return lines
+
+
 def margins_markdown(margins: dict[str, Any], nominal_rmse: dict[str, float] | None = None) -> str:
     """``margins.md``: per policy and axis both methods side by side, the delay tolerance, the correlations."""
     lat = 1e3 * margins["nominal_latency_s"]
@@ -148,22 +171,7 @@ def margins_markdown(margins: dict[str, Any], nominal_rmse: dict[str, float] | N
         emp = margins["empirical"][name]["axes"]
         lines.append(f"| `{name}` | all | not linearized: {why} | — | — | — | — | "
                      f"{_ms(min(a['delay_margin_s'] for a in emp.values()))} | — | — |")  # fmt: skip
-    lines += [
-        "",
-        "| policy | nominal RMSE [°] | linear DM, worst axis [ms] | measured DM, worst axis [ms] | stable [ms] | "
-        "2× RMSE [ms] |",
-        "|---|---|---|---|---|---|",
-    ]
-    for name, entry in margins["empirical"].items():
-        tol = entry["delay_tolerance"]
-        sign = "≥ " if tol["censored"] else ""
-        worst = margins["worst"].get(name)
-        rmse = "—" if not nominal_rmse or name not in nominal_rmse else f"{nominal_rmse[name]:.3f}"
-        lines.append(
-            f"| `{name}` | {rmse} | {'—' if worst is None else _ms(worst['delay_margin_s'])} | "
-            f"{_ms(entry['worst']['delay_margin_s'])} | {sign}{_ms(tol['stable_s'])} | "
-            f"{sign}{_ms(tol['tolerance_s'])} |"
-        )
+    lines += ["", *tolerance_table(margins, nominal_rmse)]
     corr = margins.get("correlation")
     if corr:
         names = ", ".join(f"`{n}`" for n in corr["policies"])

@@ -118,18 +118,26 @@ def margins_markdown(margins: dict[str, Any]) -> list[str]:
             "measured RMS of Υ (`controllers.margins.operating_point`). A row whose fraction is below one half "
             "in either loop is marked \"not representative\" above.",
             "",
-            *_header("policy", ["axis", "linear fraction outer / inner", "at clip inner", "N outer / inner",
-                                *(h for h, _, _ in MARGIN_COLUMNS), "closed loop"]),  # fmt: skip
+            *operating_point_table(operating),
         ]
-        for name, op in operating.items():
-            loops = op["loops"]
-            for j, (axis, m) in enumerate(op["margins"].items()):
-                frac = f"{loops['outer']['linear_fraction'][j]:.2f} / {loops['inner']['linear_fraction'][j]:.2f}"
-                gains = f"{_fmt(loops['outer']['gain'][j])} / {_fmt(loops['inner']['gain'][j])}"
-                cells = [_fmt(m[key] * factor) for _, key, factor in MARGIN_COLUMNS]
-                state = "stable" if m["closed_loop_stable"] else "UNSTABLE"
-                clip = f"{loops['inner']['clip_fraction'][j]:.2f}"
-                lines.append(_row(f"`{name}`", [axis, frac, clip, gains, *cells, state]))
+    return lines
+
+
+def operating_point_table(operating: dict[str, Any], names: Sequence[str] | None = None) -> list[str]:
+    """The lines of the "PPN-PI at its operating point" table (``stability_margins.operating_point`` of a summary):
+    per policy (``names``, default all) and axis its loops' linear and clip fractions, their describing-function
+    gains N and the margins with them."""
+    lines = _header("policy", ["axis", "linear fraction outer / inner", "at clip inner", "N outer / inner",
+                               *(h for h, _, _ in MARGIN_COLUMNS), "closed loop"])  # fmt: skip
+    for name in operating if names is None else names:
+        loops = operating[name]["loops"]
+        for j, (axis, m) in enumerate(operating[name]["margins"].items()):
+            frac = f"{loops['outer']['linear_fraction'][j]:.2f} / {loops['inner']['linear_fraction'][j]:.2f}"
+            gains = f"{_fmt(loops['outer']['gain'][j])} / {_fmt(loops['inner']['gain'][j])}"
+            cells = [_fmt(None if m[key] is None else m[key] * factor) for _, key, factor in MARGIN_COLUMNS]
+            state = "stable" if m["closed_loop_stable"] else "UNSTABLE"
+            clip = f"{loops['inner']['clip_fraction'][j]:.2f}"
+            lines.append(_row(f"`{name}`", [axis, frac, clip, gains, *cells, state]))
     return lines
 
 
